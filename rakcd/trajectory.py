@@ -1,0 +1,186 @@
+"""Desired posture trajectories X_d(t) and their derivatives (eqs 40-42, 45-47, sampled CSV).
+
+Every trajectory is pure: ``value(t) -> (X_d, dX_d/dt)`` for the rows it drives, in SI units,
+given the computed initial posture X(0). Desired values are relative to X(0) unless a
+segment is marked absolute.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+TWO_PI = 2.0 * math.pi
+
+
+class TrajectoryError(ValueError):
+    """A trajectory description is invalid."""
+
+
+def cycloid(v: float, tau: float) -> tuple[float, float]:
+    """Cycloidal blend g(v) of eq 41 and its derivative dg/dv.
+
+    g(v) = v/tau - sin(2 pi v / tau) / (2 pi) for 0 <= v <= tau, 1 after, 0 before.
+    """
+    if v <= 0.0:
+        return 0.0, 0.0
+    if v >= tau:
+        return 1.0, 0.0
+    x = TWO_PI * v / tau
+    return v / tau - math.sin(x) / TWO_PI, (1.0 - math.cos(x)) / tau
+
+
+@dataclass
+class Cycloidal:
+    """Point-to-point cycloidal move of some posture rows (eqs 40-42).
+
+    X_row(t) = start + (goal - start) g(t - t0) with g of eq 41, tau = ``duration`` (s).
+    ``goal`` is absolute (SI) when ``absolute`` is true, else a displacement from the start.
+    The start is the row's value at the end of the previous segments on that row.
+    """
+
+    rows: list[int]
+    goal: np.ndarray
+    duration: float
+    t0: float = 0.0
+    absolute: bool = True
+
+    def end_time(self) -> float:
+        return self.t0 + self.duration
+
+
+@dataclass
+class SpiralCircle:
+    """Tilted spiral-circle of Example 2 (eqs 45-47) on 3 position rows and 3 orientation rows.
+
+    p(t) = R2(phi2) R1(phi1) (r sin(2 pi t d / tau), r cos(2 pi t d / tau), 0),
+    X_d(t) = X(0) + (p(t), q) g(4t) with g of eq 41 (tau = ``period``), q = X_o(inf) - X_o(0).
+    ``phi1`` carries the sign correction of ERRATA.md (default -35 deg).
+    """
+
+    position_rows: list[int]
+    orientation_rows: list[int]
+    radius: float = 0.3
+    period: float = 5.0
+    phi1: float = math.radians(-35.0)
+    phi2: float = math.radians(20.0)
+    direction: int = -1
+    orientation_goal: np.ndarray | None = None   # X_o(inf) absolute (rad); None -> no change
+    spiral_speed: float = 4.0
+    t0: float = 0.0
+
+    def rotation(self) -> np.ndarray:
+        c1, s1 = math.cos(self.phi1), math.sin(self.phi1)
+        c2, s2 = math.cos(self.phi2), math.sin(self.phi2)
+        R1 = np.array([[1, 0, 0], [0, c1, -s1], [0, s1, c1]])
+        R2 = np.array([[c2, 0, s2], [0, 1, 0], [-s2, 0, c2]])
+        return R2 @ R1
+
+    def end_time(self) -> float:
+        return self.t0 + self.period / self.spiral_speed
+
+
+@dataclass
+class Sampled:
+    """Time-stamped samples of some rows, interpolated by a C2 cubic spline (value and derivative).
+
+    ``values`` (SI, shape (k, len(rows))) are displacements from X(0) unless ``absolute``.
+    Before the first sample the first value is held, after the last the last one.
+    """
+
+    rows: list[int]
+    times: np.ndarray
+    values: np.ndarray
+    absolute: bool = False
+
+    def __post_init__(self) -> None:
+        from scipy.interpolate import CubicSpline
+
+        if len(self.times) < 2:
+            raise TrajectoryError("a sampled trajectory needs at least 2 samples")
+        if np.any(np.diff(self.times) <= 0):
+            i = int(np.argmax(np.diff(self.times) <= 0)) + 1
+            raise TrajectoryError(f"sample times must increase strictly (sample {i + 1}: t = {self.times[i]} s)")
+        # 'clamped' ends: the arm starts and ends at rest.
+        self._spline = CubicSpline(self.times, self.values, axis=0, bc_type="clamped")
+        self._dspline = self._spline.derivative()
+
+    def end_time(self) -> float:
+        return float(self.times[-1])
+
+
+Segment = Cycloidal | SpiralCircle | Sampled
+
+
+class Trajectory:
+    """A stack of segments over the posture rows; evaluates X_d(t) and dX_d/dt.
+
+    Rows not driven by any segment hold their initial value X(0).
+    """
+
+    def __init__(self, segments: list[Segment], m: int) -> None:
+        self.segments = list(segments)
+        self.m = m
+        self.x0 = np.zeros(m)
+        self._starts: list[np.ndarray] = []
+
+    def bind(self, x0: np.ndarray) -> None:
+        """Fix the initial posture X(0) (SI) and the start value of every segment."""
+        self.x0 = np.array(x0, dtype=float)
+        current = self.x0.copy()
+        self._starts = []
+        for seg in sorted(self.segments, key=lambda s: getattr(s, "t0", 0.0)):
+            self._starts.append(current.copy())
+            if isinstance(seg, Cycloidal):
+                goal = seg.goal if seg.absolute else current[seg.rows] + seg.goal
+                current[seg.rows] = goal
+            elif isinstance(seg, SpiralCircle):
+                if seg.orientation_goal is not None:
+                    current[seg.orientation_rows] = seg.orientation_goal
+            elif isinstance(seg, Sampled):
+                last = seg.values[-1]
+                current[seg.rows] = last if seg.absolute else self.x0[seg.rows] + last
+        self.segments = sorted(self.segments, key=lambda s: getattr(s, "t0", 0.0))
+
+    def end_time(self) -> float:
+        """Time (s) after which X_d is constant."""
+        return max((s.end_time() for s in self.segments), default=0.0)
+
+    def evaluate(self, t: float, xd: np.ndarray, xd_dot: np.ndarray) -> None:
+        """Write X_d(t) and dX_d/dt(t) (SI) into the preallocated ``xd`` and ``xd_dot``."""
+        xd[:] = self.x0
+        xd_dot[:] = 0.0
+        for seg, start in zip(self.segments, self._starts):
+            if isinstance(seg, Cycloidal):
+                g, dg = cycloid(t - seg.t0, seg.duration)
+                s = start[seg.rows]
+                goal = seg.goal if seg.absolute else s + seg.goal
+                if t >= seg.t0:
+                    xd[seg.rows] = s + (goal - s) * g
+                    xd_dot[seg.rows] = (goal - s) * dg
+            elif isinstance(seg, SpiralCircle):
+                v = seg.spiral_speed * (t - seg.t0)
+                g, dg = cycloid(v, seg.period)
+                dg *= seg.spiral_speed
+                w = TWO_PI * seg.direction / seg.period
+                tt = t - seg.t0
+                c = np.array([seg.radius * math.sin(w * tt), seg.radius * math.cos(w * tt), 0.0])
+                dc = np.array([seg.radius * w * math.cos(w * tt), -seg.radius * w * math.sin(w * tt), 0.0])
+                Rm = seg.rotation()
+                p, dp = Rm @ c, Rm @ dc
+                pr = seg.position_rows
+                xd[pr] = start[pr] + p * g
+                xd_dot[pr] = dp * g + p * dg
+                if seg.orientation_goal is not None:
+                    orr = seg.orientation_rows
+                    qv = seg.orientation_goal - start[orr]
+                    xd[orr] = start[orr] + qv * g
+                    xd_dot[orr] = qv * dg
+            elif isinstance(seg, Sampled):
+                tc = min(max(t, float(seg.times[0])), float(seg.times[-1]))
+                val = seg._spline(tc)
+                base = 0.0 if seg.absolute else self.x0[seg.rows]
+                xd[seg.rows] = base + val
+                xd_dot[seg.rows] = seg._dspline(tc) if seg.times[0] < t < seg.times[-1] else 0.0
