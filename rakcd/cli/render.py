@@ -78,18 +78,21 @@ def run_line(run: dict[str, Any] | None, width: int = 30) -> str:
             f"rate {_num(run.get('rate'), '.2f')}")
 
 
-def loop_line(loop: dict[str, Any] | None) -> str:
-    """One line of loop statistics (lateness, overruns, compute, round trip, link counters)."""
+def loop_lines(loop: dict[str, Any] | None) -> list[str]:
+    """Two lines of loop statistics: wake-up lateness and overruns; compute, round trip, link."""
     if not loop:
-        return "loop: -"
+        return ["-"]
     late = loop.get("lateness_us") or {}
     comp = loop.get("compute_us") or {}
     rtt = loop.get("rtt_us") or {}
-    return (f"cycles {loop.get('cycles', '-')}  late p99 {fmt_us(late.get('p99'))} "
-            f"max {fmt_us(late.get('max'))}  over>0.5ms {loop.get('overruns_over_0_5ms', '-')} "
-            f">1ms {loop.get('overruns_over_1ms', '-')}  compute p99 {fmt_us(comp.get('p99'))}  "
-            f"rtt p99 {fmt_us(rtt.get('p99'))}  bad frames {loop.get('bad_frames', '-')}  "
-            f"missed fb {loop.get('missed_feedback', '-')}")
+    return [f"cycles {loop.get('cycles', '-')}  lateness median {fmt_us(late.get('median'))} "
+            f"p99 {fmt_us(late.get('p99'))} p99.9 {fmt_us(late.get('p999'))} "
+            f"max {fmt_us(late.get('max'))}  overruns >0.5 ms {loop.get('overruns_over_0_5ms', '-')}"
+            f" >1 ms {loop.get('overruns_over_1ms', '-')}",
+            f"compute median {fmt_us(comp.get('median'))} p99 {fmt_us(comp.get('p99'))}  "
+            f"round trip median {fmt_us(rtt.get('median'))} p99 {fmt_us(rtt.get('p99'))}  "
+            f"frames sent {loop.get('frames_sent', '-')}  bad frames {loop.get('bad_frames', '-')}  "
+            f"missed feedback {loop.get('missed_feedback', '-')}"]
 
 
 def fault_text(fault: Any) -> str:
@@ -122,14 +125,20 @@ def status_lines(st: dict[str, Any], tty: bool = False) -> list[str]:
     lines.append(f"joints:     {fmt_deg(st.get('joints_deg'))}")
     lines.append(f"commanded:  {fmt_deg(st.get('commanded_deg'))}")
     lines.append(f"run:        {run_line(st.get('run'))}")
-    lines.append(f"loop:       {loop_line(st.get('loop'))}")
+    ll = loop_lines(st.get("loop"))
+    lines.append(f"loop:       {ll[0]}")
+    lines += [f"            {x}" for x in ll[1:]]
     return lines
 
 
-def watch_frame(ev: dict[str, Any], tty: bool, width: int = 30) -> list[str]:
-    """The lines of one `rakc watch` redraw (terminal)."""
-    lines = status_lines(ev, tty)
-    return lines
+def watch_frame(ev: dict[str, Any], tty: bool, columns: int = 120) -> list[str]:
+    """The lines of one `rakc watch` redraw, each cut to `columns` so none wraps."""
+    out = []
+    for line in status_lines(ev, tty):
+        if "\x1b[" not in line and len(line) > columns:
+            line = line[: max(1, columns - 1)] + "~"
+        out.append(line)
+    return out
 
 
 def watch_plain(ev: dict[str, Any]) -> str:

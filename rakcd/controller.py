@@ -1,0 +1,286 @@
+"""The robust adaptive kinematic controller of Tarokh & Zuck (eqs 7, 10-14, 30-39).
+
+One call of :meth:`AdaptiveController.step` is one control cycle i (explicit reading of eq 33,
+ERRATA.md):
+
+1. X_i = f(Theta_i) from this cycle's joints, E_i = X_d,i - X_i
+2. K_I,i = [(1 - sigma Tc/2) K_I,i-1 + alpha Tc/2 (E_i E_i^T + E_i-1 E_i-1^T)] / (1 + sigma Tc/2)   (32)
+   K_i = K_P + K_I,i                                                                              (12)
+3. every T_J = nu Tc: J-hat and G-hat = J^T (J J^T + beta I)^-1, beta from w (eqs 37, 38); with the
+   delay of eq 39, G-hat computed at l T_J is used during [(l+1) T_J, (l+2) T_J); T_J = never: G-hat(Theta_0)
+4. Omega_i = G-hat (dX_d,i + K_i E_i) + gamma (I - G-hat J-hat) Z_i                                (34, 39)
+5. Theta_i+1 = Theta_i + Tc/2 (Omega_i + Omega_i-1)                                                (33)
+
+It is pure: no I/O, no clock. State is preallocated; a step allocates only small temporaries.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .criteria.base import Criterion, NoCriterion
+from .criteria.manipulability import Manipulability, manipulability
+from .posture import Posture
+
+
+class ControllerError(ValueError):
+    """Controller parameters are invalid."""
+
+
+@dataclass
+class ControllerParams:
+    """Controller parameters (SI units; the job file gives them in its own labelled units).
+
+    period: control period T_c (s).
+    jacobian_period: T_J (s), a multiple of T_c; None = never (G-hat from Theta(0) for the whole run).
+    delay: use G-hat one T_J late (eq 39).
+    alpha: integral adaptation coefficient of eq 13 (in SI error units).
+    sigma: leakage coefficient of eq 13 (1/s).
+    kp, k0: diagonals of K_P and K_0 (m x m diagonal matrices; a scalar applies to every row).
+    beta0, w0: damping of eq 38.
+    gamma: null-space weight of eq 7.
+    damping: "manipulability" (eq 38), "singular_value" (beta from the smallest singular value
+        s_min of J: beta0 (1 - (s_min / sv0)^2) below sv0), or "none" (eq 35).
+    sv0: threshold of the singular-value damping.
+    diagnostics: "full" (||H||, det J, bound q/k each cycle: one extra Jacobian and SVD),
+        "basic" (E, beta, w, ||K||), or "off".
+    baseline: the comparison law: fixed K = baseline_k I and an exact pseudoinverse every cycle.
+    """
+
+    period: float = 0.002
+    jacobian_period: float | None = 0.1
+    delay: bool = True
+    alpha: float = 1e9
+    sigma: float = 0.7
+    kp: float | list[float] = 0.0
+    k0: float | list[float] = 0.0
+    beta0: float = 0.007
+    w0: float = 0.015
+    gamma: float = 1.0
+    damping: str = "manipulability"
+    sv0: float = 0.05
+    diagnostics: str = "full"
+    baseline: bool = False
+    baseline_k: float = 200.0
+
+    def validate(self) -> None:
+        def pos(name: str, v: float, strict: bool = True) -> None:
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0 or (strict and v == 0):
+                raise ControllerError(f"{name} must be a {'positive' if strict else 'non-negative'} finite number, got {v!r}")
+
+        pos("period", self.period)
+        if self.jacobian_period is not None:
+            pos("jacobian_period", self.jacobian_period)
+            nu = self.jacobian_period / self.period
+            if abs(nu - round(nu)) > 1e-6 or round(nu) < 1:
+                raise ControllerError(f"jacobian_period ({self.jacobian_period * 1e3:g} ms) must be a whole multiple of the period ({self.period * 1e3:g} ms)")
+        pos("alpha", self.alpha)
+        pos("sigma", self.sigma, strict=False)
+        pos("beta0", self.beta0, strict=False)
+        pos("w0", self.w0)
+        pos("gamma", self.gamma, strict=False)
+        pos("sv0", self.sv0)
+        pos("baseline_k", self.baseline_k)
+        if self.damping not in ("manipulability", "singular_value", "none"):
+            raise ControllerError(f"damping must be manipulability, singular_value or none, got {self.damping!r}")
+        if self.diagnostics not in ("full", "basic", "off"):
+            raise ControllerError(f"diagnostics must be full, basic or off, got {self.diagnostics!r}")
+        for name, v in (("kp", self.kp), ("k0", self.k0)):
+            vals = v if isinstance(v, (list, tuple)) else [v]
+            for x in vals:
+                pos(name, x, strict=False)
+
+    @property
+    def nu(self) -> int | None:
+        """Cycles per pseudoinverse update (None = never)."""
+        if self.baseline:
+            return 1
+        return None if self.jacobian_period is None else int(round(self.jacobian_period / self.period))
+
+
+def damped_pseudoinverse(jac: np.ndarray, beta: float) -> np.ndarray:
+    """G-hat = J^T (J J^T + beta I)^-1 (eq 37; eq 35 when beta = 0), shape (n, m)."""
+    m = jac.shape[0]
+    a = jac @ jac.T
+    if beta:
+        a = a + beta * np.eye(m)
+    return np.linalg.solve(a, jac).T
+
+
+def beta_manipulability(w: float, beta0: float, w0: float) -> float:
+    """beta = beta0 (1 - w/w0)^2 for w < w0, else 0 (eq 38)."""
+    return beta0 * (1.0 - w / w0) ** 2 if w < w0 else 0.0
+
+
+def beta_singular_value(s_min: float, beta0: float, sv0: float) -> float:
+    """beta = beta0 (1 - (s_min/sv0)^2) for s_min < sv0, else 0 (the singular-value option)."""
+    return beta0 * (1.0 - (s_min / sv0) ** 2) if s_min < sv0 else 0.0
+
+
+def mismatch_norm(jac: np.ndarray, g_hat: np.ndarray) -> float:
+    """||H|| = ||I_m - J G-hat||_2 (eq 10)."""
+    h = np.eye(jac.shape[0]) - jac @ g_hat
+    return float(np.linalg.norm(h, 2))
+
+
+@dataclass
+class Diagnostics:
+    """Figures of the last cycle (SI). NaN where not computed."""
+
+    e: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    x: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    h_norm: float = math.nan
+    w: float = math.nan
+    beta: float = math.nan
+    det_j: float = math.nan
+    k_norm: float = math.nan
+    bound: float = math.nan
+    updated: bool = False
+
+
+class AdaptiveController:
+    """Adaptive PI kinematic controller with a damped pseudoinverse recomputed every T_J.
+
+    Args:
+        posture: the posture vector definition (robot + tasks).
+        params: controller parameters.
+        theta0: start joints (rad).
+        criterion: the null-space criterion (None: r_o = 0).
+    """
+
+    def __init__(self, posture: Posture, params: ControllerParams, theta0: np.ndarray,
+                 criterion: Criterion | None = None) -> None:
+        params.validate()
+        self.posture = posture
+        self.robot = posture.robot
+        self.p = params
+        self.criterion = criterion or NoCriterion()
+        if isinstance(self.criterion, Manipulability):
+            self.criterion.jacobian_fn = posture.jac
+        self.n, self.m = self.robot.n, posture.m
+        theta0 = np.array(theta0, dtype=float)
+        if theta0.shape != (self.n,):
+            raise ControllerError(f"theta0 must have {self.n} joints, got {theta0.shape[0] if theta0.ndim else 0}")
+        self.criterion.bind(self.robot, theta0)
+        m, n = self.m, self.n
+        self.theta = theta0.copy()
+        self.omega = np.zeros(n)            # Omega_i
+        self.omega_prev = np.zeros(n)       # Omega_i-1
+        self.e_prev = np.zeros(m)
+        self.kp = np.diag(np.broadcast_to(np.asarray(params.kp, float), (m,)).copy())
+        self.k0 = np.diag(np.broadcast_to(np.asarray(params.k0, float), (m,)).copy())
+        self.k_i = self.k0.copy()
+        self.k = self.kp + self.k_i
+        self.g_hat = np.zeros((n, m))
+        self.j_hat = np.zeros((m, n))
+        self._g_pending = np.zeros((n, m))
+        self._j_pending = np.zeros((m, n))
+        self.z = np.zeros(n)
+        self.i = 0
+        self.w = math.nan
+        self.beta = math.nan
+        self.diag = Diagnostics()
+        dt = params.period
+        self._c1 = (1.0 - 0.5 * params.sigma * dt) / (1.0 + 0.5 * params.sigma * dt)
+        self._c2 = 0.5 * params.alpha * dt / (1.0 + 0.5 * params.sigma * dt)
+        self.x0 = posture.x(theta0)
+
+    # -- pseudoinverse -------------------------------------------------------------------
+    def _inverse(self, jac: np.ndarray) -> tuple[np.ndarray, float, float]:
+        """G-hat of ``jac`` with its manipulability w and damping beta."""
+        p = self.p
+        jjt = jac @ jac.T
+        d = float(np.linalg.det(jjt))
+        w = math.sqrt(d) if d > 0 else 0.0
+        if p.baseline:
+            return np.linalg.pinv(jac), w, 0.0
+        if p.damping == "manipulability":
+            beta = beta_manipulability(w, p.beta0, p.w0)
+        elif p.damping == "singular_value":
+            s_min = float(np.linalg.svd(jac, compute_uv=False)[-1])
+            beta = beta_singular_value(s_min, p.beta0, p.sv0)
+        else:
+            beta = 0.0
+        return damped_pseudoinverse(jac, beta), w, beta
+
+    def _update_inverse(self, kin) -> bool:
+        """Recompute J-hat, G-hat on schedule (eqs 37-39). Returns True when a new one is in use."""
+        nu = self.p.nu
+        i = self.i
+        due = i == 0 if nu is None else i % nu == 0
+        if not due:
+            return False
+        jac = self.posture.jacobian(kin)
+        g, self.w, self.beta = self._inverse(jac)
+        if i == 0 or not self.p.delay or self.p.baseline:
+            self.g_hat, self.j_hat = g, jac
+            self._g_pending, self._j_pending = g, jac
+        else:
+            self.g_hat, self.j_hat = self._g_pending, self._j_pending
+            self._g_pending, self._j_pending = g, jac
+        if not self.criterion.every_cycle:
+            self.criterion.gradient(self.theta, self.z)
+        return True
+
+    # -- one cycle -----------------------------------------------------------------------
+    def step(self, xd: np.ndarray, xd_dot: np.ndarray, q_feedback: np.ndarray | None = None,
+             null_scale: float = 1.0) -> np.ndarray:
+        """One control cycle; returns Theta_i+1 (rad), the next joint set-point.
+
+        Args:
+            xd, xd_dot: X_d,i and dX_d,i/dt (SI).
+            q_feedback: joints to compute X_i from (measured mode); None = Theta_i (the paper's scheme).
+            null_scale: factor on the null-space term (the daemon's time scaling brings it to 0 at rest).
+        """
+        p = self.p
+        q_x = self.theta if q_feedback is None else q_feedback
+        kin = self.robot.kinematics(q_x)
+        x = self.posture.value(kin)
+        e = xd - x
+        if p.baseline:
+            self.k = p.baseline_k * np.eye(self.m)
+        elif self.i > 0:
+            self.k_i = self._c1 * self.k_i + self._c2 * (np.outer(e, e) + np.outer(self.e_prev, self.e_prev))
+            self.k = self.kp + self.k_i
+        updated = self._update_inverse(kin if q_feedback is None else self.robot.kinematics(self.theta))
+        if self.criterion.every_cycle:
+            self.criterion.gradient(self.theta, self.z)
+        g = self.g_hat
+        omega = g @ (xd_dot + self.k @ e)
+        if p.gamma and null_scale:
+            z = self.z
+            omega += (p.gamma * null_scale) * (z - g @ (self.j_hat @ z))
+        theta_next = self.theta + (0.5 * p.period) * (omega + self.omega_prev)
+        if p.diagnostics != "off":
+            self._diagnose(kin, x, e, xd_dot, updated)
+        self.omega_prev = omega
+        self.omega = omega
+        self.e_prev = e
+        self.theta = theta_next
+        self.i += 1
+        return theta_next
+
+    def _diagnose(self, kin, x, e, xd_dot, updated: bool) -> None:
+        d = self.diag
+        d.e, d.x, d.updated = e, x, updated
+        d.w, d.beta = self.w, self.beta
+        if self.p.diagnostics == "basic":
+            d.k_norm = float(np.linalg.norm(self.k))   # Frobenius: cheap upper bound of lambda_max
+            return
+        jac = self.posture.jacobian(kin)
+        h = np.eye(self.m) - jac @ self.g_hat
+        eta = float(np.linalg.norm(h, 2))
+        d.h_norm = eta
+        d.det_j = float(np.linalg.det(jac)) if self.m == self.n else math.nan
+        eig = np.linalg.eigvalsh(self.k)
+        k2 = float(eig[-1])
+        d.k_norm = k2
+        alpha = self.p.alpha
+        k1 = float(np.linalg.eigvalsh(self.kp + (1.0 - 1.0 / alpha) * self.k_i)[0])
+        k = k1 - k2 * eta                              # eq 20
+        h1 = (jac - self.j_hat) + h @ self.j_hat
+        q = eta * float(np.linalg.norm(xd_dot)) + self.p.gamma * float(np.linalg.norm(h1, 2)) * float(np.linalg.norm(self.z))
+        d.bound = q / k if k > 0 else math.inf         # eq 30: ||E|| <= q / k

@@ -1,0 +1,406 @@
+"""Daemon configuration: one table of settings, read from YAML and overridden by flags.
+
+Every setting has a name (the YAML key), a type, a unit where it has one, a default and a
+command-line flag (the name with dashes). ``load_config`` validates everything and raises
+:class:`ConfigError` naming the offending setting and where it came from. docs/CONFIG.md is
+the user-facing description of the same table (``settings_table_markdown`` prints it).
+
+Units are SI (s, rad) except where the name says otherwise (``following_error_deg``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import stat
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Callable
+
+import yaml
+
+DEFAULT_BAUD = 460800
+DEFAULT_SOCKET = "/run/rakcd/rakcd.sock"
+DEFAULT_STATE_DIR = "/var/lib/rakcd"
+FEEDBACK_MODES = ("commanded", "measured")
+LOG_LEVELS = ("debug", "info", "warning", "error")
+
+
+class ConfigError(Exception):
+    """A setting is missing, of the wrong type or out of range.
+
+    ``setting`` names the key; ``source`` says where the bad value came from
+    (the config file path, ``--flag`` or ``default``).
+    """
+
+    def __init__(self, setting: str, message: str, source: str = "") -> None:
+        self.setting = setting
+        self.source = source
+        where = f" (from {source})" if source else ""
+        super().__init__(f"config setting '{setting}'{where}: {message}")
+
+
+def _first_env_dir(var: str) -> str | None:
+    """systemd passes RUNTIME_DIRECTORY/STATE_DIRECTORY as colon-separated absolute paths."""
+    value = os.environ.get(var, "")
+    first = value.split(":")[0].strip()
+    return first or None
+
+
+def default_socket_path() -> str:
+    """$RUNTIME_DIRECTORY/rakcd.sock when systemd gives one, else /run/rakcd/rakcd.sock."""
+    d = _first_env_dir("RUNTIME_DIRECTORY")
+    return str(Path(d) / "rakcd.sock") if d else DEFAULT_SOCKET
+
+
+def default_state_dir() -> str:
+    """$STATE_DIRECTORY when systemd gives one, else /var/lib/rakcd."""
+    return _first_env_dir("STATE_DIRECTORY") or DEFAULT_STATE_DIR
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One configuration setting: name, type, default, unit and help text."""
+
+    name: str
+    kind: type  # int, float, str, bool, list (of ints)
+    default: Any  # a value or a zero-argument callable giving one
+    help: str
+    unit: str = ""
+    check: Callable[[Any], str | None] | None = None  # returns an error text or None
+    choices: tuple[str, ...] | None = None
+    nullable: bool = False
+
+    @property
+    def flag(self) -> str:
+        return "--" + self.name.replace("_", "-")
+
+    def default_value(self) -> Any:
+        return self.default() if callable(self.default) else self.default
+
+
+def _positive(v: float) -> str | None:
+    return None if v > 0 else "must be > 0"
+
+
+def _nonneg(v: float) -> str | None:
+    return None if v >= 0 else "must be >= 0"
+
+
+def _range(lo: float, hi: float) -> Callable[[Any], str | None]:
+    def check(v: float) -> str | None:
+        return None if lo <= v <= hi else f"must be between {lo} and {hi}"
+
+    return check
+
+
+def _period(v: float) -> str | None:
+    if not 0.0005 <= v <= 0.1:
+        return "must be between 0.0005 and 0.1 s"
+    return None
+
+
+def _mode(v: int) -> str | None:
+    return None if 0 <= v <= 0o777 else "must be a file mode between 0 and 0o777"
+
+
+SETTINGS: tuple[Setting, ...] = (
+    Setting("port", str, "/dev/ttyUSB0",
+            "serial port of the servo controller: a device path (tty, pty) or a pyserial URL "
+            "such as socket://host:port"),
+    Setting("baud", int, DEFAULT_BAUD,
+            "UART baud rate; refused when the protocol's link budget says it cannot carry the "
+            "set-point stream (ptys and URLs excepted)", unit="bit/s", check=_positive),
+    Setting("robot", str, "puma562",
+            "robot model the servo drives (rakcd.robots name or a DH YAML path); its "
+            "servo_joints must match the servo's joint count"),
+    Setting("period_s", float, 0.002, "control period", unit="s", check=_period),
+    Setting("socket", str, default_socket_path,
+            "control socket path (default $RUNTIME_DIRECTORY/rakcd.sock or /run/rakcd/rakcd.sock)"),
+    Setting("socket_mode", int, 0o660, "file mode of the control socket", check=_mode),
+    Setting("state_dir", str, default_state_dir,
+            "state directory: uploaded jobs and run telemetry (default $STATE_DIRECTORY or "
+            "/var/lib/rakcd)"),
+    Setting("feedback_mode", str, "commanded",
+            "commanded: X from the controller's own joint solution (the paper's scheme); "
+            "measured: X from servo feedback", choices=FEEDBACK_MODES),
+    Setting("following_error_deg", float, 2.0,
+            "fault when |commanded - measured| of any joint exceeds this", unit="deg",
+            check=_positive),
+    Setting("following_error_cycles", int, 3,
+            "consecutive cycles over the following-error threshold before the fault",
+            check=_positive),
+    Setting("feedback_timeout_s", float, 0.1,
+            "fault when no FEEDBACK arrived for this long (and for at least this many of our "
+            "own periods, so a stall of this host is not blamed on the servo)", unit="s",
+            check=_positive),
+    Setting("connect_timeout_s", float, 1.0,
+            "time allowed for HELLO_ACK / first FEEDBACK / ENABLE acknowledgement at connect",
+            unit="s", check=_positive),
+    Setting("reconnect_interval_s", float, 0.5,
+            "time between attempts to open a missing or vanished port", unit="s",
+            check=_positive),
+    Setting("stop_time_s", float, 0.5,
+            "time over which stop/hold ramp the trajectory rate to 0 (and resume back to 1)",
+            unit="s", check=_positive),
+    Setting("sched_fifo", bool, True,
+            "run the loop thread under SCHED_FIFO when permitted (a log line says when not)"),
+    Setting("fifo_priority", int, 50, "SCHED_FIFO priority of the loop thread",
+            check=_range(1, 99)),
+    Setting("mlockall", bool, True, "lock the process memory (mlockall) when permitted"),
+    Setting("cpu", int, None,
+            "CPU the loop thread is pinned to (default: the last CPU the process may use; "
+            "-1 disables pinning)", nullable=True, check=_range(-1, 4095)),
+    Setting("spin_us", float, 200.0,
+            "sleep until this long before each deadline, then spin", unit="us",
+            check=_range(0, 2000)),
+    Setting("with_velocity", bool, False, "send joint velocity feed-forward in SETPOINT"),
+    Setting("telemetry_chunk_rows", int, 250,
+            "telemetry rows per chunk written to disk (a SIGKILL loses at most one chunk)",
+            check=_positive),
+    Setting("max_request_bytes", int, 4 * 1024 * 1024,
+            "largest accepted request line on the control socket", unit="bytes",
+            check=_positive),
+    Setting("max_clients", int, 16, "simultaneous control-socket clients", check=_positive),
+    Setting("client_send_timeout_s", float, 2.0,
+            "a client that does not read its responses for this long is disconnected",
+            unit="s", check=_positive),
+    Setting("max_jobs", int, 1000, "uploaded jobs kept in the state directory",
+            check=_positive),
+    Setting("log_level", str, "info", "stderr log level", choices=LOG_LEVELS),
+)
+
+SETTINGS_BY_NAME = {s.name: s for s in SETTINGS}
+
+
+@dataclass
+class Config:
+    """Validated daemon configuration (attribute per setting; see SETTINGS)."""
+
+    port: str = "/dev/ttyUSB0"
+    baud: int = DEFAULT_BAUD
+    robot: str = "puma562"
+    period_s: float = 0.002
+    socket: str = DEFAULT_SOCKET
+    socket_mode: int = 0o660
+    state_dir: str = DEFAULT_STATE_DIR
+    feedback_mode: str = "commanded"
+    following_error_deg: float = 2.0
+    following_error_cycles: int = 3
+    feedback_timeout_s: float = 0.1
+    connect_timeout_s: float = 1.0
+    reconnect_interval_s: float = 0.5
+    stop_time_s: float = 0.5
+    sched_fifo: bool = True
+    fifo_priority: int = 50
+    mlockall: bool = True
+    cpu: int | None = None
+    spin_us: float = 200.0
+    with_velocity: bool = False
+    telemetry_chunk_rows: int = 250
+    max_request_bytes: int = 4 * 1024 * 1024
+    max_clients: int = 16
+    client_send_timeout_s: float = 2.0
+    max_jobs: int = 1000
+    log_level: str = "info"
+    config_file: str | None = field(default=None)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def _coerce(s: Setting, value: Any, source: str) -> Any:
+    """Check the type of one value (YAML gives native types; flags already parsed)."""
+    if value is None:
+        if s.nullable:
+            return None
+        raise ConfigError(s.name, "must not be empty", source)
+    if s.kind is bool:
+        if isinstance(value, bool):
+            return value
+        raise ConfigError(s.name, f"must be true or false, got {value!r}", source)
+    if s.kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, str):
+                try:
+                    return int(value, 0)
+                except ValueError:
+                    pass
+            raise ConfigError(s.name, f"must be an integer, got {value!r}", source)
+        return value
+    if s.kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(s.name, f"must be a number, got {value!r}", source)
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(s.name, f"must be finite, got {value!r}", source)
+        return value
+    if s.kind is str:
+        if not isinstance(value, str) or not value:
+            raise ConfigError(s.name, f"must be a non-empty string, got {value!r}", source)
+        if s.choices and value not in s.choices:
+            raise ConfigError(s.name, f"must be one of {', '.join(s.choices)}, got {value!r}",
+                              source)
+        return value
+    raise ConfigError(s.name, "unsupported setting type", source)  # pragma: no cover
+
+
+def build_arg_parser() -> argparse.ArgumentParser:
+    """The rakcd command line: --config plus one flag per setting."""
+    p = argparse.ArgumentParser(
+        prog="rakcd",
+        description="Robust adaptive kinematic control daemon: streams joint set-points to a "
+                    "servo controller every period and serves a control socket. "
+                    "Settings come from --config FILE (YAML) and are overridden by flags; "
+                    "see docs/CONFIG.md.",
+    )
+    p.add_argument("--config", metavar="FILE", help="YAML configuration file")
+    p.add_argument("--check-config", action="store_true",
+                   help="validate the configuration, print it as YAML and exit")
+    for s in SETTINGS:
+        unit = f" [{s.unit}]" if s.unit else ""
+        if s.kind is bool:
+            p.add_argument(s.flag, dest=s.name, action=argparse.BooleanOptionalAction,
+                           default=None, help=s.help)
+        elif s.kind is int:
+            p.add_argument(s.flag, dest=s.name, type=lambda x: int(x, 0), default=None,
+                           metavar="N", help=s.help + unit)
+        elif s.kind is float:
+            p.add_argument(s.flag, dest=s.name, type=float, default=None, metavar="X",
+                           help=s.help + unit)
+        else:
+            p.add_argument(s.flag, dest=s.name, default=None, metavar="VALUE",
+                           choices=s.choices, help=s.help + unit)
+    return p
+
+
+def is_url(port: str) -> bool:
+    """True for a pyserial URL (socket://, rfc2217://, loop://, spy://, ...)."""
+    return "://" in port
+
+
+def is_pty_path(port: str) -> bool:
+    """True when ``port`` (possibly a symlink) is a pseudo-terminal slave."""
+    try:
+        real = os.path.realpath(port)
+        if real.startswith("/dev/pts/"):
+            return True
+        st = os.stat(real)
+    except OSError:
+        return False
+    # Unix98 pty slaves have majors 136-143.
+    return stat.S_ISCHR(st.st_mode) and 136 <= os.major(st.st_rdev) <= 143
+
+
+def baud_problem(port: str, baud: int, n_joints: int, period_s: float,
+                 with_velocity: bool) -> str | None:
+    """The reason ``baud`` cannot carry the stream on ``port``, or None if it can.
+
+    ptys and pyserial URLs ignore the baud rate, so they always pass.
+    """
+    if is_url(port) or is_pty_path(port):
+        return None
+    from protocol import min_baud
+
+    need = min_baud(n_joints, period_s, with_velocity=with_velocity)
+    if baud < need:
+        return (f"{baud} bit/s cannot carry a {n_joints}-joint set-point stream every "
+                f"{period_s * 1000:g} ms; the link budget needs at least {need} bit/s")
+    return None
+
+
+def load_config(argv: list[str] | None = None) -> tuple[Config, argparse.Namespace]:
+    """Parse flags, read --config YAML, apply defaults, validate; raise ConfigError.
+
+    Returns the config and the parsed namespace (for --check-config).
+    """
+    ns = build_arg_parser().parse_args(argv)
+    values: dict[str, Any] = {}
+    sources: dict[str, str] = {}
+    if ns.config:
+        path = Path(ns.config)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ConfigError("config", f"cannot read {path}: {exc.strerror}", "--config") \
+                from None
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+            raise ConfigError("config", f"{path} is not valid YAML{at}", str(path)) from None
+        if data is None:
+            data = {}
+        if not isinstance(data, dict):
+            raise ConfigError("config", f"{path} must hold a mapping of settings", str(path))
+        for key, value in data.items():
+            if key not in SETTINGS_BY_NAME:
+                near = [n for n in SETTINGS_BY_NAME if n.split("_")[0] == str(key).split("_")[0]]
+                hint = f" (did you mean {', '.join(near)}?)" if near else ""
+                raise ConfigError(str(key), f"unknown setting{hint}", str(path))
+            values[key] = value
+            sources[key] = str(path)
+    for s in SETTINGS:
+        v = getattr(ns, s.name)
+        if v is not None:
+            values[s.name] = v
+            sources[s.name] = s.flag
+    cfg_kwargs: dict[str, Any] = {}
+    for s in SETTINGS:
+        if s.name in values:
+            v = _coerce(s, values[s.name], sources[s.name])
+            src = sources[s.name]
+        else:
+            v = s.default_value()
+            src = "default"
+        if v is not None and s.check is not None:
+            problem = s.check(v)
+            if problem:
+                raise ConfigError(s.name, f"{problem}, got {v!r}", src)
+        cfg_kwargs[s.name] = v
+    cfg = Config(**cfg_kwargs, config_file=ns.config)
+    validate_semantics(cfg, sources)
+    return cfg, ns
+
+
+def validate_semantics(cfg: Config, sources: dict[str, str] | None = None) -> None:
+    """Checks across settings: robot exists, baud vs link budget, paths usable."""
+    sources = sources or {}
+    from rakcd.robots import load_robot
+
+    try:
+        robot = load_robot(cfg.robot)
+    except Exception as exc:  # the robot loader's own error text names the problem
+        raise ConfigError("robot", f"cannot load robot {cfg.robot!r}: {exc}",
+                          sources.get("robot", "default")) from None
+    n_servo = int(getattr(robot, "servo_joints", robot.n))
+    problem = baud_problem(cfg.port, cfg.baud, n_servo, cfg.period_s, cfg.with_velocity)
+    if problem:
+        raise ConfigError("baud", problem, sources.get("baud", "default"))
+    if cfg.spin_us * 1e-6 >= cfg.period_s:
+        raise ConfigError("spin_us", f"must be shorter than the period "
+                          f"({cfg.period_s * 1e6:g} us)", sources.get("spin_us", "default"))
+    sock = Path(cfg.socket)
+    if len(os.fsencode(str(sock))) > 107:
+        raise ConfigError("socket", f"path is too long for a Unix socket "
+                          f"({len(str(sock))} > 107 bytes)", sources.get("socket", "default"))
+
+
+def settings_table_markdown() -> str:
+    """docs/CONFIG.md's table, generated from SETTINGS (kept in sync by a test)."""
+    lines = ["| setting | flag | type | unit | default | meaning |",
+             "|---|---|---|---|---|---|"]
+    for s in SETTINGS:
+        d = s.default
+        if callable(d):
+            d = "(see meaning)"
+        elif s.name == "socket_mode":
+            d = oct(d).replace("0o", "0")
+        kind = s.kind.__name__ + (" or null" if s.nullable else "")
+        if s.choices:
+            kind = " \\| ".join(s.choices)
+        flag = s.flag if s.kind is not bool else f"{s.flag} / --no-{s.flag[2:]}"
+        lines.append(f"| `{s.name}` | `{flag}` | {kind} | {s.unit or '-'} | `{d}` | {s.help} |")
+    return "\n".join(lines)

@@ -1,0 +1,38 @@
+"""Task interface: a task contributes rows to the posture vector X and to the Jacobian J."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..robots.base import Kinematics, Robot
+
+
+class TaskError(ValueError):
+    """A task is ill-defined for the robot (unknown point, joint out of range...)."""
+
+
+class Task:
+    """One posture task.
+
+    Attributes:
+        name: task name; row names are derived from it.
+        rows: number of rows it adds to X.
+        row_names: one name per row.
+        row_units: "m" or "rad" per row (the SI unit of the row).
+    """
+
+    name: str = "task"
+    rows: int = 0
+    row_names: list[str]
+    row_units: list[str]
+
+    def bind(self, robot: Robot) -> None:
+        """Check the task against the robot; raise TaskError if it cannot apply."""
+
+    def value(self, kin: Kinematics) -> np.ndarray:
+        """Task value (SI), shape (rows,)."""
+        raise NotImplementedError
+
+    def jacobian(self, kin: Kinematics) -> np.ndarray:
+        """Task Jacobian d value / d q, shape (rows, n)."""
+        raise NotImplementedError
