@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import csv
 import enum
+import importlib.metadata
 import io
 import json
 import math
@@ -512,8 +513,6 @@ def tracking_summary(arrays: dict[str, Any]) -> list[str]:
     if not len(e):
         return []
     mm = np.abs(e) * 1000.0
-    lines = ["tracking error per posture component (mm):",
-             "  " + "  ".join(f"{'component':>9}" if False else "" for _ in []) ]
     lines = ["tracking error per posture component (mm):"]
     lines += render.table(("component", "max", "rms"),
                           [(f"e[{i}]", f"{np.nanmax(mm[:, i]):.4f}",
@@ -608,7 +607,10 @@ def _positive_float(v: str) -> float:
 
 def build_parser() -> argparse.ArgumentParser:
     """The whole `rakc` argument parser (also used to generate docs and completions)."""
-    from rakcd import __version__ as version  # noqa: PLC0415 (kept local: tiny import)
+    try:
+        version = importlib.metadata.version("rakcd")
+    except importlib.metadata.PackageNotFoundError:
+        version = "unknown"
     common = argparse.ArgumentParser(add_help=False)
     g = common.add_argument_group("daemon selection")
     g.add_argument("--socket", metavar="PATH", default=argparse.SUPPRESS,
