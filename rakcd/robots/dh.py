@@ -1,0 +1,131 @@
+"""Generic serial chain of revolute joints from standard Denavit-Hartenberg parameters (YAML).
+
+Frame i follows frame i-1 by T_i = Rz(theta_i + offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i).
+Joint i turns about z_{i-1} through o_{i-1}. File format (lengths in mm, angles in deg)::
+
+    name: puma562_dh
+    servo_joints: 6                 # optional, default = number of joints
+    joints:
+      - {a: 0, alpha: -90, d: 0, offset: 0, min: -160, max: 160, speed: 180, name: waist}
+      ...
+    points:                         # named points: origin of frame k (0 = base) + offset in that frame
+      elbow: {frame: 2}
+      plate: {frame: 6}
+      tip:   {frame: 5, offset: [0, 0, 307.2]}
+    end_frame: 6                    # frame whose rotation the orientation task tracks (default: last)
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .base import Kinematics, Robot, RobotError
+
+_JOINT_KEYS = {"a", "alpha", "d", "offset", "min", "max", "speed", "name"}
+
+
+def _num(value: object, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise RobotError(f"{where}: must be a finite number, got {value!r}")
+    return float(value)
+
+
+class DHRobot(Robot):
+    """A serial chain given by standard DH parameters (SI inside)."""
+
+    def __init__(self, name: str, a: np.ndarray, alpha: np.ndarray, d: np.ndarray, offset: np.ndarray,
+                 q_min: np.ndarray, q_max: np.ndarray, qd_max: np.ndarray, points: dict[str, tuple[int, np.ndarray]],
+                 end_frame: int | None = None, servo_joints: int = 0, joint_names: list[str] | None = None) -> None:
+        n = len(a)
+        super().__init__(name=name, n=n, q_min=q_min, q_max=q_max, qd_max=qd_max, servo_joints=servo_joints,
+                         joint_names=joint_names or [], point_names=tuple(points) or ("flange",))
+        self.a, self.alpha, self.d, self.offset = a, alpha, d, offset
+        self.points = dict(points) or {"flange": (n, np.zeros(3))}
+        self.end_frame = n if end_frame is None else end_frame
+        for pname, (k, _) in self.points.items():
+            if not 0 <= k <= n:
+                raise RobotError(f"{name}: point {pname!r} names frame {k}, but frames run 0..{n}")
+        if not 1 <= self.end_frame <= n:
+            raise RobotError(f"{name}: end_frame must be in 1..{n}")
+        self._ca, self._sa = np.cos(alpha), np.sin(alpha)
+
+    def frames(self, q: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Rotations R_k and origins o_k of frames 0..n (world, m)."""
+        R = np.eye(3)
+        o = np.zeros(3)
+        rots, origins = [R], [o]
+        for i in range(self.n):
+            th = float(q[i]) + self.offset[i]
+            ct, st = math.cos(th), math.sin(th)
+            ca, sa = self._ca[i], self._sa[i]
+            Ri = np.array([[ct, -st * ca, st * sa], [st, ct * ca, -ct * sa], [0.0, sa, ca]])
+            pi = np.array([self.a[i] * ct, self.a[i] * st, self.d[i]])
+            o = o + R @ pi
+            R = R @ Ri
+            rots.append(R)
+            origins.append(o)
+        return rots, origins
+
+    def kinematics(self, q: np.ndarray) -> Kinematics:
+        rots, origins = self.frames(q)
+        axes = np.array([rots[i][:, 2] for i in range(self.n)])
+        orig = np.array(origins[: self.n])
+        pts = {name: (origins[k] + rots[k] @ off, k) for name, (k, off) in self.points.items()}
+        return Kinematics(q=np.asarray(q, dtype=float), axes=axes, origins=orig, points=pts,
+                          rotation=rots[self.end_frame], rotation_joints=self.end_frame)
+
+
+def load_dh(path: str | Path) -> DHRobot:
+    """Load a DH robot description (YAML, mm and deg); errors name the file and the field."""
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise RobotError(f"{path}: cannot read robot description: {exc}") from None
+    return dh_from_dict(doc, str(path))
+
+
+def dh_from_dict(doc: object, source: str = "<robot>") -> DHRobot:
+    """Build a :class:`DHRobot` from a parsed description (see module docstring)."""
+    if not isinstance(doc, dict):
+        raise RobotError(f"{source}: a robot description must be a mapping")
+    unknown = set(doc) - {"name", "joints", "points", "end_frame", "servo_joints", "description"}
+    if unknown:
+        raise RobotError(f"{source}: unknown key(s) {', '.join(sorted(map(str, unknown)))}")
+    joints = doc.get("joints")
+    if not isinstance(joints, list) or not joints:
+        raise RobotError(f"{source}: joints: must be a non-empty list")
+    cols: dict[str, list[float]] = {k: [] for k in ("a", "alpha", "d", "offset", "min", "max", "speed")}
+    names = []
+    for i, j in enumerate(joints):
+        where = f"{source}: joints[{i}]"
+        if not isinstance(j, dict):
+            raise RobotError(f"{where}: must be a mapping")
+        bad = set(j) - _JOINT_KEYS
+        if bad:
+            raise RobotError(f"{where}: unknown key(s) {', '.join(sorted(map(str, bad)))}")
+        for k in ("a", "alpha", "d", "min", "max"):
+            if k not in j:
+                raise RobotError(f"{where}: missing {k}")
+        for k, default in (("a", None), ("alpha", None), ("d", None), ("offset", 0.0), ("min", None), ("max", None), ("speed", 180.0)):
+            cols[k].append(_num(j.get(k, default), f"{where}.{k}"))
+        names.append(str(j.get("name", f"joint{i + 1}")))
+    points = {}
+    for pname, spec in (doc.get("points") or {}).items():
+        where = f"{source}: points.{pname}"
+        if not isinstance(spec, dict) or "frame" not in spec:
+            raise RobotError(f"{where}: must be a mapping with a frame")
+        off = spec.get("offset", [0, 0, 0])
+        if not isinstance(off, list) or len(off) != 3:
+            raise RobotError(f"{where}.offset: must be a list of 3 numbers (mm)")
+        points[str(pname)] = (int(spec["frame"]), np.array([_num(v, f"{where}.offset") for v in off]) / 1000.0)
+    return DHRobot(
+        name=str(doc.get("name", source)),
+        a=np.array(cols["a"]) / 1000.0, alpha=np.radians(cols["alpha"]), d=np.array(cols["d"]) / 1000.0,
+        offset=np.radians(cols["offset"]), q_min=np.radians(cols["min"]), q_max=np.radians(cols["max"]),
+        qd_max=np.radians(cols["speed"]), points=points, end_frame=doc.get("end_frame"),
+        servo_joints=int(doc.get("servo_joints", 0) or 0), joint_names=names)
