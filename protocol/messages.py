@@ -1,0 +1,457 @@
+"""Message types of the rakcd servo link and their payload codecs (PROTOCOL.md sections 3-5).
+
+A *raw frame* is ``header | payload | crc`` before COBS stuffing:
+
+* header (10 bytes, little-endian): ``version u8, type u8, seq u32, stamp_us u32``
+* payload: per message type, little-endian, struct-packed (tables in PROTOCOL.md)
+* crc: CRC-16/IBM-3740 of header+payload, **big-endian** (so the CRC over the whole raw frame is 0)
+
+Joint angles travel as int32 microradians, joint speeds as int32 microradians per second.
+In Python they are floats in rad and rad/s. This module does no framing (see
+:mod:`protocol.framing`); it turns messages into raw frames and back.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import struct
+from binascii import crc_hqx
+from dataclasses import dataclass
+from typing import ClassVar, Sequence, Union
+
+PROTOCOL_VERSION = 1
+
+# Fixed-point scale: 1 LSB = 1 microradian (angles) or 1 microradian per second (speeds).
+ANGLE_LSB_RAD = 1e-6
+_SCALE = 1e6  # LSB per rad; decode divides by this (k / 1e6 is the float nearest to k urad)
+MAX_JOINTS = 16
+MAX_IDENTITY_BYTES = 32
+MAX_DETAIL_BYTES = 239  # makes the largest FAULT exactly MAX_RAW_FRAME bytes
+HEADER_SIZE = 10
+CRC_SIZE = 2
+MAX_RAW_FRAME = 254  # header + payload + crc; COBS then adds exactly one byte
+U32 = 0xFFFFFFFF
+_I32_MIN, _I32_MAX = -(2**31), 2**31 - 1
+
+
+class MsgType(enum.IntEnum):
+    """Message type byte (header offset 1). Stable numbers; 0 and 11-255 are reserved."""
+
+    HELLO = 1
+    HELLO_ACK = 2
+    SETPOINT = 3
+    FEEDBACK = 4
+    ENABLE = 5
+    HOLD = 6
+    ESTOP = 7
+    RESET = 8
+    FAULT = 9
+    HEARTBEAT = 10
+
+
+class FaultCode(enum.IntEnum):
+    """Fault and refusal codes (u8 on the wire). Stable numbers: never renumber, only append."""
+
+    NONE = 0
+    COMM_TIMEOUT = 1  # miss_limit consecutive periods without a set-point
+    STEP_TOO_LARGE = 2  # set-point step beyond qd_max * period * cycles * (1 + STEP_MARGIN)
+    JOINT_LIMIT = 3  # set-point outside [q_min, q_max]
+    VELOCITY_LIMIT = 4  # velocity feed-forward beyond qd_max * (1 + STEP_MARGIN)
+    ESTOP = 5  # ESTOP received (or a hardware emergency stop)
+    NOT_ENABLED = 6  # a command that needs ENABLED arrived while disabled
+    FOLLOWING_ERROR = 7  # measured position too far from the set-point
+    STUCK_JOINT = 8  # a joint does not move although commanded
+    VERSION_MISMATCH = 9  # HELLO refused: protocol version
+    JOINT_COUNT_MISMATCH = 10  # HELLO refused (or SETPOINT dropped): joint count
+    PERIOD_MISMATCH = 11  # HELLO refused: set-point period not supported
+    INTERNAL = 12  # servo-internal error
+    NO_HANDSHAKE = 13  # ENABLE or SETPOINT before an accepted HELLO
+    LATCHED = 14  # ENABLE refused because a fault is latched (RESET first)
+
+
+class Status(enum.IntFlag):
+    """Status bits of FEEDBACK (u16 on the wire). Undefined bits are sent as 0."""
+
+    ENABLED = 0x0001  # drives powered, following set-points
+    HOLDING = 0x0002  # enabled, holding (after HOLD, or a missed period)
+    FAULTED = 0x0004  # a fault is latched (see FEEDBACK.fault)
+    ESTOPPED = 0x0008  # emergency stop latched
+    BRAKING = 0x0010  # decelerating to rest after a fault / ESTOP / RESET
+    IN_MOTION = 0x0020  # any joint speed above the servo's rest threshold
+    CONFIGURED = 0x0040  # a HELLO has been accepted
+
+
+class EncodeError(ValueError):
+    """A message cannot be encoded; the text names the message class and the field."""
+
+
+# ----------------------------------------------------------------------------- messages
+
+
+@dataclass(frozen=True, slots=True)
+class Message:
+    """Common header of every message.
+
+    Attributes:
+        seq: per-sender frame counter, +1 per frame sent (u32, taken modulo 2**32).
+        stamp_us: sender's monotonic clock (microseconds, u32, taken modulo 2**32).
+    """
+
+    TYPE: ClassVar[MsgType]
+    seq: int = 0
+    stamp_us: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class Hello(Message):
+    """Controller -> servo: opens a session. ``version`` is carried in the header byte."""
+
+    TYPE: ClassVar[MsgType] = MsgType.HELLO
+    version: int = PROTOCOL_VERSION
+    n_joints: int = 6
+    period_us: int = 2000
+    identity: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class HelloAck(Message):
+    """Servo -> controller: answer to HELLO, with the servo's joint count, limits and identity.
+
+    ``q_min``/``q_max`` in rad, ``qd_max`` in rad/s, one per servo joint (``n_joints`` each).
+    ``version`` is the servo's protocol version (header byte).
+    """
+
+    TYPE: ClassVar[MsgType] = MsgType.HELLO_ACK
+    accepted: bool = False
+    error: int = FaultCode.NONE
+    n_joints: int = 0
+    period_us: int = 0
+    q_min: tuple[float, ...] = ()
+    q_max: tuple[float, ...] = ()
+    qd_max: tuple[float, ...] = ()
+    miss_limit: int = 10
+    identity: str = ""
+    version: int = PROTOCOL_VERSION
+
+
+@dataclass(frozen=True, slots=True)
+class Setpoint(Message):
+    """Controller -> servo, once per period while streaming: joint angles (rad) for ``cycle``.
+
+    ``qd`` is the optional velocity feed-forward (rad/s), same length as ``q``, or None.
+    """
+
+    TYPE: ClassVar[MsgType] = MsgType.SETPOINT
+    cycle: int = 0
+    q: tuple[float, ...] = ()
+    qd: tuple[float, ...] | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Feedback(Message):
+    """Servo -> controller, one per SETPOINT / HEARTBEAT / command received.
+
+    ``applied_cycle``: cycle of the last SETPOINT applied; ``q``: measured angles (rad);
+    ``status``: :class:`Status` bits; ``fault``: latched :class:`FaultCode`;
+    ``bad_frames``: frames dropped by the servo's decoder (total, u32 wraps);
+    ``missed``: set-point periods missed (total, u32 wraps); ``fault_joint``: 0-based, -1 none.
+    """
+
+    TYPE: ClassVar[MsgType] = MsgType.FEEDBACK
+    applied_cycle: int = 0
+    q: tuple[float, ...] = ()
+    status: int = 0
+    fault: int = FaultCode.NONE
+    bad_frames: int = 0
+    missed: int = 0
+    fault_joint: int = -1
+
+
+@dataclass(frozen=True, slots=True)
+class Enable(Message):
+    """Controller -> servo: power the drives and hold the measured position."""
+
+    TYPE: ClassVar[MsgType] = MsgType.ENABLE
+
+
+@dataclass(frozen=True, slots=True)
+class Hold(Message):
+    """Controller -> servo: hold the last set-point; no miss counting until the next SETPOINT."""
+
+    TYPE: ClassVar[MsgType] = MsgType.HOLD
+
+
+@dataclass(frozen=True, slots=True)
+class Estop(Message):
+    """Controller -> servo: emergency stop; latches FaultCode.ESTOP and brakes."""
+
+    TYPE: ClassVar[MsgType] = MsgType.ESTOP
+
+
+@dataclass(frozen=True, slots=True)
+class Reset(Message):
+    """Controller -> servo: clear a latched fault; the servo ends DISABLED."""
+
+    TYPE: ClassVar[MsgType] = MsgType.RESET
+
+
+@dataclass(frozen=True, slots=True)
+class Heartbeat(Message):
+    """Controller -> servo, once per period while not streaming set-points."""
+
+    TYPE: ClassVar[MsgType] = MsgType.HEARTBEAT
+
+
+@dataclass(frozen=True, slots=True)
+class Fault(Message):
+    """Servo -> controller: a fault latched or a command refused. ``joint`` 0-based, -1 none."""
+
+    TYPE: ClassVar[MsgType] = MsgType.FAULT
+    code: int = FaultCode.NONE
+    joint: int = -1
+    detail: str = ""
+
+
+AnyMessage = Union[Hello, HelloAck, Setpoint, Feedback, Enable, Hold, Estop, Reset, Fault, Heartbeat]
+MESSAGE_CLASSES: dict[MsgType, type[Message]] = {
+    c.TYPE: c for c in (Hello, HelloAck, Setpoint, Feedback, Enable, Hold, Estop, Reset, Fault, Heartbeat)
+}
+
+# ----------------------------------------------------------------------------- layouts
+
+_HEADER = struct.Struct("<BBII")
+HELLO_FIXED = struct.Struct("<BIB")  # n_joints, period_us, identity_len
+HELLO_ACK_FIXED = struct.Struct("<BBBIH")  # accepted, error, n_joints, period_us, miss_limit
+SETPOINT_FIXED = struct.Struct("<IBB")  # cycle, n_joints, flags
+FEEDBACK_FIXED = struct.Struct("<IHBbBII")  # applied_cycle, status, fault, fault_joint, n, bad, missed
+FAULT_FIXED = struct.Struct("<BbB")  # code, joint, detail_len
+SETPOINT_FLAG_QD = 0x01
+_SP_N, _FB_N = SETPOINT_FIXED.size, FEEDBACK_FIXED.size
+
+
+def _cached_struct(cache: dict[int, struct.Struct], fmt_head: str, fmt_each: str, n: int) -> struct.Struct:
+    s = cache.get(n)
+    if s is None:
+        s = cache[n] = struct.Struct(f"<{fmt_head}{n}{fmt_each}")
+    return s
+
+
+_SP_STRUCT: dict[int, struct.Struct] = {}  # key: number of int32 values (n or 2n)
+_FB_STRUCT: dict[int, struct.Struct] = {}
+_I32S: dict[int, struct.Struct] = {}
+
+
+def _i32s(n: int) -> struct.Struct:
+    return _cached_struct(_I32S, "", "i", n)
+
+
+def _fixed(values: Sequence[float], cls: str, name: str) -> list[int]:
+    """Convert rad (or rad/s) to int32 LSBs, ties to even; EncodeError names a bad element."""
+    try:
+        out = [round(v * _SCALE) for v in values]
+    except (TypeError, ValueError, OverflowError):
+        out = None
+    if out is None or any(k < _I32_MIN or k > _I32_MAX for k in out):
+        for i, v in enumerate(values):
+            ok = isinstance(v, (int, float)) and math.isfinite(v) and _I32_MIN <= round(v * _SCALE) <= _I32_MAX
+            if not ok:
+                raise EncodeError(f"{cls}.{name}[{i}] = {v!r}: not a finite number within +-2147.48 (int32 micro-units)")
+        raise EncodeError(f"{cls}.{name}: not a sequence of numbers")  # pragma: no cover - defensive
+    return out
+
+
+def _text(s: str, limit: int, cls: str, name: str) -> bytes:
+    if not isinstance(s, str):
+        raise EncodeError(f"{cls}.{name}: expected str, got {type(s).__name__}")
+    b = s.encode("utf-8")
+    if len(b) > limit:
+        raise EncodeError(f"{cls}.{name}: {len(b)} bytes of UTF-8, at most {limit} allowed")
+    return b
+
+
+def _check_int(v: int, lo: int, hi: int, cls: str, name: str) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+        raise EncodeError(f"{cls}.{name} = {v!r}: expected an integer in [{lo}, {hi}]")
+    return v
+
+
+def _check_n(n: int, cls: str, name: str = "n_joints") -> int:
+    return _check_int(n, 1, MAX_JOINTS, cls, name)
+
+
+def _pack_header(version: int, mtype: int, seq: int, stamp_us: int, cls: str) -> bytes:
+    try:
+        return _HEADER.pack(version, mtype, seq & U32, stamp_us & U32)
+    except (TypeError, struct.error) as e:
+        raise EncodeError(f"{cls}: bad header field (version={version!r}, seq={seq!r}, stamp_us={stamp_us!r}): {e}") from None
+
+
+def encode_payload(msg: Message) -> tuple[int, bytes]:
+    """Return (header version byte, payload bytes) of ``msg``. Raises EncodeError naming the field."""
+    t = type(msg)
+    name = t.__name__
+    if t is Setpoint:
+        n = len(msg.q)
+        _check_n(n, name, "len(q)")
+        vals = _fixed(msg.q, name, "q")
+        flags = 0
+        if msg.qd is not None:
+            if len(msg.qd) != n:
+                raise EncodeError(f"Setpoint.qd: {len(msg.qd)} values for {n} joints")
+            vals += _fixed(msg.qd, name, "qd")
+            flags = SETPOINT_FLAG_QD
+        s = _SP_STRUCT.get(len(vals)) or _cached_struct(_SP_STRUCT, "IBB", "i", len(vals))
+        try:
+            return PROTOCOL_VERSION, s.pack(msg.cycle & U32, n, flags, *vals)
+        except (TypeError, struct.error) as e:
+            raise EncodeError(f"Setpoint.cycle = {msg.cycle!r}: {e}") from None
+    if t is Feedback:
+        n = len(msg.q)
+        _check_n(n, name, "len(q)")
+        vals = _fixed(msg.q, name, "q")
+        _check_int(msg.status, 0, 0xFFFF, name, "status")
+        _check_int(msg.fault, 0, 0xFF, name, "fault")
+        _check_int(msg.fault_joint, -1, 127, name, "fault_joint")
+        s = _FB_STRUCT.get(n) or _cached_struct(_FB_STRUCT, "IHBbBII", "i", n)
+        try:
+            return PROTOCOL_VERSION, s.pack(
+                msg.applied_cycle & U32, msg.status, msg.fault, msg.fault_joint, n,
+                msg.bad_frames & U32, msg.missed & U32, *vals)
+        except (TypeError, struct.error) as e:
+            raise EncodeError(f"Feedback: bad counter field: {e}") from None
+    if t in (Enable, Hold, Estop, Reset, Heartbeat):
+        return PROTOCOL_VERSION, b""
+    if t is Hello:
+        _check_int(msg.version, 0, 255, name, "version")
+        _check_n(msg.n_joints, name)
+        _check_int(msg.period_us, 1, U32, name, "period_us")
+        ident = _text(msg.identity, MAX_IDENTITY_BYTES, name, "identity")
+        return msg.version, HELLO_FIXED.pack(msg.n_joints, msg.period_us, len(ident)) + ident
+    if t is HelloAck:
+        _check_int(msg.version, 0, 255, name, "version")
+        _check_int(msg.error, 0, 0xFF, name, "error")
+        n = _check_int(msg.n_joints, 0, MAX_JOINTS, name, "n_joints")
+        _check_int(msg.period_us, 0, U32, name, "period_us")
+        _check_int(msg.miss_limit, 0, 0xFFFF, name, "miss_limit")
+        if not isinstance(msg.accepted, bool):
+            raise EncodeError(f"HelloAck.accepted = {msg.accepted!r}: expected bool")
+        for fname in ("q_min", "q_max", "qd_max"):
+            if len(getattr(msg, fname)) != n:
+                raise EncodeError(f"HelloAck.{fname}: {len(getattr(msg, fname))} values for n_joints = {n}")
+        vals = _fixed(msg.q_min, name, "q_min") + _fixed(msg.q_max, name, "q_max") + _fixed(msg.qd_max, name, "qd_max")
+        ident = _text(msg.identity, MAX_IDENTITY_BYTES, name, "identity")
+        head = HELLO_ACK_FIXED.pack(int(msg.accepted), msg.error, n, msg.period_us, msg.miss_limit)
+        return msg.version, head + _i32s(3 * n).pack(*vals) + bytes((len(ident),)) + ident
+    if t is Fault:
+        _check_int(msg.code, 0, 0xFF, name, "code")
+        _check_int(msg.joint, -1, 127, name, "joint")
+        det = _text(msg.detail, MAX_DETAIL_BYTES, name, "detail")
+        return PROTOCOL_VERSION, FAULT_FIXED.pack(msg.code, msg.joint, len(det)) + det
+    raise EncodeError(f"not a protocol message: {type(msg).__name__}")
+
+
+def encode_raw(msg: Message) -> bytes:
+    """Raw frame (header | payload | CRC, before COBS) of ``msg``. Raises EncodeError."""
+    try:
+        version, payload = encode_payload(msg)
+    except TypeError as e:
+        raise EncodeError(f"{type(msg).__name__}: a field has the wrong type: {e}") from None
+    body = _pack_header(version, msg.TYPE, msg.seq, msg.stamp_us, type(msg).__name__) + payload
+    if len(body) + CRC_SIZE > MAX_RAW_FRAME:  # pragma: no cover - field limits keep frames small
+        raise EncodeError(f"{type(msg).__name__}: frame of {len(body) + CRC_SIZE} bytes exceeds {MAX_RAW_FRAME}")
+    return body + crc_hqx(body, 0xFFFF).to_bytes(2, "big")
+
+
+# ----------------------------------------------------------------------------- decoding
+
+
+class PayloadError(Exception):
+    """A payload does not match its type's layout; ``kind`` is the Decoder stats key."""
+
+    def __init__(self, kind: str, text: str) -> None:
+        super().__init__(text)
+        self.kind = kind
+
+
+def _angles(ints: Sequence[int]) -> tuple[float, ...]:
+    return tuple([k / _SCALE for k in ints])
+
+
+def _utf8(b: bytes, what: str) -> str:
+    try:
+        return b.decode("utf-8")
+    except UnicodeDecodeError:
+        raise PayloadError("bad_field", f"{what}: invalid UTF-8") from None
+
+
+def decode_payload(mtype: int, version: int, seq: int, stamp: int, p: bytes) -> Message:
+    """Build the message of type ``mtype`` from payload ``p``. Raises PayloadError or KeyError."""
+    L = len(p)
+    if mtype == MsgType.SETPOINT:
+        if L < _SP_N:
+            raise PayloadError("bad_length", "SETPOINT shorter than its fixed part")
+        cycle, n, flags = SETPOINT_FIXED.unpack_from(p)
+        if not 1 <= n <= MAX_JOINTS or flags & ~SETPOINT_FLAG_QD:
+            raise PayloadError("bad_field", f"SETPOINT n_joints={n} flags={flags:#x}")
+        m = 2 * n if flags else n
+        if L != _SP_N + 4 * m:
+            raise PayloadError("bad_length", f"SETPOINT of {L} bytes for {m} values")
+        vals = _i32s(m).unpack_from(p, _SP_N)
+        q = tuple([k / _SCALE for k in vals[:n]])
+        qd = tuple([k / _SCALE for k in vals[n:]]) if flags else None
+        return Setpoint(seq, stamp, cycle, q, qd)
+    if mtype == MsgType.FEEDBACK:
+        if L < _FB_N:
+            raise PayloadError("bad_length", "FEEDBACK shorter than its fixed part")
+        applied, status, fault, fj, n, bad, missed = FEEDBACK_FIXED.unpack_from(p)
+        if not 1 <= n <= MAX_JOINTS:
+            raise PayloadError("bad_field", f"FEEDBACK n_joints={n}")
+        if L != _FB_N + 4 * n:
+            raise PayloadError("bad_length", f"FEEDBACK of {L} bytes for {n} joints")
+        q = tuple([k / _SCALE for k in _i32s(n).unpack_from(p, _FB_N)])
+        return Feedback(seq, stamp, applied, q, status, fault, bad, missed, fj)
+    if mtype in _EMPTY:
+        if L:
+            raise PayloadError("bad_length", f"{MsgType(mtype).name} with a {L}-byte payload")
+        return _EMPTY[mtype](seq, stamp)
+    if mtype == MsgType.HELLO:
+        if L < 6:
+            raise PayloadError("bad_length", "HELLO shorter than its fixed part")
+        n, period, ilen = HELLO_FIXED.unpack_from(p)
+        end = 6 + ilen
+        if L < end or (L != end and version == PROTOCOL_VERSION):
+            raise PayloadError("bad_length", f"HELLO of {L} bytes, identity of {ilen}")
+        return Hello(seq, stamp, version, n, period, _utf8(p[6:end], "HELLO.identity"))
+    if mtype == MsgType.HELLO_ACK:
+        if L < 9:
+            raise PayloadError("bad_length", "HELLO_ACK shorter than its fixed part")
+        acc, err, n, period, miss = HELLO_ACK_FIXED.unpack_from(p)
+        if acc > 1 or n > MAX_JOINTS:
+            raise PayloadError("bad_field", f"HELLO_ACK accepted={acc} n_joints={n}")
+        off = 9 + 12 * n
+        if L < off + 1:
+            raise PayloadError("bad_length", f"HELLO_ACK of {L} bytes for {n} joints")
+        vals = _i32s(3 * n).unpack_from(p, 9)
+        ilen = p[off]
+        end = off + 1 + ilen
+        if L < end or (L != end and version == PROTOCOL_VERSION):
+            raise PayloadError("bad_length", f"HELLO_ACK of {L} bytes, identity of {ilen}")
+        ident = _utf8(p[off + 1:end], "HELLO_ACK.identity")
+        return HelloAck(seq, stamp, bool(acc), err, n, period, _angles(vals[:n]), _angles(vals[n:2 * n]),
+                        _angles(vals[2 * n:]), miss, ident, version)
+    if mtype == MsgType.FAULT:
+        if L < 3:
+            raise PayloadError("bad_length", "FAULT shorter than its fixed part")
+        code, joint, dlen = FAULT_FIXED.unpack_from(p)
+        if L != 3 + dlen:
+            raise PayloadError("bad_length", f"FAULT of {L} bytes, detail of {dlen}")
+        return Fault(seq, stamp, code, joint, _utf8(p[3:], "FAULT.detail"))
+    raise KeyError(mtype)
+
+
+_EMPTY: dict[int, type[Message]] = {
+    MsgType.ENABLE: Enable, MsgType.HOLD: Hold, MsgType.ESTOP: Estop,
+    MsgType.RESET: Reset, MsgType.HEARTBEAT: Heartbeat,
+}
+HANDSHAKE_TYPES = frozenset((MsgType.HELLO, MsgType.HELLO_ACK))

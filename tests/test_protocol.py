@@ -1,0 +1,298 @@
+"""Unit tests of the wire protocol: CRC, COBS, messages, decoder bookkeeping, link budget, limits."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import pytest
+
+import protocol
+from protocol import (
+    MAX_WIRE_FRAME,
+    PROTOCOL_VERSION,
+    BudgetError,
+    CobsError,
+    Decoder,
+    EncodeError,
+    Enable,
+    Estop,
+    Fault,
+    FaultCode,
+    Feedback,
+    Heartbeat,
+    Hello,
+    HelloAck,
+    Hold,
+    MsgType,
+    Reset,
+    Setpoint,
+    Status,
+    check_setpoint,
+    cobs_decode,
+    cobs_encode,
+    crc16,
+    encode_frame,
+    encode_raw,
+    frame_size,
+    max_step,
+    min_baud,
+    next_standard_baud,
+    step_cycles,
+)
+
+SAMPLE = [
+    Hello(1, 2, PROTOCOL_VERSION, 6, 2000, "rakcd 0.1"),
+    HelloAck(3, 4, True, FaultCode.NONE, 6, 2000, (-1.0,) * 6, (1.0,) * 6, (3.0,) * 6, 10, "sim-puma"),
+    Setpoint(5, 6, 7, (0.1, -0.2, 0.0, 1.5, -3.0, 2.0)),
+    Setpoint(5, 6, 7, (0.1,) * 6, (0.5, -0.5, 0.0, 1.0, -1.0, 2.0)),
+    Feedback(8, 9, 7, (0.0,) * 6, int(Status.ENABLED | Status.CONFIGURED), 0, 3, 4, -1),
+    Enable(10, 11), Hold(12, 13), Estop(14, 15), Reset(16, 17), Heartbeat(18, 19),
+    Fault(20, 21, FaultCode.STEP_TOO_LARGE, 3, "joint 4: step 0.3 rad > 0.0079 rad"),
+]
+
+
+def _text_len(m: object) -> int:
+    return len(getattr(m, "identity", getattr(m, "detail", "")).encode())
+
+
+# ----------------------------------------------------------------------------- CRC and COBS
+
+
+def test_crc_is_ibm_3740_check_value() -> None:
+    assert crc16(b"123456789") == 0x29B1
+    assert crc16(b"") == 0xFFFF
+
+
+@pytest.mark.parametrize(
+    "raw, enc",
+    [  # examples of the COBS paper / Wikipedia "Consistent Overhead Byte Stuffing"
+        (b"\x00", b"\x01\x01"),
+        (b"\x00\x00", b"\x01\x01\x01"),
+        (b"\x00\x11\x00", b"\x01\x02\x11\x01"),
+        (b"\x11\x22\x00\x33", b"\x03\x11\x22\x02\x33"),
+        (b"\x11\x22\x33\x44", b"\x05\x11\x22\x33\x44"),
+        (b"\x11\x00\x00\x00", b"\x02\x11\x01\x01\x01"),
+        (bytes(range(1, 255)), b"\xff" + bytes(range(1, 255))),
+        (bytes(range(0, 255)), b"\x01\xff" + bytes(range(1, 255))),
+        (bytes(range(1, 256)), b"\xff" + bytes(range(1, 255)) + b"\x02\xff"),
+        (bytes(range(2, 256)) + b"\x00", b"\xff" + bytes(range(2, 256)) + b"\x01\x01"),
+        (bytes(range(3, 256)) + b"\x00\x01", b"\xfe" + bytes(range(3, 256)) + b"\x02\x01"),
+    ],
+)
+def test_cobs_known_examples(raw: bytes, enc: bytes) -> None:
+    assert cobs_encode(raw) == enc
+    assert cobs_decode(enc) == raw
+
+
+@pytest.mark.parametrize("bad", [b"\x05\x11\x22", b"\x03\x11\x00\x01", b"\x00"])
+def test_cobs_decode_rejects_bad_blocks(bad: bytes) -> None:
+    with pytest.raises(CobsError):
+        cobs_decode(bad)
+
+
+# ----------------------------------------------------------------------------- messages
+
+
+@pytest.mark.parametrize("msg", SAMPLE, ids=lambda m: type(m).__name__)
+def test_each_message_round_trips_and_matches_frame_size(msg: protocol.Message) -> None:
+    wire = encode_frame(msg)
+    assert wire.endswith(b"\x00") and wire.count(0) == 1
+    d = Decoder()
+    assert d.feed(wire) == [msg]
+    assert d.stats["frames_ok"] == 1 and d.errors == 0
+    n = len(getattr(msg, "q", getattr(msg, "q_min", ())))
+    assert len(wire) == frame_size(msg.TYPE, n, getattr(msg, "qd", None) is not None, _text_len(msg))
+
+
+def test_header_layout_is_little_endian_with_big_endian_crc() -> None:
+    raw = encode_raw(Setpoint(seq=0x01020304, stamp_us=0x0A0B0C0D, cycle=0x11223344, q=(1e-6, -1e-6)))
+    assert raw[:10] == bytes([1, MsgType.SETPOINT, 4, 3, 2, 1, 0x0D, 0x0C, 0x0B, 0x0A])
+    assert raw[10:16] == bytes([0x44, 0x33, 0x22, 0x11, 2, 0])
+    assert struct.unpack("<2i", raw[16:24]) == (1, -1)
+    assert int.from_bytes(raw[-2:], "big") == crc16(raw[:-2])
+
+
+def test_fixed_point_rounds_to_nearest_microradian() -> None:
+    d = Decoder()
+    (m,) = d.feed(encode_frame(Setpoint(q=(0.1234564, 0.1234566, -2.5e-7, math.pi))))
+    assert m.q == (0.123456, 0.123457, 0.0, 3.141593)
+
+
+def test_counters_wrap_modulo_2_32() -> None:
+    (m,) = Decoder().feed(encode_frame(Feedback(seq=2**32 + 5, stamp_us=-1, applied_cycle=2**33 + 1, q=(0.0,), missed=2**32)))
+    assert (m.seq, m.stamp_us, m.applied_cycle, m.missed) == (5, 2**32 - 1, 1, 0)
+
+
+@pytest.mark.parametrize(
+    "msg, field",
+    [
+        (Setpoint(q=()), "len(q)"),
+        (Setpoint(q=(0.0,) * 17), "len(q)"),
+        (Setpoint(q=(0.0, float("nan"))), "q[1]"),
+        (Setpoint(q=(0.0, 1e9)), "q[1]"),
+        (Setpoint(q=(0.0, 0.0), qd=(1.0,)), "qd"),
+        (Setpoint(q=(0.0,), qd=(float("inf"),)), "qd[0]"),
+        (Setpoint(q=None), "Setpoint"),
+        (Feedback(q=(0.0,), fault=300), "fault"),
+        (Feedback(q=(0.0,), fault_joint=-2), "fault_joint"),
+        (Hello(n_joints=0), "n_joints"),
+        (Hello(identity="x" * 33), "identity"),
+        (Hello(version=256), "version"),
+        (HelloAck(n_joints=2, q_min=(0.0,), q_max=(0.0, 0.0), qd_max=(0.0, 0.0)), "q_min"),
+        (HelloAck(accepted=1), "accepted"),
+        (Fault(detail="\u00e9" * 120), "detail"),
+        (Fault(code=FaultCode.INTERNAL, joint=200), "joint"),
+    ],
+)
+def test_encode_errors_name_the_field(msg: protocol.Message, field: str) -> None:
+    with pytest.raises(EncodeError) as e:
+        encode_frame(msg)
+    assert field in str(e.value) and type(msg).__name__ in str(e.value)
+
+
+def test_largest_frame_is_the_stated_maximum() -> None:
+    wire = encode_frame(Fault(code=1, joint=1, detail="x" * protocol.MAX_DETAIL_BYTES))
+    assert len(wire) == MAX_WIRE_FRAME == 256
+    ack = HelloAck(n_joints=16, q_min=(0.0,) * 16, q_max=(0.0,) * 16, qd_max=(0.0,) * 16, identity="i" * 32)
+    assert len(encode_frame(ack)) <= MAX_WIRE_FRAME
+
+
+def test_enums_are_stable() -> None:
+    assert [t.value for t in MsgType] == list(range(1, 11))
+    assert FaultCode.NONE == 0 and FaultCode.COMM_TIMEOUT == 1 and FaultCode.STEP_TOO_LARGE == 2
+    assert FaultCode.JOINT_LIMIT == 3 and FaultCode.VERSION_MISMATCH == 9 and FaultCode.INTERNAL == 12
+    assert int(Status.ENABLED) == 1 and int(Status.CONFIGURED) == 0x40
+
+
+# ----------------------------------------------------------------------------- decoder
+
+
+def _one_error(stream: bytes) -> tuple[list, dict[str, int]]:
+    d = Decoder()
+    return d.feed(stream), d.stats
+
+
+def test_decoder_counts_bad_crc() -> None:
+    wire = bytearray(encode_frame(Heartbeat(seq=7)))
+    wire[3] ^= 0x01
+    msgs, st = _one_error(bytes(wire))
+    assert msgs == [] and st["bad_crc"] == 1
+
+
+def test_decoder_counts_unknown_type_and_skips_it() -> None:
+    body = bytes([PROTOCOL_VERSION, 99]) + bytes(8)
+    raw = body + crc16(body).to_bytes(2, "big")
+    hb = encode_frame(Heartbeat(seq=1))
+    msgs, st = _one_error(cobs_encode(raw) + b"\x00" + hb)
+    assert msgs == [Heartbeat(seq=1)] and st["unknown_type"] == 1
+
+
+def test_decoder_counts_bad_version_but_passes_handshake_of_any_version() -> None:
+    body = bytes([PROTOCOL_VERSION + 1, MsgType.HEARTBEAT]) + bytes(8)
+    raw = body + crc16(body).to_bytes(2, "big")
+    d = Decoder()
+    hello = Hello(version=PROTOCOL_VERSION + 1, identity="future")
+    assert d.feed(cobs_encode(raw) + b"\x00" + encode_frame(hello)) == [hello]
+    assert d.stats["bad_version"] == 1 and d.last_bad_version == PROTOCOL_VERSION + 1
+
+
+def test_decoder_accepts_handshake_of_other_version_with_appended_fields() -> None:
+    raw = encode_raw(HelloAck(version=3, identity="v3"))
+    body = raw[:-2] + b"\x01\x02\x03"  # a later version appends fields
+    raw = body + crc16(body).to_bytes(2, "big")
+    (m,) = Decoder().feed(cobs_encode(raw) + b"\x00")
+    assert m.version == 3 and m.identity == "v3"
+
+
+def test_decoder_counts_bad_length_and_bad_field() -> None:
+    def frame(payload: bytes, t: int) -> bytes:
+        body = bytes([PROTOCOL_VERSION, t]) + bytes(8) + payload
+        return cobs_encode(body + crc16(body).to_bytes(2, "big")) + b"\x00"
+
+    d = Decoder()
+    d.feed(frame(b"\x01", MsgType.HEARTBEAT))  # payload on an empty message
+    d.feed(frame(struct.pack("<IBB", 1, 2, 0) + bytes(4), MsgType.SETPOINT))  # 1 value for 2 joints
+    d.feed(frame(struct.pack("<IBB", 1, 2, 0x80) + bytes(8), MsgType.SETPOINT))  # unknown flag
+    d.feed(frame(struct.pack("<BbB", 1, -1, 2) + b"\xff\xfe", MsgType.FAULT))  # invalid UTF-8
+    d.feed(b"\x02\x01\x00")  # too short for a header
+    assert d.stats["bad_length"] == 3 and d.stats["bad_field"] == 2 and d.stats["frames_ok"] == 0
+
+
+def test_decoder_counts_oversize_and_resynchronises() -> None:
+    d = Decoder()
+    msgs = d.feed(b"\x01" * 300)
+    msgs += d.feed(b"\x01" * 300 + b"\x00" + encode_frame(Enable(seq=3)))
+    assert msgs == [Enable(seq=3)]
+    assert d.stats["oversize"] == 1 and d.pending == 0
+
+
+def test_decoder_counts_bad_cobs() -> None:
+    msgs, st = _one_error(b"\x09\x01\x02\x00" + encode_frame(Reset(seq=1)))
+    assert msgs == [Reset(seq=1)] and st["bad_cobs"] == 1
+
+
+def test_decoder_ignores_empty_frames_and_accepts_memoryview() -> None:
+    d = Decoder()
+    assert d.feed(memoryview(b"\x00\x00" + encode_frame(Hold(seq=2)) + b"\x00")) == [Hold(seq=2)]
+    assert d.errors == 0 and d.feed(b"") == []
+
+
+def test_stats_keys_are_the_documented_ones() -> None:
+    assert set(Decoder().stats) >= {"frames_ok", "bad_crc", "bad_length", "unknown_type", "oversize", "bad_version", "bad_cobs"}
+
+
+# ----------------------------------------------------------------------------- link budget
+
+
+def test_frame_size_table_values() -> None:
+    assert frame_size(MsgType.SETPOINT, 6) == 44
+    assert frame_size(MsgType.SETPOINT, 6, with_velocity=True) == 68
+    assert frame_size(MsgType.FEEDBACK, 6) == 55
+    assert frame_size(MsgType.HEARTBEAT, 6) == 14
+
+
+def test_min_baud_six_joints_two_ms_needs_more_than_115200() -> None:
+    need = min_baud(6, 0.002)
+    assert need > 230400 and need == math.ceil(55 * 10 / 0.002 / 0.75)
+    assert min_baud(6, 0.002, margin=0.0) == 275000
+    assert next_standard_baud(need) == 460800
+    assert min_baud(6, 0.002, bits_per_byte=11) > need
+    assert min_baud(6, 0.004) < need < min_baud(6, 0.001)
+
+
+@pytest.mark.parametrize("kw", [{"period_s": 0}, {"period_s": float("nan")}, {"margin": 1.0}, {"bits_per_byte": 7}, {"n_joints": 0}])
+def test_min_baud_rejects_bad_arguments(kw: dict) -> None:
+    args = {"n_joints": 6, "period_s": 0.002} | kw
+    with pytest.raises(BudgetError) as e:
+        min_baud(**args)
+    assert next(iter(kw)) in str(e.value)
+
+
+# ----------------------------------------------------------------------------- plausibility
+
+
+LIM = dict(q_min=(-1.0, -1.0), q_max=(1.0, 1.0), qd_max=(1.0, 2.0), period_s=0.002)
+
+
+def test_check_setpoint_accepts_a_step_within_the_margin() -> None:
+    step = 1.0 * 0.002 * 1.2
+    assert check_setpoint((step, 0.0), (0.0, 0.0), **LIM) == (FaultCode.NONE, -1)
+
+
+def test_check_setpoint_refusals_name_the_joint() -> None:
+    assert check_setpoint((0.0, 1.1), (0.0, 0.999), **LIM) == (FaultCode.JOINT_LIMIT, 1)
+    assert check_setpoint((0.0, 0.006), (0.0, 0.0), **LIM) == (FaultCode.STEP_TOO_LARGE, 1)
+    assert check_setpoint((0.0, 0.006), (0.0, 0.0), cycles=2, **LIM) == (FaultCode.NONE, -1)
+    assert check_setpoint((0.0, 0.0), (0.0, 0.0), qd=(1.3, 0.0), **LIM) == (FaultCode.VELOCITY_LIMIT, 0)
+    assert check_setpoint((0.0,), (0.0, 0.0), **LIM) == (FaultCode.JOINT_COUNT_MISMATCH, -1)
+    assert check_setpoint((float("nan"), 0.0), (0.0, 0.0), **LIM)[0] == FaultCode.JOINT_LIMIT
+
+
+def test_step_cycles_caps_and_wraps() -> None:
+    assert step_cycles(11, 10, 0) == 1
+    assert step_cycles(15, 10, 0) == 1  # skipped cycle numbers without missed periods
+    assert step_cycles(15, 10, 9) == 5
+    assert step_cycles(2, 2**32 - 1, 5) == 3  # wrap-around
+    assert step_cycles(10, 10, 3) == 0 and step_cycles(9, 10, 3) == 0  # duplicate, stale
+    assert max_step(1.0, 0.002, 2) == pytest.approx(0.005 + 2e-6)
