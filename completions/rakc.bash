@@ -1,0 +1,86 @@
+# bash completion for rakc (the rakcd command line).
+# Install: sudo install -m 0644 completions/rakc.bash /usr/share/bash-completion/completions/rakc
+#      or: source completions/rakc.bash   (in ~/.bashrc)
+# Job and run ids are completed from the running daemon (rakc list -q / rakc runs -q).
+
+_rakc_daemon_opts() {
+    # Pass the daemon selection typed so far on to the id queries.
+    local i out=()
+    for ((i = 1; i < COMP_CWORD; i++)); do
+        case "${COMP_WORDS[i]}" in
+            --socket|-i|--instance) out+=("${COMP_WORDS[i]}" "${COMP_WORDS[i+1]}") ;;
+        esac
+    done
+    printf '%s\n' "${out[@]}"
+}
+
+_rakc() {
+    local cur prev words cword
+    if declare -F _init_completion >/dev/null 2>&1; then
+        _init_completion || return
+    else
+        cur="${COMP_WORDS[COMP_CWORD]}"; prev="${COMP_WORDS[COMP_CWORD-1]}"
+        words=("${COMP_WORDS[@]}"); cword=$COMP_CWORD
+    fi
+
+    local commands="upload list start stop hold resume reset movej status watch runs telemetry report sim demo"
+    local common="--socket --instance -i --timeout --no-color --help -h"
+
+    case "$prev" in
+        --socket) COMPREPLY=($(compgen -f -- "$cur")); return ;;
+        -i|--instance)
+            COMPREPLY=($(compgen -W "$(ls /run/rakcd 2>/dev/null | grep -v '\.sock$')" -- "$cur")); return ;;
+        --timeout|--interval|--duration|-d|--name) return ;;
+        --format) COMPREPLY=($(compgen -W "yaml csv" -- "$cur")); return ;;
+        --out|-o|--keep) COMPREPLY=($(compgen -d -- "$cur")); return ;;
+        --csv|--job) COMPREPLY=($(compgen -f -- "$cur")); return ;;
+    esac
+
+    # The sub-command is the first word that is not an option or an option's value.
+    local i cmd=""
+    for ((i = 1; i < cword; i++)); do
+        case "${words[i]}" in
+            --socket|-i|--instance|--timeout) ((i++)) ;;
+            -*) ;;
+            *) cmd="${words[i]}"; break ;;
+        esac
+    done
+
+    if [[ -z "$cmd" ]]; then
+        COMPREPLY=($(compgen -W "$commands $common --version" -- "$cur"))
+        return
+    fi
+
+    local opts
+    case "$cmd" in
+        upload)    opts="--name --format --start --follow -f --interval --json" ;;
+        list|runs) opts="--json -q --quiet" ;;
+        start)     opts="--follow -f --interval --json" ;;
+        stop|hold|resume|reset|status) opts="--json" ;;
+        movej)     opts="--duration -d --follow -f --interval --json" ;;
+        watch)     opts="--until-done --interval --json" ;;
+        telemetry) opts="--csv --json" ;;
+        report)    opts="--out -o" ;;
+        demo)      opts="--job --keep --json" ;;
+        sim)       COMPREPLY=($(compgen -f -- "$cur")); return ;;
+        *)         opts="" ;;
+    esac
+
+    if [[ "$cur" == -* ]]; then
+        COMPREPLY=($(compgen -W "$opts $common" -- "$cur"))
+        return
+    fi
+    local sel
+    mapfile -t sel < <(_rakc_daemon_opts)
+    case "$cmd" in
+        upload)
+            COMPREPLY=($(compgen -f -X '!*.@(yaml|yml|csv)' -- "$cur") $(compgen -d -- "$cur")) ;;
+        start)
+            COMPREPLY=($(compgen -W "$(rakc "${sel[@]}" --timeout 2 list -q 2>/dev/null)" -- "$cur")) ;;
+        telemetry|report)
+            COMPREPLY=($(compgen -W "$(rakc "${sel[@]}" --timeout 2 runs -q 2>/dev/null)" -- "$cur")) ;;
+    esac
+}
+
+shopt -s extglob 2>/dev/null
+complete -F _rakc rakc
