@@ -53,3 +53,130 @@ class JointMove:
 
     def row(self) -> dict:
         return {"t": self.t}
+
+
+class RunError(ValueError):
+    """A job cannot be run from the given joints (wrong joint count, period mismatch...)."""
+
+
+class JobRun:
+    """A job stepped once per period: trajectory time, X_d, and the adaptive controller.
+
+    ``theta0``: the arm's model joints (rad) at start; X_d is relative to X(theta0) unless absolute.
+    """
+
+    def __init__(self, job, theta0: np.ndarray | None = None, period: float | None = None,
+                 diagnostics: str | None = None) -> None:
+        from .controller import AdaptiveController
+
+        params = job.params
+        if period is not None and abs(period - params.period) > 1e-9:
+            raise RunError(f"job {job.name!r} is written for a {params.period * 1e3:g} ms period, the loop runs at {period * 1e3:g} ms")
+        if diagnostics is not None:
+            from dataclasses import replace
+            params = replace(params, diagnostics=diagnostics)
+        theta0 = job.theta0 if theta0 is None else np.asarray(theta0, dtype=float)
+        if theta0 is None:
+            raise RunError(f"job {job.name!r} has no start_deg: give the start joints")
+        if theta0.shape != (job.robot.n,):
+            raise RunError(f"job {job.name!r} drives {job.robot.n} joints, got {theta0.shape[0]} start joints")
+        self.job = job
+        self.period = params.period
+        self.duration = job.duration
+        self.posture = job.posture()
+        self.controller = AdaptiveController(self.posture, params, theta0, job.make_criterion())
+        self.trajectory = job.make_trajectory()
+        self.x0 = self.controller.x0.copy()
+        self.trajectory.bind(self.x0)
+        m = self.posture.m
+        self.xd = np.zeros(m)
+        self.xd_dot = np.zeros(m)
+        self.t = 0.0
+        self.q = theta0.copy()
+        self.qd = np.zeros_like(self.q)
+        self.cycles = 0
+
+    @property
+    def done(self) -> bool:
+        return self.t >= self.duration - 1e-9
+
+    def step(self, q_measured: np.ndarray | None = None, rate: float = 1.0) -> np.ndarray:
+        """One cycle: X_d at the trajectory time, one controller step; returns the next joint set-point (rad)."""
+        self.trajectory.evaluate(self.t, self.xd, self.xd_dot)
+        if rate != 1.0:
+            self.xd_dot *= rate
+        q_next = self.controller.step(self.xd, self.xd_dot, q_measured, null_scale=rate)
+        self.qd = self.controller.omega
+        self.q = q_next
+        self.t += rate * self.period
+        self.cycles += 1
+        return q_next
+
+    def row(self) -> dict:
+        """Diagnostics of the last cycle (SI): xd, x, e, k_norm, beta, w, h_norm, det_j, bound."""
+        d = self.controller.diag
+        return {"t": self.t - self.period, "xd": self.xd.tolist(), "x": d.x.tolist(), "e": d.e.tolist(),
+                "k_norm": d.k_norm, "beta": d.beta, "w": d.w, "h_norm": d.h_norm, "det_j": d.det_j, "bound": d.bound}
+
+
+class CheckResult:
+    """Outcome of :func:`check_job`: ``ok``, a ``reason`` sentence, the failure time ``t_fail`` (s)."""
+
+    def __init__(self, ok: bool, reason: str = "", t_fail: float | None = None, summary: dict | None = None) -> None:
+        self.ok, self.reason, self.t_fail, self.summary = ok, reason, t_fail, summary or {}
+
+    def __repr__(self) -> str:
+        return f"CheckResult(ok={self.ok}, reason={self.reason!r}, t_fail={self.t_fail})"
+
+
+def check_job(job, theta0: np.ndarray | None = None, q_min: np.ndarray | None = None,
+              q_max: np.ndarray | None = None, qd_max: np.ndarray | None = None) -> CheckResult:
+    """Simulate ``job`` offline from ``theta0`` and refuse what the arm must not do.
+
+    Fails, with the time and a sentence, on: a joint leaving [q_min, q_max] (the tighter of the
+    model's and the given limits), a joint speed above qd_max, a tracking error beyond the job's
+    limits (target out of reach or too fast: diverged), or a non-finite value.
+    """
+    robot = job.robot
+    lo = robot.q_min if q_min is None else np.maximum(robot.q_min, np.asarray(q_min, float)[: robot.n])
+    hi = robot.q_max if q_max is None else np.minimum(robot.q_max, np.asarray(q_max, float)[: robot.n])
+    vmax = robot.qd_max if qd_max is None else np.minimum(robot.qd_max, np.asarray(qd_max, float)[: robot.n])
+    try:
+        run = JobRun(job, theta0, diagnostics="off")
+    except RunError as exc:
+        return CheckResult(False, str(exc), 0.0)
+    units = job.row_units
+    limit = np.array([job.max_error_m if u == "m" else job.max_error_rad for u in units])
+    names = job.row_names
+    q_prev = run.q.copy()
+    max_err = np.zeros(len(units))
+    max_speed = np.zeros(robot.n)
+    steps = int(math.ceil(job.duration / run.period - 1e-9))
+    for _ in range(steps):
+        t = run.t
+        q = run.step()
+        e = np.abs(run.controller.e_prev)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(e))):
+            return CheckResult(False, f"the controller diverged (non-finite joints) at t = {t:.3f} s", t)
+        np.maximum(max_err, e, out=max_err)
+        bad = np.nonzero(e > limit)[0]
+        if bad.size:
+            r = int(bad[0])
+            unit, f = ("mm", 1e3) if units[r] == "m" else ("deg", 180 / math.pi)
+            return CheckResult(False, f"tracking error of {names[r]} reached {e[r] * f:.1f} {unit} (limit {limit[r] * f:g} {unit}) "
+                               f"at t = {t:.3f} s: the target is out of reach or moves too fast", t)
+        for j in np.nonzero((q < lo) | (q > hi))[0]:
+            lim = lo[j] if q[j] < lo[j] else hi[j]
+            return CheckResult(False, f"joint {j + 1} would reach {math.degrees(q[j]):.1f} deg, beyond its limit "
+                               f"{math.degrees(lim):g} deg, at t = {t:.3f} s", t)
+        speed = np.abs(q - q_prev) / run.period
+        np.maximum(max_speed, speed, out=max_speed)
+        for j in np.nonzero(speed > vmax)[0]:
+            return CheckResult(False, f"joint {j + 1} would move at {math.degrees(speed[j]):.1f} deg/s, above its limit "
+                               f"{math.degrees(vmax[j]):g} deg/s, at t = {t:.3f} s", t)
+        q_prev = q.copy()
+    summary = {"cycles": steps, "duration_s": job.duration,
+               "max_abs_error": [float(v) for v in max_err], "rows": names, "units": units,
+               "max_joint_speed_deg_s": [math.degrees(v) for v in max_speed],
+               "final_joints_deg": [math.degrees(v) for v in run.q]}
+    return CheckResult(True, "", None, summary)

@@ -1,0 +1,531 @@
+"""Job files: one run of the controller described in YAML (or a CSV of samples), validated.
+
+Errors name the file, the line and the field (``job.yaml:14: controller.alpha: must be a
+positive number, got -1``). The full format, every key with its unit and default, is in
+``docs/JOBS.md``. Lengths are mm and angles deg in files; everything is SI once parsed.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from .controller import ControllerError, ControllerParams
+from .criteria import CRITERIA, Criterion
+from .posture import Posture
+from .robots import Robot, RobotError, load_robot
+from .tasks import TASK_TYPES, Task, TaskError
+from .trajectory import Cycloidal, Sampled, SpiralCircle, Trajectory, TrajectoryError
+
+#: largest job file accepted (bytes)
+MAX_JOB_BYTES = 4 * 1024 * 1024
+#: most samples in a sampled trajectory
+MAX_SAMPLES = 200_000
+#: longest run (s)
+MAX_DURATION_S = 3600.0
+
+TOP_KEYS = {"name", "description", "robot", "start_deg", "tasks", "criterion", "controller", "trajectory",
+            "duration_s", "limits"}
+CONTROLLER_KEYS = {"period_ms", "jacobian_period_ms", "delay", "alpha", "sigma", "kp", "k0", "beta0", "w0",
+                   "damping", "sv0", "diagnostics", "baseline", "baseline_k"}
+LIMIT_KEYS = {"max_error_mm", "max_error_deg"}
+
+
+class JobError(ValueError):
+    """A job file is invalid. ``str()`` gives ``source:line: path: message``."""
+
+    def __init__(self, path: str, message: str, source: str = "<job>", line: int | None = None) -> None:
+        self.path, self.message, self.source, self.line = path, message, source, line
+        where = f"{source}:{line}" if line else source
+        super().__init__(f"{where}: {path + ': ' if path else ''}{message}")
+
+
+@dataclass
+class Job:
+    """A validated job: everything needed to build a run, in SI units.
+
+    Build fresh run objects (tasks, criterion, trajectory) with :meth:`posture`,
+    :meth:`make_criterion` and :meth:`make_trajectory`: they hold per-run state.
+    """
+
+    name: str
+    robot: Robot
+    robot_name: str
+    theta0: np.ndarray | None
+    task_specs: list[dict]
+    criterion_spec: dict
+    params: ControllerParams
+    segment_specs: list[dict]
+    duration: float
+    max_error_m: float = 0.025
+    max_error_rad: float = math.radians(5.0)
+    source: str = "<job>"
+    text: str = ""
+    row_names: list[str] = field(default_factory=list)
+    row_units: list[str] = field(default_factory=list)
+
+    def posture(self) -> Posture:
+        return Posture(self.robot, [_make_task(s) for s in self.task_specs])
+
+    def make_criterion(self) -> Criterion:
+        spec = dict(self.criterion_spec)
+        kind = spec.pop("type")
+        spec.pop("gamma", None)
+        return CRITERIA[kind](**spec)
+
+    def make_trajectory(self) -> Trajectory:
+        return Trajectory([_make_segment(s) for s in self.segment_specs], len(self.row_names))
+
+
+# ----------------------------------------------------------------------------- line numbers
+def _line_map(text: str) -> dict[str, int]:
+    """Field path -> 1-based line, from the YAML node tree."""
+    lines: dict[str, int] = {}
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError:
+        return lines
+
+    def walk(node: Any, path: str) -> None:
+        lines.setdefault(path, node.start_mark.line + 1)
+        if isinstance(node, yaml.MappingNode):
+            for k, v in node.value:
+                p = f"{path}.{k.value}" if path else str(k.value)
+                lines[p] = k.start_mark.line + 1
+                walk(v, p)
+        elif isinstance(node, yaml.SequenceNode):
+            for i, v in enumerate(node.value):
+                walk(v, f"{path}[{i}]")
+
+    if root is not None:
+        walk(root, "")
+    return lines
+
+
+class _Ctx:
+    def __init__(self, source: str, text: str) -> None:
+        self.source = source
+        self.lines = _line_map(text)
+
+    def err(self, path: str, message: str) -> JobError:
+        line = None
+        p = path
+        while p:
+            if p in self.lines:
+                line = self.lines[p]
+                break
+            p = p.rsplit(".", 1)[0] if "." in p else (p.rsplit("[", 1)[0] if "[" in p else "")
+        return JobError(path, message, self.source, line)
+
+    # typed getters ----------------------------------------------------------------------
+    def number(self, value: Any, path: str, *, positive: bool = False, nonneg: bool = False) -> float:
+        if isinstance(value, str):
+            try:  # YAML 1.1 reads 1e9 as text; accept it as the number it plainly is
+                value = float(value) if value.strip().lower() not in ("nan", "inf", "-inf", "+inf", "infinity") else value
+            except ValueError:
+                pass
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.err(path, f"must be a number, got {value!r}")
+        v = float(value)
+        if not math.isfinite(v):
+            raise self.err(path, f"must be a finite number, got {value!r}")
+        if positive and v <= 0:
+            raise self.err(path, f"must be positive, got {value!r}")
+        if nonneg and v < 0:
+            raise self.err(path, f"must not be negative, got {value!r}")
+        return v
+
+    def numbers(self, value: Any, path: str, length: int | None = None) -> list[float]:
+        if not isinstance(value, list):
+            raise self.err(path, f"must be a list of numbers, got {value!r}")
+        if length is not None and len(value) != length:
+            raise self.err(path, f"must have {length} entries, got {len(value)}")
+        return [self.number(v, f"{path}[{i}]") for i, v in enumerate(value)]
+
+    def keys(self, d: Any, path: str, allowed: set[str]) -> dict:
+        if not isinstance(d, dict):
+            raise self.err(path, f"must be a mapping, got {type(d).__name__}")
+        unknown = sorted(str(k) for k in d if k not in allowed)
+        if unknown:
+            raise self.err(f"{path}.{unknown[0]}" if path else unknown[0],
+                           f"unknown key (allowed: {', '.join(sorted(allowed))})")
+        return d
+
+
+# ----------------------------------------------------------------------------- builders
+def _make_task(spec: dict) -> Task:
+    args = {k: v for k, v in spec.items() if k != "type"}
+    return TASK_TYPES[spec["type"]](**args)
+
+
+def _make_segment(spec: dict):
+    kind = spec["type"]
+    if kind == "cycloidal":
+        return Cycloidal(rows=spec["rows"], goal=np.array(spec["goal"]), duration=spec["duration"],
+                         t0=spec["t0"], absolute=spec["absolute"])
+    if kind == "spiral_circle":
+        return SpiralCircle(position_rows=spec["position_rows"], orientation_rows=spec["orientation_rows"],
+                            radius=spec["radius"], period=spec["period"], phi1=spec["phi1"], phi2=spec["phi2"],
+                            direction=spec["direction"],
+                            orientation_goal=None if spec["orientation_goal"] is None else np.array(spec["orientation_goal"]),
+                            spiral_speed=spec["spiral_speed"], t0=spec["t0"])
+    return Sampled(rows=spec["rows"], times=np.array(spec["times"]), values=np.array(spec["values"]),
+                   absolute=spec["absolute"])
+
+
+TASK_KEYS = {
+    "position": {"type", "point", "name"},
+    "orientation": {"type", "jacobian", "name"},
+    "elbow_height": {"type", "point", "name"},
+    "joint": {"type", "joint", "name"},
+}
+SEGMENT_KEYS = {
+    "cycloidal": {"type", "rows", "to", "by", "duration_s", "start_s"},
+    "spiral_circle": {"type", "position_rows", "orientation_rows", "radius_mm", "period_s", "phi1_deg", "phi2_deg",
+                      "direction", "orientation_to_deg", "spiral_speed", "start_s"},
+    "samples": {"type", "rows", "file", "samples", "absolute"},
+}
+
+
+def _scale(units: list[str]) -> np.ndarray:
+    """File unit -> SI factor per row: mm -> m, deg -> rad."""
+    return np.array([1e-3 if u == "m" else math.pi / 180.0 for u in units])
+
+
+def parse_job(text: str, source: str = "<job>", base_dir: Path | None = None,
+              default_robot: str | None = None) -> Job:
+    """Parse and validate a YAML job. Raises JobError naming the line and field."""
+    if len(text.encode("utf-8", "replace")) > MAX_JOB_BYTES:
+        raise JobError("", f"file too large ({len(text)} bytes > {MAX_JOB_BYTES})", source)
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise JobError("", f"not valid YAML: {problem}", source, mark.line + 1 if mark else None) from None
+    ctx = _Ctx(source, text)
+    if not isinstance(doc, dict):
+        raise ctx.err("", "a job file must be a YAML mapping (key: value lines)")
+    ctx.keys(doc, "", TOP_KEYS)
+
+    # robot ------------------------------------------------------------------------------
+    robot_name = doc.get("robot", default_robot)
+    if not isinstance(robot_name, str):
+        raise ctx.err("robot", "missing: name a robot (puma562, puma562_extra_link, puma562_dh, iiwa14 or a DH .yaml)")
+    try:
+        robot = load_robot(robot_name, base_dir)
+    except RobotError as exc:
+        raise ctx.err("robot", str(exc)) from None
+
+    theta0 = None
+    if doc.get("start_deg") is not None:
+        start = ctx.numbers(doc["start_deg"], "start_deg", robot.n)
+        theta0 = np.radians(start)
+        for j in range(robot.n):
+            if not robot.q_min[j] <= theta0[j] <= robot.q_max[j]:
+                raise ctx.err(f"start_deg[{j}]", f"joint {j + 1} at {start[j]:g} deg is outside its limits "
+                              f"[{math.degrees(robot.q_min[j]):g}, {math.degrees(robot.q_max[j]):g}] deg")
+
+    # tasks ------------------------------------------------------------------------------
+    tasks_doc = doc.get("tasks")
+    if not isinstance(tasks_doc, list) or not tasks_doc:
+        raise ctx.err("tasks", "must be a non-empty list of posture tasks (position, orientation, elbow_height, joint)")
+    task_specs = []
+    for i, t in enumerate(tasks_doc):
+        path = f"tasks[{i}]"
+        if not isinstance(t, dict) or "type" not in t:
+            raise ctx.err(path, "each task needs a type (position, orientation, elbow_height, joint)")
+        kind = t["type"]
+        if kind not in TASK_TYPES:
+            raise ctx.err(f"{path}.type", f"unknown task {kind!r} (known: {', '.join(TASK_TYPES)})")
+        ctx.keys(t, path, TASK_KEYS[kind])
+        spec = dict(t)
+        if kind == "position" and "point" not in spec:
+            spec["point"] = "tip" if "tip" in robot.point_names else robot.point_names[-1]
+        task_specs.append(spec)
+    try:
+        posture = Posture(robot, [_make_task(s) for s in task_specs])
+    except (TaskError, TypeError) as exc:
+        raise ctx.err("tasks", str(exc)) from None
+    if len(set(posture.row_names)) != len(posture.row_names):
+        raise ctx.err("tasks", f"posture rows must have distinct names, got {posture.row_names} (give tasks a name)")
+    if posture.m > robot.n:
+        raise ctx.err("tasks", f"{posture.m} posture rows for {robot.n} joints: at most {robot.n} rows can be tracked")
+    units = posture.row_units
+    scale = _scale(units)
+
+    # criterion --------------------------------------------------------------------------
+    crit_doc = doc.get("criterion", {"type": "none"})
+    if isinstance(crit_doc, str):
+        crit_doc = {"type": crit_doc}
+    ctx.keys(crit_doc, "criterion", {"type", "gamma"})
+    ckind = crit_doc.get("type", "none")
+    if ckind not in CRITERIA:
+        raise ctx.err("criterion.type", f"unknown criterion {ckind!r} (known: {', '.join(CRITERIA)})")
+    gamma = ctx.number(crit_doc.get("gamma", 1.0), "criterion.gamma", nonneg=True)
+    criterion_spec = {"type": ckind}
+
+    # controller -------------------------------------------------------------------------
+    cdoc = ctx.keys(doc.get("controller", {}) or {}, "controller", CONTROLLER_KEYS)
+    tj = cdoc.get("jacobian_period_ms", 100)
+    if tj == "never" or tj is None:
+        tj_s = None
+    else:
+        tj_s = ctx.number(tj, "controller.jacobian_period_ms", positive=True) / 1000.0
+
+    def gains(key: str) -> float | list[float]:
+        v = cdoc.get(key, 0.0)
+        if isinstance(v, list):
+            return [ctx.number(x, f"controller.{key}[{i}]", nonneg=True) for i, x in enumerate(ctx.numbers(v, f"controller.{key}", posture.m))]
+        return ctx.number(v, f"controller.{key}", nonneg=True)
+
+    for key in ("delay", "baseline"):
+        if key in cdoc and not isinstance(cdoc[key], bool):
+            raise ctx.err(f"controller.{key}", f"must be true or false, got {cdoc[key]!r}")
+    params = ControllerParams(
+        period=ctx.number(cdoc.get("period_ms", 2), "controller.period_ms", positive=True) / 1000.0,
+        jacobian_period=tj_s,
+        delay=cdoc.get("delay", True),
+        alpha=ctx.number(cdoc.get("alpha", 1e9), "controller.alpha", positive=True),
+        sigma=ctx.number(cdoc.get("sigma", 0.7), "controller.sigma", nonneg=True),
+        kp=gains("kp"), k0=gains("k0"),
+        beta0=ctx.number(cdoc.get("beta0", 0.007), "controller.beta0", nonneg=True),
+        w0=ctx.number(cdoc.get("w0", 0.015), "controller.w0", positive=True),
+        gamma=gamma,
+        damping=cdoc.get("damping", "manipulability"),
+        sv0=ctx.number(cdoc.get("sv0", 0.05), "controller.sv0", positive=True),
+        diagnostics=cdoc.get("diagnostics", "full"),
+        baseline=cdoc.get("baseline", False),
+        baseline_k=ctx.number(cdoc.get("baseline_k", 200.0), "controller.baseline_k", positive=True),
+    )
+    try:
+        params.validate()
+    except ControllerError as exc:
+        msg = str(exc)
+        key = next((k for k in CONTROLLER_KEYS if msg.startswith(k.replace("_ms", "").replace("period_ms", "period"))), "")
+        raise ctx.err(f"controller.{key}" if key else "controller", msg) from None
+
+    # trajectory -------------------------------------------------------------------------
+    traj_doc = doc.get("trajectory")
+    if traj_doc is None:
+        traj_doc = []
+    if isinstance(traj_doc, dict):
+        traj_doc = [traj_doc]
+    if not isinstance(traj_doc, list):
+        raise ctx.err("trajectory", "must be a list of segments (cycloidal, spiral_circle, samples)")
+    names = posture.row_names
+
+    def rows_of(value: Any, path: str) -> list[int]:
+        if not isinstance(value, list) or not value:
+            raise ctx.err(path, f"must be a non-empty list of posture rows (names {names} or numbers 1..{len(names)})")
+        out = []
+        for i, r in enumerate(value):
+            if isinstance(r, int) and not isinstance(r, bool) and 1 <= r <= len(names):
+                out.append(r - 1)
+            elif isinstance(r, str) and r in names:
+                out.append(names.index(r))
+            elif isinstance(r, str) and r.startswith("x") and r[1:].isdigit() and 1 <= int(r[1:]) <= len(names):
+                out.append(int(r[1:]) - 1)
+            else:
+                raise ctx.err(f"{path}[{i}]", f"unknown posture row {r!r} (rows are {', '.join(names)})")
+        if len(set(out)) != len(out):
+            raise ctx.err(path, "a row is listed twice")
+        return out
+
+    segment_specs = []
+    for i, s in enumerate(traj_doc):
+        path = f"trajectory[{i}]"
+        if not isinstance(s, dict) or s.get("type") not in SEGMENT_KEYS:
+            raise ctx.err(f"{path}.type", f"each segment needs a type: {', '.join(SEGMENT_KEYS)}")
+        kind = s["type"]
+        ctx.keys(s, path, SEGMENT_KEYS[kind])
+        t0 = ctx.number(s.get("start_s", 0.0), f"{path}.start_s", nonneg=True)
+        if kind == "cycloidal":
+            rows = rows_of(s.get("rows"), f"{path}.rows")
+            if ("to" in s) == ("by" in s):
+                raise ctx.err(path, "give exactly one of to (absolute target) or by (displacement); mm for lengths, deg for angles")
+            key = "to" if "to" in s else "by"
+            goal = np.array(ctx.numbers(s[key], f"{path}.{key}", len(rows))) * scale[rows]
+            if "duration_s" not in s:
+                raise ctx.err(path, "missing duration_s")
+            dur = ctx.number(s["duration_s"], f"{path}.duration_s", positive=True)
+            segment_specs.append(dict(type=kind, rows=rows, goal=goal.tolist(), duration=dur, t0=t0, absolute=key == "to"))
+        elif kind == "spiral_circle":
+            pos_default = [names.index(n) for n in ("x", "y", "z") if n in names]
+            ori_default = [names.index(n) for n in ("rx", "ry", "rz") if n in names]
+            prow = rows_of(s["position_rows"], f"{path}.position_rows") if "position_rows" in s else pos_default
+            orow = rows_of(s["orientation_rows"], f"{path}.orientation_rows") if "orientation_rows" in s else ori_default
+            if len(prow) != 3:
+                raise ctx.err(f"{path}.position_rows", "needs 3 position rows (a position task)")
+            direction = s.get("direction", -1)
+            if direction not in (1, -1):
+                raise ctx.err(f"{path}.direction", f"must be 1 or -1, got {direction!r}")
+            ogoal = None
+            if "orientation_to_deg" in s:
+                if len(orow) != 3:
+                    raise ctx.err(f"{path}.orientation_rows", "orientation_to_deg needs 3 orientation rows")
+                ogoal = np.radians(ctx.numbers(s["orientation_to_deg"], f"{path}.orientation_to_deg", 3)).tolist()
+            segment_specs.append(dict(
+                type=kind, position_rows=prow, orientation_rows=orow,
+                radius=ctx.number(s.get("radius_mm", 300), f"{path}.radius_mm", positive=True) / 1000.0,
+                period=ctx.number(s.get("period_s", 5), f"{path}.period_s", positive=True),
+                phi1=math.radians(ctx.number(s.get("phi1_deg", -35), f"{path}.phi1_deg")),
+                phi2=math.radians(ctx.number(s.get("phi2_deg", 20), f"{path}.phi2_deg")),
+                direction=direction, orientation_goal=ogoal,
+                spiral_speed=ctx.number(s.get("spiral_speed", 4), f"{path}.spiral_speed", positive=True), t0=t0))
+        else:
+            rows = rows_of(s.get("rows"), f"{path}.rows")
+            absolute = s.get("absolute", False)
+            if not isinstance(absolute, bool):
+                raise ctx.err(f"{path}.absolute", f"must be true or false, got {absolute!r}")
+            if ("file" in s) == ("samples" in s):
+                raise ctx.err(path, "give exactly one of file (a CSV: t_s then one column per row) or samples (inline rows [t_s, v...])")
+            if "file" in s:
+                fpath = Path(str(s["file"]))
+                if base_dir is not None and not fpath.is_absolute():
+                    fpath = base_dir / fpath
+                try:
+                    ftext = fpath.read_text()
+                except OSError as exc:
+                    raise ctx.err(f"{path}.file", f"cannot read {fpath}: {exc.strerror}") from None
+                times, vals = _read_samples_csv(ftext, str(fpath), len(rows))
+            else:
+                data = s["samples"]
+                if not isinstance(data, list) or len(data) < 2:
+                    raise ctx.err(f"{path}.samples", "needs at least 2 rows [t_s, values...]")
+                if len(data) > MAX_SAMPLES:
+                    raise ctx.err(f"{path}.samples", f"too many samples ({len(data)} > {MAX_SAMPLES})")
+                arr = [ctx.numbers(r, f"{path}.samples[{k}]", 1 + len(rows)) for k, r in enumerate(data)]
+                times = np.array([r[0] for r in arr])
+                vals = np.array([r[1:] for r in arr])
+            vals = vals * scale[rows]
+            try:
+                Sampled(rows=rows, times=times, values=vals, absolute=absolute)
+            except TrajectoryError as exc:
+                raise ctx.err(path, str(exc)) from None
+            segment_specs.append(dict(type="samples", rows=rows, times=times.tolist(), values=vals.tolist(),
+                                      absolute=absolute))
+
+    traj_end = max([_make_segment(s).end_time() for s in segment_specs], default=0.0)
+    if "duration_s" in doc:
+        duration = ctx.number(doc["duration_s"], "duration_s", positive=True)
+    else:
+        duration = traj_end + 1.0
+    if duration > MAX_DURATION_S:
+        raise ctx.err("duration_s", f"{duration:g} s is longer than the {MAX_DURATION_S:g} s a run may last")
+
+    ldoc = ctx.keys(doc.get("limits", {}) or {}, "limits", LIMIT_KEYS)
+    max_err_m = ctx.number(ldoc.get("max_error_mm", 25.0), "limits.max_error_mm", positive=True) / 1000.0
+    max_err_rad = math.radians(ctx.number(ldoc.get("max_error_deg", 5.0), "limits.max_error_deg", positive=True))
+
+    name = doc.get("name", Path(source).stem)
+    if not isinstance(name, str) or not name.strip():
+        raise ctx.err("name", f"must be a non-empty text, got {name!r}")
+    return Job(name=name, robot=robot, robot_name=robot_name, theta0=theta0, task_specs=task_specs,
+               criterion_spec=criterion_spec, params=params, segment_specs=segment_specs, duration=duration,
+               max_error_m=max_err_m, max_error_rad=max_err_rad, source=source, text=text,
+               row_names=posture.row_names, row_units=units)
+
+
+def _read_samples_csv(text: str, source: str, ncols: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Read ``t_s, v1, v2, ...`` rows (comment lines start with #; one header line allowed)."""
+    times, vals = [], []
+    reader = csv.reader(io.StringIO(text))
+    for lineno, row in enumerate(reader, start=1):
+        if not row or row[0].strip().startswith("#"):
+            continue
+        try:
+            nums = [float(x) for x in row]
+        except ValueError:
+            if not times:
+                continue  # header
+            raise JobError("", f"not a number in {row!r}", source, lineno) from None
+        if ncols is not None and len(nums) != 1 + ncols:
+            raise JobError("", f"expected {1 + ncols} columns (t_s and {ncols} values), got {len(nums)}", source, lineno)
+        if not all(math.isfinite(v) for v in nums):
+            raise JobError("", f"values must be finite, got {row!r}", source, lineno)
+        times.append(nums[0])
+        vals.append(nums[1:])
+        if len(times) > MAX_SAMPLES:
+            raise JobError("", f"too many samples (> {MAX_SAMPLES})", source, lineno)
+    if len(times) < 2:
+        raise JobError("", "needs at least 2 samples", source)
+    return np.array(times), np.array(vals)
+
+
+#: CSV column name -> (task spec, row name); values mm or deg as the suffix says
+CSV_COLUMNS = {"x_mm": "x", "y_mm": "y", "z_mm": "z", "h_mm": "h", "rx_deg": "rx", "ry_deg": "ry", "rz_deg": "rz"}
+
+
+def parse_samples_job(text: str, source: str = "<samples.csv>", robot: str = "puma562_extra_link",
+                      defaults: dict | None = None) -> Job:
+    """A job from a CSV of time-stamped samples: header ``t_s`` then posture columns.
+
+    Columns: x_mm, y_mm, z_mm (tip/plate position), h_mm (elbow height), rx_deg, ry_deg, rz_deg
+    (orientation), thetaJ_deg (joint J held/tracked). Values are displacements from X(0) unless a
+    comment line ``# absolute`` comes first. Controller parameters are the defaults (Case A's).
+    """
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    absolute = any(ln.strip().lower().startswith("# absolute") for ln in lines)
+    header_line = next((i for i, ln in enumerate(text.splitlines(), 1) if ln.strip() and not ln.strip().startswith("#")), None)
+    if header_line is None:
+        raise JobError("", "empty CSV: expected a header t_s,x_mm,... and samples", source)
+    header = [h.strip() for h in text.splitlines()[header_line - 1].split(",")]
+    if not header or header[0] != "t_s":
+        raise JobError("", f"first column must be t_s, got {header[0]!r}", source, header_line)
+    tasks: list[dict] = []
+    rows = []
+    cols = header[1:]
+    if not cols:
+        raise JobError("", "no posture columns after t_s", source, header_line)
+    pos = [c for c in cols if c in ("x_mm", "y_mm", "z_mm")]
+    if pos:
+        if len(pos) != 3:
+            raise JobError("", "a position needs all of x_mm, y_mm, z_mm", source, header_line)
+        tasks.append({"type": "position"})
+    if "h_mm" in cols:
+        tasks.append({"type": "elbow_height"})
+    ori = [c for c in cols if c in ("rx_deg", "ry_deg", "rz_deg")]
+    if ori:
+        if len(ori) != 3:
+            raise JobError("", "an orientation needs all of rx_deg, ry_deg, rz_deg", source, header_line)
+        tasks.append({"type": "orientation"})
+    for c in cols:
+        if c.startswith("theta") and c.endswith("_deg") and c[5:-4].isdigit():
+            tasks.append({"type": "joint", "joint": int(c[5:-4])})
+        elif c not in CSV_COLUMNS:
+            raise JobError("", f"unknown column {c!r} (known: {', '.join(CSV_COLUMNS)}, thetaJ_deg)", source, header_line)
+        rows.append(CSV_COLUMNS.get(c, c[:-4]))
+    samples_t, samples_v = _read_samples_csv(text, source, len(cols))
+    doc = {"name": Path(source).stem, "robot": robot, "tasks": tasks,
+           "trajectory": [{"type": "samples", "rows": rows, "absolute": absolute,
+                           "samples": [[float(t), *map(float, v)] for t, v in zip(samples_t, samples_v)]}]}
+    if defaults:
+        doc.update(defaults)
+    job = parse_job(yaml.safe_dump(doc), source)
+    job.text = text
+    return job
+
+
+def load_job(path: str | Path, default_robot: str | None = None) -> Job:
+    """Load a job from a .yaml/.yml file or a .csv of samples."""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        if size > MAX_JOB_BYTES:
+            raise JobError("", f"file too large ({size} bytes > {MAX_JOB_BYTES})", str(path))
+        text = path.read_text()
+    except OSError as exc:
+        raise JobError("", f"cannot read: {exc.strerror}", str(path)) from None
+    except UnicodeDecodeError:
+        raise JobError("", "not a text file", str(path)) from None
+    if path.suffix.lower() == ".csv":
+        return parse_samples_job(text, str(path), robot=default_robot or "puma562_extra_link")
+    return parse_job(text, str(path), base_dir=path.parent, default_robot=default_robot)
