@@ -68,6 +68,7 @@ class FaultCode(enum.IntEnum):
     INTERNAL = 12  # servo-internal error
     NO_HANDSHAKE = 13  # ENABLE or SETPOINT before an accepted HELLO
     LATCHED = 14  # ENABLE refused because a fault is latched (RESET first)
+    NOT_AT_REST = 15  # ENABLE refused while the arm is still braking
 
 
 class Status(enum.IntFlag):
