@@ -333,8 +333,19 @@ def cmd_list(args: argparse.Namespace) -> int:
     return ExitCode.OK
 
 
-def _job_id_arg(v: str) -> Any:
-    return int(v) if v.isdigit() else v
+def _job_id_arg(v: str) -> str:
+    """A job id as typed (ids are strings such as 'j3f9a0c1d2e4b')."""
+    return v
+
+
+def _run_id_arg(args: argparse.Namespace, v: str) -> str:
+    """A run id as typed; 'last' means the most recently started run."""
+    if v != "last":
+        return v
+    runs = _request(args, "runs").get("runs") or []
+    if not runs:
+        raise LocalError("there are no runs yet: start one with rakc start JOB or rakc upload FILE --start")
+    return str(runs[-1].get("run_id"))
 
 
 def cmd_start(args: argparse.Namespace) -> int:
@@ -462,7 +473,7 @@ def telemetry_arrays(columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> d
 
 
 def cmd_telemetry(args: argparse.Namespace) -> int:
-    run_id = _job_id_arg(args.run_id)
+    run_id = _run_id_arg(args, args.run_id)
     columns, rows = fetch_telemetry(args, run_id)
     if args.json:
         _print_json({"run_id": run_id, "columns": columns, "rows": rows})
@@ -522,7 +533,7 @@ def tracking_summary(arrays: dict[str, Any]) -> list[str]:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    run_id = _job_id_arg(args.run_id)
+    run_id = _run_id_arg(args, args.run_id)
     try:
         from rakcd.plots import write_plots
     except ImportError as exc:
@@ -710,13 +721,13 @@ def build_parser() -> argparse.ArgumentParser:
              "  $ rakc telemetry 1               # summary with the tracking error per component\n"
              "  $ rakc telemetry 1 --csv run1.csv\n  $ rakc telemetry 1 --csv - | head",
              (js,), cmd_telemetry)
-    sp.add_argument("run_id", metavar="RUN", help="run id from 'rakc runs'")
+    sp.add_argument("run_id", metavar="RUN", help="run id from 'rakc runs', or 'last'")
     sp.add_argument("--csv", metavar="FILE", help="write every row as CSV to FILE ('-' for stdout)")
 
     sp = add("report", "make the report figures of a run (the plots of 'rakc sim --plot')",
              "  $ rakc report 1 --out report-run1\n  report-run1/tracking_error.png\n  ...",
              (), cmd_report)
-    sp.add_argument("run_id", metavar="RUN", help="run id from 'rakc runs'")
+    sp.add_argument("run_id", metavar="RUN", help="run id from 'rakc runs', or 'last'")
     sp.add_argument("--out", "-o", metavar="DIR", required=True, help="directory for the figures")
 
     sp = sub.add_parser("sim", help="simulate a job offline (no daemon); 'rakc sim --help' for options",
