@@ -1,0 +1,285 @@
+"""The servo's protocol endpoint: the I/O shell around :class:`~sim_puma.servo.ServoController`.
+
+One thread, one loop, blocking in ``select`` on the link fd with a timeout tied to the next
+servo tick (1 ms at the default rate) or the next due event; it never busy-polls. Per wake-up:
+
+1. read what has arrived, inject rx faults, decode;
+2. answer each frame at once: HELLO -> HELLO_ACK (+ FAULT with the reason if refused);
+   SETPOINT / HEARTBEAT / ENABLE / HOLD / ESTOP / RESET -> FEEDBACK (preceded by a FAULT
+   frame when the frame latched a fault or was refused);
+3. run the model ticks that are due (the FEEDBACK carries the encoder reading of the latest
+   tick, at most one tick old, like a real drive's sampled encoder), send a FAULT when the
+   watchdog latched one;
+4. between frames: write the record buffer (at most every 50 ms).
+
+Answering before catching the model up keeps the reply path short, and it makes a stall of
+this process harmless when the controller's set-points were already waiting in the buffer:
+they are processed before the watchdog looks at the clock.
+"""
+
+from __future__ import annotations
+
+import select
+import sys
+import time
+from typing import Callable
+
+from protocol import (
+    Decoder,
+    Enable,
+    Estop,
+    Fault,
+    Feedback,
+    Heartbeat,
+    Hello,
+    HelloAck,
+    Hold,
+    Message,
+    Reset,
+    Setpoint,
+    encode_frame,
+)
+from sim_puma.faults import FaultInjector
+from sim_puma.link import REOPEN_INTERVAL_S, Link, LinkLost
+from sim_puma.record import Recorder
+from sim_puma.servo import FaultReport, ServoController
+
+U32 = 0xFFFFFFFF
+RECORD_FLUSH_S = 0.05
+# Longest select timeout when nothing is due (s): bounds the reaction to a stop request.
+MAX_WAIT_S = 0.05
+# On SIGTERM: keep serving while braking for at most this long (s).
+BRAKE_TIMEOUT_S = 1.0
+
+
+class Endpoint:
+    """Serve one link until stopped.
+
+    Args:
+        link: the opened link (pty or port).
+        servo: the servo controller (owns the model).
+        faults: fault-injection decisions.
+        recorder: the ``--record`` writer, or None.
+        clock: monotonic clock in seconds.
+        log: where to print notices (stderr by default).
+    """
+
+    def __init__(self, link: Link, servo: ServoController, faults: FaultInjector,
+                 recorder: Recorder | None = None, clock: Callable[[], float] = time.monotonic,
+                 log: Callable[[str], None] | None = None) -> None:
+        self.link = link
+        self.servo = servo
+        self.faults = faults
+        self.recorder = recorder
+        self.clock = clock
+        self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+        self.decoder = Decoder()
+        self.seq = 0
+        self.stop_requested = False
+        self.unexpected = 0  # frames of a type a servo never receives
+        self._tx_delayed: list[tuple[float, bytes]] = []
+        self._last_flush = clock()
+        self._next_reopen = 0.0
+        self.frames_in = 0
+        self.frames_out = 0
+
+    # --- sending --------------------------------------------------------------------------
+    def _stamp(self) -> int:
+        return int(self.clock() * 1e6) & U32
+
+    def _send(self, msg: Message, now: float) -> None:
+        data = self.faults.corrupt_out(encode_frame(msg))
+        self.frames_out += 1
+        if self.faults.cfg.latency_s > 0.0:
+            self._tx_delayed.append((now + self.faults.cfg.latency_s, data))
+            return
+        self._write(data)
+
+    def _write(self, data: bytes) -> None:
+        try:
+            self.link.write(data)
+        except LinkLost as e:
+            self._lost(e)
+
+    def _next_seq(self) -> int:
+        self.seq = (self.seq + 1) & U32
+        return self.seq
+
+    def _send_faults(self, reports: list[FaultReport], now: float) -> None:
+        for r in reports:
+            detail = r.detail.encode("utf-8")[:238].decode("utf-8", "ignore")
+            self._send(Fault(self._next_seq(), self._stamp(), r.code, r.joint, detail), now)
+
+    def _feedback(self, now: float, reply_to: int) -> None:
+        s = self.servo
+        q = s.model.measured()
+        status = s.status()
+        fb = Feedback(self._next_seq(), self._stamp(), s.applied_cycle, q, status, s.fault,
+                      self.bad_frames(), s.missed_total, s.fault_joint)
+        self._send(fb, now)
+        if self.recorder is not None:
+            self.recorder.tx(fb.seq, fb.applied_cycle, now, q, reply_to, status, s.fault)
+
+    def bad_frames(self) -> int:
+        """Frames dropped by the decoder plus frames of a type the servo never receives."""
+        return (self.decoder.errors + self.decoder.stats["unknown_type"] + self.unexpected) & U32
+
+    # --- receiving ------------------------------------------------------------------------
+    def handle(self, msg: Message, now: float) -> None:
+        """Act on one decoded frame and answer it."""
+        s = self.servo
+        t = type(msg)
+        if t is Setpoint:
+            if self.recorder is not None:
+                self.recorder.rx(msg.seq, msg.cycle, now, msg.q)
+            self._send_faults(s.setpoint(msg.cycle, msg.q, msg.qd, now), now)
+            self._feedback(now, msg.seq)
+        elif t is Heartbeat:
+            s.heartbeat(now)
+            self._feedback(now, msg.seq)
+        elif t is Hello:
+            res = s.hello(msg.version, msg.n_joints, msg.period_us, now)
+            cfg = s.cfg
+            self._send(HelloAck(self._next_seq(), self._stamp(), res.accepted, res.error, cfg.n_joints,
+                                cfg.period_us, cfg.q_min, cfg.q_max, cfg.qd_max, cfg.miss_limit,
+                                cfg.identity[:32]), now)
+            if res.accepted:
+                self.log(f"sim-puma: session opened by {msg.identity!r}")
+            else:
+                self._send_faults([FaultReport(res.error, -1, "HELLO refused: " + res.detail)], now)
+                self.log(f"sim-puma: HELLO refused: {res.detail}")
+        elif t is Enable:
+            self._send_faults(s.enable(now), now)
+            self._feedback(now, msg.seq)
+        elif t is Hold:
+            s.hold(now)
+            self._feedback(now, msg.seq)
+        elif t is Estop:
+            self._send_faults(s.estop(now), now)
+            self._feedback(now, msg.seq)
+        elif t is Reset:
+            s.reset(now)
+            self._feedback(now, msg.seq)
+        else:
+            self.unexpected += 1  # HELLO_ACK, FEEDBACK, FAULT: servo-to-controller types
+
+    def _receive(self, now: float) -> None:
+        try:
+            data = self.link.read()
+        except LinkLost as e:
+            self._lost(e)
+            return
+        if not data:
+            return
+        for msg in self.decoder.feed(self.faults.corrupt_in(data)):
+            if self.faults.drop():
+                continue
+            self.frames_in += 1
+            self.handle(msg, now)
+
+    def _lost(self, e: OSError) -> None:
+        self.log(f"sim-puma: link lost ({e}); waiting for {self.link.path} to come back")
+        self.link.lost()
+        self.decoder.reset()
+        self._next_reopen = self.clock() + REOPEN_INTERVAL_S
+
+    # --- the loop -------------------------------------------------------------------------
+    def step(self, now: float) -> None:
+        """Do what is due at ``now`` apart from reading (ticks, delayed frames, record)."""
+        self._send_faults(self.servo.advance(now), now)
+        if self._tx_delayed:
+            while self._tx_delayed and self._tx_delayed[0][0] <= now:
+                self._write(self._tx_delayed.pop(0)[1])
+        if self.link.want_write():
+            try:
+                self.link.flush_out()
+            except LinkLost as e:
+                self._lost(e)
+        if self.recorder is not None and now - self._last_flush >= RECORD_FLUSH_S:
+            self.recorder.flush()
+            self._last_flush = now
+
+    def _wait_until(self, now: float, stalled: bool) -> float:
+        due = min(self.servo.next_tick(), now + MAX_WAIT_S)
+        if self._tx_delayed and not stalled:
+            due = min(due, self._tx_delayed[0][0])
+        w = self.faults.stall_window()
+        if w is not None:
+            if now < w[0]:
+                due = min(due, w[0])
+            elif now < w[1]:
+                due = min(due, w[1])
+        t_exit = self.faults.exit_time()
+        if t_exit is not None:
+            due = min(due, t_exit)
+        if self.link.fileno() is None:
+            due = min(due, self._next_reopen)
+        return due
+
+    def run_once(self) -> None:
+        """One wait + service round."""
+        now = self.clock()
+        stalled = self.faults.stalled(now)
+        fd = self.link.fileno()
+        if fd is None and now >= self._next_reopen:
+            if self.link.try_reopen():
+                self.log(f"sim-puma: reattached {self.link.path}")
+                fd = self.link.fileno()
+            else:
+                self._next_reopen = now + REOPEN_INTERVAL_S
+        timeout = max(0.0, self._wait_until(now, stalled) - now)
+        rlist = [fd] if fd is not None and not stalled else []
+        wlist = [fd] if fd is not None and not stalled and self.link.want_write() else []
+        if rlist or wlist:
+            r, _, _ = select.select(rlist, wlist, [], timeout)
+        else:
+            time.sleep(timeout)
+            r = []
+        now = self.clock()
+        if r and not self.faults.stalled(now):
+            self._receive(now)
+        if not self.faults.stalled(now):
+            self.step(now)
+        else:
+            self._send_faults_held(now)
+
+    def _send_faults_held(self, now: float) -> None:
+        # Stalled: the model and watchdog run; anything to send waits for the stall to end.
+        reports = self.servo.advance(now)
+        if reports:
+            latency = self.faults.cfg.latency_s
+            end = self.faults.stall_window()[1]  # type: ignore[index]
+            for r in reports:
+                detail = r.detail.encode("utf-8")[:238].decode("utf-8", "ignore")
+                frame = encode_frame(Fault(self._next_seq(), self._stamp(), r.code, r.joint, detail))
+                self._tx_delayed.append((max(end, now + latency), self.faults.corrupt_out(frame)))
+                self.frames_out += 1
+
+    def exit_due(self, now: float) -> bool:
+        """True once ``--exit-after`` has elapsed."""
+        t = self.faults.exit_time()
+        return t is not None and now >= t
+
+    def serve(self) -> str:
+        """Serve until a stop request or ``--exit-after``; returns why ("stop" / "exit-after")."""
+        while True:
+            if self.stop_requested:
+                return "stop"
+            if self.exit_due(self.clock()):
+                return "exit-after"
+            self.run_once()
+
+    def brake_and_drain(self) -> None:
+        """Brake to rest while still answering frames (bounded by BRAKE_TIMEOUT_S)."""
+        self.servo.brake()
+        t_end = self.clock() + BRAKE_TIMEOUT_S
+        while self.clock() < t_end and not self.servo.model.at_rest():
+            self.run_once()
+
+    def close(self) -> None:
+        """Flush the record and close the link."""
+        try:
+            if self.recorder is not None:
+                self.recorder.close()
+        finally:
+            self.link.close()

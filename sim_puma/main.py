@@ -1,0 +1,220 @@
+"""``sim-puma``: the emulated PUMA 560 joint-level servo controller (docs/INTERFACES.md section 2).
+
+    sim-puma (--pty LINK | --port PATH) [options]
+
+Prints, flushed, ``sim-puma: serving <path>`` then ``sim-puma: ready`` on stdout; notices go to
+stderr. Exit status: 0 after SIGTERM/SIGINT (the arm is braked and the record flushed) or when
+``--exit-after`` elapses; 2 for bad options or a link that cannot be set up.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import signal
+import sys
+import time
+from types import FrameType
+
+from sim_puma.config import (
+    DEFAULT_BANDWIDTH_HZ,
+    DEFAULT_DAMPING,
+    DEFAULT_MISS_LIMIT,
+    DEFAULT_PERIOD_US,
+    DEFAULT_SERVO_RATE_HZ,
+    N_JOINTS,
+    QD_MAX_DEG,
+    QDD_MAX_DEG,
+    ConfigError,
+    ServoConfig,
+    encoder_resolution,
+)
+from sim_puma.endpoint import Endpoint
+from sim_puma.faults import FaultConfig, FaultConfigError, FaultInjector
+from sim_puma.link import LinkError, PortLink, PtyLink
+from sim_puma.record import RecordError, Recorder
+from sim_puma.servo import ServoController
+
+EXIT_OK = 0
+EXIT_USAGE = 2
+
+
+class UsageError(ValueError):
+    """A command-line value is malformed; the message names the option."""
+
+
+def _fraction(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{s!r} is not a number") from None
+    if not 0.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"{s} is not a fraction in [0, 1]")
+    return v
+
+
+def _nonneg(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{s!r} is not a number") from None
+    if not (math.isfinite(v) and v >= 0.0):
+        raise argparse.ArgumentTypeError(f"{s} must be a finite number >= 0")
+    return v
+
+
+def _deg_list(option: str, s: str | None, n: int) -> tuple[float, ...] | None:
+    """Parse ``a,b,c,...`` (deg) into rad; UsageError names the option."""
+    if s is None:
+        return None
+    parts = [p.strip() for p in s.split(",")]
+    if len(parts) != n:
+        raise UsageError(f"{option}: expected {n} comma-separated values in degrees, got {len(parts)}")
+    out = []
+    for i, p in enumerate(parts):
+        try:
+            v = float(p)
+        except ValueError:
+            raise UsageError(f"{option}: value {i + 1} ({p!r}) is not a number") from None
+        if not math.isfinite(v):
+            raise UsageError(f"{option}: value {i + 1} is not finite")
+        out.append(math.radians(v))
+    return tuple(out)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``sim-puma``."""
+    p = argparse.ArgumentParser(
+        prog="sim-puma",
+        description="Emulated PUMA 560 joint-level servo controller speaking the rakcd protocol "
+                    "on a pty or serial port.")
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--pty", metavar="LINK", help="create a pty pair and make LINK a symlink to the controller's end")
+    where.add_argument("--port", metavar="PATH", help="serve an existing tty (a socat pty end or a real serial port)")
+    p.add_argument("--baud", type=int, default=460800, help="line speed for --port (default 460800; ptys ignore it)")
+    arm = p.add_argument_group("arm and servo")
+    arm.add_argument("--start-deg", metavar="A,B,C,D,E,F", help="initial joint angles in degrees (default all 0)")
+    arm.add_argument("--speed-limit-deg", metavar="V1,...", help="speed limits in deg/s (default "
+                     + ",".join(f"{v:g}" for v in QD_MAX_DEG) + ")")
+    arm.add_argument("--accel-limit-deg", metavar="A1,...", help="acceleration limits in deg/s^2 (default "
+                     + ",".join(f"{v:g}" for v in QDD_MAX_DEG) + ")")
+    arm.add_argument("--bandwidth-hz", type=float, default=DEFAULT_BANDWIDTH_HZ,
+                     help=f"joint servo natural frequency in Hz (default {DEFAULT_BANDWIDTH_HZ:g})")
+    arm.add_argument("--damping", type=float, default=DEFAULT_DAMPING,
+                     help=f"joint servo damping ratio (default {DEFAULT_DAMPING:g}, critically damped)")
+    arm.add_argument("--servo-rate-hz", type=float, default=DEFAULT_SERVO_RATE_HZ,
+                     help=f"internal model rate in Hz (default {DEFAULT_SERVO_RATE_HZ:g})")
+    arm.add_argument("--no-quantise", action="store_true", help="report unquantised angles (no encoder resolution)")
+    arm.add_argument("--period-ms", type=float, default=DEFAULT_PERIOD_US / 1000.0,
+                     help=f"set-point period accepted in HELLO, ms (default {DEFAULT_PERIOD_US / 1000:g})")
+    arm.add_argument("--miss-limit", type=int, default=DEFAULT_MISS_LIMIT,
+                     help=f"consecutive missed periods before COMM_TIMEOUT (default {DEFAULT_MISS_LIMIT})")
+    inj = p.add_argument_group("fault injection")
+    inj.add_argument("--drop-rx", type=_fraction, default=0.0, metavar="FRAC", help="drop this fraction of incoming frames")
+    inj.add_argument("--corrupt-rx", type=_fraction, default=0.0, metavar="FRAC", help="flip a bit in this fraction of incoming bytes")
+    inj.add_argument("--corrupt-tx", type=_fraction, default=0.0, metavar="FRAC", help="flip a bit in this fraction of outgoing bytes")
+    inj.add_argument("--latency-ms", type=_nonneg, default=0.0, metavar="MS", help="delay every frame sent by MS milliseconds")
+    inj.add_argument("--stall-at", type=_nonneg, default=None, metavar="S", help="stop reading and answering S seconds after ready")
+    inj.add_argument("--stall-for", type=_nonneg, default=0.0, metavar="S", help="... for S seconds")
+    inj.add_argument("--exit-after", type=_nonneg, default=None, metavar="S", help="exit S seconds after ready")
+    inj.add_argument("--stuck-joint", type=int, default=None, metavar="J", help="joint J (1-based) stops moving (motor failure)")
+    inj.add_argument("--stuck-at", type=_nonneg, default=0.0, metavar="S", help="... from S seconds after ready (default 0)")
+    inj.add_argument("--seed", type=int, default=0, help="seed of the fault-injection random streams (default 0)")
+    p.add_argument("--record", metavar="FILE", help="JSON lines of every SETPOINT received and FEEDBACK sent")
+    return p
+
+
+def make_configs(args: argparse.Namespace) -> tuple[ServoConfig, FaultConfig]:
+    """Validated servo and fault configurations from parsed arguments."""
+    n = N_JOINTS
+    kw: dict[str, object] = {}
+    start = _deg_list("--start-deg", args.start_deg, n)
+    if start is not None:
+        kw["start"] = start
+    qd = _deg_list("--speed-limit-deg", args.speed_limit_deg, n)
+    if qd is not None:
+        kw["qd_max"] = qd
+    qdd = _deg_list("--accel-limit-deg", args.accel_limit_deg, n)
+    if qdd is not None:
+        kw["qdd_max"] = qdd
+    if args.no_quantise:
+        kw["resolution"] = (0.0,) * n
+    else:
+        kw["resolution"] = encoder_resolution()
+    if not (math.isfinite(args.period_ms) and args.period_ms > 0):
+        raise UsageError("--period-ms: must be a positive number")
+    servo = ServoConfig(period_s=args.period_ms / 1000.0, miss_limit=args.miss_limit,
+                        servo_rate_hz=args.servo_rate_hz, bandwidth_hz=args.bandwidth_hz,
+                        damping=args.damping, **kw)  # type: ignore[arg-type]
+    stuck = None
+    if args.stuck_joint is not None:
+        if not 1 <= args.stuck_joint <= n:
+            raise UsageError(f"--stuck-joint: {args.stuck_joint} is not a joint number 1..{n}")
+        stuck = args.stuck_joint - 1
+    faults = FaultConfig(drop_rx=args.drop_rx, corrupt_rx=args.corrupt_rx, corrupt_tx=args.corrupt_tx,
+                         latency_s=args.latency_ms / 1000.0, stall_at=args.stall_at, stall_for=args.stall_for,
+                         exit_after=args.exit_after, stuck_joint=stuck, stuck_at=args.stuck_at, seed=args.seed)
+    return servo, faults
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``sim-puma``; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        servo_cfg, fault_cfg = make_configs(args)
+    except (UsageError, ConfigError, FaultConfigError) as e:
+        print(f"sim-puma: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        link = PtyLink(args.pty) if args.pty else PortLink(args.port, args.baud)
+    except LinkError as e:
+        print(f"sim-puma: error: {e.strerror or e}", file=sys.stderr)
+        return EXIT_USAGE
+
+    stop = {"flag": False}
+    endpoint: Endpoint | None = None
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop["flag"] = True
+        if endpoint is not None:
+            endpoint.stop_requested = True
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+
+    t0 = time.monotonic()
+    recorder = None
+    if args.record:
+        try:
+            recorder = Recorder(args.record, t0)
+        except RecordError as e:
+            link.close()
+            print(f"sim-puma: error: {e.strerror or e}", file=sys.stderr)
+            return EXIT_USAGE
+    servo = ServoController(servo_cfg, t0)
+    injector = FaultInjector(fault_cfg, t0)
+    if injector.stuck_time() is not None:
+        servo.schedule_stuck(fault_cfg.stuck_joint, injector.stuck_time())  # type: ignore[arg-type]
+    endpoint = Endpoint(link, servo, injector, recorder)
+    endpoint.stop_requested = stop["flag"]
+    try:
+        print(f"sim-puma: serving {link.path}", flush=True)
+        print("sim-puma: ready", flush=True)
+        why = endpoint.serve()
+        if why == "stop":
+            endpoint.brake_and_drain()
+            print("sim-puma: stopped (arm braked)", file=sys.stderr, flush=True)
+        else:
+            print(f"sim-puma: exit-after {fault_cfg.exit_after:g} s reached", file=sys.stderr, flush=True)
+    except RecordError as e:
+        print(f"sim-puma: error: {e.strerror or e}", file=sys.stderr)
+        return 1
+    finally:
+        endpoint.close()
+    return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,200 @@
+"""Joint servo dynamics of the emulated PUMA 560 (pure: no I/O, no clock).
+
+Each joint is a cascaded position/velocity servo with velocity feed-forward, stepped at a
+fixed internal rate (default 1 kHz, tick ``dt``)::
+
+    e     = r - q
+    v_cmd = v_ff + sign(e) min(kp |e|, sqrt(2 BRAKE_SHARE qdd_max |e|))   clipped to +-qd_max
+    a     = kv (v_cmd - qd)                                              clipped to +-qdd_max
+    qd    = qd + a dt;   q = q + qd dt                                   (semi-implicit Euler)
+
+with ``kv = 2 zeta wn`` and ``kp = wn^2 / kv``: for small errors this is exactly the linear
+second-order servo ``a = wn^2 e + 2 zeta wn (v_ff - qd)`` (natural frequency ``wn``, damping
+``zeta``); for large errors the square-root law caps the approach speed so that the joint can
+still stop at its acceleration limit (no overshoot-and-ring of a saturated linear loop).
+
+The reference ``r`` comes from an interpolator, as in a real drive's cyclic-position mode:
+each accepted set-point starts a linear segment from the current reference to the new
+set-point lasting one set-point period; ``v_ff`` is that segment's slope, and when the segment
+ends with no newer set-point the reference holds still (``v_ff = 0``). The interpolator
+delays the reference by one period: a FEEDBACK's measured angles trail the set-point it
+answers by about one period of motion (about 0.27 deg at 135 deg/s and 2 ms).
+
+Braking (fault, e-stop, RESET, a new session, SIGTERM) decelerates every joint to rest at
+``qdd_max``; then the brakes hold it. Encoder quantisation applies to the measured angles
+only. A stuck joint (a motor failure) stays where it is, whatever it is told.
+
+All values SI: rad, rad/s, rad/s^2, s.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import IntEnum
+
+from sim_puma.config import ServoConfig
+
+# Hard (mechanical) stops sit this far beyond the software joint limits (rad).
+HARD_STOP_MARGIN = math.radians(1.0)
+# Speed below which a joint counts as at rest (rad/s).
+REST_SPEED = 1e-4
+# Share of qdd_max the square-root approach law plans to brake with (the rest is margin).
+BRAKE_SHARE = 0.8
+
+
+class DriveMode(IntEnum):
+    """What the drives are doing. Stable numbers."""
+
+    BRAKE = 0  # decelerate to rest, then brakes engaged (servo off)
+    TRACK = 1  # follow the interpolated reference (servo on)
+
+
+class ServoModel:
+    """Six (or n) joint servos stepped in lock-step by :meth:`step`.
+
+    Args:
+        cfg: servo configuration (limits, bandwidth, rate, start angles).
+    """
+
+    def __init__(self, cfg: ServoConfig) -> None:
+        self.cfg = cfg
+        n = cfg.n_joints
+        self.n = n
+        self.dt = cfg.dt
+        self.wn = 2.0 * math.pi * cfg.bandwidth_hz
+        self.kv = 2.0 * cfg.damping * self.wn
+        self.kp = self.wn * self.wn / self.kv
+        self._brake2 = [2.0 * BRAKE_SHARE * a for a in cfg.qdd_max]
+        self.q: list[float] = list(cfg.start)
+        self.qd: list[float] = [0.0] * n
+        self.ref: list[float] = list(cfg.start)
+        self._target: list[float] = list(cfg.start)
+        self._ref_vel: list[float] = [0.0] * n
+        self._interp_left = 0.0
+        self.stuck: list[bool] = [False] * n
+        self.mode = DriveMode.BRAKE
+        self.ticks = 0
+        self._lo = [lo - HARD_STOP_MARGIN for lo in cfg.q_min]
+        self._hi = [hi + HARD_STOP_MARGIN for hi in cfg.q_max]
+
+    # --- commands -------------------------------------------------------------------------
+    def track_from_here(self) -> None:
+        """Switch the servos on and hold the present angles as the reference."""
+        self.ref = list(self.q)
+        self._target = list(self.q)
+        self._ref_vel = [0.0] * self.n
+        self._interp_left = 0.0
+        self.mode = DriveMode.TRACK
+
+    def set_target(self, q_target: tuple[float, ...] | list[float], duration_s: float) -> None:
+        """Start a linear reference segment to ``q_target`` (rad) lasting ``duration_s`` (s)."""
+        self._target = list(q_target)
+        inv = 1.0 / duration_s
+        self._ref_vel = [(q_target[j] - self.ref[j]) * inv for j in range(self.n)]
+        self._interp_left = duration_s
+
+    def brake(self) -> None:
+        """Decelerate every joint to rest at its acceleration limit; then brakes on."""
+        self._stop_reference()
+        self.mode = DriveMode.BRAKE
+
+    def hold_target(self) -> None:
+        """End the reference segment at once: the servos hold the last set-point."""
+        self.ref = list(self._target)
+        self._stop_reference()
+
+    def stick(self, joint: int) -> None:
+        """Freeze joint ``joint`` (0-based) at its present angle: a failed motor."""
+        self.stuck[joint] = True
+        self.qd[joint] = 0.0
+
+    def _stop_reference(self) -> None:
+        self._interp_left = 0.0
+        self._ref_vel = [0.0] * self.n
+
+    # --- dynamics -------------------------------------------------------------------------
+    def step(self) -> None:
+        """Advance the model by one tick ``dt``."""
+        dt = self.dt
+        cfg = self.cfg
+        q, qd = self.q, self.qd
+        if self.mode == DriveMode.TRACK:
+            if self._interp_left > 0.0:
+                h = min(dt, self._interp_left)
+                self._interp_left -= h
+                frac = h / dt
+                ref = self.ref
+                for j in range(self.n):
+                    ref[j] += self._ref_vel[j] * h
+                if self._interp_left <= 1e-12:
+                    self._interp_left = 0.0
+                    self.ref = list(self._target)
+                vff = [v * frac for v in self._ref_vel]
+            else:
+                vff = [0.0] * self.n
+            ref = self.ref
+            for j in range(self.n):
+                if self.stuck[j]:
+                    continue
+                e = ref[j] - q[j]
+                ae = e if e >= 0.0 else -e
+                corr = self.kp * ae
+                lim = math.sqrt(self._brake2[j] * ae)
+                if lim < corr:
+                    corr = lim
+                vmax = cfg.qd_max[j]
+                vc = vff[j] + (corr if e >= 0.0 else -corr)
+                if vc > vmax:
+                    vc = vmax
+                elif vc < -vmax:
+                    vc = -vmax
+                a = self.kv * (vc - qd[j])
+                amax = cfg.qdd_max[j]
+                if a > amax:
+                    a = amax
+                elif a < -amax:
+                    a = -amax
+                v = qd[j] + a * dt
+                if v > vmax:
+                    v = vmax
+                elif v < -vmax:
+                    v = -vmax
+                qd[j] = v
+                q[j] += v * dt
+        else:
+            for j in range(self.n):
+                if self.stuck[j]:
+                    continue
+                v = qd[j]
+                dv = cfg.qdd_max[j] * dt
+                if abs(v) <= dv:
+                    v = 0.0
+                else:
+                    v -= math.copysign(dv, v)
+                qd[j] = v
+                q[j] += v * dt
+        for j in range(self.n):
+            if q[j] < self._lo[j]:
+                q[j] = self._lo[j]
+                qd[j] = 0.0
+            elif q[j] > self._hi[j]:
+                q[j] = self._hi[j]
+                qd[j] = 0.0
+        self.ticks += 1
+
+    # --- sensing --------------------------------------------------------------------------
+    def measured(self) -> tuple[float, ...]:
+        """Encoder reading of each joint (rad), quantised to the encoder resolution."""
+        out = []
+        for j in range(self.n):
+            res = self.cfg.resolution[j]
+            out.append(round(self.q[j] / res) * res if res > 0 else self.q[j])
+        return tuple(out)
+
+    def at_rest(self) -> bool:
+        """True when every joint is slower than REST_SPEED."""
+        return all(abs(v) < REST_SPEED for v in self.qd)
+
+    def in_motion(self) -> bool:
+        """True when any joint moves (the opposite of :meth:`at_rest`)."""
+        return not self.at_rest()

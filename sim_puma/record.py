@@ -1,0 +1,90 @@
+"""``--record FILE``: JSON lines of every SETPOINT received and every FEEDBACK sent.
+
+One object per line (docs/INTERFACES.md section 2)::
+
+    {"dir": "rx", "type": "SETPOINT", "seq": 12, "cycle": 40, "t": 0.081234, "q": [...]}
+    {"dir": "tx", "type": "FEEDBACK", "seq": 13, "cycle": 40, "t": 0.081301, "q": [...],
+     "reply_to": 12, "status": 1, "fault": 0}
+
+``seq`` is the frame's own sequence number (the controller's for rx, the servo's for tx),
+``cycle`` the SETPOINT cycle (rx) or the FEEDBACK's ``applied_cycle`` (tx), ``t`` seconds
+since the ready line, ``q`` joint angles in rad (commanded for rx, measured for tx). tx
+lines add ``reply_to`` (seq of the frame answered), ``status`` and ``fault``. Frames dropped
+by ``--drop-rx`` never arrived and are not recorded.
+
+Lines are buffered in memory and written between cycles (:meth:`Recorder.flush`), never in
+the reply path; the file is flushed and closed on exit.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import IO
+
+
+class RecordError(OSError):
+    """The record file cannot be opened or written; the message names the path."""
+
+
+class Recorder:
+    """Buffered JSON-lines writer.
+
+    Args:
+        path: file to create (truncated if it exists).
+        t0: time origin (s, monotonic); ``t`` in the lines counts from it.
+    """
+
+    def __init__(self, path: str | Path, t0: float) -> None:
+        self.path = Path(path)
+        self.t0 = t0
+        # Raw tuples; formatted to JSON only in flush(), off the reply path.
+        self._buf: list[tuple] = []
+        try:
+            self._fh: IO[str] | None = open(self.path, "w", encoding="utf-8")
+        except OSError as e:
+            raise RecordError(f"--record {self.path}: cannot open: {e.strerror}") from e
+
+    def rx(self, seq: int, cycle: int, t: float, q: tuple[float, ...]) -> None:
+        """Note a SETPOINT received at time ``t`` (s, monotonic)."""
+        self._buf.append(("rx", seq, cycle, t, q))
+
+    def tx(self, seq: int, cycle: int, t: float, q: tuple[float, ...], reply_to: int,
+           status: int, fault: int) -> None:
+        """Note a FEEDBACK sent at time ``t`` (s, monotonic)."""
+        self._buf.append(("tx", seq, cycle, t, q, reply_to, status, fault))
+
+    def pending(self) -> int:
+        """Lines buffered and not yet written."""
+        return len(self._buf)
+
+    def flush(self) -> None:
+        """Write the buffered lines to the file."""
+        if self._fh is None or not self._buf:
+            return
+        try:
+            self._fh.write("".join(self._format(item) for item in self._buf))
+            self._fh.flush()
+        except OSError as e:
+            raise RecordError(f"--record {self.path}: write failed: {e.strerror}") from e
+        self._buf.clear()
+
+    def _format(self, item: tuple) -> str:
+        t = round(item[3] - self.t0, 6)
+        if item[0] == "rx":
+            obj = {"dir": "rx", "type": "SETPOINT", "seq": item[1], "cycle": item[2], "t": t,
+                   "q": list(item[4])}
+        else:
+            obj = {"dir": "tx", "type": "FEEDBACK", "seq": item[1], "cycle": item[2], "t": t,
+                   "q": list(item[4]), "reply_to": item[5], "status": item[6], "fault": item[7]}
+        return json.dumps(obj) + "\n"
+
+    def close(self) -> None:
+        """Flush and close the file."""
+        if self._fh is None:
+            return
+        try:
+            self.flush()
+        finally:
+            self._fh.close()
+            self._fh = None
