@@ -1,0 +1,168 @@
+"""The adaptive law: damped pseudoinverse, eq 32, eq 33, the T_J schedule and delay, the two reductions."""
+
+import math
+
+import numpy as np
+import pytest
+
+from rakcd.controller import (AdaptiveController, ControllerError, ControllerParams, beta_manipulability,
+                              beta_singular_value, damped_pseudoinverse, mismatch_norm)
+from rakcd.criteria import JointLimitAvoidance, NoCriterion
+from rakcd.posture import Posture
+from rakcd.robots import load_robot
+from rakcd.tasks import ElbowHeightTask, PositionTask
+
+Q0 = np.radians([-45, -20, -5, 0, 50])
+
+
+def case_a_posture():
+    return Posture(load_robot("puma562_extra_link"), [PositionTask("tip"), ElbowHeightTask()])
+
+
+def test_damped_pseudoinverse_is_eq37_and_eq35_at_zero_beta():
+    rng = np.random.default_rng(0)
+    J = rng.normal(size=(4, 5))
+    np.testing.assert_allclose(damped_pseudoinverse(J, 0.0), np.linalg.pinv(J), atol=1e-12)
+    beta = 0.01
+    np.testing.assert_allclose(damped_pseudoinverse(J, beta), J.T @ np.linalg.inv(J @ J.T + beta * np.eye(4)), atol=1e-12)
+    # eq 36 with squared norms: G u minimises |u - J v|^2 + beta |v|^2
+    u = rng.normal(size=4)
+    v = damped_pseudoinverse(J, beta) @ u
+    grad = -2 * J.T @ (u - J @ v) + 2 * beta * v
+    np.testing.assert_allclose(grad, 0, atol=1e-10)
+
+
+def test_beta_schedules():
+    assert beta_manipulability(0.02, 0.007, 0.015) == 0.0
+    assert beta_manipulability(0.0, 0.007, 0.015) == pytest.approx(0.007)
+    assert beta_manipulability(0.0075, 0.007, 0.015) == pytest.approx(0.007 * 0.25)
+    assert beta_singular_value(0.1, 0.01, 0.05) == 0.0
+    assert beta_singular_value(0.0, 0.01, 0.05) == pytest.approx(0.01)
+
+
+def test_mismatch_is_zero_for_the_exact_inverse():
+    J = np.random.default_rng(1).normal(size=(3, 5))
+    assert mismatch_norm(J, np.linalg.pinv(J)) < 1e-12
+
+
+def test_adaptive_gain_follows_eq32_which_equals_eq31():
+    post = case_a_posture()
+    p = ControllerParams(alpha=1e9, sigma=0.7, diagnostics="off")
+    c = AdaptiveController(post, p, Q0, NoCriterion())
+    rng = np.random.default_rng(2)
+    es = []
+    x0 = post.x(Q0)
+    for _ in range(30):
+        xd = x0 + rng.normal(scale=1e-3, size=4)
+        c.step(xd, np.zeros(4))
+        es.append(c.e_prev.copy())
+    # eq 31 (sum form) with K0 = 0
+    T = p.period
+    K = np.zeros((4, 4))
+    KI = [np.zeros((4, 4))]
+    for i in range(1, len(es)):
+        KI.append(np.zeros((4, 4)))
+    # solve the implicit sum recursively: K_i = K_{i-1} + T/2 [alpha(E_{i-1}E_{i-1}' + E_i E_i') - sigma (K_{i-1} + K_i)]
+    for i in range(1, len(es)):
+        rhs = KI[i - 1] + T / 2 * (p.alpha * (np.outer(es[i - 1], es[i - 1]) + np.outer(es[i], es[i])) - p.sigma * KI[i - 1])
+        KI[i] = rhs / (1 + T / 2 * p.sigma)
+    np.testing.assert_allclose(c.k_i, KI[-1], rtol=1e-10, atol=1e-12)
+    assert np.all(np.linalg.eigvalsh(c.k_i) >= -1e-9)   # stays positive semidefinite
+
+
+def test_trapezoidal_integration_eq33():
+    post = case_a_posture()
+    c = AdaptiveController(post, ControllerParams(diagnostics="off"), Q0, JointLimitAvoidance())
+    x0 = post.x(Q0)
+    xd_dot = np.array([0.1, -0.05, 0.02, 0.0])
+    prev_omega = np.zeros(5)
+    for i in range(5):
+        theta = c.theta.copy()
+        nxt = c.step(x0 + xd_dot * i * 0.002, xd_dot)
+        np.testing.assert_allclose(nxt, theta + 0.001 * (c.omega + prev_omega), atol=1e-15)
+        prev_omega = c.omega.copy()
+
+
+def _g_history(params, steps=260):
+    post = case_a_posture()
+    c = AdaptiveController(post, params, Q0, NoCriterion())
+    x0 = post.x(Q0)
+    xd_dot = np.array([0.2, 0.2, -0.1, 0.0])
+    hist, thetas = [], []
+    for i in range(steps):
+        thetas.append(c.theta.copy())
+        c.step(x0 + xd_dot * i * params.period, xd_dot)
+        hist.append(c.g_hat.copy())
+    return post, hist, thetas
+
+
+def test_inverse_schedule_with_delay_eq39():
+    p = ControllerParams(jacobian_period=0.1, delay=True, diagnostics="off")
+    post, hist, thetas = _g_history(p)
+    nu = 50
+    g_at = lambda i: damped_pseudoinverse(post.jac(thetas[i]), 0.0)  # beta = 0 away from singularities
+    # first two intervals use G(Theta_0); [2 T_J, 3 T_J) uses G computed at T_J; [3 T_J, 4 T_J) uses G at 2 T_J
+    np.testing.assert_allclose(hist[10], g_at(0), atol=1e-12)
+    np.testing.assert_allclose(hist[nu + 10], g_at(0), atol=1e-12)
+    np.testing.assert_allclose(hist[2 * nu + 10], g_at(nu), atol=1e-12)
+    np.testing.assert_allclose(hist[3 * nu + 10], g_at(2 * nu), atol=1e-12)
+
+
+def test_inverse_schedule_without_delay_and_never():
+    p = ControllerParams(jacobian_period=0.1, delay=False, diagnostics="off")
+    post, hist, thetas = _g_history(p)
+    np.testing.assert_allclose(hist[50 + 3], damped_pseudoinverse(post.jac(thetas[50]), 0.0), atol=1e-12)
+    p = ControllerParams(jacobian_period=None, diagnostics="off")
+    post, hist, thetas = _g_history(p)
+    for i in (0, 100, 259):
+        np.testing.assert_allclose(hist[i], hist[0], atol=0)
+
+
+def test_reduction_ro_zero_is_the_augmented_jacobian_method():
+    """r_o = 0 (no criterion, m = n): Omega = J^-1 (dXd + K E), the augmented Jacobian law."""
+    robot = load_robot("puma562_extra_link")
+    from rakcd.tasks import JointTask
+    post = Posture(robot, [PositionTask("tip"), ElbowHeightTask(), JointTask(4)])
+    q0 = np.radians([-45, -20, -5, 45, 50])
+    c = AdaptiveController(post, ControllerParams(diagnostics="off", beta0=0.0), q0, NoCriterion())
+    x0 = post.x(q0)
+    xd_dot = np.array([0.1, 0.1, 0.0, -0.05, 0.0])
+    c.step(x0, xd_dot)
+    J = post.jac(q0)
+    np.testing.assert_allclose(c.omega, np.linalg.solve(J, xd_dot), atol=1e-10)
+
+
+def test_reduction_ra_zero_is_the_pseudoinverse_method():
+    """r_a = 0 (end-effector rows only): Omega = G dXd + gamma (I - G J) Z, eq 3, and the null-space
+    motion leaves the end effector still to first order."""
+    robot = load_robot("puma562_extra_link")
+    post = Posture(robot, [PositionTask("tip")])
+    crit = JointLimitAvoidance()
+    c = AdaptiveController(post, ControllerParams(diagnostics="off", gamma=2.0), Q0, crit)
+    x0 = post.x(Q0)
+    xd_dot = np.array([0.1, -0.1, 0.05])
+    c.step(x0, xd_dot)
+    J = post.jac(Q0)
+    G = np.linalg.pinv(J)
+    z = np.zeros(5)
+    crit.gradient(Q0, z)
+    np.testing.assert_allclose(c.omega, G @ xd_dot + 2.0 * (np.eye(5) - G @ J) @ z, atol=1e-10)
+    np.testing.assert_allclose(J @ (c.omega - G @ xd_dot), 0, atol=1e-10)
+
+
+def test_diagnostics_full_reports_mismatch_det_and_bound():
+    post = case_a_posture()
+    c = AdaptiveController(post, ControllerParams(jacobian_period=None, diagnostics="full"), Q0, JointLimitAvoidance())
+    x0 = post.x(Q0)
+    c.step(x0, np.zeros(4))
+    assert c.diag.h_norm == pytest.approx(0.0, abs=1e-9)    # fresh inverse at Theta_0
+    assert math.isnan(c.diag.det_j)                          # J is 4 x 5: no determinant
+    assert c.diag.w > 0
+
+
+@pytest.mark.parametrize("field, value", [("period", 0), ("alpha", -1), ("sigma", float("nan")),
+                                          ("jacobian_period", 0.003), ("damping", "magic"), ("diagnostics", "all")])
+def test_bad_parameters_are_refused(field, value):
+    p = ControllerParams(**{field: value})
+    with pytest.raises(ControllerError, match=field.split("_")[0]):
+        p.validate()
