@@ -1,0 +1,137 @@
+"""The paper's five runs offline, held to the issue's bounds; the baseline; the upload check."""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rakcd.job import load_job, parse_job
+from rakcd.run import JobRun, JointMove, check_job
+from rakcd.simulate import sim_main, simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+EX = ROOT / "examples"
+
+# (file, {component: max |error| bound}, extra checks)
+BOUNDS = [
+    ("ex1_case_a_100ms.yaml", {"x": 1.3, "y": 1.3, "z": 1.3, "h": 1.1}),
+    ("ex1_case_a_never.yaml", {"x": 1.4, "y": 1.4, "z": 1.4, "h": 0.4}),
+    ("ex1_case_b_100ms.yaml", {"x": 0.9, "y": 0.9, "z": 0.9, "theta4": 0.6}),
+    ("ex1_case_b_never.yaml", {"x": 1.05, "y": 1.05, "z": 1.05, "theta4": 0.6}),
+    ("ex2_spiral_circle.yaml", {"x": 4.5, "y": 4.5, "z": 4.5, "rx": 0.7, "ry": 0.7, "rz": 0.7}),
+]
+
+
+@pytest.mark.parametrize("name, bounds", BOUNDS)
+def test_paper_runs_within_bounds(name, bounds, tmp_path):
+    out = tmp_path / "s.json"
+    assert sim_main([str(EX / name), "--json", str(out)]) == 0
+    s = json.loads(out.read_text())
+    assert not s["diverged"]
+    comps = {c["name"]: c for c in s["components"]}
+    for comp, bound in bounds.items():
+        assert comps[comp]["max_abs_error"] <= bound, (comp, comps[comp])
+    assert s["cycles"] == round(load_job(EX / name).duration / 0.002)
+    if name.startswith("ex2"):
+        assert s["max_joint_speed_deg_s"] <= 135
+        assert s["det_j_sign_changes"] >= 2
+    if name == "ex1_case_a_never.yaml":
+        assert s["max_h_norm"] > 1.0    # beyond the proof's conservative limit, as in the paper (2.8)
+
+
+def test_rakc_sim_through_the_console_script(tmp_path):
+    exe = Path(sys.executable).with_name("rakc")
+    if not exe.exists():
+        pytest.fail("the rakc console script is not installed in this venv (pip install -e .)")
+    out = tmp_path / "s.json"
+    tel = tmp_path / "t.csv"
+    p = subprocess.run([str(exe), "sim", str(EX / "ex1_case_a_100ms.yaml"), "--json", str(out), "--telemetry", str(tel),
+                        "--plot", str(tmp_path / "plots")], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "x (mm)" in p.stdout and "real-time factor" in p.stdout
+    s = json.loads(out.read_text())
+    assert [c["name"] for c in s["components"]] == ["x", "y", "z", "h"]
+    assert s["initial_posture"][0]["value"] == pytest.approx(342.17, abs=0.01)
+    assert len(tel.read_text().splitlines()) == 1500 + 2
+    assert {"errors.png", "joints.png", "joint_speeds.png", "norms.png", "trace.png"} <= {f.name for f in (tmp_path / "plots").iterdir()}
+
+
+def test_baseline_runs_beside_the_adaptive_law():
+    job = load_job(EX / "ex1_case_a_100ms.yaml")
+    a = simulate(job)
+    b = simulate(job, baseline=True)
+    assert b.label == "baseline" and not b.summary["diverged"]
+    # the baseline inverts J every cycle: its mismatch is zero, the adaptive one's is not
+    assert b.summary["max_h_norm"] < 1e-6 < a.summary["max_h_norm"]
+
+
+def test_deterministic_bit_for_bit():
+    job = load_job(EX / "ex1_case_a_100ms.yaml")
+    r1, r2 = JobRun(job), JobRun(job)
+    for _ in range(300):
+        assert np.array_equal(r1.step(), r2.step())
+
+
+def test_rate_scaling_pauses_and_resumes():
+    job = load_job(EX / "ex1_case_a_100ms.yaml")
+    run = JobRun(job)
+    for _ in range(200):
+        run.step()
+    t = run.t
+    q_last = None
+    for _ in range(300):
+        q_last = run.step(rate=0.0)
+    assert run.t == t
+    q_more = run.step(rate=0.0)
+    assert np.max(np.abs(q_more - q_last)) < 1e-6     # at rest while paused
+    while not run.done:
+        run.step()
+    assert np.max(np.abs(run.controller.e_prev)) < 2e-3
+
+
+CHECK_JOB = """\
+name: check
+robot: puma562_extra_link
+start_deg: [-45, -20, -5, 0, 50]
+tasks: [{type: position, point: tip}, {type: elbow_height}]
+criterion: {type: joint_limits}
+trajectory:
+  - {type: cycloidal, rows: [x, y, z], to: %s, duration_s: %s}
+"""
+
+
+def test_check_accepts_the_paper_run():
+    assert check_job(load_job(EX / "ex1_case_a_100ms.yaml")).ok
+
+
+def test_check_rejects_unreachable_with_time():
+    res = check_job(parse_job(CHECK_JOB % ("[1500, 0, 500]", 2)))
+    assert not res.ok and res.t_fail is not None and 0 < res.t_fail < 3
+    assert "out of reach" in res.reason or "limit" in res.reason
+
+
+def test_check_rejects_too_fast_with_time():
+    res = check_job(parse_job(CHECK_JOB % ("[500, 500, 500]", 0.3)))
+    assert not res.ok and "deg/s" in res.reason and "at t =" in res.reason
+
+
+def test_check_uses_the_servo_limits():
+    job = load_job(EX / "ex1_case_a_100ms.yaml")
+    tight = np.radians([180, 180, 180, 300, 300, 300]) * 0.3
+    res = check_job(job, qd_max=tight)
+    assert not res.ok and "above its limit" in res.reason
+
+
+def test_joint_move_cycloidal():
+    m = JointMove(np.zeros(2), np.array([1.0, -0.5]), 1.0)
+    qs = [m.step() for _ in range(500)]
+    assert m.done
+    np.testing.assert_allclose(qs[-1], [1.0, -0.5])
+    speed = np.max(np.abs(np.diff(np.array(qs), axis=0)), axis=0) / 0.002
+    np.testing.assert_allclose(speed, JointMove.peak_speed(np.zeros(2), [1.0, -0.5], 1.0), rtol=1e-3)
+    with pytest.raises(ValueError):
+        JointMove(np.zeros(2), np.ones(3), 1.0)
