@@ -173,6 +173,12 @@ def test_yaml_field_to_line() -> None:
 
 
 def test_job_error_text_names_line_and_field() -> None:
+    # The daemon names the upload; the user sees the file.
+    exc = RequestRefused("upload", "INVALID_JOB", "job:7: tasks[1].gain: must be > 0")
+    assert _job_error_text("dir/job.yaml", YAML, exc, "job") == "dir/job.yaml:7: tasks[1].gain: must be > 0"
+    exc = RequestRefused("upload", "REJECTED", "rejected: joint 2 leaves its limits at t = 0.500 s", {"t_fail": 0.5})
+    assert _job_error_text("j.yaml", YAML, exc, "j") == \
+        "j.yaml: trajectory rejected: joint 2 leaves its limits at t = 0.500 s"
     exc = RequestRefused("upload", "INVALID_JOB", "must be > 0", {"field": "tasks[1].gain"})
     assert _job_error_text("job.yaml", YAML, exc) == "job.yaml:7: tasks[1].gain: must be > 0"
     exc = RequestRefused("upload", "INVALID_JOB", "bad number", {"line": 12, "field": "t"})
@@ -221,14 +227,23 @@ def test_watch_plain_and_frame_width() -> None:
     assert all(len(x) <= 60 for x in render.watch_frame(STATUS, tty=False, columns=60))
 
 
-def test_tracking_summary_mm() -> None:
+def test_telemetry_arrays_and_summary() -> None:
     import numpy as np
-    arrays = telemetry_arrays(["t", "e"], [[0.0, [0.001, -0.002, 0]], [0.002, [0.0005, 0.001, 0]]])
-    assert arrays["e"].shape == (2, 3)
-    lines = tracking_summary(arrays)
-    assert "(mm)" in lines[0]
-    assert lines[2].split() == ["e[0]", "1.0000", "0.7906"]
-    assert lines[3].split() == ["e[1]", "2.0000", "1.5811"]
+    cols = ["wall_s", "t", "q_cmd_1", "q_cmd_2", "e_1", "e_2", "e_3", "compute_us"]
+    rows = [[0.0, 0.0, 0.1, 0.2, 0.001, -0.002, 0.01, 50],
+            [0.002, 0.002, 0.1, 0.2, 0.0005, 0.001, None, 60]]
+    arrays = telemetry_arrays(cols, rows)
+    assert arrays["e"].shape == (2, 3) and arrays["q"].shape == (2, 2)
+    assert np.isnan(arrays["e"][1, 2]) and arrays["compute_us"].tolist() == [50, 60]
+    lines = tracking_summary(arrays, ["x", "y", "phi"], ["m", "m", "rad"])
+    assert lines[0].startswith("tracking error")
+    assert lines[2].split() == ["x", "(mm)", "1.000", "0.750"]
+    assert lines[3].split() == ["y", "(mm)", "2.000", "1.500"]
+    assert lines[4].split()[:2] == ["phi", "(deg)"] and abs(float(lines[4].split()[2]) - 0.573) < 1e-3
+    # Without the job's units the values stay in SI and say so.
+    assert "(m|rad)" in tracking_summary(arrays)[2]
+    # List-valued cells work as well as flattened columns.
+    assert telemetry_arrays(["e"], [[[1, 2]], [[3, 4]]])["e"].shape == (2, 2)
     assert tracking_summary({"t": np.zeros(3)}) == []
 
 

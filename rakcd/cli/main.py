@@ -17,6 +17,7 @@ import io
 import json
 import math
 import os
+import re
 import shutil
 import sys
 import time
@@ -129,20 +130,32 @@ def _yaml_line_of(text: str, field: str) -> int | None:
     return line
 
 
-def _job_error_text(path: str, text: str, exc: RequestRefused) -> str:
-    """`FILE:LINE: field: message` for an INVALID_JOB / REJECTED answer."""
+def _job_error_text(path: str, text: str, exc: RequestRefused, name: str | None = None) -> str:
+    """`FILE:LINE: field: message` for an INVALID_JOB / REJECTED answer.
+
+    The daemon names the upload (`name`) where the user knows the file: its `NAME:LINE:`
+    prefix is replaced by the file's path. A field path without a line is looked up in the YAML.
+    """
     d = exc.details
+    msg = exc.message
+    if name and msg.startswith(name + ":"):
+        msg = path + msg[len(name):]
+    if msg.startswith(path + ":") or msg.startswith(path + " "):
+        return msg if exc.code != "REJECTED" else msg.replace(": rejected: ", ": trajectory rejected: ", 1)
     field = d.get("field") or d.get("path")
     line = d.get("line")
     if not isinstance(line, int) and isinstance(field, str) and path.endswith((".yaml", ".yml")):
         line = _yaml_line_of(text, field)
     where = f"{path}:{line}" if isinstance(line, int) else path
-    msg = exc.message
     if isinstance(field, str) and field and field not in msg:
         msg = f"{field}: {msg}"
     if exc.code == "REJECTED":
+        for prefix in ("rejected: ", "rejected "):
+            if msg.startswith(prefix):
+                msg = msg[len(prefix):]
         t_fail = d.get("t_fail")
-        tail = f" (at t = {t_fail:.3f} s)" if isinstance(t_fail, (int, float)) and f"{t_fail:.3f}" not in msg else ""
+        tail = (f" (at t = {t_fail:.3f} s)" if isinstance(t_fail, (int, float))
+                and f"{t_fail:.3f}" not in msg else "")
         return f"{where}: trajectory rejected: {msg}{tail}"
     return f"{where}: {msg}"
 
@@ -291,7 +304,7 @@ def cmd_upload(args: argparse.Namespace) -> int:
         res = _request(args, "upload", name=name, format=fmt, content=text)
     except RequestRefused as exc:
         if exc.code in ("INVALID_JOB", "REJECTED"):
-            _err(_job_error_text(args.file, text, exc))
+            _err(_job_error_text(args.file, text, exc, name))
             return ExitCode.REFUSED
         raise
     out: dict[str, Any] = {"upload": res}
@@ -305,7 +318,7 @@ def cmd_upload(args: argparse.Namespace) -> int:
         started = _request(args, "start", job_id=res.get("job_id"))
     except RequestRefused as exc:
         if exc.code == "REJECTED":
-            _err(_job_error_text(args.file, text, exc))
+            _err(_job_error_text(args.file, text, exc, name))
             return ExitCode.REFUSED
         raise
     out["start"] = started
@@ -459,17 +472,58 @@ def _flat(columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> tuple[list[s
     return head, out
 
 
+_INDEXED = re.compile(r"^(?P<base>.+?)_(?P<i>\d+)$")
+
+
 def telemetry_arrays(columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> dict[str, Any]:
-    """Telemetry as {column: numpy array} (list-valued columns become 2-D), for plotting."""
+    """Telemetry as {name: numpy array}, SI units as stored, for summaries and plots.
+
+    Flattened columns `e_1..e_k` (the daemon's file format) and list-valued cells both become
+    one 2-D array `e` (rows x k); `q_cmd` is also published as `q` (what the plots expect).
+    Missing values are NaN.
+    """
     import numpy as np
     out: dict[str, Any] = {}
+    groups: dict[str, list[tuple[int, int]]] = {}
     for i, name in enumerate(columns):
+        m = _INDEXED.match(name)
+        if m:
+            groups.setdefault(m.group("base"), []).append((int(m.group("i")), i))
+            continue
         col = [r[i] if i < len(r) else None for r in rows]
+        if col and isinstance(col[0], list):
+            out[name] = np.asarray(col, dtype=float)
+            continue
         try:
             out[name] = np.asarray([np.nan if v is None else v for v in col], dtype=float)
         except (TypeError, ValueError):
             out[name] = np.asarray(col, dtype=object)
+    for base, members in groups.items():
+        members.sort()
+        cols = []
+        for _, i in members:
+            cols.append([np.nan if (i >= len(r) or r[i] is None) else r[i] for r in rows])
+        out[base] = np.asarray(cols, dtype=float).T.reshape(len(rows), len(members))
+    if "q_cmd" in out and "q" not in out:
+        out["q"] = out["q_cmd"]
     return out
+
+
+def _job_rows(job_file: str | None) -> tuple[list[str], list[str]]:
+    """Posture row names and units (m or rad) of a local job file, or ([], [])."""
+    if not job_file:
+        return [], []
+    try:
+        from rakcd.job import JobError, load_job
+    except ImportError as exc:
+        raise LocalError(f"reading {job_file} needs rakcd.job: {exc}") from None
+    try:
+        job = load_job(job_file)
+    except JobError as exc:
+        raise LocalError(str(exc)) from None
+    except OSError as exc:
+        raise LocalError(f"cannot read {job_file}: {exc.strerror}") from None
+    return list(job.row_names), list(job.row_units)
 
 
 def cmd_telemetry(args: argparse.Namespace) -> int:
@@ -499,37 +553,55 @@ def cmd_telemetry(args: argparse.Namespace) -> int:
     if t is not None and len(t):
         print(f"time:    {float(t[0]):.3f} .. {float(t[-1]):.3f} s")
     print(f"columns: {', '.join(columns)}")
-    for line in tracking_summary(arrays):
+    names, units = _job_rows(args.job)
+    for line in tracking_summary(arrays, names, units):
         print(line)
     print(f"(write every row with: rakc telemetry {run_id} --csv FILE)")
     return ExitCode.OK
 
 
-def tracking_summary(arrays: dict[str, Any]) -> list[str]:
-    """Max and RMS tracking error per posture component, in mm, from a telemetry column `e`.
+def tracking_components(arrays: dict[str, Any], names: Sequence[str] = (),
+                        units: Sequence[str] = ()) -> list[dict[str, Any]]:
+    """Max and mean |e| per posture component in user units (mm for m rows, deg for rad rows).
 
-    `e` holds the posture error per cycle in SI (m). Returns [] if the column is missing.
+    `arrays["e"]` holds the posture error per cycle in SI. Without `units` the values stay in
+    SI (unit "m|rad"). Returns [] when there is no `e`.
     """
     import numpy as np
     e = arrays.get("e")
     if e is None:
-        cols = sorted((k for k in arrays if k.startswith("e[") or k.startswith("e_")),
-                      key=lambda k: int("".join(ch for ch in k if ch.isdigit()) or 0))
-        if not cols:
-            return []
-        e = np.column_stack([arrays[k] for k in cols])
+        return []
     e = np.asarray(e, dtype=float)
     if e.ndim == 1:
         e = e[:, None]
     if not len(e):
         return []
-    mm = np.abs(e) * 1000.0
-    lines = ["tracking error per posture component (mm):"]
-    lines += render.table(("component", "max", "rms"),
-                          [(f"e[{i}]", f"{np.nanmax(mm[:, i]):.4f}",
-                            f"{math.sqrt(np.nanmean(mm[:, i] ** 2)):.4f}")
-                           for i in range(mm.shape[1])])
-    return lines
+    out = []
+    for r in range(e.shape[1]):
+        u = units[r] if r < len(units) else None
+        scale, label = {"m": (1e3, "mm"), "rad": (180 / math.pi, "deg")}.get(u or "", (1.0, "m|rad"))
+        col = np.abs(e[:, r]) * scale
+        col = col[np.isfinite(col)]
+        out.append({"name": names[r] if r < len(names) else f"e_{r + 1}", "unit": label,
+                    "max_abs_error": float(col.max()) if col.size else None,
+                    "mean_abs_error": float(col.mean()) if col.size else None})
+    return out
+
+
+def tracking_summary(arrays: dict[str, Any], names: Sequence[str] = (),
+                     units: Sequence[str] = ()) -> list[str]:
+    """The tracking table printed by `rakc telemetry` and `rakc demo` (see tracking_components)."""
+    comps = tracking_components(arrays, names, units)
+    if not comps:
+        return []
+    rows = [(f"{c['name']} ({c['unit']})", _fmt_num(c["max_abs_error"]),
+             _fmt_num(c["mean_abs_error"])) for c in comps]
+    return ["tracking error per posture component:"] + [
+        "  " + line for line in render.table(("component", "max |e|", "mean |e|"), rows)]
+
+
+def _fmt_num(v: Any) -> str:
+    return "-" if v is None else (f"{v:.3f}" if abs(v) >= 1e-3 or v == 0 else f"{v:.3e}")
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -546,7 +618,15 @@ def cmd_report(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise LocalError(f"cannot create {out}: {exc.strerror}") from None
-    for p in write_plots(telemetry_arrays(columns, rows), out):
+    arrays = telemetry_arrays(columns, rows)
+    names, units = _job_rows(args.job)
+    if "e" in arrays and not units:
+        k = arrays["e"].shape[1]
+        _err(f"no --job FILE given: the error plots need the job's posture rows; "
+             f"plotting joints and norms only ({k} error rows skipped)")
+    if units:
+        arrays["row_names"], arrays["row_units"] = names, units
+    for p in write_plots(arrays, out):
         print(p)
     return ExitCode.OK
 
@@ -723,12 +803,17 @@ def build_parser() -> argparse.ArgumentParser:
              (js,), cmd_telemetry)
     sp.add_argument("run_id", metavar="RUN", help="run id from 'rakc runs', or 'last'")
     sp.add_argument("--csv", metavar="FILE", help="write every row as CSV to FILE ('-' for stdout)")
+    sp.add_argument("--job", metavar="FILE", help="the run's job file: names the posture rows "
+                    "and gives their units (mm, deg) in the summary")
 
     sp = add("report", "make the report figures of a run (the plots of 'rakc sim --plot')",
-             "  $ rakc report 1 --out report-run1\n  report-run1/tracking_error.png\n  ...",
+             "  $ rakc report last --job examples/ex1_case_a_100ms.yaml --out report\n"
+             "  report/errors.png\n  report/desired_actual.png\n  ...",
              (), cmd_report)
     sp.add_argument("run_id", metavar="RUN", help="run id from 'rakc runs', or 'last'")
     sp.add_argument("--out", "-o", metavar="DIR", required=True, help="directory for the figures")
+    sp.add_argument("--job", metavar="FILE", help="the run's job file: names and units of the "
+                    "posture rows for the error plots")
 
     sp = sub.add_parser("sim", help="simulate a job offline (no daemon); 'rakc sim --help' for options",
                         description="Simulate a job offline with the controller core (no daemon, no servo).",
@@ -753,9 +838,15 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `rakc` console script; returns the exit status (see ExitCode)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    rest = _sim_args(argv)
+    if rest is not None:               # `rakc sim ...`: every argument belongs to the simulator
+        ns = argparse.Namespace(command="sim", sim_args=rest, func=cmd_sim)
+        argv_ns: argparse.Namespace | None = ns
+    else:
+        argv_ns = None
     parser = build_parser()
     try:
-        args = parser.parse_args(argv)
+        args = argv_ns or parser.parse_args(argv)
     except SystemExit as exc:
         return int(exc.code) if isinstance(exc.code, int) else ExitCode.USAGE
     try:
@@ -794,6 +885,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         _err(f"internal error: {type(exc).__name__}: {exc} (please report it; "
              f"RAKC_DEBUG=1 shows the traceback)")
         return ExitCode.OTHER
+
+
+def _sim_args(argv: Sequence[str]) -> list[str] | None:
+    """The arguments after `sim` when `sim` is the command (global options may precede it)."""
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if a in ("--socket", "-i", "--instance", "--timeout"):
+            i += 2
+        elif a.startswith("-"):
+            i += 1
+        else:
+            return list(argv[i + 1:]) if a == "sim" else None
+    return None
 
 
 def _refusal_hint(exc: RequestRefused) -> str:

@@ -1,0 +1,238 @@
+"""Hardware-in-the-loop bench with real socat: sim-puma and rakcd on the two ends of a socat pty
+pair (and, in one test, a pyserial `socket://` URL through socat's TCP on loopback), driven
+through the `rakc` CLI as a user would.
+
+    socat -d -d pty,rawer,link=A pty,rawer,link=B     sim-puma --port A     rakcd --port B
+
+Covers: a full uploaded run; socat killed mid-run -> rakcd faults and keeps running; socat
+restarted -> rakcd reconnects, and runs again after `rakc reset`; the same daemon driving a
+servo "on another host" through `socket://127.0.0.1:PORT`.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+EXAMPLE = REPO / "examples" / "ex1_case_a_100ms.yaml"
+SOCAT = shutil.which("socat")
+pytestmark = pytest.mark.skipif(SOCAT is None, reason="socat is not installed (make socat)")
+
+
+class Proc:
+    """A child process whose merged stdout/stderr is collected line by line in a thread."""
+
+    def __init__(self, argv: list[str], log: Path, env: dict[str, str] | None = None) -> None:
+        self.argv = argv
+        self.lines: list[str] = []
+        self._cv = threading.Condition()
+        self.log = log
+        self.p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                  text=True, env=env, start_new_session=True)
+        self._t = threading.Thread(target=self._pump, daemon=True)
+        self._t.start()
+
+    def _pump(self) -> None:
+        assert self.p.stdout is not None
+        with open(self.log, "a") as f:
+            for line in self.p.stdout:
+                f.write(line)
+                f.flush()
+                with self._cv:
+                    self.lines.append(line.rstrip("\n"))
+                    self._cv.notify_all()
+        with self._cv:
+            self._cv.notify_all()
+
+    def wait_for(self, text: str, timeout: float = 20.0, start: int = 0) -> int:
+        """Index of the first line from `start` on that contains `text`; fail on timeout/exit."""
+        end = time.monotonic() + timeout
+        with self._cv:
+            while True:
+                for i in range(start, len(self.lines)):
+                    if text in self.lines[i]:
+                        return i
+                if self.p.poll() is not None and not self._t.is_alive():
+                    raise AssertionError(f"{self.argv[0]} exited ({self.p.returncode}) before "
+                                         f"printing {text!r}:\n" + "\n".join(self.lines[-30:]))
+                left = end - time.monotonic()
+                if left <= 0:
+                    raise AssertionError(f"no {text!r} from {self.argv[0]} within {timeout} s:\n"
+                                         + "\n".join(self.lines[-30:]))
+                self._cv.wait(min(left, 0.2))
+
+    def alive(self) -> bool:
+        return self.p.poll() is None
+
+    def stop(self, sig: int = signal.SIGTERM, timeout: float = 10.0) -> int | None:
+        """Signal the process (its whole session), wait, SIGKILL if it lingers."""
+        if self.p.poll() is None:
+            try:
+                os.killpg(self.p.pid, sig)
+            except ProcessLookupError:
+                pass
+            try:
+                self.p.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.p.pid, signal.SIGKILL)
+                self.p.wait(5)
+        self._t.join(5)
+        return self.p.returncode
+
+
+def wait_until(pred, timeout: float = 20.0, what: str = "condition"):  # type: ignore[no-untyped-def]
+    end = time.monotonic() + timeout
+    while True:
+        v = pred()
+        if v:
+            return v
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.1)
+
+
+class Bench:
+    """Processes of one bench, all stopped at teardown."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.tmp = tmp
+        self.procs: list[Proc] = []
+        self.sock = tmp / "rakcd.sock"
+        self.state = tmp / "state"
+
+    def start(self, argv: list[str], name: str) -> Proc:
+        p = Proc(argv, self.tmp / f"{name}.log")
+        self.procs.append(p)
+        return p
+
+    def socat_pty_pair(self, a: Path, b: Path) -> Proc:
+        p = self.start([SOCAT, "-d", "-d", f"pty,rawer,link={a}", f"pty,rawer,link={b}"], "socat")
+        p.wait_for("starting data transfer loop")
+        wait_until(lambda: a.exists() and b.exists(), 10, "the socat links")
+        return p
+
+    def sim_puma(self, *args: str) -> Proc:
+        p = self.start([str(BIN / "sim-puma"), *args], "sim-puma")
+        p.wait_for("sim-puma: ready")
+        return p
+
+    def rakcd(self, port: str, *extra: str) -> Proc:
+        p = self.start([str(BIN / "rakcd"), "--port", port, "--socket", str(self.sock),
+                        "--state-dir", str(self.state), "--robot", "puma562_extra_link",
+                        "--reconnect-interval-s", "0.2", *extra], "rakcd")
+        wait_until(self.sock.exists, 30, "the rakcd socket")
+        return p
+
+    def rakc(self, *argv: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+        env = {k: v for k, v in os.environ.items() if k != "RAKCD_SOCKET"}
+        return subprocess.run([str(BIN / "rakc"), "--socket", str(self.sock), *argv],
+                              capture_output=True, text=True, timeout=timeout, env=env)
+
+    def status(self) -> dict:
+        r = self.rakc("status", "--json", timeout=30)
+        assert r.returncode in (0, 5), r.stderr
+        return json.loads(r.stdout)
+
+    def wait_state(self, *states: str, timeout: float = 30.0) -> dict:
+        return wait_until(lambda: (s := self.status())["state"] in states and s, timeout,
+                          f"state {states}")
+
+    def close(self) -> None:
+        for p in reversed(self.procs):
+            p.stop()
+
+
+@pytest.fixture
+def bench(tmp_path: Path) -> Iterator[Bench]:
+    b = Bench(tmp_path)
+    try:
+        yield b
+    finally:
+        b.close()
+
+
+def _assert_done(bench: Bench, r: subprocess.CompletedProcess[str]) -> str:
+    """A followed run ended well: exit 0, the run id printed, `runs` lists it as finished."""
+    assert r.returncode == 0, f"rc={r.returncode}\nstdout:{r.stdout}\nstderr:{r.stderr}"
+    assert "Traceback" not in r.stderr
+    run_id = r.stdout.splitlines()[0].strip()
+    runs = json.loads(bench.rakc("runs", "--json").stdout)
+    entry = next(x for x in runs if x["run_id"] == run_id)
+    assert entry.get("outcome") and "fault" not in str(entry["outcome"]).lower(), entry
+    return run_id
+
+
+def test_full_uploaded_run_then_link_loss_and_recovery(bench: Bench) -> None:
+    a, b = bench.tmp / "A", bench.tmp / "B"
+    socat = bench.socat_pty_pair(a, b)
+    bench.sim_puma("--port", str(a), "--start-deg", "-45,-20,-5,0,50,0")
+    daemon = bench.rakcd(str(b))
+    bench.wait_state("IDLE")
+
+    # 1. A full uploaded run, followed to the end through the CLI.
+    r = bench.rakc("upload", str(EXAMPLE), "--start", "--follow", "--interval", "0.5")
+    run1 = _assert_done(bench, r)
+    assert "state=" in r.stdout                       # piped: plain live-view lines
+    tel = bench.rakc("telemetry", run1, "--csv", str(bench.tmp / "run1.csv"))
+    assert tel.returncode == 0, tel.stderr
+    assert len((bench.tmp / "run1.csv").read_text().splitlines()) > 1000   # 3 s at 2 ms
+
+    # 2. socat killed mid-run: rakcd faults and keeps running.
+    r = bench.rakc("movej", "-40", "-25", "0", "5", "45", "0", "--duration", "8")
+    assert r.returncode == 0, r.stderr
+    bench.wait_state("MOVING")
+    socat.stop(signal.SIGKILL)
+    st = bench.wait_state("FAULT", "DISCONNECTED", timeout=30)
+    assert daemon.alive()
+    st = bench.wait_state("FAULT", timeout=30) if st["state"] != "FAULT" else st
+    assert daemon.alive()
+    r = bench.rakc("status")
+    assert r.returncode == 5 and "FAULT" in r.stdout
+    r = bench.rakc("movej", "0", "0", "0", "0", "0", "0", "--duration", "2")
+    assert r.returncode == 4 and "refused" in r.stderr  # no motion while faulted
+
+    # 3. socat restarted on the same links: rakcd reconnects; reset; it runs again.
+    bench.socat_pty_pair(a, b)
+    wait_until(lambda: bench.status()["link"].get("connected"), 30, "the link to reconnect")
+    st = bench.status()
+    assert st["state"] == "FAULT"                      # latched until reset
+    r = bench.rakc("reset")
+    assert r.returncode == 0, r.stderr
+    bench.wait_state("IDLE", timeout=30)
+    r = bench.rakc("upload", str(EXAMPLE), "--start", "--follow", "--interval", "0.5")
+    run2 = _assert_done(bench, r)
+    assert run2 != run1
+    assert daemon.alive()
+
+
+def _free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_servo_on_another_host_through_socket_url(bench: Bench) -> None:
+    """rakcd -> socket://127.0.0.1:PORT -> socat TCP-LISTEN -> pty -> sim-puma."""
+    link = bench.tmp / "servo-pty"
+    bench.sim_puma("--pty", str(link), "--start-deg", "-45,-20,-5,0,50,0")
+    port = _free_tcp_port()
+    tcp = bench.start([SOCAT, "-d", "-d", f"TCP-LISTEN:{port},bind=127.0.0.1,reuseaddr,fork",
+                       f"FILE:{link},rawer"], "socat-tcp")
+    tcp.wait_for("listening on")
+    bench.rakcd(f"socket://127.0.0.1:{port}")
+    st = bench.wait_state("IDLE")
+    assert st["link"]["port"] == f"socket://127.0.0.1:{port}"
+    r = bench.rakc("upload", str(EXAMPLE), "--start", "--follow", "--interval", "0.5")
+    _assert_done(bench, r)
