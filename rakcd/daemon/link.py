@@ -14,6 +14,7 @@ from __future__ import annotations
 import errno
 import logging
 import os
+import select
 
 import serial
 
@@ -44,6 +45,7 @@ class SerialLink:
         self._ser: serial.SerialBase | None = None
         self._fd: int | None = None
         self._pending = b""
+        self._poll: select.poll | None = None
         self.bytes_in = 0
         self.bytes_out = 0
         self.write_drops = 0
@@ -102,10 +104,10 @@ class SerialLink:
                 except OSError as exc:
                     raise LinkLost(f"{self.port}: read failed: {exc.strerror}") from None
                 if not b:
-                    if chunks:
-                        break
-                    # A readable tty returning no data: the other side hung up.
-                    raise LinkLost(f"{self.port}: the other end closed the line")
+                    # With VMIN=0 a tty returns b"" when empty; only a hangup is fatal.
+                    if not chunks and self._hung_up():
+                        raise LinkLost(f"{self.port}: the other end closed the line")
+                    break
                 chunks.append(b)
                 if len(b) < READ_CHUNK:
                     break
@@ -117,6 +119,16 @@ class SerialLink:
                 raise LinkLost(f"{self.port}: read failed: {exc}") from None
         self.bytes_in += len(data)
         return data
+
+    def _hung_up(self) -> bool:
+        if self._poll is None:
+            self._poll = select.poll()
+            self._poll.register(self._fd, select.POLLIN | select.POLLHUP | select.POLLERR)
+        try:
+            ev = self._poll.poll(0)
+        except OSError:
+            return True
+        return any(e & (select.POLLHUP | select.POLLERR | select.POLLNVAL) for _, e in ev)
 
     def write(self, data: bytes) -> bool:
         """Queue ``data`` and write what the port takes now; never blocks.
@@ -156,6 +168,7 @@ class SerialLink:
     def close(self) -> None:
         ser, self._ser = self._ser, None
         self._fd = None
+        self._poll = None
         self._pending = b""
         if ser is not None:
             try:

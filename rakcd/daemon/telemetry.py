@@ -156,6 +156,11 @@ class TelemetryWriter:
         self._idle.clear()
         self._q.put((run, chunk))
 
+    def submit_call(self, fn: Any) -> None:
+        """Run ``fn()`` on the writer thread, in order with the chunks (run records)."""
+        self._idle.clear()
+        self._q.put(fn)
+
     def stop(self, timeout: float = 3.0) -> None:
         """Write everything queued, then end the thread."""
         self._q.put(None)
@@ -170,6 +175,15 @@ class TelemetryWriter:
             item = self._q.get()
             if item is None:
                 break
+            if callable(item):
+                try:
+                    item()
+                except Exception as exc:
+                    self.errors += 1
+                    log.error("telemetry writer task failed: %s", exc)
+                if self._q.empty():
+                    self._idle.set()
+                continue
             run, chunk = item
             try:
                 f = self._files.get(id(run))

@@ -1,0 +1,125 @@
+"""``rakcd``: the controller daemon's entry point.
+
+Reads the configuration (``--config FILE`` + flags), starts the loop, the control socket,
+the telemetry writer; tells systemd READY=1 once the socket listens; on SIGTERM/SIGINT stops
+any motion smoothly, flushes telemetry and exits 0. Logs go to stderr through a queue, so the
+loop thread never waits on a write to the terminal or the journal.
+
+Exit codes: 0 clean stop, 1 runtime failure (loop died), 2 bad configuration or cannot
+start (socket in use, state directory not writable).
+"""
+
+from __future__ import annotations
+
+import logging
+import logging.handlers
+import queue
+import signal
+import sys
+import threading
+import time
+
+import yaml
+
+EXIT_OK = 0
+EXIT_RUNTIME = 1
+EXIT_CONFIG = 2
+
+
+def _setup_logging(level: str) -> logging.handlers.QueueListener:
+    """stderr logging through a QueueHandler (the emitting thread only enqueues)."""
+    q: queue.SimpleQueue = queue.SimpleQueue()
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("rakcd: %(levelname)s %(name)s: %(message)s"))
+    listener = logging.handlers.QueueListener(q, handler, respect_handler_level=False)
+    root = logging.getLogger()
+    for h in list(root.handlers):
+        root.removeHandler(h)
+    root.addHandler(logging.handlers.QueueHandler(q))
+    root.setLevel(getattr(logging, level.upper(), logging.INFO))
+    listener.start()
+    return listener
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the daemon until SIGTERM/SIGINT; returns the exit code."""
+    from .config import ConfigError, load_config
+
+    try:
+        cfg, ns = load_config(argv)
+    except ConfigError as exc:
+        print(f"rakcd: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    except SystemExit as exc:  # argparse usage error / --help
+        return int(exc.code or 0) if isinstance(exc.code, int) else EXIT_CONFIG
+    if ns.check_config:
+        d = cfg.as_dict()
+        d.pop("config_file", None)
+        print(yaml.safe_dump(d, sort_keys=False), end="")
+        return EXIT_OK
+    listener = _setup_logging(cfg.log_level)
+    log = logging.getLogger("rakcd")
+    try:
+        return _run(cfg, log)
+    finally:
+        listener.stop()
+
+
+def _run(cfg, log: logging.Logger) -> int:
+    from .core import Daemon
+    from .notify import Notifier
+    from .server import ControlServer, ServerError
+    from .store import StoreError
+
+    # Short GIL switch interval: a client thread holding the GIL delays the loop at most this.
+    sys.setswitchinterval(0.0002)
+    notifier = Notifier()
+    try:
+        daemon = Daemon(cfg, notifier)
+    except StoreError as exc:
+        log.error("%s", exc)
+        return EXIT_CONFIG
+    server = ControlServer(daemon, cfg.socket, mode=cfg.socket_mode,
+                           max_request=cfg.max_request_bytes, max_clients=cfg.max_clients,
+                           send_timeout=cfg.client_send_timeout_s)
+    try:
+        server.bind()
+    except ServerError as exc:
+        log.error("%s", exc)
+        return EXIT_CONFIG
+    daemon.server = server
+    stop_requested = threading.Event()
+
+    def on_signal(signum: int, _frame: object) -> None:
+        log.info("received %s", signal.Signals(signum).name)
+        stop_requested.set()
+        daemon.request_shutdown()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    daemon.start()
+    server.start()
+    log.info("rakcd serving %s; servo port %s, robot %s, period %g ms, state dir %s",
+             cfg.socket, cfg.port, cfg.robot, cfg.period_s * 1000, cfg.state_dir)
+    notifier.ready(f"{daemon.state.name}: listening on {cfg.socket}")
+    if notifier.watchdog_usec:
+        log.info("systemd watchdog: %g s, pinged every %g s from the loop while healthy",
+                 notifier.watchdog_usec / 1e6, notifier.watchdog_interval_ns / 1e9)
+    code = EXIT_OK
+    while not daemon.wait_loop(0.5):
+        if not daemon.loop_alive and not stop_requested.is_set():
+            break
+    if not stop_requested.is_set():
+        log.error("the control loop ended unexpectedly")
+        code = EXIT_RUNTIME
+    t0 = time.monotonic()
+    server.close()
+    daemon.close()
+    notifier.stopping("stopped")
+    notifier.close()
+    log.info("stopped in %.2f s", time.monotonic() - t0)
+    return code
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

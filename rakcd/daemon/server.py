@@ -1,0 +1,321 @@
+"""The control socket: a Unix stream socket speaking JSON lines (docs/SOCKET.md).
+
+An acceptor thread hands each connection to its own thread (at most ``max_clients``). A
+client thread reads request lines (capped at ``max_request_bytes``), dispatches them to the
+daemon and writes one response line each; ``subscribe`` turns the connection into an event
+stream. Sends have a timeout: a client that stops reading is dropped, and nothing else ever
+waits for it. Nothing here runs on the loop thread.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import logging
+import os
+import socket
+import stat
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+from .states import ErrorCode, RequestError
+
+log = logging.getLogger("rakcd.server")
+
+
+class ServerError(Exception):
+    """The control socket cannot be served (names the path and the reason)."""
+
+
+def _dumps(obj: Any) -> bytes:
+    return (json.dumps(obj, separators=(",", ":"), allow_nan=False, default=_default)
+            + "\n").encode()
+
+
+def _default(o: Any) -> Any:
+    try:
+        import numpy as np
+
+        if isinstance(o, np.ndarray):
+            return o.tolist()
+        if isinstance(o, np.generic):
+            return o.item()
+    except ImportError:  # pragma: no cover
+        pass
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+class ControlServer:
+    """Serves the daemon's commands on a Unix socket."""
+
+    def __init__(self, daemon: Any, path: str, mode: int = 0o660, max_request: int = 1 << 22,
+                 max_clients: int = 16, send_timeout: float = 2.0) -> None:
+        self.daemon = daemon
+        self.path = path
+        self.mode = mode
+        self.max_request = max_request
+        self.max_clients = max_clients
+        self.send_timeout = send_timeout
+        self._sock: socket.socket | None = None
+        self._thread: threading.Thread | None = None
+        self._closing = threading.Event()
+        self._clients: set[socket.socket] = set()
+        self._lock = threading.Lock()
+        self.heartbeat_ns = time.monotonic_ns()
+        self.requests = 0
+        self.commands: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
+            "status": lambda a: daemon.status(),
+            "upload": daemon.cmd_upload,
+            "list": daemon.cmd_list,
+            "start": daemon.cmd_start,
+            "stop": daemon.cmd_stop,
+            "hold": daemon.cmd_hold,
+            "resume": daemon.cmd_resume,
+            "reset": daemon.cmd_reset,
+            "movej": daemon.cmd_movej,
+            "runs": daemon.cmd_runs,
+            "telemetry": daemon.cmd_telemetry,
+            "reset_stats": daemon.cmd_reset_stats,
+        }
+
+    # ------------------------------------------------------------------ socket
+
+    def bind(self) -> None:
+        """Create and listen on the socket (mode ``self.mode``); refuse a live one."""
+        p = Path(self.path)
+        try:
+            p.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ServerError(f"cannot create the socket directory {p.parent}: "
+                              f"{exc.strerror}") from None
+        if p.exists() or p.is_symlink():
+            if not stat.S_ISSOCK(os.lstat(p).st_mode):
+                raise ServerError(f"{p} exists and is not a socket; remove it or choose "
+                                  f"another --socket")
+            probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            probe.settimeout(0.5)
+            try:
+                probe.connect(str(p))
+            except OSError:
+                p.unlink()  # stale socket of a dead daemon
+            else:
+                raise ServerError(f"another rakcd is already serving {p}")
+            finally:
+                probe.close()
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC)
+        old = os.umask(0o777 & ~self.mode)
+        try:
+            s.bind(str(p))
+        except OSError as exc:
+            s.close()
+            raise ServerError(f"cannot bind the control socket {p}: {exc.strerror}") from None
+        finally:
+            os.umask(old)
+        os.chmod(p, self.mode)
+        s.listen(32)
+        s.settimeout(0.5)
+        self._sock = s
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._accept_loop, name="rakcd-server",
+                                        daemon=True)
+        self._thread.start()
+
+    @property
+    def alive(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def close(self) -> None:
+        self._closing.set()
+        if self._sock is not None:
+            try:
+                self._sock.close()
+            except OSError:
+                pass
+        with self._lock:
+            for c in list(self._clients):
+                try:
+                    c.shutdown(socket.SHUT_RDWR)
+                except OSError:
+                    pass
+        if self._thread is not None:
+            self._thread.join(2.0)
+        try:
+            if stat.S_ISSOCK(os.lstat(self.path).st_mode):
+                os.unlink(self.path)
+        except OSError:
+            pass
+
+    def _accept_loop(self) -> None:
+        assert self._sock is not None
+        while not self._closing.is_set():
+            self.heartbeat_ns = time.monotonic_ns()
+            try:
+                conn, _ = self._sock.accept()
+            except socket.timeout:
+                continue
+            except OSError as exc:
+                if self._closing.is_set():
+                    break
+                if exc.errno in (errno.EMFILE, errno.ENFILE, errno.ENOBUFS, errno.ENOMEM):
+                    log.error("cannot accept a client: %s", exc.strerror)
+                    time.sleep(0.1)
+                    continue
+                raise
+            with self._lock:
+                full = len(self._clients) >= self.max_clients
+                if not full:
+                    self._clients.add(conn)
+            if full:
+                try:
+                    conn.settimeout(0.2)
+                    conn.sendall(_dumps({"id": None, "ok": False, "error": {
+                        "code": ErrorCode.TOO_LARGE.name,
+                        "message": f"too many clients (max_clients = {self.max_clients})"}}))
+                except OSError:
+                    pass
+                conn.close()
+                continue
+            threading.Thread(target=self._client, args=(conn,), name="rakcd-client",
+                             daemon=True).start()
+
+    # ------------------------------------------------------------------ one client
+
+    def _client(self, conn: socket.socket) -> None:
+        buf = b""
+        try:
+            conn.settimeout(None)
+            while not self._closing.is_set():
+                nl = buf.find(b"\n")
+                if nl < 0:
+                    if len(buf) > self.max_request:
+                        self._send(conn, {"id": None, "ok": False, "error": {
+                            "code": ErrorCode.TOO_LARGE.name,
+                            "message": f"request longer than {self.max_request} bytes "
+                                       f"(max_request_bytes); connection closed"}})
+                        return
+                    try:
+                        chunk = conn.recv(65536)
+                    except OSError:
+                        return
+                    if not chunk:
+                        return
+                    buf += chunk
+                    continue
+                line, buf = buf[:nl], buf[nl + 1:]
+                if len(line) > self.max_request:
+                    self._send(conn, {"id": None, "ok": False, "error": {
+                        "code": ErrorCode.TOO_LARGE.name,
+                        "message": f"request longer than {self.max_request} bytes "
+                                   f"(max_request_bytes)"}})
+                    continue
+                if not line.strip():
+                    continue
+                resp, stream_every = self._handle_line(line)
+                if not self._send(conn, resp):
+                    return
+                if stream_every:
+                    self._stream(conn, stream_every, resp.get("id"))
+                    return
+        finally:
+            with self._lock:
+                self._clients.discard(conn)
+            try:
+                conn.close()
+            except OSError:
+                pass
+
+    def _send(self, conn: socket.socket, obj: dict[str, Any]) -> bool:
+        try:
+            data = _dumps(obj)
+        except (TypeError, ValueError) as exc:
+            log.error("cannot encode a response: %s", exc)
+            data = _dumps({"id": obj.get("id"), "ok": False, "error": {
+                "code": ErrorCode.INTERNAL.name, "message": f"cannot encode the response: {exc}"}})
+        conn.settimeout(self.send_timeout)
+        try:
+            conn.sendall(data)
+            return True
+        except (socket.timeout, OSError):
+            log.warning("dropping a control client that does not read its responses")
+            return False
+        finally:
+            try:
+                conn.settimeout(None)
+            except OSError:
+                pass
+
+    def _handle_line(self, line: bytes) -> tuple[dict[str, Any], int]:
+        self.requests += 1
+        rid: Any = None
+        try:
+            try:
+                req = json.loads(line)
+            except (ValueError, UnicodeDecodeError) as exc:
+                raise RequestError(ErrorCode.BAD_REQUEST, f"request is not JSON: {exc}") \
+                    from None
+            if not isinstance(req, dict):
+                raise RequestError(ErrorCode.BAD_REQUEST, "a request must be a JSON object "
+                                   "like {\"id\": 1, \"cmd\": \"status\"}")
+            rid = req.get("id")
+            cmd = req.get("cmd")
+            if not isinstance(cmd, str):
+                raise RequestError(ErrorCode.BAD_REQUEST, "request has no 'cmd' string")
+            if cmd == "subscribe":
+                every = req.get("every", 25)
+                if isinstance(every, bool) or not isinstance(every, int) or not \
+                        1 <= every <= 100000:
+                    raise RequestError(ErrorCode.BAD_REQUEST, "subscribe 'every' must be an "
+                                       "integer number of cycles between 1 and 100000")
+                return {"id": rid, "ok": True, "result": {"every": every,
+                                                          "period_s": self.daemon.cfg.period_s}}, every
+            fn = self.commands.get(cmd)
+            if fn is None:
+                raise RequestError(ErrorCode.UNKNOWN_COMMAND, f"unknown command {cmd!r}; known: "
+                                   f"{', '.join(sorted([*self.commands, 'subscribe']))}")
+            args = {k: v for k, v in req.items() if k not in ("id", "cmd")}
+            return {"id": rid, "ok": True, "result": fn(args)}, 0
+        except RequestError as exc:
+            return {"id": rid, "ok": False, "error": exc.as_dict()}, 0
+        except Exception as exc:  # a bug: tell the client, log it, keep serving
+            log.exception("request failed")
+            return {"id": rid, "ok": False, "error": {"code": ErrorCode.INTERNAL.name,
+                                                      "message": f"internal error: {exc}"}}, 0
+
+    def _stream(self, conn: socket.socket, every: int, rid: Any) -> None:
+        """Send a telemetry event every ``every`` cycles until the client goes away."""
+        d = self.daemon
+        interval = every * d.cfg.period_s
+        conn.setblocking(False)
+        next_t = time.monotonic()
+        last_stats = 0.0
+        loop: dict[str, Any] = {}
+        while not self._closing.is_set():
+            # A closed client shows up as readable with EOF.
+            try:
+                b = conn.recv(4096)
+                if b == b"":
+                    return
+            except BlockingIOError:
+                pass
+            except OSError:
+                return
+            now = time.monotonic()
+            if now - last_stats > 0.5:
+                loop = d.loop_stats()
+                last_stats = now
+            ev = d.status(with_loop=False)
+            ev["loop"] = loop
+            ev["event"] = "telemetry"
+            ev["id"] = rid
+            if not self._send(conn, ev):
+                return
+            conn.setblocking(False)
+            next_t += interval
+            delay = next_t - time.monotonic()
+            if delay < 0:
+                next_t = time.monotonic()
+                delay = 0
+            time.sleep(delay)
