@@ -252,6 +252,11 @@ def _follow(args: argparse.Namespace, run_id: Any, screen: _Screen | None = None
         screen.close()
     fault = render.state_name(last) == "FAULT"
     entry = _run_outcome(args, run_id) if run_id is not None else None
+    # The daemon writes the run's record just after the state changes: give it a moment.
+    deadline = time.monotonic() + 5.0
+    while entry is not None and _outcome_running(entry.get("outcome")) and time.monotonic() < deadline:
+        time.sleep(0.1)
+        entry = _run_outcome(args, run_id)
     outcome = entry.get("outcome") if entry else None
     if entry is not None and not screen.json:
         _err_or_out = sys.stderr if fault or _outcome_failed(outcome) else sys.stdout
@@ -317,7 +322,8 @@ def cmd_upload(args: argparse.Namespace) -> int:
     try:
         started = _request(args, "start", job_id=res.get("job_id"))
     except RequestRefused as exc:
-        if exc.code == "REJECTED":
+        _err(f"{args.file} uploaded as job {res.get('job_id')}, but not started:")
+        if exc.code in ("INVALID_JOB", "REJECTED"):
             _err(_job_error_text(args.file, text, exc, name))
             return ExitCode.REFUSED
         raise
