@@ -124,7 +124,8 @@ class Bench:
         return p
 
     def sim_puma(self, *args: str) -> Proc:
-        p = self.start([str(BIN / "sim-puma"), *args], "sim-puma")
+        # Miss limit 50 periods (100 ms) instead of 10: this shared VM stalls for 5-130 ms.
+        p = self.start([str(BIN / "sim-puma"), "--miss-limit", "50", *args], "sim-puma")
         p.wait_for("sim-puma: ready")
         return p
 
@@ -177,7 +178,7 @@ def _assert_done(bench: Bench, r: subprocess.CompletedProcess[str]) -> str:
 def test_full_uploaded_run_then_link_loss_and_recovery(bench: Bench) -> None:
     a, b = bench.tmp / "A", bench.tmp / "B"
     socat = bench.socat_pty_pair(a, b)
-    bench.sim_puma("--port", str(a), "--start-deg", "-45,-20,-5,0,50,0")
+    bench.sim_puma("--port", str(a), "--start-deg=-45,-20,-5,0,50,0")
     daemon = bench.rakcd(str(b))
     bench.wait_state("IDLE")
 
@@ -226,7 +227,7 @@ def _free_tcp_port() -> int:
 def test_servo_on_another_host_through_socket_url(bench: Bench) -> None:
     """rakcd -> socket://127.0.0.1:PORT -> socat TCP-LISTEN -> pty -> sim-puma."""
     link = bench.tmp / "servo-pty"
-    bench.sim_puma("--pty", str(link), "--start-deg", "-45,-20,-5,0,50,0")
+    bench.sim_puma("--pty", str(link), "--start-deg=-45,-20,-5,0,50,0")
     port = _free_tcp_port()
     tcp = bench.start([SOCAT, "-d", "-d", f"TCP-LISTEN:{port},bind=127.0.0.1,reuseaddr,fork",
                        f"FILE:{link},rawer"], "socat-tcp")

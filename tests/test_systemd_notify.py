@@ -103,7 +103,7 @@ def service(tmp_path: Path) -> Iterator[dict]:
         servo = tmp_path / "servo"
         sim_log = open(tmp_path / "sim-puma.log", "w")
         logs.append(sim_log)
-        sim = subprocess.Popen([str(BIN / "sim-puma"), "--pty", str(servo)], stdout=sim_log,
+        sim = subprocess.Popen([str(BIN / "sim-puma"), "--pty", str(servo), "--miss-limit", "50"], stdout=sim_log,
                                stderr=subprocess.STDOUT, text=True)
         procs.append(sim)
         end = time.monotonic() + 30
