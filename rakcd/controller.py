@@ -187,6 +187,16 @@ class AdaptiveController:
         self._c1 = (1.0 - 0.5 * params.sigma * dt) / (1.0 + 0.5 * params.sigma * dt)
         self._c2 = 0.5 * params.alpha * dt / (1.0 + 0.5 * params.sigma * dt)
         self.x0 = posture.x(theta0)
+        # compiled fast path of the per-cycle work (same equations), unless full diagnostics are asked for
+        from .fastpath import make_plan
+        self._plan = None if params.diagnostics == "full" else make_plan(posture, self.criterion)
+        if self._plan is not None:
+            self._bufs = [np.zeros(n), np.zeros(n)]          # omega, alternating
+            self._theta_bufs = [np.zeros(n), np.zeros(n)]
+            self._e_bufs = [np.zeros(m), np.zeros(m)]
+            self._x = np.zeros(m)
+            self._kbuf = np.zeros((m, m))
+            self._flip = 0
 
     # -- pseudoinverse -------------------------------------------------------------------
     def _inverse(self, jac: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -235,6 +245,8 @@ class AdaptiveController:
             q_feedback: joints to compute X_i from (measured mode); None = Theta_i (the paper's scheme).
             null_scale: factor on the null-space term (the daemon's time scaling brings it to 0 at rest).
         """
+        if self._plan is not None:
+            return self._step_fast(xd, xd_dot, q_feedback, null_scale)
         p = self.p
         q_x = self.theta if q_feedback is None else q_feedback
         kin = self.robot.kinematics(q_x)
@@ -260,6 +272,36 @@ class AdaptiveController:
         self.omega = omega
         self.e_prev = e
         self.theta = theta_next
+        self.i += 1
+        return theta_next
+
+    def _step_fast(self, xd: np.ndarray, xd_dot: np.ndarray, q_feedback: np.ndarray | None,
+                   null_scale: float) -> np.ndarray:
+        """:meth:`step` through the compiled kernel of :mod:`rakcd.fastpath` (same equations)."""
+        from .fastpath import cycle
+
+        p, pl = self.p, self._plan
+        updated = False
+        if self.i == 0 or (p.nu is not None and self.i % p.nu == 0):
+            updated = self._update_inverse(self.robot.kinematics(self.theta))
+        f = self._flip
+        omega, theta_next, e = self._bufs[f], self._theta_bufs[f], self._e_bufs[f]
+        q_x = self.theta if q_feedback is None else np.ascontiguousarray(q_feedback, dtype=np.float64)
+        kf = cycle(q_x, self.theta, xd, xd_dot, self.i == 0, p.baseline, p.baseline_k,
+                   pl.a, pl.ca, pl.sa, pl.d, pl.off, pl.nf, pl.Rs, pl.os, pl.ttype, pl.tframe, pl.toff,
+                   pl.trow, pl.tjoint, pl.end_frame,
+                   self.k_i, self.kp, self.e_prev, self._c1, self._c2, self.g_hat, self.j_hat,
+                   pl.ctype, pl.cvec1, pl.cvec2, p.gamma * null_scale, self.omega_prev, p.period,
+                   self._x, e, self._kbuf, self.z, omega, theta_next)
+        self.k = self._kbuf
+        if p.diagnostics != "off":
+            d = self.diag
+            d.e, d.x, d.updated, d.w, d.beta, d.k_norm = e, self._x, updated, self.w, self.beta, kf
+        self.omega_prev = omega
+        self.omega = omega
+        self.e_prev = e
+        self.theta = theta_next
+        self._flip = 1 - f
         self.i += 1
         return theta_next
 

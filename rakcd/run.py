@@ -63,7 +63,11 @@ class JobRun:
     """A job stepped once per period: trajectory time, X_d, and the adaptive controller.
 
     ``theta0``: the arm's model joints (rad) at start; X_d is relative to X(theta0) unless absolute.
+    While ``rate`` stays 1, X_d is taken from blocks evaluated on the period grid (t = i T_c);
+    after the first time-scaled step it is evaluated at the scaled time, cycle by cycle.
     """
+
+    BLOCK = 512
 
     def __init__(self, job, theta0: np.ndarray | None = None, period: float | None = None,
                  diagnostics: str | None = None) -> None:
@@ -95,6 +99,10 @@ class JobRun:
         self.q = theta0.copy()
         self.qd = np.zeros_like(self.q)
         self.cycles = 0
+        # X_d on the period grid, evaluated in blocks while the run is never time-scaled
+        self._on_grid = True
+        self._block_start = -(10**9)
+        self._block_xd = self._block_xdd = None
 
     @property
     def done(self) -> bool:
@@ -102,14 +110,27 @@ class JobRun:
 
     def step(self, q_measured: np.ndarray | None = None, rate: float = 1.0) -> np.ndarray:
         """One cycle: X_d at the trajectory time, one controller step; returns the next joint set-point (rad)."""
-        self.trajectory.evaluate(self.t, self.xd, self.xd_dot)
         if rate != 1.0:
+            self._on_grid = False
+        if self._on_grid:
+            i = self.cycles
+            if not self._block_start <= i < self._block_start + self.BLOCK:
+                self._block_start = i
+                ts = (i + np.arange(self.BLOCK)) * self.period
+                self._block_xd, self._block_xdd = self.trajectory.evaluate_many(ts)
+                self._block_xd = np.ascontiguousarray(self._block_xd)
+                self._block_xdd = np.ascontiguousarray(self._block_xdd)
+            j = i - self._block_start
+            self.xd[:] = self._block_xd[j]
+            self.xd_dot[:] = self._block_xdd[j]
+        else:
+            self.trajectory.evaluate(self.t, self.xd, self.xd_dot)
             self.xd_dot *= rate
-        q_next = self.controller.step(self.xd, self.xd_dot, q_measured, null_scale=rate)
-        self.qd = self.controller.omega
+        q_next = self.controller.step(self.xd, self.xd_dot, q_measured, null_scale=rate).copy()
+        self.qd = self.controller.omega.copy()
         self.q = q_next
-        self.t += rate * self.period
         self.cycles += 1
+        self.t = self.cycles * self.period if self._on_grid else self.t + rate * self.period
         return q_next
 
     def row(self) -> dict:

@@ -32,6 +32,15 @@ def cycloid(v: float, tau: float) -> tuple[float, float]:
     return v / tau - math.sin(x) / TWO_PI, (1.0 - math.cos(x)) / tau
 
 
+def cycloid_many(v: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`cycloid` over an array of v."""
+    v = np.asarray(v, dtype=float)
+    x = TWO_PI * v / tau
+    g = np.where(v <= 0, 0.0, np.where(v >= tau, 1.0, v / tau - np.sin(x) / TWO_PI))
+    dg = np.where((v <= 0) | (v >= tau), 0.0, (1.0 - np.cos(x)) / tau)
+    return g, dg
+
+
 @dataclass
 class Cycloidal:
     """Point-to-point cycloidal move of some posture rows (eqs 40-42).
@@ -147,6 +156,46 @@ class Trajectory:
     def end_time(self) -> float:
         """Time (s) after which X_d is constant."""
         return max((s.end_time() for s in self.segments), default=0.0)
+
+    def evaluate_many(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """X_d and dX_d/dt (SI) at many times at once, shape (len(ts), m); same values as :meth:`evaluate`."""
+        ts = np.asarray(ts, dtype=float)
+        k = len(ts)
+        xd = np.tile(self.x0, (k, 1))
+        xdd = np.zeros((k, self.m))
+        for seg, start in zip(self.segments, self._starts):
+            if isinstance(seg, Cycloidal):
+                s = start[seg.rows]
+                goal = seg.goal if seg.absolute else s + seg.goal
+                v = ts - seg.t0
+                g, dg = cycloid_many(v, seg.duration)
+                on = ts >= seg.t0
+                xd[np.ix_(on, seg.rows)] = s + np.outer(g[on], goal - s)
+                xdd[np.ix_(on, seg.rows)] = np.outer(dg[on], goal - s)
+            elif isinstance(seg, SpiralCircle):
+                g, dg = cycloid_many(seg.spiral_speed * (ts - seg.t0), seg.period)
+                dg = dg * seg.spiral_speed
+                w = TWO_PI * seg.direction / seg.period
+                tt = ts - seg.t0
+                c = np.column_stack([seg.radius * np.sin(w * tt), seg.radius * np.cos(w * tt), np.zeros(k)])
+                dc = np.column_stack([seg.radius * w * np.cos(w * tt), -seg.radius * w * np.sin(w * tt), np.zeros(k)])
+                Rm = seg.rotation()
+                p, dp = c @ Rm.T, dc @ Rm.T
+                pr = seg.position_rows
+                xd[:, pr] = start[pr] + p * g[:, None]
+                xdd[:, pr] = dp * g[:, None] + p * dg[:, None]
+                if seg.orientation_goal is not None:
+                    orr = seg.orientation_rows
+                    qv = seg.orientation_goal - start[orr]
+                    xd[:, orr] = start[orr] + np.outer(g, qv)
+                    xdd[:, orr] = np.outer(dg, qv)
+            elif isinstance(seg, Sampled):
+                tc = np.clip(ts, seg.times[0], seg.times[-1])
+                base = 0.0 if seg.absolute else self.x0[seg.rows]
+                xd[:, seg.rows] = base + seg._spline(tc)
+                inside = (ts > seg.times[0]) & (ts < seg.times[-1])
+                xdd[:, seg.rows] = np.where(inside[:, None], seg._dspline(tc), 0.0)
+        return xd, xdd
 
     def evaluate(self, t: float, xd: np.ndarray, xd_dot: np.ndarray) -> None:
         """Write X_d(t) and dX_d/dt(t) (SI) into the preallocated ``xd`` and ``xd_dot``."""

@@ -98,6 +98,14 @@ class Robot:
         """Forward kinematics snapshot for joint angles ``q`` (rad)."""
         raise NotImplementedError
 
+    def dh_params(self):
+        """(a, alpha, d, offset, points {name: (frame, offset)}, end_frame) in SI, or None.
+
+        Robots that can be written as a standard DH chain return it; the compiled fast path
+        (:mod:`rakcd.fastpath`) uses it.
+        """
+        return None
+
     def within_limits(self, q: np.ndarray) -> bool:
         """True when every joint of ``q`` lies inside [q_min, q_max]."""
         return bool(np.all(q >= self.q_min) and np.all(q <= self.q_max))

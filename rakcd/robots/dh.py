@@ -70,6 +70,9 @@ class DHRobot(Robot):
             origins.append(o)
         return rots, origins
 
+    def dh_params(self):
+        return (self.a, self.alpha, self.d, self.offset, dict(self.points), self.end_frame)
+
     def kinematics(self, q: np.ndarray) -> Kinematics:
         rots, origins = self.frames(q)
         axes = np.array([rots[i][:, 2] for i in range(self.n)])

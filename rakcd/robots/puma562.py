@@ -110,6 +110,19 @@ def _limits(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return lo, hi, np.radians(SPEED_DEG[:n])
 
 
+def _dh(n: int) -> tuple:
+    """The same arm as a standard DH chain (robots/data/puma562_dh.yaml), first n joints."""
+    a = np.array([0.0, L2, -L3, 0.0, 0.0, 0.0])[:n]
+    alpha = np.radians([-90.0, 0.0, 90.0, -90.0, 90.0, 0.0])[:n]
+    d = np.array([0.0, D1, 0.0, D4, 0.0, L5])[:n]
+    last = np.array([0.0, 0.0, L5 if n == 5 else 0.0])
+    points = {"shoulder": (1, np.array([0.0, 0.0, D1])), "elbow": (2, np.zeros(3)), "wrist": (4, np.zeros(3)),
+              "plate": (n, last)}
+    if n == 5:
+        points["tip"] = (5, np.array([0.0, 0.0, L5 + L6]))
+    return a, alpha, d, np.zeros(n), points, n
+
+
 class Puma562(Robot):
     """The appendix's 6-joint PUMA 562; the end frame is the mounting plate."""
 
@@ -121,6 +134,9 @@ class Puma562(Robot):
 
     def kinematics(self, q: np.ndarray) -> Kinematics:
         return _puma_kinematics(q, 6, extra_link=False)
+
+    def dh_params(self):
+        return _dh(6)
 
 
 class Puma562ExtraLink(Robot):
@@ -134,3 +150,6 @@ class Puma562ExtraLink(Robot):
 
     def kinematics(self, q: np.ndarray) -> Kinematics:
         return _puma_kinematics(q, 5, extra_link=True)
+
+    def dh_params(self):
+        return _dh(5)

@@ -1,0 +1,226 @@
+"""Compiled fast path of one controller cycle (numba), for the common posture stacks.
+
+The reference implementation is :meth:`AdaptiveController.step` (plain numpy). This module
+fuses the per-cycle work of that method — forward kinematics, X, E, the K_I update of eq 32,
+Omega of eq 34/39 and the trapezoid of eq 33 — into one compiled call, for robots that have a
+DH description and tasks of the four built-in types, with criteria ``none``, ``joint_limits``
+or ``minimal_motion``. Anything else (and ``RAKCD_NO_JIT=1``, or numba missing) uses the
+reference path. The pseudoinverse update (every T_J) stays in Python.
+
+Both paths compute the same equations; tests hold them to agree within 1e-9 over whole runs.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+try:  # numba is an optional accelerator
+    if os.environ.get("RAKCD_NO_JIT"):
+        raise ImportError("disabled by RAKCD_NO_JIT")
+    from numba import njit as _njit
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - exercised when numba is absent
+    HAVE_NUMBA = False
+
+
+def _jit(fn):
+    """njit with an on-disk cache where one can be written (NUMBA_CACHE_DIR, or beside the module)."""
+    try:
+        return _njit(cache=True)(fn)
+    except Exception:  # no writable cache location (e.g. a read-only install): compile in memory
+        return _njit(cache=False)(fn)
+
+TASK_POSITION, TASK_ORIENTATION, TASK_HEIGHT, TASK_JOINT = 0, 1, 2, 3
+CRIT_NONE, CRIT_JOINT_LIMITS, CRIT_MINIMAL_MOTION = 0, 1, 2
+EPS = 1e-6
+
+if HAVE_NUMBA:
+    @_jit
+    def _equivalent_axis(R, out, o):  # eqs 55-57, same branches as rotations.equivalent_axis
+        r11, r12, r13 = R[0, 0], R[0, 1], R[0, 2]
+        r21, r22, r23 = R[1, 0], R[1, 1], R[1, 2]
+        r31, r32, r33 = R[2, 0], R[2, 1], R[2, 2]
+        c = 0.5 * (r11 + r22 + r33 - 1.0)
+        c = min(1.0, max(-1.0, c))
+        theta = math.acos(c)
+        if theta <= math.pi - EPS:
+            omega = 0.5 if theta <= EPS else theta / (2.0 * math.sin(theta))
+            out[o] = omega * (r32 - r23)
+            out[o + 1] = omega * (r13 - r31)
+            out[o + 2] = omega * (r21 - r12)
+            return
+        u1 = math.sqrt(max(0.0, (r11 + 1.0) / 2.0))
+        u2 = math.sqrt(max(0.0, (r22 + 1.0) / 2.0))
+        u3 = math.sqrt(max(0.0, (r33 + 1.0) / 2.0))
+        if abs(u1) > EPS:
+            k1, k2, k3 = u1, r12 / (2 * u1), r13 / (2 * u1)
+        elif abs(u2) > EPS:
+            k1, k2, k3 = r21 / (2 * u2), u2, r23 / (2 * u2)
+        else:
+            k1, k2, k3 = r31 / (2 * u3), r32 / (2 * u3), u3
+        out[o] = theta * k1
+        out[o + 1] = theta * k2
+        out[o + 2] = theta * k3
+
+    @_jit
+    def _fk(q, a, ca, sa, d, off, nf, Rs, os_):
+        """Frames 0..nf of a standard DH chain: rotations Rs[k], origins os_[k]."""
+        for i in range(3):
+            for j in range(3):
+                Rs[0, i, j] = 1.0 if i == j else 0.0
+            os_[0, i] = 0.0
+        for k in range(nf):
+            th = q[k] + off[k]
+            ct, st = math.cos(th), math.sin(th)
+            c_a, s_a = ca[k], sa[k]
+            # Ri = Rz(th) Rx(alpha)
+            m00, m01, m02 = ct, -st * c_a, st * s_a
+            m10, m11, m12 = st, ct * c_a, -ct * s_a
+            m20, m21, m22 = 0.0, s_a, c_a
+            px, py, pz = a[k] * ct, a[k] * st, d[k]
+            for i in range(3):
+                r0, r1, r2 = Rs[k, i, 0], Rs[k, i, 1], Rs[k, i, 2]
+                os_[k + 1, i] = os_[k, i] + r0 * px + r1 * py + r2 * pz
+                Rs[k + 1, i, 0] = r0 * m00 + r1 * m10 + r2 * m20
+                Rs[k + 1, i, 1] = r0 * m01 + r1 * m11 + r2 * m21
+                Rs[k + 1, i, 2] = r0 * m02 + r1 * m12 + r2 * m22
+
+    @_jit
+    def _posture(q, a, ca, sa, d, off, nf, Rs, os_, ttype, tframe, toff, trow, tjoint, end_frame, x):
+        _fk(q, a, ca, sa, d, off, nf, Rs, os_)
+        for t in range(ttype.shape[0]):
+            r = trow[t]
+            kind = ttype[t]
+            if kind == TASK_JOINT:
+                x[r] = q[tjoint[t]]
+            elif kind == TASK_ORIENTATION:
+                _equivalent_axis(Rs[end_frame], x, r)
+            else:
+                f = tframe[t]
+                px = os_[f, 0] + Rs[f, 0, 0] * toff[t, 0] + Rs[f, 0, 1] * toff[t, 1] + Rs[f, 0, 2] * toff[t, 2]
+                py = os_[f, 1] + Rs[f, 1, 0] * toff[t, 0] + Rs[f, 1, 1] * toff[t, 1] + Rs[f, 1, 2] * toff[t, 2]
+                pz = os_[f, 2] + Rs[f, 2, 0] * toff[t, 0] + Rs[f, 2, 1] * toff[t, 1] + Rs[f, 2, 2] * toff[t, 2]
+                if kind == TASK_POSITION:
+                    x[r] = px
+                    x[r + 1] = py
+                    x[r + 2] = pz
+                else:
+                    x[r] = pz
+
+    @_jit
+    def cycle(q_x, theta, xd, xd_dot, first, baseline, baseline_k,
+              a, ca, sa, d, off, nf, Rs, os_, ttype, tframe, toff, trow, tjoint, end_frame,
+              k_i, kp, e_prev, c1, c2, g, j_hat, ctype, cvec1, cvec2, gamma_eff, omega_prev, dt,
+              x, e, k, z, omega, theta_next):
+        """One cycle (eqs 32-34, 39) into the preallocated outputs; returns ||K||_F."""
+        m = x.shape[0]
+        n = theta.shape[0]
+        _posture(q_x, a, ca, sa, d, off, nf, Rs, os_, ttype, tframe, toff, trow, tjoint, end_frame, x)
+        for r in range(m):
+            e[r] = xd[r] - x[r]
+        kf = 0.0
+        for r in range(m):
+            for c in range(m):
+                if baseline:
+                    v = baseline_k if r == c else 0.0
+                else:
+                    if not first:
+                        k_i[r, c] = c1 * k_i[r, c] + c2 * (e[r] * e[c] + e_prev[r] * e_prev[c])
+                    v = kp[r, c] + k_i[r, c]
+                k[r, c] = v
+                kf += v * v
+        # Z at theta
+        for j in range(n):
+            if ctype == CRIT_JOINT_LIMITS:
+                dj = (theta[j] - cvec1[j]) / cvec2[j]
+                z[j] = -6.0 * dj ** 5 / cvec2[j]
+            elif ctype == CRIT_MINIMAL_MOTION:
+                z[j] = cvec1[j] - theta[j]
+            else:
+                z[j] = 0.0
+        # u = dXd + K E ; jz = J-hat z
+        for j in range(n):
+            omega[j] = 0.0
+        for r in range(m):
+            u = xd_dot[r]
+            for c in range(m):
+                u += k[r, c] * e[c]
+            jz = 0.0
+            if gamma_eff != 0.0:
+                for j in range(n):
+                    jz += j_hat[r, j] * z[j]
+            for j in range(n):
+                omega[j] += g[j, r] * (u - gamma_eff * jz)
+        if gamma_eff != 0.0:
+            for j in range(n):
+                omega[j] += gamma_eff * z[j]
+        for j in range(n):
+            theta_next[j] = theta[j] + 0.5 * dt * (omega[j] + omega_prev[j])
+        return math.sqrt(kf)
+
+
+class Plan:
+    """Constant arrays describing one posture stack for :func:`cycle`."""
+
+    def __init__(self, dh, tasks: list, row_starts: list[int], criterion, n: int, m: int) -> None:
+        a, alpha, d, off, points, end_frame = dh
+        self.a, self.d, self.off = (np.ascontiguousarray(v, dtype=np.float64) for v in (a, d, off))
+        self.ca, self.sa = np.cos(alpha), np.sin(alpha)
+        self.nf = len(a)
+        self.Rs = np.zeros((self.nf + 1, 3, 3))
+        self.os = np.zeros((self.nf + 1, 3))
+        k = len(tasks)
+        self.ttype = np.zeros(k, np.int64)
+        self.tframe = np.zeros(k, np.int64)
+        self.toff = np.zeros((k, 3))
+        self.trow = np.array(row_starts, np.int64)
+        self.tjoint = np.zeros(k, np.int64)
+        self.end_frame = int(end_frame)
+        from .tasks import ElbowHeightTask, JointTask, OrientationTask, PositionTask
+        for i, t in enumerate(tasks):
+            if isinstance(t, JointTask):
+                self.ttype[i], self.tjoint[i] = TASK_JOINT, t.joint - 1
+            elif isinstance(t, OrientationTask):
+                self.ttype[i] = TASK_ORIENTATION
+            else:
+                frame, offset = points[t.point]
+                self.ttype[i] = TASK_POSITION if isinstance(t, PositionTask) else TASK_HEIGHT
+                self.tframe[i], self.toff[i] = frame, offset
+        from .criteria import JointLimitAvoidance, MinimalMotion
+        self.cvec1, self.cvec2 = np.zeros(n), np.ones(n)
+        if isinstance(criterion, JointLimitAvoidance):
+            self.ctype = CRIT_JOINT_LIMITS
+            self.cvec1, self.cvec2 = np.array(criterion.center, float), np.array(criterion.span, float)
+        elif isinstance(criterion, MinimalMotion):
+            self.ctype = CRIT_MINIMAL_MOTION
+            self.cvec1 = np.array(criterion.q0, float)
+        else:
+            self.ctype = CRIT_NONE
+        self.k = np.zeros((m, m))
+        self.x = np.zeros(m)
+
+
+def make_plan(posture, criterion) -> Plan | None:
+    """A Plan for this posture and criterion, or None when the fast path does not apply."""
+    if not HAVE_NUMBA:
+        return None
+    from .criteria import JointLimitAvoidance, MinimalMotion, NoCriterion
+    from .tasks import ElbowHeightTask, JointTask, OrientationTask, PositionTask
+    if type(criterion) not in (JointLimitAvoidance, MinimalMotion, NoCriterion):
+        return None
+    dh = getattr(posture.robot, "dh_params", lambda: None)()
+    if dh is None:
+        return None
+    points = dh[4]
+    starts, i = [], 0
+    for t in posture.tasks:
+        if type(t) not in (PositionTask, OrientationTask, ElbowHeightTask, JointTask):
+            return None
+        if isinstance(t, (PositionTask, ElbowHeightTask)) and t.point not in points:
+            return None
+        starts.append(i)
+        i += t.rows
+    return Plan(dh, posture.tasks, starts, criterion, posture.robot.n, posture.m)

@@ -1,0 +1,67 @@
+"""The compiled cycle (rakcd.fastpath) computes the same set-points as the reference numpy step."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rakcd.fastpath import HAVE_NUMBA
+from rakcd.job import load_job, parse_job
+from rakcd.run import JobRun
+
+EX = Path(__file__).resolve().parents[1] / "examples"
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in EX.glob("ex*.yaml")))
+def test_fast_path_equals_reference_over_whole_runs(name):
+    if not HAVE_NUMBA:
+        pytest.fail("numba is a dependency of rakcd; it must be importable in the test venv")
+    job = load_job(EX / name)
+    fast, ref = JobRun(job, diagnostics="basic"), JobRun(job, diagnostics="full")
+    assert fast.controller._plan is not None and ref.controller._plan is None
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    while not fast.done:
+        # measured-mode feedback now and then, with servo-like lag
+        qm = None if fast.cycles % 3 else fast.q + rng.normal(scale=1e-5, size=fast.q.shape)
+        a, b = fast.step(qm), ref.step(qm)
+        worst = max(worst, float(np.max(np.abs(a - b))))
+        np.testing.assert_allclose(fast.controller.diag.e, ref.controller.diag.e, atol=1e-9)
+    assert worst < 1e-9
+
+
+def test_fast_path_with_time_scaling_and_baseline():
+    job = load_job(EX / "ex1_case_a_100ms.yaml")
+    from dataclasses import replace
+    for j in (job, replace(job, params=replace(job.params, baseline=True))):
+        fast, ref = JobRun(j, diagnostics="off"), JobRun(j, diagnostics="full")
+        for i in range(600):
+            rate = 1.0 if i < 200 else max(0.0, 1.0 - (i - 200) / 100)
+            np.testing.assert_allclose(fast.step(rate=rate), ref.step(rate=rate), atol=1e-9)
+
+
+def test_minimal_motion_and_dh_robot_use_the_fast_path():
+    text = """
+robot: iiwa14
+start_deg: [10, 30, 0, -60, 0, 45, 0]
+tasks: [{type: position, point: flange}, {type: orientation}]
+criterion: {type: minimal_motion, gamma: 0.5}
+controller: {alpha: 1.0e+8, sigma: 1.0}
+trajectory: [{type: cycloidal, rows: [x, y, z], by: [50, -30, 20], duration_s: 1}]
+"""
+    job = parse_job(text)
+    fast, ref = JobRun(job, diagnostics="off"), JobRun(job, diagnostics="full")
+    assert fast.controller._plan is not None
+    while not fast.done:
+        np.testing.assert_allclose(fast.step(), ref.step(), atol=1e-9)
+    assert np.max(np.abs(ref.controller.e_prev)) < 1e-3
+
+
+def test_no_jit_switch_uses_the_reference_path():
+    code = "from rakcd.fastpath import HAVE_NUMBA; print(HAVE_NUMBA)"
+    out = subprocess.run([sys.executable, "-c", code], env={**os.environ, "RAKCD_NO_JIT": "1"},
+                         capture_output=True, text=True, timeout=60)
+    assert out.stdout.strip() == "False", out.stderr
