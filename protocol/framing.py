@@ -37,8 +37,6 @@ CRC_INIT = 0xFFFF  # CRC-16/IBM-3740: poly 0x1021, init 0xFFFF, no reflection, x
 STAT_KEYS = ("frames_ok", "bad_crc", "bad_length", "unknown_type", "oversize", "bad_version", "bad_cobs", "bad_field")
 ERROR_KEYS = ("bad_crc", "bad_length", "oversize", "bad_version", "bad_cobs", "bad_field")
 
-_CODE = [bytes((i,)) for i in range(256)]
-
 
 class CobsError(ValueError):
     """Bytes between two delimiters are not a valid COBS encoding."""
@@ -54,7 +52,11 @@ def cobs_encode(data: bytes) -> bytes:
     (code 0xFF) ending the data is not followed by an empty 0x01 block."""
     parts = data.split(b"\x00")
     if len(data) < 254:  # fast path: every part shorter than 254
-        return b"".join([_CODE[len(p) + 1] + p for p in parts])
+        out = bytearray()
+        for p in parts:
+            out.append(len(p) + 1)
+            out += p
+        return bytes(out)
     out = bytearray()
     last = len(parts) - 1
     for k, p in enumerate(parts):
@@ -75,6 +77,23 @@ def cobs_decode(enc: bytes) -> bytes:
     """Decode one COBS block sequence (without the delimiter). Raises CobsError."""
     if 0 in enc:
         raise CobsError(f"zero byte at offset {enc.index(0)}")
+    n = len(enc)
+    parts = []
+    i = 0
+    while i < n:  # fast path: blocks joined by the zeros they imply
+        code = enc[i]
+        j = i + code
+        if j > n:
+            raise CobsError(f"block at offset {i} claims {code - 1} bytes, {n - i - 1} left")
+        if code == 0xFF:
+            return _cobs_decode_general(enc)
+        parts.append(enc[i + 1:j])
+        i = j
+    return b"\x00".join(parts)
+
+
+def _cobs_decode_general(enc: bytes) -> bytes:
+    """Byte-block COBS decode handling 0xFF blocks (no implied zero)."""
     out = bytearray()
     n = len(enc)
     i = 0
@@ -171,7 +190,7 @@ class Decoder:
         buf = self._buf
         start = 0
         end = len(chunk)
-        while True:
+        while start < end:
             i = chunk.find(0, start)
             if i < 0:
                 if not self._discard:

@@ -229,6 +229,8 @@ FEEDBACK_FIXED = struct.Struct("<IHBbBII")  # applied_cycle, status, fault, faul
 FAULT_FIXED = struct.Struct("<BbB")  # code, joint, detail_len
 SETPOINT_FLAG_QD = 0x01
 _SP_N, _FB_N = SETPOINT_FIXED.size, FEEDBACK_FIXED.size
+# Plain ints for the hot decode path (IntEnum attribute lookups cost ~0.1 us each).
+_T_HELLO, _T_HELLO_ACK, _T_SETPOINT, _T_FEEDBACK, _T_FAULT = 1, 2, 3, 4, 9
 
 
 def _cached_struct(cache: dict[int, struct.Struct], fmt_head: str, fmt_each: str, n: int) -> struct.Struct:
@@ -238,8 +240,6 @@ def _cached_struct(cache: dict[int, struct.Struct], fmt_head: str, fmt_each: str
     return s
 
 
-_SP_STRUCT: dict[int, struct.Struct] = {}  # key: number of int32 values (n or 2n)
-_FB_STRUCT: dict[int, struct.Struct] = {}
 _I32S: dict[int, struct.Struct] = {}
 
 
@@ -247,19 +247,25 @@ def _i32s(n: int) -> struct.Struct:
     return _cached_struct(_I32S, "", "i", n)
 
 
+def _explain(values: Sequence[float], cls: str, name: str) -> None:
+    """Raise EncodeError naming the first element of ``values`` that is not encodable."""
+    for i, v in enumerate(values):
+        try:
+            ok = math.isfinite(v) and _I32_MIN <= round(v * _SCALE) <= _I32_MAX
+        except (TypeError, ValueError, OverflowError):
+            ok = False
+        if not ok:
+            raise EncodeError(f"{cls}.{name}[{i}] = {v!r}: not a finite number within +-2147.48 (int32 micro-units)")
+
+
 def _fixed(values: Sequence[float], cls: str, name: str) -> list[int]:
     """Convert rad (or rad/s) to int32 LSBs, ties to even; EncodeError names a bad element."""
     try:
         out = [round(v * _SCALE) for v in values]
     except (TypeError, ValueError, OverflowError):
-        out = None
-    if out is None or any(k < _I32_MIN or k > _I32_MAX for k in out):
-        for i, v in enumerate(values):
-            ok = isinstance(v, (int, float)) and math.isfinite(v) and _I32_MIN <= round(v * _SCALE) <= _I32_MAX
-            if not ok:
-                raise EncodeError(f"{cls}.{name}[{i}] = {v!r}: not a finite number within +-2147.48 (int32 micro-units)")
-        raise EncodeError(f"{cls}.{name}: not a sequence of numbers")  # pragma: no cover - defensive
-    return out
+        _explain(values, cls, name)
+        raise EncodeError(f"{cls}.{name}: not a sequence of numbers") from None
+    return out  # the int32 range is checked by struct.pack; its error is explained by _explain
 
 
 def _text(s: str, limit: int, cls: str, name: str) -> bytes:
@@ -289,38 +295,10 @@ def _pack_header(version: int, mtype: int, seq: int, stamp_us: int, cls: str) ->
 
 
 def encode_payload(msg: Message) -> tuple[int, bytes]:
-    """Return (header version byte, payload bytes) of ``msg``. Raises EncodeError naming the field."""
+    """(header version byte, payload) of a message other than SETPOINT and FEEDBACK (those are
+    packed with their header in one call, see _setpoint_body). Raises EncodeError naming the field."""
     t = type(msg)
     name = t.__name__
-    if t is Setpoint:
-        n = len(msg.q)
-        _check_n(n, name, "len(q)")
-        vals = _fixed(msg.q, name, "q")
-        flags = 0
-        if msg.qd is not None:
-            if len(msg.qd) != n:
-                raise EncodeError(f"Setpoint.qd: {len(msg.qd)} values for {n} joints")
-            vals += _fixed(msg.qd, name, "qd")
-            flags = SETPOINT_FLAG_QD
-        s = _SP_STRUCT.get(len(vals)) or _cached_struct(_SP_STRUCT, "IBB", "i", len(vals))
-        try:
-            return PROTOCOL_VERSION, s.pack(msg.cycle & U32, n, flags, *vals)
-        except (TypeError, struct.error) as e:
-            raise EncodeError(f"Setpoint.cycle = {msg.cycle!r}: {e}") from None
-    if t is Feedback:
-        n = len(msg.q)
-        _check_n(n, name, "len(q)")
-        vals = _fixed(msg.q, name, "q")
-        _check_int(msg.status, 0, 0xFFFF, name, "status")
-        _check_int(msg.fault, 0, 0xFF, name, "fault")
-        _check_int(msg.fault_joint, -1, 127, name, "fault_joint")
-        s = _FB_STRUCT.get(n) or _cached_struct(_FB_STRUCT, "IHBbBII", "i", n)
-        try:
-            return PROTOCOL_VERSION, s.pack(
-                msg.applied_cycle & U32, msg.status, msg.fault, msg.fault_joint, n,
-                msg.bad_frames & U32, msg.missed & U32, *vals)
-        except (TypeError, struct.error) as e:
-            raise EncodeError(f"Feedback: bad counter field: {e}") from None
     if t in (Enable, Hold, Estop, Reset, Heartbeat):
         return PROTOCOL_VERSION, b""
     if t is Hello:
@@ -343,7 +321,13 @@ def encode_payload(msg: Message) -> tuple[int, bytes]:
         vals = _fixed(msg.q_min, name, "q_min") + _fixed(msg.q_max, name, "q_max") + _fixed(msg.qd_max, name, "qd_max")
         ident = _text(msg.identity, MAX_IDENTITY_BYTES, name, "identity")
         head = HELLO_ACK_FIXED.pack(int(msg.accepted), msg.error, n, msg.period_us, msg.miss_limit)
-        return msg.version, head + _i32s(3 * n).pack(*vals) + bytes((len(ident),)) + ident
+        try:
+            limits = _i32s(3 * n).pack(*vals)
+        except struct.error:
+            for fname in ("q_min", "q_max", "qd_max"):
+                _explain(getattr(msg, fname), name, fname)
+            raise
+        return msg.version, head + limits + bytes((len(ident),)) + ident
     if t is Fault:
         _check_int(msg.code, 0, 0xFF, name, "code")
         _check_int(msg.joint, -1, 127, name, "joint")
@@ -352,15 +336,71 @@ def encode_payload(msg: Message) -> tuple[int, bytes]:
     raise EncodeError(f"not a protocol message: {type(msg).__name__}")
 
 
+_SP_FRAME: dict[int, struct.Struct] = {}  # header + SETPOINT, keyed by the number of int32 values
+_FB_FRAME: dict[int, struct.Struct] = {}  # header + FEEDBACK, keyed by joint count
+
+
+def _setpoint_body(msg: Setpoint) -> bytes:
+    """Header + payload of a SETPOINT in one struct call (the hot path of the daemon)."""
+    q, qd = msg.q, msg.qd
+    n = len(q)
+    if not 1 <= n <= MAX_JOINTS:
+        raise EncodeError(f"Setpoint.len(q) = {n}: expected an integer in [1, {MAX_JOINTS}]")
+    vals = _fixed(q, "Setpoint", "q")
+    flags = 0
+    if qd is not None:
+        if len(qd) != n:
+            raise EncodeError(f"Setpoint.qd: {len(qd)} values for {n} joints")
+        vals += _fixed(qd, "Setpoint", "qd")
+        flags = SETPOINT_FLAG_QD
+    m = len(vals)
+    s = _SP_FRAME.get(m) or _cached_struct(_SP_FRAME, "BBIIIBB", "i", m)
+    try:
+        return s.pack(PROTOCOL_VERSION, _T_SETPOINT, msg.seq & U32, msg.stamp_us & U32, msg.cycle & U32, n, flags, *vals)
+    except (TypeError, struct.error) as e:
+        _explain(q, "Setpoint", "q")
+        if qd is not None:
+            _explain(qd, "Setpoint", "qd")
+        raise EncodeError(f"Setpoint: bad seq/stamp_us/cycle ({msg.seq!r}, {msg.stamp_us!r}, {msg.cycle!r}): {e}") from None
+
+
+def _feedback_body(msg: Feedback) -> bytes:
+    """Header + payload of a FEEDBACK in one struct call (the hot path of the servo)."""
+    n = len(msg.q)
+    if not 1 <= n <= MAX_JOINTS:
+        raise EncodeError(f"Feedback.len(q) = {n}: expected an integer in [1, {MAX_JOINTS}]")
+    vals = _fixed(msg.q, "Feedback", "q")
+    if msg.fault_joint < -1 or type(msg.status) is bool or type(msg.fault) is bool:
+        _check_int(msg.status, 0, 0xFFFF, "Feedback", "status")
+        _check_int(msg.fault, 0, 0xFF, "Feedback", "fault")
+        raise EncodeError(f"Feedback.fault_joint = {msg.fault_joint!r}: expected an integer in [-1, 127]")
+    s = _FB_FRAME.get(n) or _cached_struct(_FB_FRAME, "BBIIIHBbBII", "i", n)
+    try:
+        return s.pack(PROTOCOL_VERSION, _T_FEEDBACK, msg.seq & U32, msg.stamp_us & U32, msg.applied_cycle & U32,
+                      msg.status, msg.fault, msg.fault_joint, n, msg.bad_frames & U32, msg.missed & U32, *vals)
+    except (TypeError, struct.error):
+        _explain(msg.q, "Feedback", "q")
+        _check_int(msg.status, 0, 0xFFFF, "Feedback", "status")
+        _check_int(msg.fault, 0, 0xFF, "Feedback", "fault")
+        _check_int(msg.fault_joint, -1, 127, "Feedback", "fault_joint")
+        raise EncodeError("Feedback: bad seq/stamp_us/applied_cycle/bad_frames/missed field") from None
+
+
 def encode_raw(msg: Message) -> bytes:
     """Raw frame (header | payload | CRC, before COBS) of ``msg``. Raises EncodeError."""
+    t = type(msg)
     try:
-        version, payload = encode_payload(msg)
+        if t is Setpoint:
+            body = _setpoint_body(msg)  # type: ignore[arg-type]
+        elif t is Feedback:
+            body = _feedback_body(msg)  # type: ignore[arg-type]
+        else:
+            version, payload = encode_payload(msg)
+            body = _pack_header(version, msg.TYPE, msg.seq, msg.stamp_us, t.__name__) + payload
     except TypeError as e:
-        raise EncodeError(f"{type(msg).__name__}: a field has the wrong type: {e}") from None
-    body = _pack_header(version, msg.TYPE, msg.seq, msg.stamp_us, type(msg).__name__) + payload
+        raise EncodeError(f"{t.__name__}: a field has the wrong type: {e}") from None
     if len(body) + CRC_SIZE > MAX_RAW_FRAME:  # pragma: no cover - field limits keep frames small
-        raise EncodeError(f"{type(msg).__name__}: frame of {len(body) + CRC_SIZE} bytes exceeds {MAX_RAW_FRAME}")
+        raise EncodeError(f"{t.__name__}: frame of {len(body) + CRC_SIZE} bytes exceeds {MAX_RAW_FRAME}")
     return body + crc_hqx(body, 0xFFFF).to_bytes(2, "big")
 
 
@@ -389,7 +429,7 @@ def _utf8(b: bytes, what: str) -> str:
 def decode_payload(mtype: int, version: int, seq: int, stamp: int, p: bytes) -> Message:
     """Build the message of type ``mtype`` from payload ``p``. Raises PayloadError or KeyError."""
     L = len(p)
-    if mtype == MsgType.SETPOINT:
+    if mtype == _T_SETPOINT:
         if L < _SP_N:
             raise PayloadError("bad_length", "SETPOINT shorter than its fixed part")
         cycle, n, flags = SETPOINT_FIXED.unpack_from(p)
@@ -402,7 +442,7 @@ def decode_payload(mtype: int, version: int, seq: int, stamp: int, p: bytes) -> 
         q = tuple([k / _SCALE for k in vals[:n]])
         qd = tuple([k / _SCALE for k in vals[n:]]) if flags else None
         return Setpoint(seq, stamp, cycle, q, qd)
-    if mtype == MsgType.FEEDBACK:
+    if mtype == _T_FEEDBACK:
         if L < _FB_N:
             raise PayloadError("bad_length", "FEEDBACK shorter than its fixed part")
         applied, status, fault, fj, n, bad, missed = FEEDBACK_FIXED.unpack_from(p)
@@ -416,7 +456,7 @@ def decode_payload(mtype: int, version: int, seq: int, stamp: int, p: bytes) -> 
         if L:
             raise PayloadError("bad_length", f"{MsgType(mtype).name} with a {L}-byte payload")
         return _EMPTY[mtype](seq, stamp)
-    if mtype == MsgType.HELLO:
+    if mtype == _T_HELLO:
         if L < 6:
             raise PayloadError("bad_length", "HELLO shorter than its fixed part")
         n, period, ilen = HELLO_FIXED.unpack_from(p)
@@ -424,7 +464,7 @@ def decode_payload(mtype: int, version: int, seq: int, stamp: int, p: bytes) -> 
         if L < end or (L != end and version == PROTOCOL_VERSION):
             raise PayloadError("bad_length", f"HELLO of {L} bytes, identity of {ilen}")
         return Hello(seq, stamp, version, n, period, _utf8(p[6:end], "HELLO.identity"))
-    if mtype == MsgType.HELLO_ACK:
+    if mtype == _T_HELLO_ACK:
         if L < 9:
             raise PayloadError("bad_length", "HELLO_ACK shorter than its fixed part")
         acc, err, n, period, miss = HELLO_ACK_FIXED.unpack_from(p)
@@ -441,7 +481,7 @@ def decode_payload(mtype: int, version: int, seq: int, stamp: int, p: bytes) -> 
         ident = _utf8(p[off + 1:end], "HELLO_ACK.identity")
         return HelloAck(seq, stamp, bool(acc), err, n, period, _angles(vals[:n]), _angles(vals[n:2 * n]),
                         _angles(vals[2 * n:]), miss, ident, version)
-    if mtype == MsgType.FAULT:
+    if mtype == _T_FAULT:
         if L < 3:
             raise PayloadError("bad_length", "FAULT shorter than its fixed part")
         code, joint, dlen = FAULT_FIXED.unpack_from(p)
