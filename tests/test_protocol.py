@@ -296,3 +296,15 @@ def test_step_cycles_caps_and_wraps() -> None:
     assert step_cycles(2, 2**32 - 1, 5) == 3  # wrap-around
     assert step_cycles(10, 10, 3) == 0 and step_cycles(9, 10, 3) == 0  # duplicate, stale
     assert max_step(1.0, 0.002, 2) == pytest.approx(0.005 + 2e-6)
+
+
+def test_protocol_imports_nothing_from_the_other_parts() -> None:
+    import ast
+    from pathlib import Path
+
+    for path in Path(protocol.__file__).parent.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else (
+                [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            for name in names:
+                assert not name.split(".")[0] in ("rakcd", "sim_puma"), f"{path.name} imports {name}"
