@@ -3,7 +3,7 @@
 Used by the tests, ``rakc demo`` and ``bench/bench_loop.py``::
 
     from rakcd.testbed import Testbed
-    with Testbed(sim_args=["--miss-limit", "50"]) as tb:   # waits until rakcd is IDLE
+    with Testbed(sim_args=["--start-deg=10,0,0,0,0,0"]) as tb:   # waits until rakcd is IDLE
         print(tb.request("status")["result"]["state"])      # -> IDLE
         tb.call("movej", joints_deg=[10, 0, 0, 0, 0, 0], duration_s=1.0)
         tb.wait_state("IDLE")
@@ -114,14 +114,21 @@ class Testbed:
         base_dir: parent of the temporary directory (default the system temp dir).
         keep: keep the directory on exit (its path is ``tb.dir``).
         timeout: seconds to wait for each process to come up.
+        miss_limit: sim-puma's ``--miss-limit`` (consecutive missed 2 ms periods before the
+            servo faults COMM_TIMEOUT). Default 50 (100 ms): this shared VM's host stalls
+            (5-130 ms, docs in /work/shared/notes) would otherwise trip the emulator's own
+            clock; None keeps sim-puma's default (10). Ignored if sim_args sets it.
     """
 
     def __init__(self, sim_args: Sequence[str] = (), rakcd_args: Sequence[str] = (),
                  env: dict[str, str] | None = None, rakcd_env: dict[str, str] | None = None,
                  config: dict[str, Any] | None = None, wait_state: str | None = "IDLE",
                  base_dir: str | Path | None = None, keep: bool = False,
-                 timeout: float = 30.0, start_sim: bool = True) -> None:
+                 timeout: float = 30.0, start_sim: bool = True,
+                 miss_limit: int | None = 50) -> None:
         self.sim_args = list(sim_args)
+        if miss_limit is not None and not any(a.startswith("--miss-limit") for a in sim_args):
+            self.sim_args += [f"--miss-limit={miss_limit}"]
         self.rakcd_args = list(rakcd_args)
         self.env = dict(env or {})
         self.rakcd_env = dict(rakcd_env or {})

@@ -13,6 +13,14 @@ from typing import Any
 import numpy as np
 
 
+def warm_up() -> bool:
+    """Import the core in the checker process so the first upload is quick."""
+    import rakcd.job  # noqa: F401
+    import rakcd.run  # noqa: F401
+
+    return True
+
+
 def parse(name: str, fmt: str, content: str, default_robot: str):
     """A Job from uploaded text; raises rakcd.job.JobError."""
     from rakcd.job import parse_job, parse_samples_job

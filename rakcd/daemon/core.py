@@ -89,6 +89,32 @@ def _deg(v: Any) -> list[float] | None:
     return [round(math.degrees(x), 4) for x in v]
 
 
+def preload_core() -> list[str]:
+    """Import everything a run needs now, before the loop runs under mlockall.
+
+    A first import later (in a client thread) maps shared libraries that MCL_FUTURE must
+    populate while the importer holds the GIL: the loop then stalls for tens of ms.
+    Returns the modules that could not be imported (optional ones).
+    """
+    import importlib
+
+    missing = []
+    for name in ("rakcd.job", "rakcd.run", "rakcd.controller", "rakcd.fastpath",
+                 "scipy.interpolate", "rakcd.daemon.checker", "rakcd.daemon.telemetry",
+                 "concurrent.futures.process", "multiprocessing.popen_spawn_posix"):
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            missing.append(name)
+    # First LAPACK/BLAS calls initialise lazily (thread pools, dispatch tables): do it now.
+    a = np.eye(6) + 0.01 * np.ones((6, 6))
+    np.linalg.solve(a, np.ones(6))
+    np.linalg.pinv(a[:4])
+    np.linalg.svd(a)
+    np.linalg.det(a)
+    return missing
+
+
 class Daemon:
     """One arm: one serial link, one loop, one control socket."""
 
@@ -96,6 +122,7 @@ class Daemon:
         from rakcd.robots import load_robot
 
         self.cfg = cfg
+        preload_core()
         self.robot = load_robot(cfg.robot)
         self.n_servo = int(getattr(self.robot, "servo_joints", self.robot.n))
         self.period_ns = int(round(cfg.period_s * 1e9))
@@ -170,13 +197,21 @@ class Daemon:
         self._last_collect_ns = 0
         self._status_text = ""
         self._servo_fault_seen: tuple[int, int] | None = None
-        self._pending_status_notify = False
+        self._last_rtt_us: float | None = None
 
     # ================================================================== lifecycle
 
     def start(self) -> None:
         """Start the telemetry writer and the loop thread."""
         self.tw.start()
+        # Start the checker process now, before the loop locks memory and runs: a fork later
+        # would make the loop thread fault on copy-on-write pages.
+        from .checker import warm_up
+
+        with self._pool_lock:
+            self._pool = cf.ProcessPoolExecutor(
+                max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+            self._pool.submit(warm_up)
         self._thread = threading.Thread(target=self._loop_main, name="rakcd-loop", daemon=True)
         self._thread.start()
 
@@ -584,7 +619,9 @@ class Daemon:
         c = fb.applied_cycle
         i = c % SENT_RING
         if self._sent_cyc[i] == c and self._sent_ns[i]:
-            self.h_rtt.add((t_arr - self._sent_ns[i]) / 1000.0)
+            rtt = (t_arr - self._sent_ns[i]) / 1000.0
+            self.h_rtt.add(rtt)
+            self._last_rtt_us = rtt
             self._sent_ns[i] = 0  # count each set-point's round trip once
 
     def _following_error(self, fb: P.Feedback) -> None:
@@ -666,7 +703,7 @@ class Daemon:
             diag = {}
         self._track_error(run, diag)
         run.cycles += 1
-        rtt = None
+        rtt = self._last_rtt_us
         run.telemetry.append(((now - run.t0_ns) / 1e9, self.cycles, float(run.motion.t), rate,
                               q_t, q_meas, diag, comp_us, late_us, rtt))
         self.rate = rate
@@ -1046,8 +1083,16 @@ class Daemon:
         except JobError as exc:
             raise RequestError(ErrorCode.INVALID_JOB, str(exc)) from None
         n = int(job.robot.n)
-        motion = JobRun(job, theta0=np.asarray(theta0[:n], dtype=float),
-                        period=self.cfg.period_s)
+        th = np.asarray(theta0[:n], dtype=float)
+        try:
+            motion = JobRun(job, theta0=th, period=self.cfg.period_s)
+            # Step a throwaway copy first (here, off the loop): first calls are slow.
+            warm = JobRun(job, theta0=th, period=self.cfg.period_s)
+            for _ in range(3):
+                warm.step(None, 1.0)
+                warm.row()
+        except Exception as exc:  # RunError and friends: the job cannot run from here
+            raise RequestError(ErrorCode.REJECTED, f"rejected: {exc}") from None
         err_rows = tuple(i for i, u in enumerate(getattr(job, "row_units", []) or [])
                          if u in ("m", "mm"))
         run = self._new_run("job", meta["name"], job_id, motion, n, float(job.duration),

@@ -11,15 +11,21 @@ start (socket in use, state directory not writable).
 
 from __future__ import annotations
 
-import logging
-import logging.handlers
-import queue
-import signal
-import sys
-import threading
-import time
+import os
 
-import yaml
+# One BLAS thread: the matrices are 6x6, and helper threads would only add latency.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import logging  # noqa: E402
+import logging.handlers  # noqa: E402
+import queue  # noqa: E402
+import signal  # noqa: E402
+import sys  # noqa: E402
+import threading  # noqa: E402
+import time  # noqa: E402
+
+import yaml  # noqa: E402
 
 EXIT_OK = 0
 EXIT_RUNTIME = 1
@@ -73,6 +79,8 @@ def _run(cfg, log: logging.Logger) -> int:
 
     # Short GIL switch interval: a client thread holding the GIL delays the loop at most this.
     sys.setswitchinterval(0.0002)
+    # Small thread stacks: under mlockall(MCL_FUTURE) every new thread's stack is populated.
+    threading.stack_size(512 * 1024)
     notifier = Notifier()
     try:
         daemon = Daemon(cfg, notifier)

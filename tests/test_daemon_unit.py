@@ -1,0 +1,235 @@
+"""Unit tests of the daemon's pure parts: config, statistics, deadlines, notify, telemetry, store.
+
+The end-to-end behaviour (rakcd + sim-puma over a pty) is in tests/test_daemon.py.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import time
+import tty
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rakcd.daemon import config as C
+from rakcd.daemon.notify import Notifier
+from rakcd.daemon.rt import Histogram, wait_until
+from rakcd.daemon.store import Store, atomic_write
+from rakcd.daemon.telemetry import TelemetryWriter, read_telemetry
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+# ----------------------------------------------------------------------------- config
+
+
+def test_defaults_and_flags_override_yaml(tmp_path: Path) -> None:
+    f = tmp_path / "c.yaml"
+    f.write_text("port: socket://localhost:5000\nstop_time_s: 0.8\nsched_fifo: false\n"
+                 "socket_mode: 0640\n")
+    cfg, _ = C.load_config(["--config", str(f), "--stop-time-s", "0.3",
+                            "--state-dir", str(tmp_path / "s")])
+    assert cfg.port == "socket://localhost:5000"
+    assert cfg.stop_time_s == 0.3  # the flag wins over the file
+    assert cfg.sched_fifo is False
+    assert cfg.socket_mode == 0o640
+    assert cfg.period_s == 0.002 and cfg.feedback_mode == "commanded"
+
+
+@pytest.mark.parametrize("text, setting, words", [
+    ("stop_time: 1\n", "stop_time", "unknown setting"),
+    ("period_s: fast\n", "period_s", "must be a number"),
+    ("period_s: 0.5\n", "period_s", "between"),
+    ("feedback_mode: guessed\n", "feedback_mode", "commanded, measured"),
+    ("sched_fifo: 3\n", "sched_fifo", "true or false"),
+    ("following_error_deg: -1\n", "following_error_deg", "> 0"),
+    ("robot: nosuchbot\n", "robot", "cannot load robot"),
+    ("- a\n- b\n", "config", "mapping"),
+    ("port: [unclosed\n", "config", "not valid YAML"),
+])
+def test_bad_config_names_the_setting(tmp_path: Path, text: str, setting: str,
+                                      words: str) -> None:
+    f = tmp_path / "bad.yaml"
+    f.write_text(text)
+    with pytest.raises(C.ConfigError) as ei:
+        C.load_config(["--config", str(f), "--port", "socket://x:1"])
+    assert ei.value.setting == setting
+    assert f"'{setting}'" in str(ei.value) and words in str(ei.value)
+
+
+def test_low_baud_refused_on_a_real_tty_path_but_not_on_pty_or_url(tmp_path: Path) -> None:
+    # /dev/null is a character device but no pty: the link budget applies.
+    with pytest.raises(C.ConfigError) as ei:
+        C.load_config(["--port", "/dev/null", "--baud", "115200"])
+    assert ei.value.setting == "baud" and "at least" in str(ei.value)
+    C.load_config(["--port", "/dev/null", "--baud", "460800"])
+    master, slave = os.openpty()
+    try:
+        tty.setraw(slave)
+        pts = os.ttyname(slave)
+        link = tmp_path / "link"
+        link.symlink_to(pts)
+        cfg, _ = C.load_config(["--port", str(link), "--baud", "9600"])
+        assert cfg.baud == 9600
+    finally:
+        os.close(slave)
+        os.close(master)
+    C.load_config(["--port", "socket://127.0.0.1:7000", "--baud", "9600"])
+
+
+def test_systemd_directories_give_default_paths(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("RUNTIME_DIRECTORY", "/run/rakcd/arm1:/run/other")
+    monkeypatch.setenv("STATE_DIRECTORY", "/var/lib/rakcd/arm1")
+    cfg, _ = C.load_config(["--port", "socket://x:1"])
+    assert cfg.socket == "/run/rakcd/arm1/rakcd.sock"
+    assert cfg.state_dir == "/var/lib/rakcd/arm1"
+    monkeypatch.delenv("RUNTIME_DIRECTORY")
+    monkeypatch.delenv("STATE_DIRECTORY")
+    cfg, _ = C.load_config(["--port", "socket://x:1"])
+    assert cfg.socket == C.DEFAULT_SOCKET and cfg.state_dir == C.DEFAULT_STATE_DIR
+
+
+def test_config_doc_lists_every_setting() -> None:
+    doc = (REPO / "docs" / "CONFIG.md").read_text()
+    assert C.settings_table_markdown() in doc, "regenerate the table in docs/CONFIG.md"
+    example = (REPO / "examples" / "rakcd.yaml").read_text()
+    import yaml
+
+    keys = set(yaml.safe_load(example))
+    assert keys <= set(C.SETTINGS_BY_NAME)
+
+
+# ----------------------------------------------------------------------------- statistics
+
+
+def test_histogram_percentiles_match_numpy() -> None:
+    rng = np.random.default_rng(1)
+    data = np.concatenate([rng.exponential(30.0, 20000), rng.uniform(500, 3000, 40)])
+    h = Histogram(max_us=20000)
+    for v in data:
+        h.add(float(v))
+    s = h.summary()
+    for key, q in (("median", 50), ("p99", 99), ("p999", 99.9)):
+        # 1 us bins, nearest rank: exactly the inverted-CDF percentile of the floored data
+        assert s[key] == np.percentile(np.floor(data), q, method="inverted_cdf"), key
+    assert s["max"] == round(data.max())
+    assert h.count_over(1000) == int((np.floor(data) > 1000).sum())
+    h.reset()
+    assert h.summary()["p99"] == 0.0 and h.count == 0
+
+
+def test_histogram_clips_huge_values_but_keeps_max() -> None:
+    h = Histogram(max_us=100)
+    for v in (1.0, 2.0, 5000.0):
+        h.add(v)
+    assert h.summary()["max"] == 5000.0 and h.summary()["median"] == 2.0
+
+
+def test_wait_until_never_returns_early() -> None:
+    t = time.monotonic_ns()
+    for k in range(1, 30):
+        deadline = t + k * 2_000_000
+        wait_until(deadline, 200_000)
+        assert time.monotonic_ns() >= deadline
+
+
+def test_wait_until_wakes_for_readable_fd_and_still_waits_for_the_deadline() -> None:
+    r, w = os.pipe()
+    try:
+        os.write(w, b"x")
+        seen: list[int] = []
+
+        def on_readable(now: int) -> None:
+            seen.append(now)
+            os.read(r, 10)
+
+        deadline = time.monotonic_ns() + 20_000_000
+        wait_until(deadline, 200_000, r, on_readable)
+        assert seen and seen[0] < deadline and time.monotonic_ns() >= deadline
+    finally:
+        os.close(r)
+        os.close(w)
+
+
+# ----------------------------------------------------------------------------- notify
+
+
+def test_notifier_sends_datagrams_and_reads_watchdog(tmp_path: Path) -> None:
+    path = str(tmp_path / "notify")
+    rx = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    rx.bind(path)
+    rx.settimeout(2)
+    try:
+        n = Notifier({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "3000000"})
+        assert n.enabled and n.watchdog_interval_ns == 1_000_000_000
+        assert n.ready("IDLE")
+        msg = rx.recv(4096).decode()
+        assert "READY=1" in msg.split("\n") and "STATUS=IDLE" in msg
+        n.watchdog()
+        assert rx.recv(4096) == b"WATCHDOG=1"
+        n.close()
+    finally:
+        rx.close()
+    other = Notifier({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "3000000",
+                      "WATCHDOG_PID": str(os.getpid() + 1)})
+    assert other.watchdog_usec == 0  # the watchdog is for another process
+    assert not Notifier({}).enabled and not Notifier({}).send("READY=1")
+
+
+# ----------------------------------------------------------------------------- telemetry
+
+
+def test_telemetry_chunks_then_torn_line_ignored(tmp_path: Path) -> None:
+    w = TelemetryWriter(chunk_rows=4)
+    w.start()
+    path = tmp_path / "run" / "telemetry.csv"
+    run = w.open_run(path, n_joints=2)
+    for i in range(10):
+        run.append((i * 0.002, i, i * 0.002, 1.0, (0.1 * i, 0.2), (0.1 * i, float("nan")),
+                    {"t": 0.0, "e": [i * 1e-3, 0.0], "beta": 0.5}, 12.5, 3.0, None))
+    assert w.wait_idle(3)
+    cols, rows, total = read_telemetry(path, 0, 100)
+    assert total == 8  # two full chunks written; 2 rows still in the loop's buffer
+    run.close()
+    assert w.wait_idle(3)
+    cols, rows, total = read_telemetry(path, 0, 100)
+    assert total == 10
+    assert cols[:4] == ["wall_s", "cycle", "t", "rate"]
+    assert "e_1" in cols and "e_2" in cols and "beta" in cols and cols[-3:] == [
+        "compute_us", "lateness_us", "rtt_us"]
+    r = dict(zip(cols, rows[3]))
+    assert r["cycle"] == 3 and r["e_1"] == pytest.approx(3e-3) and r["q_meas_2"] is None
+    with open(path, "a") as f:
+        f.write("0.5,99,0.1")  # a SIGKILL in the middle of a write
+    _, rows2, total2 = read_telemetry(path, 8, 100)
+    assert total2 == 10 and len(rows2) == 2
+    w.stop()
+
+
+def test_store_atomic_jobs_and_interrupted_runs(tmp_path: Path) -> None:
+    s = Store(tmp_path / "state")
+    meta = s.save_job("a.yaml", "yaml", "name: a\n", {"duration": 1.0, "robot": "puma562"})
+    assert s.load_job(meta["job_id"])[1] == "name: a\n"
+    assert s.save_job("a.yaml", "yaml", "name: a\n", {})["job_id"] == meta["job_id"]
+    assert s.load_job("../etc") is None and s.load_job("nope") is None
+    rid = s.new_run_id()
+    s.write_run_meta(rid, {"run_id": rid, "outcome": "running"})
+    (s.run_dir(rid) / "telemetry.csv").write_text("a,b\n1,2\n3,4\n5,")
+    leftovers = [p.name for p in (tmp_path / "state" / "jobs" / meta["job_id"]).iterdir()]
+    assert sorted(leftovers) == ["content.yaml", "meta.json"]  # no temp files left behind
+    s2 = Store(tmp_path / "state")  # a restart after a SIGKILL
+    m = s2.read_run_meta(rid)
+    assert m["outcome"] == "interrupted" and m["cycles"] == 2
+    assert [j["job_id"] for j in s2.list_jobs()] == [meta["job_id"]]
+
+
+def test_atomic_write_replaces_whole_file(tmp_path: Path) -> None:
+    p = tmp_path / "f.json"
+    atomic_write(p, json.dumps({"a": 1}).encode())
+    atomic_write(p, json.dumps({"a": 2}).encode())
+    assert json.loads(p.read_text()) == {"a": 2}
+    assert [x.name for x in tmp_path.iterdir()] == ["f.json"]
