@@ -288,6 +288,8 @@ def _undetected_bursts(syn: np.ndarray, max_len: int) -> int:
     return bad
 
 
+# The residue change of an error does not depend on its leading zero bytes, so the 254-byte
+# frame's check covers every raw frame length up to 254; the shorter ones are kept as a cross-check.
 RAW_FRAMES = [*REPRESENTATIVE, Fault(seq=7, code=2, joint=1, detail="x" * MAX_DETAIL_BYTES)]
 
 
