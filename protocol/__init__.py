@@ -34,6 +34,7 @@ from .framing import (
     cobs_decode,
     cobs_encode,
     crc16,
+    decode_frame,
     decode_raw,
     encode_frame,
 )
@@ -83,6 +84,6 @@ __all__ = [
     "STANDARD_BAUDS", "STAT_KEYS", "STEP_MARGIN", "AnyMessage", "BudgetError", "CobsError", "Decoder",
     "EncodeError", "Enable", "Estop", "Fault", "FaultCode", "Feedback", "FrameError", "Heartbeat", "Hello",
     "HelloAck", "Hold", "Message", "MsgType", "Reset", "Setpoint", "Status", "check_setpoint", "cobs_decode",
-    "cobs_encode", "crc16", "cycles_elapsed", "decode_raw", "encode_frame", "encode_raw", "format_link_budget",
+    "cobs_encode", "crc16", "cycles_elapsed", "decode_frame", "decode_raw", "encode_frame", "encode_raw", "format_link_budget",
     "frame_size", "link_budget_rows", "max_step", "min_baud", "next_standard_baud", "raw_size", "step_cycles",
 ]

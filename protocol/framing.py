@@ -134,6 +134,25 @@ def decode_raw(raw: bytes) -> Message:
         raise FrameError(e.kind, str(e)) from None
 
 
+def decode_frame(wire: bytes) -> Message:
+    """Strictly decode exactly one wire frame (trailing 0x00 optional). Raises FrameError.
+
+    For tools and tests; a receiver on a live line uses :class:`Decoder`.
+    """
+    enc = bytes(wire)
+    if enc.endswith(DELIMITER):
+        enc = enc[:-1]
+    if not enc or 0 in enc:
+        raise FrameError("bad_cobs", "expected exactly one non-empty frame")
+    if len(enc) > MAX_ENCODED:
+        raise FrameError("oversize", f"frame of {len(enc) + 1} bytes exceeds {MAX_WIRE_FRAME}")
+    try:
+        raw = cobs_decode(enc)
+    except CobsError as e:
+        raise FrameError("bad_cobs", str(e)) from None
+    return decode_raw(raw)
+
+
 class FrameError(ValueError):
     """A frame was dropped; ``kind`` is the Decoder.stats key counting it."""
 
@@ -240,5 +259,5 @@ class Decoder:
 
 __all__ = [
     "CRC_INIT", "DELIMITER", "MAX_ENCODED", "MAX_WIRE_FRAME", "STAT_KEYS", "CobsError", "Decoder",
-    "EncodeError", "FrameError", "cobs_decode", "cobs_encode", "crc16", "decode_raw", "encode_frame",
+    "EncodeError", "FrameError", "cobs_decode", "cobs_encode", "crc16", "decode_frame", "decode_raw", "encode_frame",
 ]

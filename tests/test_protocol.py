@@ -308,3 +308,20 @@ def test_protocol_imports_nothing_from_the_other_parts() -> None:
                 [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
             for name in names:
                 assert not name.split(".")[0] in ("rakcd", "sim_puma"), f"{path.name} imports {name}"
+
+
+def test_message_encode_and_decode_methods() -> None:
+    sp = Setpoint(seq=1, cycle=2, q=(0.5,))
+    assert sp.encode() == encode_frame(sp)
+    assert Setpoint.decode(sp.encode()) == sp == protocol.Message.decode(sp.encode()[:-1])
+    with pytest.raises(protocol.FrameError) as e:
+        Feedback.decode(sp.encode())
+    assert e.value.kind == "unexpected_type" and "Feedback" in str(e.value)
+    bad = bytearray(sp.encode())
+    bad[-2] ^= 1
+    with pytest.raises(protocol.FrameError) as e:
+        protocol.decode_frame(bytes(bad))
+    assert e.value.kind == "bad_crc"
+    with pytest.raises(protocol.FrameError) as e:
+        protocol.decode_frame(sp.encode() + sp.encode())
+    assert e.value.kind == "bad_cobs"
