@@ -131,7 +131,7 @@ class Bench:
 
     def rakcd(self, port: str, *extra: str) -> Proc:
         p = self.start([str(BIN / "rakcd"), "--port", port, "--socket", str(self.sock),
-                        "--state-dir", str(self.state), "--robot", "puma562_extra_link",
+                        "--state-dir", str(self.state),
                         "--reconnect-interval-s", "0.2", *extra], "rakcd")
         wait_until(self.sock.exists, 30, "the rakcd socket")
         return p

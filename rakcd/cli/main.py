@@ -224,30 +224,19 @@ def _follow(args: argparse.Namespace, run_id: Any, screen: _Screen | None = None
     last: dict[str, Any] = {}
     try:
         with _client(args) as c:
-            saw = False
-            checked_at_start = run_id is None
             for ev in (events or c.subscribe(_interval_to_every(interval),
                                              idle_timeout=max(30.0, 4 * interval))):
                 last = ev
                 screen.show(ev)
                 run = ev.get("run") or None
                 rid = run.get("run_id") if isinstance(run, dict) else None
-                state = render.state_name(ev)
-                if run_id is None and rid is not None:
+                if run_id is None:          # watch --until-done: wait for a run to follow
+                    if rid is None:
+                        continue
                     run_id = rid
-                if rid is not None and rid == run_id:
-                    saw = True
-                if state == "FAULT" and (saw or run_id is None or rid == run_id):
-                    break
-                if run_id is not None and (rid != run_id) and state not in ("MOVING", "STOPPING", "HELD"):
-                    if saw:
-                        break
-                    if not checked_at_start:
-                        checked_at_start = True
-                        # The run may have ended before the subscription began.
-                        out = _run_outcome(args, run_id)
-                        if out is not None and not _outcome_running(out.get("outcome")):
-                            break
+                if rid == run_id and render.state_name(ev) != "FAULT":
+                    continue                # still running (or held)
+                break                       # it ended: completed, stopped or faulted
     finally:
         screen.close()
     fault = render.state_name(last) == "FAULT"
