@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass, field
 
 N_JOINTS = 6
-IDENTITY = "sim-puma 0.1 (emulated PUMA 560 joint controller)"
+IDENTITY = "sim-puma 0.1 (PUMA 560 emulator)"  # <= 32 bytes (HELLO_ACK identity)
 
 # Joint limits of the paper, section 4.1.1 (deg).
 Q_LIMITS_DEG: tuple[tuple[float, float], ...] = (

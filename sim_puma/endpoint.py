@@ -25,6 +25,7 @@ import time
 from typing import Callable
 
 from protocol import (
+    MAX_DETAIL_BYTES,
     Decoder,
     Enable,
     Estop,
@@ -107,7 +108,7 @@ class Endpoint:
 
     def _send_faults(self, reports: list[FaultReport], now: float) -> None:
         for r in reports:
-            detail = r.detail.encode("utf-8")[:238].decode("utf-8", "ignore")
+            detail = r.detail.encode("utf-8")[:MAX_DETAIL_BYTES].decode("utf-8", "ignore")
             self._send(Fault(self._next_seq(), self._stamp(), r.code, r.joint, detail), now)
 
     def _feedback(self, now: float, reply_to: int) -> None:
@@ -117,8 +118,8 @@ class Endpoint:
         fb = Feedback(self._next_seq(), self._stamp(), s.applied_cycle, q, status, s.fault,
                       self.bad_frames(), s.missed_total, s.fault_joint)
         self._send(fb, now)
-        if self.recorder is not None:
-            self.recorder.tx(fb.seq, fb.applied_cycle, now, q, reply_to, status, s.fault)
+        if self.recorder is not None:  # t: when the frame was written (queued, with --latency-ms)
+            self.recorder.tx(fb.seq, fb.applied_cycle, self.clock(), q, reply_to, status, s.fault)
 
     def bad_frames(self) -> int:
         """Frames dropped by the decoder plus frames of a type the servo never receives."""
@@ -142,7 +143,7 @@ class Endpoint:
             cfg = s.cfg
             self._send(HelloAck(self._next_seq(), self._stamp(), res.accepted, res.error, cfg.n_joints,
                                 cfg.period_us, cfg.q_min, cfg.q_max, cfg.qd_max, cfg.miss_limit,
-                                cfg.identity[:32]), now)
+                                cfg.identity), now)
             if res.accepted:
                 self.log(f"sim-puma: session opened by {msg.identity!r}")
             else:
@@ -250,7 +251,7 @@ class Endpoint:
             latency = self.faults.cfg.latency_s
             end = self.faults.stall_window()[1]  # type: ignore[index]
             for r in reports:
-                detail = r.detail.encode("utf-8")[:238].decode("utf-8", "ignore")
+                detail = r.detail.encode("utf-8")[:MAX_DETAIL_BYTES].decode("utf-8", "ignore")
                 frame = encode_frame(Fault(self._next_seq(), self._stamp(), r.code, r.joint, detail))
                 self._tx_delayed.append((max(end, now + latency), self.faults.corrupt_out(frame)))
                 self.frames_out += 1

@@ -193,7 +193,10 @@ class ServoModel:
 
     def at_rest(self) -> bool:
         """True when every joint is slower than REST_SPEED."""
-        return all(abs(v) < REST_SPEED for v in self.qd)
+        for v in self.qd:
+            if v >= REST_SPEED or v <= -REST_SPEED:
+                return False
+        return True
 
     def in_motion(self) -> bool:
         """True when any joint moves (the opposite of :meth:`at_rest`)."""

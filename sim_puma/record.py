@@ -8,7 +8,10 @@ One object per line (docs/INTERFACES.md section 2)::
 
 ``seq`` is the frame's own sequence number (the controller's for rx, the servo's for tx),
 ``cycle`` the SETPOINT cycle (rx) or the FEEDBACK's ``applied_cycle`` (tx), ``t`` seconds
-since the ready line, ``q`` joint angles in rad (commanded for rx, measured for tx). tx
+since start-up (the time origin of the fault-injection times, just before the ready line):
+for rx when the read that delivered the frame returned, for tx when the frame was written to
+the link (queued, with ``--latency-ms``), so ``tx.t - rx.t`` of a reply is the servo's reply
+latency. ``q`` joint angles in rad (commanded for rx, measured for tx). tx
 lines add ``reply_to`` (seq of the frame answered), ``status`` and ``fault``. Frames dropped
 by ``--drop-rx`` never arrived and are not recorded.
 

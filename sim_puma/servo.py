@@ -1,25 +1,28 @@
 """Servo controller state machine of the emulated PUMA (pure: time is passed in, no I/O).
 
-States (stable numbers, :class:`ServoState`)::
+Implements protocol/PROTOCOL.md section 6 (session and timing). States (stable numbers,
+:class:`ServoState`)::
 
     DISABLED --ENABLE--> ENABLED --HOLD--> HOLDING --SETPOINT--> ENABLED
     ENABLED/HOLDING --fault--> FAULT         any --ESTOP--> ESTOP
-    FAULT/ESTOP --RESET--> DISABLED          ENABLED/HOLDING --HELLO--> DISABLED (new session)
+    FAULT/ESTOP/ENABLED/HOLDING --RESET--> DISABLED
+    ENABLED/HOLDING --HELLO--> DISABLED (a new controller never inherits a moving arm)
 
-- ENABLE needs an accepted HELLO (else NO_HANDSHAKE) and no latched fault (else LATCHED); the
-  servo switches on holding the measured angles, which the first set-point must be within one
-  period's reach of.
+- ENABLE is refused (FAULT, state unchanged) when there is no session (NO_HANDSHAKE), a fault
+  is latched (LATCHED) or the arm is still braking (NOT_AT_REST); otherwise the drives switch
+  on holding the measured angles, which the first set-point is checked against.
 - A SETPOINT is checked with the shared rules of :func:`protocol.check_setpoint` (joint count,
   joint limits, the step from the last accepted set-point over ``protocol.step_cycles``
   periods, the velocity feed-forward) before it is followed. A failing set-point is refused
-  with a latched fault (JOINT_COUNT_MISMATCH, JOINT_LIMIT, STEP_TOO_LARGE, VELOCITY_LIMIT) and
-  the arm brakes. A set-point whose cycle is not newer than the last applied one (duplicate,
-  reordered) is ignored. A SETPOINT before HELLO is refused with NO_HANDSHAKE; one while
-  DISABLED with NOT_ENABLED (reported once per episode, not latched).
-- Watchdog: in ENABLED a period without a SETPOINT holds the last one (status HOLDING) and
-  counts as missed; ``miss_limit`` consecutive missed periods latch COMM_TIMEOUT and brake.
-  After HOLD there is no miss counting until the next SETPOINT, but the link itself is still
-  watched: ``miss_limit`` periods without any frame at all latch COMM_TIMEOUT.
+  with a latched fault (JOINT_COUNT_MISMATCH, JOINT_LIMIT, STEP_TOO_LARGE, VELOCITY_LIMIT), not
+  followed even partially, and the arm brakes. A set-point whose cycle is not newer than the
+  last applied one (duplicate, reordered) is ignored. A SETPOINT before HELLO is refused with
+  NO_HANDSHAKE, one while disabled with NOT_ENABLED. Repeated refusals of one kind produce one
+  FAULT until the state changes.
+- Watchdog (ENABLED and HOLDING): the expected frame is a SETPOINT while streaming and any
+  valid frame while holding; each resets the deadline to now + 1.5 periods. Every period past
+  it counts one missed period (status HOLDING while streaming: the last set-point is held,
+  feed-forward 0); ``miss_limit`` consecutive ones latch COMM_TIMEOUT and brake.
 - A stuck joint is not a fault here: a real joint controller whose motor has failed reports
   the angle it measures; the controller upstream must detect the growing following error.
 
@@ -33,7 +36,7 @@ import math
 from dataclasses import dataclass
 from enum import IntEnum
 
-from protocol import PROTOCOL_VERSION, FaultCode, Status, check_setpoint, cycles_elapsed, step_cycles
+from protocol import PROTOCOL_VERSION, FaultCode, Status, check_setpoint, step_cycles
 from sim_puma.config import ServoConfig
 from sim_puma.model import DriveMode, ServoModel
 
@@ -89,124 +92,144 @@ class ServoController:
         self._have_cycle = False
         self._last_sp: tuple[float, ...] = tuple(cfg.start)
         self.missed_total = 0
-        self._consecutive = 0  # consecutive missed set-point periods (ENABLED)
-        self._t_sp = now  # last SETPOINT (or ENABLE) time, for miss counting
-        self._t_frame = now  # last frame of any kind, for the link watchdog in HOLDING
+        self._consecutive = 0  # consecutive missed periods (watchdog)
+        self._t_alive = now  # time of the last expected frame (watchdog)
         self._next_tick = now + cfg.dt
-        self._told_not_enabled = False
+        self._refused: set[int] = set()  # refusal codes already reported in this state
         self._stuck_pending: list[tuple[int, float]] = []
+
+    # --- helpers --------------------------------------------------------------------------
+    def _set_state(self, state: ServoState) -> None:
+        if state != self.state:
+            self.state = state
+            self._refused.clear()
+
+    def _refuse(self, code: int, joint: int, detail: str) -> list[FaultReport]:
+        """One FAULT per kind of refusal until the state changes."""
+        if code in self._refused:
+            return []
+        self._refused.add(code)
+        return [FaultReport(int(code), joint, detail)]
+
+    def _frame(self, now: float) -> None:
+        """Any valid frame: it is the expected one while holding."""
+        if self.state == ServoState.HOLDING:
+            self._t_alive = now
+            self._consecutive = 0
 
     # --- session --------------------------------------------------------------------------
     def hello(self, version: int, n_joints: int, period_us: int, now: float) -> HelloResult:
-        """Handle a HELLO; opens a new session when version, joints and period match."""
+        """Handle a HELLO: opens a new session when version, joints and period match.
+
+        Either way a servo that was enabled brakes to rest and becomes disabled; a latched
+        fault stays latched.
+        """
         cfg = self.cfg
-        self._t_frame = now
-        if version != PROTOCOL_VERSION:
-            return HelloResult(False, int(FaultCode.VERSION_MISMATCH),
-                               f"protocol version {version} not supported (servo speaks {PROTOCOL_VERSION})")
-        if n_joints != cfg.n_joints:
-            return HelloResult(False, int(FaultCode.JOINT_COUNT_MISMATCH),
-                               f"controller has {n_joints} joints, servo has {cfg.n_joints}")
-        if period_us != cfg.period_us:
-            return HelloResult(False, int(FaultCode.PERIOD_MISMATCH),
-                               f"period {period_us} us requested, servo runs {cfg.period_us} us")
         if self.state in (ServoState.ENABLED, ServoState.HOLDING):
-            # A new controller never inherits a moving arm.
-            self.state = ServoState.DISABLED
+            self._set_state(ServoState.DISABLED)
             self.model.brake()
-        self.session = True
+        if version != PROTOCOL_VERSION:
+            res = HelloResult(False, int(FaultCode.VERSION_MISMATCH),
+                              f"protocol version {version} not supported (servo speaks {PROTOCOL_VERSION})")
+        elif n_joints != cfg.n_joints:
+            res = HelloResult(False, int(FaultCode.JOINT_COUNT_MISMATCH),
+                              f"controller has {n_joints} joints, servo has {cfg.n_joints}")
+        elif period_us != cfg.period_us:
+            res = HelloResult(False, int(FaultCode.PERIOD_MISMATCH),
+                              f"period {period_us} us requested, servo runs {cfg.period_us} us")
+        else:
+            res = HelloResult(True, int(FaultCode.NONE), "")
+        self.session = res.accepted
         self._have_cycle = False
         self._consecutive = 0
-        self._told_not_enabled = False
-        return HelloResult(True, int(FaultCode.NONE), "")
+        self._refused.clear()
+        return res
 
     # --- commands -------------------------------------------------------------------------
     def enable(self, now: float) -> list[FaultReport]:
-        """ENABLE: power the drives holding the measured angles (from DISABLED)."""
-        self._t_frame = now
+        """ENABLE: power the drives holding the measured angles (from DISABLED, at rest)."""
+        self._frame(now)
         if not self.session:
-            return [FaultReport(int(FaultCode.NO_HANDSHAKE), -1, "ENABLE refused: no session, send HELLO first")]
+            return self._refuse(FaultCode.NO_HANDSHAKE, -1, "ENABLE refused: no session, send HELLO first")
         if self.state in (ServoState.FAULT, ServoState.ESTOP):
-            return [FaultReport(int(FaultCode.LATCHED), self.fault_joint,
-                                f"ENABLE refused: {FaultCode(self.fault).name} latched, send RESET first")]
+            return self._refuse(FaultCode.LATCHED, self.fault_joint,
+                                f"ENABLE refused: {FaultCode(self.fault).name} latched, send RESET first")
         if self.state in (ServoState.ENABLED, ServoState.HOLDING):
             return []
+        if not self.model.at_rest():
+            return self._refuse(FaultCode.NOT_AT_REST, -1, "ENABLE refused: still braking, retry at rest")
         self.model.track_from_here()
         self._last_sp = tuple(self.model.q)
         self._have_cycle = False
-        self.state = ServoState.ENABLED
+        self._set_state(ServoState.ENABLED)
         self._consecutive = 0
-        self._t_sp = now
-        self._told_not_enabled = False
+        self._t_alive = now
         return []
 
     def hold(self, now: float) -> None:
-        """HOLD: hold the last set-point; no miss counting until the next SETPOINT."""
-        self._t_frame = now
+        """HOLD: keep the last set-point (feed-forward 0); the watchdog expects any frame."""
+        self._frame(now)
         if self.state == ServoState.ENABLED:
-            self.state = ServoState.HOLDING
+            self._set_state(ServoState.HOLDING)
             self._consecutive = 0
+            self._t_alive = now
             self.model.hold_target()
 
     def estop(self, now: float) -> list[FaultReport]:
-        """ESTOP: brake to rest and latch ESTOP until RESET (honoured in every state)."""
-        self._t_frame = now
+        """ESTOP: brake at once and latch ESTOP until RESET (honoured in every state)."""
         self.model.brake()
         if self.state == ServoState.ESTOP:
             return []
-        self.state = ServoState.ESTOP
+        self._set_state(ServoState.ESTOP)
         self.fault = int(FaultCode.ESTOP)
         self.fault_joint = -1
         return [FaultReport(int(FaultCode.ESTOP), -1, "emergency stop")]
 
     def reset(self, now: float) -> None:
         """RESET: clear a latched fault or e-stop; the servo ends DISABLED (braking to rest)."""
-        self._t_frame = now
-        if self.state in (ServoState.FAULT, ServoState.ESTOP):
-            self.fault = int(FaultCode.NONE)
-            self.fault_joint = -1
+        self.fault = int(FaultCode.NONE)
+        self.fault_joint = -1
         if self.state != ServoState.DISABLED:
-            self.state = ServoState.DISABLED
+            self._set_state(ServoState.DISABLED)
             self.model.brake()
-        self._told_not_enabled = False
+        self._refused.clear()
 
     def heartbeat(self, now: float) -> None:
-        """HEARTBEAT: feeds the link watchdog; set-point miss counting is not affected."""
-        self._t_frame = now
+        """HEARTBEAT: the expected frame while holding; no other effect."""
+        self._frame(now)
 
     def setpoint(self, cycle: int, q: tuple[float, ...], qd: tuple[float, ...] | None,
                  now: float) -> list[FaultReport]:
         """Check and follow one SETPOINT (angles rad, velocities rad/s)."""
         cfg = self.cfg
-        self._t_frame = now
+        self._frame(now)
         if not self.session:
-            if self._told_not_enabled:
-                return []
-            self._told_not_enabled = True
-            return [FaultReport(int(FaultCode.NO_HANDSHAKE), -1,
-                                f"SETPOINT cycle {cycle} ignored: no session, send HELLO first")]
+            return self._refuse(FaultCode.NO_HANDSHAKE, -1,
+                                f"SETPOINT cycle {cycle} ignored: no session, send HELLO first")
         if self.state not in (ServoState.ENABLED, ServoState.HOLDING):
-            if self._told_not_enabled:
-                return []
-            self._told_not_enabled = True
-            return [FaultReport(int(FaultCode.NOT_ENABLED), -1,
-                                f"SETPOINT cycle {cycle} ignored: servo is {self.state.name}")]
+            return self._refuse(FaultCode.NOT_ENABLED, -1,
+                                f"SETPOINT cycle {cycle} ignored: servo is {self.state.name}")
         period = cfg.period_s
-        missed_now = max(self._consecutive, math.floor((now - self._t_sp) / period - 0.5))
         if self.state == ServoState.HOLDING:
-            missed_now = 0  # no miss counting while held
+            missed_now = 0  # k = 1 for the first SETPOINT after HOLD
+        else:
+            # Periods really missed by now (the tick-driven count may lag by up to a tick).
+            missed_now = max(self._consecutive, math.floor((now - self._t_alive) / period - 0.5))
+            self._t_alive = now
+            self._consecutive = 0
         if self._have_cycle:
             cycles = step_cycles(cycle, self.applied_cycle, missed_now)
             if cycles <= 0:
-                return []  # stale or duplicate: ignore
+                return []  # stale or duplicate: ignored
         else:
             cycles = 1
         code, joint = check_setpoint(q, self._last_sp, cfg.q_min, cfg.q_max, cfg.qd_max, period, cycles, qd)
         if code != FaultCode.NONE:
             return self._latch(code, joint, self._refusal_text(code, joint, cycle, cycles, q, qd))
-        self.state = ServoState.ENABLED
-        self._t_sp = now
-        self._consecutive = 0
+        if self.state == ServoState.HOLDING:
+            self._set_state(ServoState.ENABLED)
+            self._t_alive = now
+            self._consecutive = 0
         self.model.set_target(q, period)
         self._last_sp = tuple(q)
         self.applied_cycle = cycle % U32
@@ -231,7 +254,7 @@ class ServoController:
         return head + f"{len(q)} joints given, servo has {cfg.n_joints}"
 
     def _latch(self, code: int, joint: int, detail: str) -> list[FaultReport]:
-        self.state = ServoState.FAULT
+        self._set_state(ServoState.FAULT)
         self.fault = int(code)
         self.fault_joint = joint
         self.model.brake()
@@ -269,52 +292,55 @@ class ServoController:
         return reports
 
     def _watchdog(self, t: float) -> list[FaultReport]:
+        # deadline = t_alive + 1.5 periods, then one missed period per period past it.
         period = self.cfg.period_s
         limit = self.cfg.miss_limit
-        if self.state == ServoState.HOLDING:
-            silent = math.floor((t - self._t_frame) / period - 0.5)
-            if silent >= limit:
-                return self._latch(FaultCode.COMM_TIMEOUT, -1,
-                                   f"no frame for {silent} periods while holding (limit {limit})")
-            return []
-        missed = math.floor((t - self._t_sp) / period - 0.5)
+        missed = math.floor((t - self._t_alive) / period - 0.5)
         if missed > self._consecutive:
             self.missed_total += missed - self._consecutive
             self._consecutive = missed
             if missed >= limit:
+                what = "frame" if self.state == ServoState.HOLDING else "set-point"
                 return self._latch(FaultCode.COMM_TIMEOUT, -1,
-                                   f"{missed} consecutive set-point periods missed (limit {limit})")
+                                   f"{missed} consecutive periods without a {what} (miss limit {limit})")
         return []
 
     def brake(self) -> None:
         """Disable and brake to rest (used on SIGTERM); no fault is latched."""
         if self.state in (ServoState.ENABLED, ServoState.HOLDING):
-            self.state = ServoState.DISABLED
+            self._set_state(ServoState.DISABLED)
         self.model.brake()
 
     # --- reporting ------------------------------------------------------------------------
     def status(self) -> int:
         """Status bits (protocol Status flags) of the present state."""
-        s = 0
+        s = _CONFIGURED if self.session else 0
         st = self.state
-        if self.session:
-            s |= Status.CONFIGURED
         if st == ServoState.ENABLED:
-            s |= Status.ENABLED
+            s |= _ENABLED
             if self._consecutive > 0:
-                s |= Status.HOLDING
+                s |= _HOLDING
         elif st == ServoState.HOLDING:
-            s |= Status.ENABLED | Status.HOLDING
+            s |= _ENABLED | _HOLDING
         elif st == ServoState.FAULT:
-            s |= Status.FAULTED
+            s |= _FAULTED
         elif st == ServoState.ESTOP:
-            s |= Status.ESTOPPED
-        moving = self.model.in_motion()
-        if moving:
-            s |= Status.IN_MOTION
+            s |= _ESTOPPED | _FAULTED
+        if self.model.in_motion():
+            s |= _IN_MOTION
             if self.model.mode == DriveMode.BRAKE:
-                s |= Status.BRAKING
-        return int(s)
+                s |= _BRAKING
+        return s
 
 
-__all__ = ["FaultReport", "HelloResult", "ServoController", "ServoState", "cycles_elapsed"]
+# Plain ints of the Status flags: IntFlag arithmetic costs microseconds in the reply path.
+_CONFIGURED = int(Status.CONFIGURED)
+_ENABLED = int(Status.ENABLED)
+_HOLDING = int(Status.HOLDING)
+_FAULTED = int(Status.FAULTED)
+_ESTOPPED = int(Status.ESTOPPED)
+_IN_MOTION = int(Status.IN_MOTION)
+_BRAKING = int(Status.BRAKING)
+
+
+__all__ = ["FaultReport", "HelloResult", "ServoController", "ServoState"]

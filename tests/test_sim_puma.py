@@ -170,8 +170,12 @@ def test_follows_a_2ms_stream_and_records_it(tmp_path: Path) -> None:
     assert [x["reply_to"] for x in tx_stream] == seqs
     assert [x["cycle"] for x in tx_stream] == list(range(1, n + 1))
     assert [x["seq"] for x in tx_stream] == [fb.seq for fb in fbs]
-    ts = [x["t"] for x in lines]
-    assert ts == sorted(ts)
+    # Times: rx when the read returned, tx when written; each reply after its set-point.
+    for side in (rx, tx):
+        ts = [x["t"] for x in side]
+        assert ts == sorted(ts)
+    rx_t = {x["seq"]: x["t"] for x in rx}
+    assert all(x["t"] >= rx_t[x["reply_to"]] for x in tx_stream)
 
 
 def test_setpoint_velocity_feedforward_is_accepted(tmp_path: Path) -> None:
@@ -268,11 +272,11 @@ def test_hold_then_resume(tmp_path: Path) -> None:
         assert fb.status & Status.HOLDING
         hb = heartbeats(c, 40, linger=0.01)  # 80 ms > the miss limit: heartbeats keep it alive
         fbs = [m for _, m in hb if isinstance(m, Feedback)]
-        assert len(fbs) == 40 and all(m.fault == FaultCode.NONE for m in fbs)
-        missed = fbs[-1].missed
+        assert len(fbs) == 40
+        assert all(m.fault == FaultCode.NONE and m.status & Status.HOLDING for m in fbs)
         fb = c.setpoint(2, (0.002,) + (0.0,) * 5)
         assert fb.applied_cycle == 2 and not fb.status & Status.HOLDING
-        assert fb.missed == missed  # no miss counting while held
+        assert fb.status & Status.ENABLED and fb.fault == FaultCode.NONE
 
 
 def test_estop_brakes_latches_and_resets(tmp_path: Path) -> None:

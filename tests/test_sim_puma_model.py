@@ -201,20 +201,21 @@ def test_backlog_after_own_stall_is_not_a_timeout() -> None:
     assert s.state == ServoState.ENABLED
 
 
-def test_hold_stops_miss_counting_but_watches_the_link() -> None:
+def test_hold_expects_any_frame_and_times_out_without() -> None:
     s = enabled()
     assert s.setpoint(1, (0.001,) + (0.0,) * 5, None, T) == []
     s.hold(2 * T)
     assert s.state == ServoState.HOLDING
     t = 2 * T
-    for _ in range(30):  # heartbeats keep it alive; no misses counted
+    for _ in range(30):  # heartbeats are the expected frame while holding
         t += T
         s.advance(t)
         s.heartbeat(t)
     assert s.state == ServoState.HOLDING and s.missed_total == 0
     assert s.model.q[0] == pytest.approx(0.001, abs=1e-6)  # holds the last set-point
-    rep = s.advance(t + 12 * T)  # silence: link watchdog
-    assert [r.code for r in rep] == [FaultCode.COMM_TIMEOUT]
+    rep = s.advance(t + 12 * T)  # silence: the watchdog fires
+    assert [r.code for r in rep] == [FaultCode.COMM_TIMEOUT] and "frame" in rep[0].detail
+    assert s.missed_total == 10
 
 
 def test_setpoint_resumes_after_hold() -> None:
@@ -329,3 +330,30 @@ def test_config_errors_name_the_option() -> None:
         ServoConfig(bandwidth_hz=500.0)
     with pytest.raises(ConfigError, match="--miss-limit"):
         ServoConfig(miss_limit=0)
+
+
+def test_enable_refused_while_braking_and_refusals_reported_once() -> None:
+    s = enabled()
+    targets = [(cycloid(1.0, 1.0, (k + 1) * T),) + (0.0,) * 5 for k in range(250)]
+    _, t = stream(s, targets)
+    s.reset(t)  # RESET while moving: disabled, braking
+    assert s.state == ServoState.DISABLED and s.status() & Status.BRAKING
+    rep = s.enable(t)
+    assert [r.code for r in rep] == [FaultCode.NOT_AT_REST]
+    assert s.enable(t) == []  # same refusal again: no second FAULT
+    s.advance(t + 0.5)
+    assert s.model.at_rest() and s.enable(t + 0.5) == [] and s.state == ServoState.ENABLED
+
+
+def test_refused_hello_unconfigures_and_disables() -> None:
+    s = enabled()
+    r = s.hello(PROTOCOL_VERSION, 6, 1000, 0.01)
+    assert not r.accepted and not s.session and s.state == ServoState.DISABLED
+    assert not s.status() & Status.CONFIGURED
+
+
+def test_estop_status_has_estopped_and_faulted() -> None:
+    s = enabled()
+    s.estop(0.01)
+    st = s.status()
+    assert st & Status.ESTOPPED and st & Status.FAULTED and not st & Status.ENABLED
