@@ -7,6 +7,7 @@ typed in: ``frame_size`` is checked against real encoded frames in the tests.
 from __future__ import annotations
 
 import math
+import operator
 
 from .messages import (
     CRC_SIZE,
@@ -65,6 +66,8 @@ def frame_size(mtype: MsgType, n_joints: int = 0, with_velocity: bool = False, t
 
     A raw frame is at most 254 bytes, so COBS adds exactly 1 byte; the delimiter adds 1.
     """
+    if MsgType(mtype) in (MsgType.SETPOINT, MsgType.FEEDBACK, MsgType.HELLO_ACK) and not 1 <= n_joints <= MAX_JOINTS:
+        raise BudgetError(f"{MsgType(mtype).name} needs 1..{MAX_JOINTS} joints, got {n_joints!r}")
     raw = raw_size(mtype, n_joints, with_velocity, text_bytes)
     if raw > MAX_RAW_FRAME:
         raise BudgetError(f"{MsgType(mtype).name} of {raw} raw bytes exceeds the {MAX_RAW_FRAME}-byte maximum")
@@ -91,6 +94,10 @@ def min_baud(
         raise BudgetError(f"margin = {margin!r}: expected 0 <= margin < 1")
     if not isinstance(bits_per_byte, int) or bits_per_byte < 8:
         raise BudgetError(f"bits_per_byte = {bits_per_byte!r}: expected an integer >= 8")
+    try:
+        n_joints = operator.index(n_joints)   # numpy integers too
+    except TypeError:
+        pass
     if not isinstance(n_joints, int) or not 1 <= n_joints <= MAX_JOINTS:
         raise BudgetError(f"n_joints = {n_joints!r}: expected 1..{MAX_JOINTS}")
     worst = max(frame_size(MsgType.SETPOINT, n_joints, with_velocity), frame_size(MsgType.FEEDBACK, n_joints))

@@ -204,6 +204,8 @@ class Decoder:
     def feed(self, chunk: bytes | bytearray | memoryview) -> list[Message]:
         """Consume ``chunk`` (any length, any split) and return the messages it completes."""
         if not isinstance(chunk, (bytes, bytearray)):
+            if not isinstance(chunk, memoryview):
+                raise TypeError(f"Decoder.feed takes bytes, bytearray or memoryview, not {type(chunk).__name__}")
             chunk = bytes(chunk)
         out: list[Message] = []
         buf = self._buf

@@ -125,6 +125,13 @@ class Message:
         return msg
 
 
+def _as_float_tuple(msg: "Message", name: str) -> None:
+    """Store a joint vector given as a list or numpy array as a tuple of floats (hashable, comparable)."""
+    v = getattr(msg, name)
+    if v is not None and type(v) is not tuple:
+        object.__setattr__(msg, name, tuple(float(x) for x in v))
+
+
 @dataclass(frozen=True, slots=True)
 class Hello(Message):
     """Controller -> servo: opens a session. ``version`` is carried in the header byte."""
@@ -156,6 +163,11 @@ class HelloAck(Message):
     identity: str = ""
     version: int = PROTOCOL_VERSION
 
+    def __post_init__(self) -> None:
+        _as_float_tuple(self, 'q_min')
+        _as_float_tuple(self, 'q_max')
+        _as_float_tuple(self, 'qd_max')
+
 
 @dataclass(frozen=True, slots=True)
 class Setpoint(Message):
@@ -168,6 +180,10 @@ class Setpoint(Message):
     cycle: int = 0
     q: tuple[float, ...] = ()
     qd: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        _as_float_tuple(self, 'q')
+        _as_float_tuple(self, 'qd')
 
 
 @dataclass(frozen=True, slots=True)
@@ -188,6 +204,9 @@ class Feedback(Message):
     bad_frames: int = 0
     missed: int = 0
     fault_joint: int = -1
+
+    def __post_init__(self) -> None:
+        _as_float_tuple(self, 'q')
 
 
 @dataclass(frozen=True, slots=True)

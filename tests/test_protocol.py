@@ -325,3 +325,31 @@ def test_message_encode_and_decode_methods() -> None:
     with pytest.raises(protocol.FrameError) as e:
         protocol.decode_frame(sp.encode() + sp.encode())
     assert e.value.kind == "bad_cobs"
+
+
+# --- review findings (lead): API edges --------------------------------------------------
+def test_feed_refuses_non_bytes():
+    import pytest
+    from protocol import Decoder
+    with pytest.raises(TypeError):
+        Decoder().feed(5)
+    assert Decoder().feed(memoryview(b"")) == []
+
+
+def test_joint_vectors_are_stored_as_float_tuples():
+    import numpy as np
+    from protocol import Feedback, HelloAck, Setpoint
+    a = Setpoint(q=np.zeros(6), qd=[0, 1, 2, 3, 4, 5])
+    assert a == Setpoint(q=(0.0,) * 6, qd=(0.0, 1.0, 2.0, 3.0, 4.0, 5.0)) and hash(a) == hash(Setpoint(q=(0.0,) * 6, qd=tuple(map(float, range(6)))))
+    assert type(Feedback(q=np.ones(6)).q) is tuple
+    assert HelloAck(q_min=np.zeros(2)).q_min == (0.0, 0.0)
+
+
+def test_budget_accepts_numpy_ints_and_refuses_zero_joints():
+    import numpy as np
+    import pytest
+    from protocol import MsgType, frame_size, min_baud
+    from protocol.budget import BudgetError
+    assert min_baud(np.int64(6), 0.002) == min_baud(6, 0.002)
+    with pytest.raises(BudgetError):
+        frame_size(MsgType.SETPOINT, 0)
