@@ -9,7 +9,8 @@ For each transport it runs, one after the other in this process:
 * baseline: the same loop against a minimal raw echo process on the same kind of link
   (os.read -> os.write, no decoding): the floor set by the kernel pty, socat and wake-ups.
 
-Prints median, p99, p99.9 and max in microseconds, and sim-puma's CPU use while streaming.
+Prints median, p99, p99.9 and max in microseconds, and sim-puma's CPU use while streaming;
+sim-puma runs once with normal scheduling and once with ``--rt-priority`` (SCHED_FIFO).
 Usage: ``python bench/bench_sim_puma.py [--seconds 10] [--transport pty|socat|both]``.
 The goal of issue 4 is a servo reply latency p99 <= 300 us over a pty on this machine.
 """
@@ -70,7 +71,7 @@ def stats(xs: list[float]) -> dict[str, float]:
 
 def row(label: str, xs: list[float]) -> str:
     st = stats(xs)
-    return (f"{label:<46} n={st['n']:>6}  median {st['median']:7.0f}  p99 {st['p99']:7.0f}  "
+    return (f"{label:<58} n={st['n']:>6}  median {st['median']:7.0f}  p99 {st['p99']:7.0f}  "
             f"p99.9 {st['p999']:7.0f}  max {st['max']:8.0f}")
 
 
@@ -161,14 +162,13 @@ def servo_latency(record: Path) -> list[float]:
     return out
 
 
-def run_transport(kind: str, seconds: float, tmp: Path) -> None:
-    print(f"== {kind}: {seconds:g} s at 2 ms ({int(seconds / T)} set-points)")
+def run_sim(kind: str, seconds: float, tmp: Path, extra: list[str], label: str) -> None:
+    """One sim-puma run on ``kind``; prints its rows."""
     pair = socat_pair(tmp) if kind == "socat" else None
     try:
-        rec = tmp / f"rec-{kind}.jsonl"
-        args = ["--record", str(rec), "--miss-limit", "500"]
-        port = pair.a if pair else None
-        with SimPuma(tmp, *args, port=port) as sim:
+        rec = tmp / f"rec-{kind}-{time.monotonic_ns()}.jsonl"
+        args = ["--record", str(rec), "--miss-limit", "500", *extra]
+        with SimPuma(tmp, *args, port=pair.a if pair else None) as sim:
             with ProtoClient(pair.b if pair else sim.link) as c:
                 assert c.hello().accepted
                 c.enable()
@@ -178,13 +178,20 @@ def run_transport(kind: str, seconds: float, tmp: Path) -> None:
             sim.terminate()
         lat = servo_latency(rec)
         sent = int(seconds / T)
-        print(row("sim-puma reply latency (SETPOINT read -> FEEDBACK written) us", lat))
-        print(row("controller round trip via sim-puma us", rtts) + f"  (answered <1.5 ms: {len(rtts)}/{sent})")
-        print(f"{'sim-puma CPU while streaming':<46} {100 * cpu:.1f} % of one core")
-        # Baseline: the same loop against a raw echo on the same kind of link.
+        print(f"-- sim-puma {label}")
+        print(row("  servo reply latency (SETPOINT read -> FEEDBACK written)", lat))
+        print(row("  controller round trip via sim-puma", rtts) + f"  answered <1.5 ms: {len(rtts)}/{sent}")
+        print(f"  {'sim-puma CPU while streaming':<56} {100 * cpu:.1f} % of one core")
+    finally:
         if pair:
             pair.stop()
-            pair = socat_pair(tmp)
+
+
+def run_baseline(kind: str, seconds: float, tmp: Path) -> None:
+    """The same controller loop against a raw echo process on the same kind of link."""
+    pair = socat_pair(tmp) if kind == "socat" else None
+    try:
+        if pair:
             code, target, path = ECHO_PORT, pair.a, pair.b
         else:
             code, target, path = ECHO_PTY, str(tmp / "echo"), str(tmp / "echo")
@@ -197,16 +204,29 @@ def run_transport(kind: str, seconds: float, tmp: Path) -> None:
         finally:
             echo.kill()
             echo.wait()
-        print(row("baseline: round trip via raw echo process us", base))
+            if not pair:
+                os.unlink(target)
+        print("-- baseline: raw echo process (os.read -> os.write, no decoding), same link")
+        print(row("  controller round trip via echo", base))
     finally:
         if pair:
             pair.stop()
+
+
+def run_transport(kind: str, seconds: float, tmp: Path, rt: int) -> None:
+    print(f"== {kind}: {seconds:g} s per run at 2 ms ({int(seconds / T)} set-points); figures in us")
+    run_sim(kind, seconds, tmp, [], "(normal scheduling)")
+    if rt:
+        run_sim(kind, seconds, tmp, ["--rt-priority", str(rt)], f"--rt-priority {rt} (SCHED_FIFO, mlockall)")
+    run_baseline(kind, seconds, tmp)
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="stream length per run (s, default 10)")
     ap.add_argument("--transport", choices=("pty", "socat", "both"), default="both")
+    ap.add_argument("--rt-priority", type=int, default=50,
+                    help="also run sim-puma under SCHED_FIFO at this priority (0: skip; default 50)")
     a = ap.parse_args()
     kinds = ["pty", "socat"] if a.transport == "both" else [a.transport]
     if "socat" in kinds and shutil.which("socat") is None:
@@ -214,7 +234,7 @@ def main() -> int:
         kinds = ["pty"]
     with tempfile.TemporaryDirectory(prefix="bench-sim-puma-") as d:
         for k in kinds:
-            run_transport(k, a.seconds, Path(d))
+            run_transport(k, a.seconds, Path(d), a.rt_priority)
     return 0
 
 

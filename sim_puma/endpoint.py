@@ -1,7 +1,8 @@
 """The servo's protocol endpoint: the I/O shell around :class:`~sim_puma.servo.ServoController`.
 
 One thread, one loop, blocking in ``select`` on the link fd with a timeout tied to the next
-servo tick (1 ms at the default rate) or the next due event; it never busy-polls. Per wake-up:
+servo tick (1 ms at the default rate; at most 50 ms while the drives are off and the arm is
+at rest) or the next due event; it never busy-polls. Per wake-up:
 
 1. read what has arrived, inject rx faults, decode;
 2. answer each frame at once: HELLO -> HELLO_ACK (+ FAULT with the reason if refused);
@@ -10,7 +11,8 @@ servo tick (1 ms at the default rate) or the next due event; it never busy-polls
 3. run the model ticks that are due (the FEEDBACK carries the encoder reading of the latest
    tick, at most one tick old, like a real drive's sampled encoder), send a FAULT when the
    watchdog latched one;
-4. between frames: write the record buffer (at most every 50 ms).
+4. between frames: write the record buffer (every 10 ms: a few lines) and collect young garbage
+   (once a second; automatic collection is off, so it never pauses the reply path).
 
 Answering before catching the model up keeps the reply path short, and it makes a stall of
 this process harmless when the controller's set-points were already waiting in the buffer:
@@ -19,6 +21,7 @@ they are processed before the watchdog looks at the clock.
 
 from __future__ import annotations
 
+import gc
 import select
 import sys
 import time
@@ -46,7 +49,9 @@ from sim_puma.record import Recorder
 from sim_puma.servo import FaultReport, ServoController
 
 U32 = 0xFFFFFFFF
-RECORD_FLUSH_S = 0.05
+RECORD_FLUSH_S = 0.01
+# Young-generation garbage collection between frames (automatic gc is off in sim-puma).
+GC_EVERY_S = 1.0
 # Longest select timeout when nothing is due (s): bounds the reaction to a stop request.
 MAX_WAIT_S = 0.05
 # On SIGTERM: keep serving while braking for at most this long (s).
@@ -80,6 +85,7 @@ class Endpoint:
         self.unexpected = 0  # frames of a type a servo never receives
         self._tx_delayed: list[tuple[float, bytes]] = []
         self._last_flush = clock()
+        self._last_gc = clock()
         self._next_reopen = 0.0
         self.frames_in = 0
         self.frames_out = 0
@@ -199,9 +205,14 @@ class Endpoint:
         if self.recorder is not None and now - self._last_flush >= RECORD_FLUSH_S:
             self.recorder.flush()
             self._last_flush = now
+        if now - self._last_gc >= GC_EVERY_S:
+            gc.collect(0)
+            self._last_gc = now
 
     def _wait_until(self, now: float, stalled: bool) -> float:
-        due = min(self.servo.next_tick(), now + MAX_WAIT_S)
+        due = now + MAX_WAIT_S
+        if not self.servo.quiescent():
+            due = min(due, self.servo.next_tick())
         if self._tx_delayed and not stalled:
             due = min(due, self._tx_delayed[0][0])
         w = self.faults.stall_window()

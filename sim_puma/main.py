@@ -10,6 +10,8 @@ stderr. Exit status: 0 after SIGTERM/SIGINT (the arm is braked and the record fl
 from __future__ import annotations
 
 import argparse
+import ctypes
+import gc
 import math
 import os
 import signal
@@ -122,7 +124,26 @@ def build_parser() -> argparse.ArgumentParser:
     inj.add_argument("--stuck-at", type=_nonneg, default=0.0, metavar="S", help="... from S seconds after ready (default 0)")
     inj.add_argument("--seed", type=int, default=0, help="seed of the fault-injection random streams (default 0)")
     p.add_argument("--record", metavar="FILE", help="JSON lines of every SETPOINT received and FEEDBACK sent")
+    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                   help="run under SCHED_FIFO at priority N (1-99) with memory locked, like a servo "
+                        "firmware task (default 0: normal scheduling)")
     return p
+
+
+def set_realtime(priority: int) -> None:
+    """SCHED_FIFO at ``priority`` and mlockall; UsageError names the option if not permitted."""
+    if not 1 <= priority <= 99:
+        raise UsageError(f"--rt-priority: {priority} is not in 1..99")
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as e:
+        raise UsageError(f"--rt-priority {priority}: cannot switch to SCHED_FIFO: {e.strerror} "
+                         "(needs root, CAP_SYS_NICE or LimitRTPRIO)") from None
+    libc = ctypes.CDLL(None, use_errno=True)
+    mcl_current, mcl_future = 1, 2
+    if libc.mlockall(mcl_current | mcl_future) != 0:
+        err = ctypes.get_errno()
+        print(f"sim-puma: warning: --rt-priority: mlockall failed: {os.strerror(err)}", file=sys.stderr)
 
 
 def make_configs(args: argparse.Namespace) -> tuple[ServoConfig, FaultConfig]:
@@ -199,6 +220,18 @@ def main(argv: list[str] | None = None) -> int:
         servo.schedule_stuck(fault_cfg.stuck_joint, injector.stuck_time())  # type: ignore[arg-type]
     endpoint = Endpoint(link, servo, injector, recorder)
     endpoint.stop_requested = stop["flag"]
+    if args.rt_priority:
+        try:
+            set_realtime(args.rt_priority)
+        except UsageError as e:
+            endpoint.close()
+            print(f"sim-puma: error: {e}", file=sys.stderr)
+            return EXIT_USAGE
+    # Start-up garbage is never collected again; the endpoint runs young collections itself,
+    # between frames (the loop makes no reference cycles).
+    gc.collect()
+    gc.freeze()
+    gc.disable()
     try:
         print(f"sim-puma: serving {link.path}", flush=True)
         print("sim-puma: ready", flush=True)

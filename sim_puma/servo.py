@@ -269,10 +269,24 @@ class ServoController:
         """Time (s) of the next model tick."""
         return self._next_tick
 
+    def quiescent(self) -> bool:
+        """True when ticking changes nothing: drives off, arm at rest, no stuck joint pending."""
+        return (self.state not in (ServoState.ENABLED, ServoState.HOLDING) and not self._stuck_pending
+                and self.model.at_rest())
+
     def advance(self, now: float) -> list[FaultReport]:
-        """Run the model ticks due up to ``now``, with the watchdog at each tick time."""
+        """Run the model ticks due up to ``now``, with the watchdog at each tick time.
+
+        While :meth:`quiescent` the tick grid just moves on (the shell then need not wake up
+        for every tick).
+        """
         reports: list[FaultReport] = []
         dt = self.cfg.dt
+        if self._next_tick <= now and self.quiescent():
+            skip = math.floor((now - self._next_tick) / dt) + 1
+            self._next_tick += skip * dt
+            self.model.ticks += skip
+            return reports
         n = 0
         while self._next_tick <= now:
             t = self._next_tick
