@@ -137,7 +137,7 @@ def _job_error_text(path: str, text: str, exc: RequestRefused, name: str | None 
     prefix is replaced by the file's path. A field path without a line is looked up in the YAML.
     """
     d = exc.details
-    msg = exc.message
+    msg = re.sub(r"( at t = [-\d.]+ s)\1+", r"\1", exc.message)     # said once is enough
     if name and msg.startswith(name + ":"):
         msg = path + msg[len(name):]
     if msg.startswith(path + ":") or msg.startswith(path + " "):
