@@ -120,6 +120,8 @@ class Testbed:
             clock; None keeps sim-puma's default (10). Ignored if sim_args sets it.
     """
 
+    __test__ = False  # not a pytest test class
+
     def __init__(self, sim_args: Sequence[str] = (), rakcd_args: Sequence[str] = (),
                  env: dict[str, str] | None = None, rakcd_env: dict[str, str] | None = None,
                  config: dict[str, Any] | None = None, wait_state: str | None = "IDLE",

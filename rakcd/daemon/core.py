@@ -198,6 +198,7 @@ class Daemon:
         self._status_text = ""
         self._servo_fault_seen: tuple[int, int] | None = None
         self._last_rtt_us: float | None = None
+        self._ever_enabled = False
 
     # ================================================================== lifecycle
 
@@ -580,6 +581,14 @@ class Daemon:
                 self.cause = Cause.RECONNECTED if self.cause == Cause.LINK_LOST else self.cause
                 self._set_state(State.FAULT, self.cause, force=True)
                 log.info("link back; fault latched until reset")
+            elif (faulted and fb.fault == P.FaultCode.COMM_TIMEOUT and not self._ever_enabled
+                  and not st & (P.Status.BRAKING | P.Status.IN_MOTION | P.Status.ESTOPPED)):
+                # Left by the previous session going quiet (this daemon was stopped or
+                # restarted); the arm is at rest. Clear it; any other fault needs a reset.
+                log.info("servo reports COMM_TIMEOUT from an earlier session; clearing it")
+                self.phase = Phase.RESETTING
+                self._phase_deadline = now + int(RESET_TIMEOUT_S * 1e9)
+                self._send(P.Reset(), now)
             elif faulted:
                 self._servo_fault(fb.fault, fb.fault_joint, "latched in the servo at connect")
             else:
@@ -598,6 +607,7 @@ class Daemon:
             if st & P.Status.ENABLED:
                 self.phase = Phase.READY
                 self.streaming = True
+                self._ever_enabled = True
                 self._q_hold = list(fb.q)
                 self._fe_count = 0
                 self._servo_fault_seen = None

@@ -1,0 +1,455 @@
+"""rakcd end to end: real rakcd and sim-puma processes over a kernel pty (rakcd.testbed).
+
+Every test starts its own bench in tmp_path and kills both processes on exit. Assertions are
+about behaviour (states, causes, positions, records), never about tight timings.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import stat
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from rakcd.testbed import JsonLinesClient, RequestFailed, Testbed
+
+REPO = Path(__file__).resolve().parent.parent
+CASE_A = REPO / "examples" / "ex1_case_a_100ms.yaml"
+CASE_A_START = "--start-deg=-45,-20,-5,0,50,0"
+
+
+@pytest.fixture
+def tb(tmp_path: Path):
+    with Testbed(base_dir=tmp_path) as bench:
+        yield bench
+
+
+@pytest.fixture
+def tb_case_a(tmp_path: Path):
+    """The arm starts where Example 1 expects it (joint 6 at 0)."""
+    with Testbed(sim_args=[CASE_A_START], base_dir=tmp_path) as bench:
+        yield bench
+
+
+def _run_meta(tb: Testbed, run_id: str) -> dict:
+    return json.loads((Path(tb.state_dir) / "runs" / run_id / "meta.json").read_text())
+
+
+def _wait_run_outcome(tb: Testbed, run_id: str, timeout: float = 10.0) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        m = _run_meta(tb, run_id)
+        if m["outcome"] != "running":
+            return m
+        time.sleep(0.05)
+    raise AssertionError(f"run {run_id} still running after {timeout} s")
+
+
+def _telemetry(tb: Testbed, run_id: str) -> tuple[list[str], list[list]]:
+    rows: list[list] = []
+    cols: list[str] = []
+    while True:
+        r = tb.call("telemetry", run_id=run_id, offset=len(rows), limit=5000)
+        cols = r["columns"]
+        rows += r["rows"]
+        if len(rows) >= r["total"] or not r["rows"]:
+            return cols, rows
+
+
+# ----------------------------------------------------------------------------- connect, status
+
+
+def test_connects_reads_the_arm_and_holds_it(tmp_path: Path) -> None:
+    with Testbed(sim_args=["--start-deg=10,-20,30,5,-5,15"], base_dir=tmp_path) as tb:
+        st = tb.status()
+        assert st["state"] == "IDLE" and st["state_code"] == 2 and st["cause"] == "CONNECTED"
+        assert st["fault"] is None and st["run"] is None
+        for got, want in zip(st["joints_deg"], [10, -20, 30, 5, -5, 15]):
+            assert got == pytest.approx(want, abs=0.05)
+        # IDLE holds exactly where the arm was found: no jump at connect.
+        for c, m in zip(st["commanded_deg"], st["joints_deg"]):
+            assert c == pytest.approx(m, abs=1e-3)
+        assert st["link"]["connected"] and st["link"]["servo_identity"].startswith("sim-puma")
+        loop = st["loop"]
+        assert loop["cycles"] > 0 and loop["frames_sent"] > 0 and loop["feedback_received"] > 0
+        for k in ("median", "p99", "p999", "max"):
+            assert k in loop["lateness_us"]
+        assert set(loop["rtt_us"]) == {"median", "p99", "max"}
+        assert loop["rtt_us"]["median"] > 0
+        mode = stat.S_IMODE(os.stat(tb.socket).st_mode)
+        assert mode == 0o660
+        # The servo keeps being fed: more frames later, no fault.
+        time.sleep(0.3)
+        st2 = tb.status()
+        assert st2["state"] == "IDLE" and st2["loop"]["frames_sent"] > loop["frames_sent"]
+
+
+def test_movej_reaches_target_and_records_run(tb: Testbed) -> None:
+    target = [20.0, -30.0, 40.0, 10.0, -15.0, 25.0]
+    run_id = tb.call("movej", joints_deg=target, duration_s=1.0)["run_id"]
+    st = tb.status()
+    assert st["state"] in ("MOVING", "IDLE")
+    st = tb.wait_state("IDLE", timeout=15)
+    assert st["cause"] == "MOTION_DONE"
+    for got, want in zip(st["joints_deg"], target):
+        assert got == pytest.approx(want, abs=0.05)
+    meta = _wait_run_outcome(tb, run_id)
+    assert meta["outcome"] == "completed" and meta["kind"] == "movej"
+    runs = tb.call("runs")["runs"]
+    assert any(r["run_id"] == run_id and r["outcome"] == "completed" for r in runs)
+    cols, rows = _telemetry(tb, run_id)
+    assert len(rows) == meta["cycles"] >= 500
+    i_cmd = cols.index("q_cmd_3")
+    assert rows[-1][i_cmd] == pytest.approx(math.radians(40.0), abs=1e-6)
+    # Never a jump: the commanded joints change smoothly from the measured start.
+    steps = [abs(b[i_cmd] - a[i_cmd]) for a, b in zip(rows, rows[1:])]
+    assert max(steps) < math.radians(180) * 0.002 * 1.25
+
+
+def test_movej_refusals_name_the_problem(tb: Testbed) -> None:
+    r = tb.request("movej", joints_deg=[0, 0, 0, 0, 170, 0], duration_s=5)
+    assert not r["ok"] and r["error"]["code"] == "REJECTED"
+    assert "joint 5" in r["error"]["message"] and "limits" in r["error"]["message"]
+    r = tb.request("movej", joints_deg=[150, 0, 0, 0, 0, 0], duration_s=0.5)
+    assert r["error"]["code"] == "REJECTED" and "deg/s" in r["error"]["message"]
+    r = tb.request("movej", joints_deg=[0, 0, 0], duration_s=1)
+    assert r["error"]["code"] == "BAD_REQUEST" and "6" in r["error"]["message"]
+    r = tb.request("movej", joints_deg=[0] * 6, duration_s=-1)
+    assert r["error"]["code"] == "BAD_REQUEST" and "duration_s" in r["error"]["message"]
+    tb.call("movej", joints_deg=[5, 0, 0, 0, 0, 0], duration_s=2.0)
+    r = tb.request("movej", joints_deg=[0] * 6, duration_s=1)
+    assert r["error"]["code"] == "BAD_STATE" and "MOVING" in r["error"]["message"]
+    assert tb.status()["state"] == "MOVING"
+
+
+# ----------------------------------------------------------------------------- jobs
+
+
+def test_example1_case_a_runs_within_bounds_and_jobs_survive_restart(tb_case_a: Testbed) -> None:
+    tb = tb_case_a
+    up = tb.upload_file(CASE_A)
+    assert up["ok"], up
+    res = up["result"]
+    assert res["duration"] == pytest.approx(3.0) and res["job_id"]
+    run_id = tb.call("start", job_id=res["job_id"])["run_id"]
+    st = tb.wait_state("MOVING", "IDLE")
+    seen_run = st["run"]
+    assert seen_run is None or seen_run["job_id"] == res["job_id"]
+    st = tb.wait_state("IDLE", timeout=30)
+    assert st["cause"] == "MOTION_DONE", st
+    meta = _wait_run_outcome(tb, run_id)
+    assert meta["outcome"] == "completed" and meta["cycles"] == 1500
+    assert meta["error_mm_max"] <= 1.5
+    cols, rows = _telemetry(tb, run_id)
+    assert len(rows) == 1500
+    # final tracking errors within the offline bounds: max |e| <= 1.5 mm per axis
+    for k in range(1, 5):
+        i = cols.index(f"e_{k}")
+        assert max(abs(r[i]) for r in rows) <= 1.5e-3, cols[i]
+    for name in ("xd_1", "x_1", "k_norm", "beta", "w", "compute_us", "lateness_us",
+                 "q_meas_1", "q_cmd_6"):
+        assert name in cols
+    # joint 6 is not in the model (puma562_extra_link, n=5): it is held where it was
+    i6 = cols.index("q_cmd_6")
+    assert {r[i6] for r in rows} == {rows[0][i6]}
+    # restart the daemon: the job is still there and can run again
+    assert tb.stop_rakcd() == 0
+    tb.start_rakcd()
+    jobs = tb.call("list")["jobs"]
+    assert [j["job_id"] for j in jobs] == [res["job_id"]]
+    assert any(r["run_id"] == run_id for r in tb.call("runs")["runs"])
+
+
+def test_rejected_uploads_say_why(tb: Testbed) -> None:
+    r = tb.request("upload", name="broken.yaml", format="yaml", content="name: x\nrobot: [1\n")
+    assert r["error"]["code"] == "INVALID_JOB" and "broken.yaml" in r["error"]["message"]
+    doc = yaml.safe_load(CASE_A.read_text())
+    doc["controller"]["sigma"] = "lots"
+    r = tb.request("upload", name="sigma.yaml", format="yaml", content=yaml.safe_dump(doc))
+    assert r["error"]["code"] == "INVALID_JOB" and "sigma" in r["error"]["message"]
+    # From the arm's actual joints (all zero here) the extra-link PUMA cannot follow Case A's
+    # path: the offline check from the current joints refuses it with the time of failure.
+    doc = yaml.safe_load(CASE_A.read_text())
+    doc["trajectory"][0]["to"] = [3000, 3000, 3000]
+    r = tb.request("upload", name="far.yaml", format="yaml", content=yaml.safe_dump(doc))
+    assert r["error"]["code"] == "REJECTED", r
+    assert "at t = " in r["error"]["message"]
+    r = tb.request("upload", name="x", format="json", content="{}")
+    assert r["error"]["code"] == "BAD_REQUEST"
+    r = tb.request("start", job_id="jnothere")
+    assert r["error"]["code"] == "NOT_FOUND"
+    assert tb.call("list")["jobs"] == []
+    assert tb.status()["state"] == "IDLE"
+
+
+def test_stop_mid_run_ramps_down_then_idle(tb_case_a: Testbed) -> None:
+    tb = tb_case_a
+    job_id = tb.upload_file(CASE_A)["result"]["job_id"]
+    run_id = tb.call("start", job_id=job_id)["run_id"]
+    tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.8, what="t > 0.8 s")
+    assert tb.call("stop")["state"] == "STOPPING"
+    st = tb.wait_state("IDLE", timeout=10)
+    assert st["cause"] == "STOPPED"
+    meta = _wait_run_outcome(tb, run_id)
+    assert meta["outcome"] == "stopped" and meta["t_reached"] < 3.0
+    cols, rows = _telemetry(tb, run_id)
+    rate = [r[cols.index("rate")] for r in rows]
+    assert rate[0] == 1.0 and rate[-1] < 0.01
+    k = next(i for i, v in enumerate(rate) if v < 1.0)
+    tail = rate[k:]
+    assert all(b <= a + 1e-12 for a, b in zip(tail, tail[1:]))  # monotone ramp
+    assert len(tail) == pytest.approx(0.5 / 0.002, abs=3)  # over stop_time_s
+    # after the stop the set-point stays where the ramp ended
+    time.sleep(0.2)
+    st2 = tb.status()
+    assert st2["commanded_deg"] == st["commanded_deg"]
+
+
+def test_hold_and_resume(tb: Testbed) -> None:
+    tb.call("movej", joints_deg=[30, 0, 0, 0, 0, 0], duration_s=3.0)
+    tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.5, what="t > 0.5")
+    assert tb.call("hold")["state"] == "HELD"
+    tb.wait_until(lambda s: s["run"] is not None and s["run"]["rate"] == 0.0, what="rate 0")
+    t1 = tb.status()["run"]["t"]
+    time.sleep(0.3)
+    st = tb.status()
+    assert st["state"] == "HELD" and st["run"]["t"] == t1
+    r = tb.request("hold")
+    assert r["ok"]
+    assert tb.call("resume")["state"] == "MOVING"
+    st = tb.wait_state("IDLE", timeout=15)
+    assert st["cause"] == "MOTION_DONE"
+    assert st["joints_deg"][0] == pytest.approx(30, abs=0.05)
+    r = tb.request("resume")
+    assert r["error"]["code"] == "BAD_STATE"
+
+
+def test_sigterm_mid_run_stops_smoothly_and_exits_zero(tb_case_a: Testbed) -> None:
+    tb = tb_case_a
+    job_id = tb.upload_file(CASE_A)["result"]["job_id"]
+    run_id = tb.call("start", job_id=job_id)["run_id"]
+    tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.5, what="t > 0.5")
+    t0 = time.monotonic()
+    code = tb.stop_rakcd(signal.SIGTERM, timeout=10)
+    elapsed = time.monotonic() - t0
+    assert code == 0
+    assert elapsed < 5.0
+    meta = _run_meta(tb, run_id)
+    assert meta["outcome"] == "stopped"
+    rows = (Path(tb.state_dir) / "runs" / run_id / "telemetry.csv").read_text().splitlines()
+    assert len(rows) - 1 == meta["cycles"]  # every cycle flushed
+    assert "SHUTDOWN" in tb.rakcd_log() or "shutdown" in tb.rakcd_log()
+
+
+# ----------------------------------------------------------------------------- faults
+
+
+def test_servo_killed_mid_run_faults_then_reconnects_and_resets(tb: Testbed) -> None:
+    run_id = tb.call("movej", joints_deg=[40, 0, 0, 0, 0, 0], duration_s=4.0)["run_id"]
+    tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.5, what="t > 0.5")
+    tb.kill_sim()
+    st = tb.wait_state("FAULT", timeout=10)
+    assert st["fault"]["code"] == "LINK_LOST" and "lost the link" in st["fault"]["message"]
+    assert _wait_run_outcome(tb, run_id)["outcome"] == "fault"
+    st = tb.wait_until(lambda s: not s["link"]["connected"], what="link down")
+    r = tb.request("reset")
+    assert r["error"]["code"] == "NOT_CONNECTED"
+    # the servo comes back (a fresh process, a fresh pty behind the same link name)
+    tb.start_sim()
+    st = tb.wait_until(lambda s: s["link"]["connected"], timeout=15, what="link back")
+    assert st["state"] == "FAULT" and st["cause"] == "RECONNECTED"
+    time.sleep(0.3)
+    assert tb.status()["state"] == "FAULT"  # latched: never moves until told to
+    r = tb.request("movej", joints_deg=[0] * 6, duration_s=2)
+    assert r["error"]["code"] == "BAD_STATE" and "reset first" in r["error"]["message"]
+    assert tb.call("reset")["state"] == "CONNECTING"
+    st = tb.wait_state("IDLE", timeout=15)
+    assert st["fault"] is None
+    held = st["commanded_deg"]
+    for c, m in zip(held, st["joints_deg"]):
+        assert c == pytest.approx(m, abs=1e-3)  # holds the measured joints
+    tb.call("movej", joints_deg=[10, 0, 0, 0, 0, 0], duration_s=1.0)
+    st = tb.wait_state("IDLE", timeout=15)
+    assert st["joints_deg"][0] == pytest.approx(10, abs=0.05)
+
+
+def test_stuck_joint_is_detected_and_named(tmp_path: Path) -> None:
+    with Testbed(sim_args=["--stuck-joint", "2", "--stuck-at", "0.5"], base_dir=tmp_path) as tb:
+        time.sleep(0.6)
+        tb.call("movej", joints_deg=[0, -30, 0, 0, 0, 0], duration_s=2.0)
+        st = tb.wait_state("FAULT", timeout=10)
+        assert st["fault"]["code"] == "FOLLOWING_ERROR"
+        assert st["fault"]["joint"] == 2
+        assert st["fault"]["message"].startswith("following error on joint 2: ")
+        assert "deg > 2 deg" in st["fault"]["message"]
+
+
+def test_feedback_silence_faults(tmp_path: Path) -> None:
+    with Testbed(sim_args=["--stall-at", "1.0", "--stall-for", "1.0"],
+                 base_dir=tmp_path) as tb:
+        st = tb.wait_state("FAULT", timeout=10)
+        assert st["fault"]["code"] == "FEEDBACK_TIMEOUT"
+        assert "no FEEDBACK" in st["fault"]["message"]
+        # when the servo speaks again the fault stays latched until reset
+        tb.wait_until(lambda s: s["loop"]["feedback_received"] > st["loop"]["feedback_received"],
+                      timeout=10, what="feedback again")
+        assert tb.status()["state"] == "FAULT"
+        tb.call("reset")
+        assert tb.wait_state("IDLE", timeout=15)["fault"] is None
+
+
+# ----------------------------------------------------------------------------- systemd notify
+
+
+def test_notify_ready_status_and_watchdog(tmp_path: Path) -> None:
+    path = str(tmp_path / "notify.sock")
+    rx = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    rx.bind(path)
+    rx.settimeout(10)
+    msgs: list[tuple[float, str]] = []
+    try:
+        env = {"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "300000"}
+        with Testbed(rakcd_env=env, base_dir=tmp_path, wait_state=None) as tb:
+            t_end = time.monotonic() + 1.5
+            while time.monotonic() < t_end:
+                try:
+                    msgs.append((time.monotonic(), rx.recv(4096).decode()))
+                except socket.timeout:
+                    break
+            assert tb.stop_rakcd() == 0
+            rx.settimeout(1)
+            try:
+                while True:
+                    msgs.append((time.monotonic(), rx.recv(4096).decode()))
+            except socket.timeout:
+                pass
+    finally:
+        rx.close()
+    texts = [m for _, m in msgs]
+    ready = [i for i, m in enumerate(texts) if "READY=1" in m.split("\n")]
+    assert len(ready) == 1, texts
+    assert any(m.startswith("STATUS=IDLE") for m in texts), texts
+    pings = [t for t, m in msgs if m == "WATCHDOG=1"]
+    assert len(pings) >= 4  # every 0.1 s (a third of 0.3 s) for ~1.5 s
+    assert any("STOPPING=1" in m for m in texts)
+
+
+# ----------------------------------------------------------------------------- socket
+
+
+def test_socket_errors_and_size_cap(tmp_path: Path) -> None:
+    with Testbed(rakcd_args=["--max-request-bytes", "2048"], base_dir=tmp_path) as tb:
+        c = tb.connect()
+        try:
+            c.send_raw(b"this is not json\n")
+            r = c.read()
+            assert r["ok"] is False and r["error"]["code"] == "BAD_REQUEST"
+            c.send_raw(b'{"id": 3, "cmd": "fly"}\n')
+            r = c.read()
+            assert r["id"] == 3 and r["error"]["code"] == "UNKNOWN_COMMAND"
+            assert "status" in r["error"]["message"]
+            c.send_raw(b"[1, 2]\n")
+            assert c.read()["error"]["code"] == "BAD_REQUEST"
+            c.send_raw(b'{"id": 4}\n')
+            assert c.read()["error"]["code"] == "BAD_REQUEST"
+            r = c.request("telemetry", run_id="r-none")
+            assert r["error"]["code"] == "NOT_FOUND"
+            big = json.dumps({"id": 5, "cmd": "upload", "name": "x", "format": "yaml",
+                              "content": "a" * 5000}) + "\n"
+            c.send_raw(big.encode())
+            r = c.read()
+            assert r["error"]["code"] == "TOO_LARGE" and "2048" in r["error"]["message"]
+        finally:
+            c.close()
+        assert tb.status()["state"] == "IDLE"  # nothing else disturbed
+
+
+def test_a_client_that_never_reads_blocks_nothing(tb: Testbed) -> None:
+    stuck = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    stuck.connect(tb.socket)
+    stuck.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    try:
+        stuck.sendall(b'{"id": 1, "cmd": "subscribe", "every": 1}\n')
+        for _ in range(200):  # and a pile of status requests it never reads
+            stuck.sendall(b'{"id": 2, "cmd": "status"}\n')
+        cycles0 = tb.status()["cycle"]
+        t0 = time.monotonic()
+        answered = 0
+        while time.monotonic() - t0 < 1.5:
+            assert tb.status()["state"] == "IDLE"
+            answered += 1
+        assert answered > 10
+        tb.call("movej", joints_deg=[5, 0, 0, 0, 0, 0], duration_s=0.5)
+        st = tb.wait_state("IDLE", timeout=10)
+        assert st["joints_deg"][0] == pytest.approx(5, abs=0.05)
+        assert st["cycle"] > cycles0 + 500  # the loop kept running throughout
+    finally:
+        stuck.close()
+
+
+def test_subscribe_streams_events(tb: Testbed) -> None:
+    events = []
+    for ev in tb.subscribe(every=10):
+        events.append(ev)
+        if len(events) == 5:
+            break
+    assert all(e["event"] == "telemetry" and e["state"] == "IDLE" for e in events)
+    cyc = [e["cycle"] for e in events]
+    assert cyc == sorted(cyc) and cyc[-1] > cyc[0]
+    assert "lateness_us" in events[-1]["loop"]
+
+
+def test_second_daemon_on_same_socket_is_refused(tb: Testbed) -> None:
+    p = subprocess.run([sys.executable, "-m", "rakcd.daemon.main", "--port", tb.link,
+                        "--socket", tb.socket, "--state-dir", tb.state_dir + "2"],
+                       capture_output=True, text=True, timeout=30)
+    assert p.returncode == 2
+    assert "already serving" in p.stderr
+    assert tb.status()["state"] == "IDLE"
+
+
+def test_bad_config_exits_2_naming_the_setting(tmp_path: Path) -> None:
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("feedback_mode: telepathic\n")
+    p = subprocess.run([sys.executable, "-m", "rakcd.daemon.main", "--config", str(cfg)],
+                       capture_output=True, text=True, timeout=30)
+    assert p.returncode == 2
+    assert "feedback_mode" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_measured_feedback_mode_is_stopped_by_the_daemon_not_the_servo(tmp_path: Path) -> None:
+    """Measured mode closes the loop through the servo (X from FEEDBACK).
+
+    With the emulator's 50 Hz joint servo the paper's gains (alpha = 1e9) do not tolerate the
+    feedback lag and the run diverges (reported to the core's owner). What the daemon owns is
+    that such a run ends in a daemon-side fault naming the problem before any implausible
+    set-point reaches the servo; a run that does complete must be within the commanded-mode
+    bound.
+    """
+    with Testbed(sim_args=[CASE_A_START], rakcd_args=["--feedback-mode", "measured"],
+                 base_dir=tmp_path) as tb:
+        job_id = tb.upload_file(CASE_A)["result"]["job_id"]
+        run_id = tb.call("start", job_id=job_id)["run_id"]
+        st = tb.wait_state("IDLE", "FAULT", timeout=30)
+        meta = _wait_run_outcome(tb, run_id)
+        assert meta["feedback_mode"] == "measured"
+        if st["state"] == "IDLE":
+            assert meta["outcome"] == "completed" and meta["error_mm_max"] <= 1.5
+        else:
+            assert meta["outcome"] == "fault"
+            assert st["fault"]["code"] in ("FOLLOWING_ERROR", "SETPOINT_INVALID"), st["fault"]
+            assert "FAULTED" not in st["link"]["servo_status_flags"]  # the servo never saw it
+            cols, rows = _telemetry(tb, run_id)
+            # the controller was fed the measured joints, which lag the commanded ones
+            i_c, i_m = cols.index("q_cmd_1"), cols.index("q_meas_1")
+            assert any(r[i_m] is not None and abs(r[i_c] - r[i_m]) > 1e-4 for r in rows)
