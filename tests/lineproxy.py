@@ -1,0 +1,706 @@
+"""A byte-level serial line proxy between two ptys, with seeded fault injection.
+
+The proxy owns two pty pairs. Side ``a`` is the controller's end (rakcd opens the symlink
+``A``), side ``b`` the servo's end (``sim-puma --port B``). Bytes read from one master are
+written to the other; on the way the proxy can
+
+- flip bits: each byte is corrupted (one random bit flipped) with probability ``corrupt``
+  per byte, per direction, from a seeded stream (the gaps between corrupted bytes are drawn
+  from the geometric distribution, so the cost does not depend on the rate);
+- drop frames: a frame (the bytes up to and including the next 0x00 delimiter of the COBS
+  framing) is discarded whole with probability ``drop`` per frame, or the next N frames;
+- stall: for S seconds nothing is forwarded in a direction; ``hold`` delivers what arrived
+  meanwhile at the end (a stuck adapter), ``drop`` discards it (a dead line);
+- close a side: its pty pair is closed and the symlink removed (the peer sees a hang-up,
+  EIO), and after S seconds (or on ``open``) a fresh pty appears behind the same name.
+
+Directions: ``a2b`` is controller -> servo (SETPOINT...), ``b2a`` servo -> controller
+(FEEDBACK...). Nothing here knows the protocol beyond the 0x00 delimiter.
+
+Run as a process (``python tests/lineproxy.py --a A --b B --control SOCK``; it prints
+``lineproxy: ready`` when both links exist) and drive it with JSON lines on its control
+socket, one request per connection: ``{"cmd": "stats"}``, ``{"cmd": "set", "dir": "a2b",
+"corrupt": 1e-3, "drop": 0.0}``, ``{"cmd": "drop_next", "dir": "b2a", "frames": 5}``,
+``{"cmd": "stall", "dir": "both", "seconds": 0.05, "mode": "hold"}``, ``{"cmd": "close",
+"side": "a", "seconds": 0.5}``, ``{"cmd": "open", "side": "a"}``, ``{"cmd": "quit"}``.
+
+From tests use :class:`LineProxy` (starts and stops the process) and :class:`ProxiedTestbed`
+(sim-puma -- proxy -- rakcd, a :class:`rakcd.testbed.Testbed` with the proxy in the line).
+"""
+
+from __future__ import annotations
+
+import argparse
+import errno
+import json
+import math
+import os
+import random
+import select
+import signal
+import socket
+import subprocess
+import sys
+import time
+import tty
+from pathlib import Path
+from typing import Any, Sequence
+
+DIRS = ("a2b", "b2a")
+SIDES = ("a", "b")
+MAX_OUT = 1 << 20  # bytes queued for a master that does not take them; beyond: dropped
+READY_LINE = "lineproxy: ready"
+
+
+# ============================================================================== the process
+
+
+class _Direction:
+    """Fault state and counters of one direction."""
+
+    def __init__(self, name: str, seed: int) -> None:
+        self.name = name
+        self.seed = seed
+        self.corrupt = 0.0
+        self.drop = 0.0
+        self.drop_next = 0
+        self._rng_c = random.Random(f"{seed}/{name}/corrupt")
+        self._rng_d = random.Random(f"{seed}/{name}/drop")
+        self._gap = math.inf  # bytes to pass before the next corrupted one
+        self._dropping = False  # inside a frame being dropped
+        self._frame_start = True  # next byte starts a frame
+        self.stall_until = 0.0
+        self.stall_mode = "hold"
+        self.held = bytearray()
+        self.c = dict(bytes_in=0, bytes_out=0, frames_in=0, frames_dropped=0,
+                      bytes_corrupted=0, bytes_stall_dropped=0, bytes_stall_held=0,
+                      bytes_lost_closed=0, stalls=0)
+
+    def set_corrupt(self, p: float) -> None:
+        if not 0.0 <= p <= 1.0:
+            raise ValueError(f"corrupt must be in [0, 1], got {p}")
+        self.corrupt = p
+        self._gap = self._next_gap()
+
+    def _next_gap(self) -> float:
+        p = self.corrupt
+        if p <= 0.0:
+            return math.inf
+        if p >= 1.0:
+            return 0
+        u = 1.0 - self._rng_c.random()  # (0, 1]
+        return int(math.log(u) / math.log1p(-p))
+
+    def process(self, data: bytes, now: float) -> bytes:
+        """Bytes to forward now for ``data`` just read (drop, corrupt, stall applied)."""
+        c = self.c
+        c["bytes_in"] += len(data)
+        c["frames_in"] += data.count(0)
+        # 1. frame drops, on the frame boundaries of the bytes as sent
+        if self.drop > 0.0 or self.drop_next > 0 or self._dropping:
+            out = bytearray()
+            for b in data:
+                if self._frame_start:
+                    self._frame_start = False
+                    if self.drop_next > 0:
+                        self.drop_next -= 1
+                        self._dropping = True
+                    elif self.drop > 0.0 and self._rng_d.random() < self.drop:
+                        self._dropping = True
+                    if self._dropping:
+                        c["frames_dropped"] += 1
+                if not self._dropping:
+                    out.append(b)
+                if b == 0:
+                    self._frame_start = True
+                    self._dropping = False
+            data = bytes(out)
+        else:
+            if data:
+                self._frame_start = data[-1] == 0
+        # 2. bit flips
+        if self.corrupt > 0.0 and data:
+            buf = bytearray(data)
+            i = 0
+            n = len(buf)
+            while True:
+                i += self._gap
+                if i >= n:
+                    self._gap = i - n
+                    break
+                buf[int(i)] ^= 1 << self._rng_c.randrange(8)
+                c["bytes_corrupted"] += 1
+                i += 1
+                self._gap = self._next_gap()
+            data = bytes(buf)
+        # 3. stall
+        if now < self.stall_until:
+            if self.stall_mode == "hold":
+                self.held += data
+                c["bytes_stall_held"] += len(data)
+            else:
+                c["bytes_stall_dropped"] += len(data)
+            return b""
+        if self.held:
+            data = bytes(self.held) + data
+            self.held.clear()
+        return data
+
+    def release(self, now: float) -> bytes:
+        """Held bytes once the stall is over."""
+        if self.held and now >= self.stall_until:
+            data = bytes(self.held)
+            self.held.clear()
+            return data
+        return b""
+
+    def stats(self) -> dict[str, Any]:
+        return {**self.c, "corrupt": self.corrupt, "drop": self.drop,
+                "drop_next": self.drop_next, "stalled": time.monotonic() < self.stall_until}
+
+
+class _Side:
+    """One pty pair: the master fd the proxy uses, the slave kept open, the symlink."""
+
+    def __init__(self, name: str, link: Path) -> None:
+        self.name = name
+        self.link = link
+        self.master: int | None = None
+        self.slave: int | None = None
+        self.slave_name = ""
+        self.out = bytearray()
+        self.reopen_at: float | None = None
+        self.opens = 0
+        self.closes = 0
+        self.bytes_dropped_full = 0
+
+    def open(self) -> None:
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        os.set_blocking(master, False)
+        self.master, self.slave = master, slave
+        self.slave_name = os.ttyname(slave)
+        tmp = self.link.with_name(f".{self.link.name}.{os.getpid()}.tmp")
+        if tmp.is_symlink():
+            tmp.unlink()
+        os.symlink(self.slave_name, tmp)
+        os.replace(tmp, self.link)
+        self.opens += 1
+        self.reopen_at = None
+        self.out.clear()
+
+    def close(self, reopen_at: float | None = None) -> None:
+        try:
+            if self.link.is_symlink() and os.readlink(self.link) == self.slave_name:
+                self.link.unlink()
+        except OSError:
+            pass
+        for fd in (self.master, self.slave):
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+        if self.master is not None:
+            self.closes += 1
+        self.master = self.slave = None
+        self.out.clear()
+        self.reopen_at = reopen_at
+
+    def write(self, data: bytes) -> int:
+        """Queue and write what the master takes; returns bytes lost (side closed / full)."""
+        if self.master is None:
+            return len(data)
+        self.out += data
+        self.flush()
+        extra = len(self.out) - MAX_OUT
+        if extra > 0:
+            del self.out[:extra]
+            self.bytes_dropped_full += extra
+        return 0
+
+    def flush(self) -> None:
+        if self.master is None or not self.out:
+            return
+        try:
+            n = os.write(self.master, self.out)
+        except BlockingIOError:
+            n = 0
+        except OSError:
+            n = len(self.out)  # nobody there (EIO before the peer opened): discard
+        del self.out[:n]
+
+
+class Proxy:
+    """The proxy's event loop (one thread, select)."""
+
+    def __init__(self, link_a: str, link_b: str, control: str, seed: int = 0) -> None:
+        self.sides = {"a": _Side("a", Path(link_a)), "b": _Side("b", Path(link_b))}
+        self.dirs = {d: _Direction(d, seed) for d in DIRS}
+        self.control_path = control
+        self.ctl = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        if os.path.exists(control):
+            os.unlink(control)
+        self.ctl.bind(control)
+        self.ctl.listen(8)
+        self.quit = False
+
+    @staticmethod
+    def _route(d: str) -> tuple[str, str]:
+        return (d[0], d[2])
+
+    def _dirs(self, which: str) -> list[_Direction]:
+        if which == "both":
+            return list(self.dirs.values())
+        if which not in self.dirs:
+            raise ValueError(f"dir must be a2b, b2a or both, got {which!r}")
+        return [self.dirs[which]]
+
+    def _side(self, which: str) -> _Side:
+        if which not in self.sides:
+            raise ValueError(f"side must be a or b, got {which!r}")
+        return self.sides[which]
+
+    def command(self, req: dict[str, Any]) -> dict[str, Any]:
+        cmd = req.get("cmd")
+        now = time.monotonic()
+        if cmd == "stats":
+            return {"dirs": {k: v.stats() for k, v in self.dirs.items()},
+                    "sides": {k: {"open": s.master is not None, "opens": s.opens,
+                                  "closes": s.closes, "bytes_dropped_full": s.bytes_dropped_full}
+                              for k, s in self.sides.items()}}
+        if cmd == "set":
+            for d in self._dirs(req.get("dir", "both")):
+                if "corrupt" in req:
+                    d.set_corrupt(float(req["corrupt"]))
+                if "drop" in req:
+                    p = float(req["drop"])
+                    if not 0.0 <= p <= 1.0:
+                        raise ValueError(f"drop must be in [0, 1], got {p}")
+                    d.drop = p
+            return {}
+        if cmd == "drop_next":
+            for d in self._dirs(req.get("dir", "both")):
+                d.drop_next += int(req["frames"])
+            return {}
+        if cmd == "stall":
+            mode = req.get("mode", "hold")
+            if mode not in ("hold", "drop"):
+                raise ValueError(f"mode must be hold or drop, got {mode!r}")
+            for d in self._dirs(req.get("dir", "both")):
+                d.stall_until = now + float(req["seconds"])
+                d.stall_mode = mode
+                d.c["stalls"] += 1
+            return {"until": now + float(req["seconds"])}
+        if cmd == "close":
+            s = self._side(req["side"])
+            secs = req.get("seconds")
+            s.close(None if secs is None else now + float(secs))
+            return {}
+        if cmd == "open":
+            s = self._side(req["side"])
+            if s.master is None:
+                s.open()
+            return {}
+        if cmd == "quit":
+            self.quit = True
+            return {}
+        raise ValueError(f"unknown command {cmd!r}")
+
+    def _serve_control(self) -> None:
+        conn, _ = self.ctl.accept()
+        conn.settimeout(2.0)
+        try:
+            buf = b""
+            while b"\n" not in buf:
+                chunk = conn.recv(65536)
+                if not chunk:
+                    break
+                buf += chunk
+            try:
+                resp = {"ok": True, "result": self.command(json.loads(buf))}
+            except (ValueError, KeyError, TypeError) as exc:
+                resp = {"ok": False, "error": str(exc)}
+            conn.sendall((json.dumps(resp) + "\n").encode())
+        except OSError:
+            pass
+        finally:
+            conn.close()
+
+    def run(self) -> None:
+        for s in self.sides.values():
+            s.open()
+        print(READY_LINE, flush=True)
+        while not self.quit:
+            now = time.monotonic()
+            timeout = 0.05
+            for s in self.sides.values():
+                if s.master is None and s.reopen_at is not None:
+                    if now >= s.reopen_at:
+                        s.open()
+                    else:
+                        timeout = min(timeout, s.reopen_at - now)
+            for name, d in self.dirs.items():
+                if d.held:
+                    if now >= d.stall_until:
+                        self._forward(name, d.release(now))
+                    else:
+                        timeout = min(timeout, d.stall_until - now)
+            rl: list[Any] = [self.ctl]
+            wl: list[int] = []
+            for s in self.sides.values():
+                if s.master is not None:
+                    rl.append(s.master)
+                    if s.out:
+                        wl.append(s.master)
+            try:
+                r, w, _ = select.select(rl, wl, [], max(0.0, timeout))
+            except InterruptedError:
+                continue
+            now = time.monotonic()
+            for s in self.sides.values():
+                if s.master is not None and s.master in w:
+                    s.flush()
+            for name, d in self.dirs.items():
+                src = self.sides[name[0]]
+                if src.master is None or src.master not in r:
+                    continue
+                try:
+                    data = os.read(src.master, 65536)
+                except BlockingIOError:
+                    continue
+                except OSError as exc:
+                    if exc.errno == errno.EIO:  # peer not open (yet): nothing to read
+                        time.sleep(0.001)
+                        continue
+                    raise
+                if data:
+                    self._forward(name, d.process(data, now))
+            if self.ctl in r:
+                self._serve_control()
+        for s in self.sides.values():
+            s.close()
+        self.ctl.close()
+        try:
+            os.unlink(self.control_path)
+        except OSError:
+            pass
+
+    def _forward(self, dname: str, data: bytes) -> None:
+        if not data:
+            return
+        d = self.dirs[dname]
+        lost = self.sides[dname[2]].write(data)
+        d.c["bytes_lost_closed"] += lost
+        d.c["bytes_out"] += len(data) - lost
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="lineproxy", description=__doc__.split("\n\n")[0])
+    p.add_argument("--a", required=True, help="symlink to create for the controller's end")
+    p.add_argument("--b", required=True, help="symlink to create for the servo's end")
+    p.add_argument("--control", required=True, help="Unix socket for control requests")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--corrupt", type=float, default=0.0, help="initial corruption per byte, both ways")
+    args = p.parse_args(argv)
+    proxy = Proxy(args.a, args.b, args.control, args.seed)
+    for d in proxy.dirs.values():
+        d.set_corrupt(args.corrupt)
+
+    def on_term(signum: int, frame: object) -> None:
+        proxy.quit = True
+
+    signal.signal(signal.SIGTERM, on_term)
+    signal.signal(signal.SIGINT, on_term)
+    proxy.run()
+    return 0
+
+
+# ============================================================================== test helpers
+
+
+class LineProxyError(RuntimeError):
+    pass
+
+
+class LineProxy:
+    """Start the proxy process in ``directory``; ``a`` / ``b`` are the two link paths."""
+
+    def __init__(self, directory: str | Path, seed: int = 0, timeout: float = 15.0) -> None:
+        d = Path(directory)
+        self.a = str(d / "line-a")
+        self.b = str(d / "line-b")
+        self.control = str(d / "lineproxy.sock")
+        self.log_path = d / "lineproxy.log"
+        self._log = open(self.log_path, "wb")
+        self.proc = subprocess.Popen(
+            [sys.executable, str(Path(__file__).resolve()), "--a", self.a, "--b", self.b,
+             "--control", self.control, "--seed", str(seed)],
+            stdout=subprocess.PIPE, stderr=self._log, start_new_session=True)
+        assert self.proc.stdout is not None
+        fd = self.proc.stdout.fileno()
+        deadline = time.monotonic() + timeout
+        buf = b""
+        while READY_LINE.encode() not in buf:
+            left = deadline - time.monotonic()
+            if left <= 0 or self.proc.poll() is not None:
+                self.stop()
+                raise LineProxyError(f"lineproxy did not start: {buf!r} "
+                                     f"{self.log_path.read_text(errors='replace')}")
+            r, _, _ = select.select([fd], [], [], left)
+            if r:
+                chunk = os.read(fd, 4096)
+                if not chunk:
+                    continue
+                buf += chunk
+
+    def request(self, cmd: str, **args: Any) -> dict[str, Any]:
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        s.settimeout(5.0)
+        try:
+            s.connect(self.control)
+            s.sendall((json.dumps({"cmd": cmd, **args}) + "\n").encode())
+            buf = b""
+            while not buf.endswith(b"\n"):
+                chunk = s.recv(65536)
+                if not chunk:
+                    break
+                buf += chunk
+        finally:
+            s.close()
+        resp = json.loads(buf)
+        if not resp.get("ok"):
+            raise LineProxyError(f"{cmd}: {resp.get('error')}")
+        return resp["result"]
+
+    def stats(self) -> dict[str, Any]:
+        return self.request("stats")
+
+    def set(self, dir: str = "both", **kw: float) -> None:  # noqa: A002
+        self.request("set", dir=dir, **kw)
+
+    def clear(self) -> None:
+        """No corruption, no drops, no stall, both sides open."""
+        self.request("set", dir="both", corrupt=0.0, drop=0.0)
+        for s in SIDES:
+            self.request("open", side=s)
+
+    def stop(self) -> None:
+        try:
+            if self.proc.poll() is None:
+                self.proc.terminate()
+                try:
+                    self.proc.wait(5.0)
+                except subprocess.TimeoutExpired:
+                    self.proc.kill()
+                    self.proc.wait(5.0)
+        finally:
+            if self.proc.stdout is not None:
+                self.proc.stdout.close()
+            self._log.close()
+
+    def __enter__(self) -> "LineProxy":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def _make_proxied_testbed():  # imported lazily: the proxy process itself needs no rakcd
+    from rakcd.testbed import READY_LINE as SIM_READY
+    from rakcd.testbed import Testbed, TestbedError, _python_env
+
+    class ProxiedTestbed(Testbed):
+        """sim-puma (``--port B``) -- lineproxy -- rakcd (``--port A``), in one temp dir.
+
+        ``tb.proxy`` is the :class:`LineProxy`; everything else is a :class:`Testbed`.
+        """
+
+        def __init__(self, *args: Any, proxy_seed: int = 0, **kw: Any) -> None:
+            super().__init__(*args, **kw)
+            self.proxy_seed = proxy_seed
+            self.proxy: LineProxy | None = None
+
+        def __enter__(self) -> "ProxiedTestbed":
+            import tempfile
+
+            self.dir = Path(tempfile.mkdtemp(prefix="rakcd-px-", dir=self.base_dir))
+            self.socket = str(self.dir / "rakcd.sock")
+            self.state_dir = str(self.dir / "state")
+            try:
+                self.proxy = LineProxy(self.dir, seed=self.proxy_seed)
+                self.link = self.proxy.a  # rakcd's port
+                if self.start_sim_on_enter:
+                    self.start_sim()
+                self.start_rakcd()
+            except BaseException:
+                self.close()
+                raise
+            return self
+
+        def start_sim(self, extra_args: Sequence[str] | None = None) -> subprocess.Popen:
+            if self.sim is not None and self.sim.poll() is None:
+                raise TestbedError("sim-puma is already running")
+            assert self.proxy is not None
+            self._sim_count += 1
+            log = self.dir / f"sim-puma-{self._sim_count}.log"
+            self._sim_logs.append(log)
+            args = self.sim_args if extra_args is None else list(extra_args)
+            cmd = [sys.executable, "-m", "sim_puma.main", "--port", self.proxy.b, *args]
+            with open(log, "wb") as errf:
+                proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=errf,
+                                        env=_python_env(self.env), start_new_session=True)
+            self.sim = proc
+            assert proc.stdout is not None
+            fd = proc.stdout.fileno()
+            deadline = time.monotonic() + self.timeout
+            buf = b""
+            while SIM_READY.encode() not in buf:
+                if proc.poll() is not None:
+                    raise TestbedError(f"sim-puma exited with {proc.returncode}: "
+                                       f"{log.read_text(errors='replace')[-2000:]}")
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    self.kill_sim()
+                    raise TestbedError("sim-puma printed no ready line")
+                r, _, _ = select.select([fd], [], [], min(left, 0.2))
+                if r:
+                    buf += os.read(fd, 4096)
+            return proc
+
+        def close(self) -> None:
+            super_keep = self.keep
+            self.keep = True  # remove the directory only after the proxy is gone
+            try:
+                super().close()
+            finally:
+                self.keep = super_keep
+                if self.proxy is not None:
+                    self.proxy.stop()
+                    self.proxy = None
+                if not self.keep and self.dir and self.dir.exists():
+                    import shutil
+
+                    shutil.rmtree(self.dir, ignore_errors=True)
+
+    return ProxiedTestbed
+
+
+# ============================================================================== record checks
+
+
+def read_record(path: str | Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """(rx, tx) lines of a ``sim-puma --record`` file, in file order (a torn last line is skipped)."""
+    rx: list[dict[str, Any]] = []
+    tx: list[dict[str, Any]] = []
+    with open(path, encoding="utf-8") as f:
+        for line in f:
+            if not line.endswith("\n"):
+                break
+            o = json.loads(line)
+            (rx if o["dir"] == "rx" else tx).append(o)
+    return rx, tx
+
+
+def sequence_faults(cycles: Sequence[int]) -> dict[str, int]:
+    """Lost, duplicated and reordered set-points in a series of SETPOINT cycle numbers."""
+    lost = dup = reord = 0
+    for a, b in zip(cycles, cycles[1:]):
+        if b == a:
+            dup += 1
+        elif b < a:
+            reord += 1
+        else:
+            lost += b - a - 1
+    return {"setpoints": len(cycles), "lost": lost, "duplicated": dup, "reordered": reord}
+
+
+def telemetry_q_cmd(columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[tuple[float, ...]]:
+    """The q_cmd_1..N columns of telemetry rows (rad)."""
+    idx = [i for i, c in enumerate(columns) if c.startswith("q_cmd_")]
+    return [tuple(float(r[i]) for i in idx) for r in rows]
+
+
+def match_setpoints(rx: Sequence[dict[str, Any]], runs: Sequence[Sequence[Sequence[float]]],
+                    holds: Sequence[Sequence[float]] = (), tol: float = 1.5e-6) -> dict[str, Any]:
+    """Check that every set-point the servo received is one the daemon sent.
+
+    ``rx``: record rx lines of one daemon lifetime (cycle numbers from one counter).
+    ``runs``: the q_cmd rows (rad) of each run's telemetry, in any order: each run's rows were
+    sent as consecutive SETPOINT cycles, so a run maps to one cycle offset (found as the most
+    common ``cycle - row`` among approximate matches, then checked row by row).
+    ``holds``: positions the daemon held between runs besides the first set-point and the
+    last row of each run (e.g. the measured joints after a reset).
+
+    Returns counts: ``matched_run`` (set-points equal to their run's row), ``matched_hold``,
+    ``unmatched`` (cycles of set-points equal to nothing the daemon recorded sending), and
+    ``offsets`` (cycle of row 0 per run, None when the run was not found).
+    """
+    import numpy as np
+
+    if not rx:
+        return {"matched_run": 0, "matched_hold": 0, "unmatched": [], "offsets": []}
+    cyc = np.array([r["cycle"] for r in rx], dtype=np.int64)
+    q = np.array([r["q"] for r in rx], dtype=float)
+    by_cycle = {int(c): i for i, c in enumerate(cyc)}
+    covered = np.zeros(len(rx), dtype=bool)
+    bad = np.zeros(len(rx), dtype=bool)
+    offsets: list[int | None] = []
+    hold_list = [tuple(q[0])] + [tuple(h) for h in holds]
+    for rows in runs:
+        if not rows:
+            offsets.append(None)
+            continue
+        R = np.asarray(rows, dtype=float)
+        hold_list.append(tuple(R[-1]))
+        key = {}
+        for k, row in enumerate(np.round(R / 1e-5).astype(np.int64)):
+            key.setdefault(row.tobytes(), []).append(k)
+        votes: dict[int, int] = {}
+        for i, row in enumerate(np.round(q / 1e-5).astype(np.int64)):
+            for k in key.get(row.tobytes(), ())[:4]:
+                off = int(cyc[i]) - k
+                votes[off] = votes.get(off, 0) + 1
+        if not votes:
+            offsets.append(None)
+            continue
+        off = max(votes.items(), key=lambda kv: kv[1])[0]
+        offsets.append(off)
+        for k in range(len(R)):
+            i = by_cycle.get(off + k)
+            if i is None:
+                continue  # lost on the line
+            covered[i] = True
+            if np.max(np.abs(q[i] - R[k])) > tol:
+                bad[i] = True
+    H = np.asarray(hold_list, dtype=float)
+    idle = ~covered
+    matched_hold = 0
+    for i in np.nonzero(idle)[0]:
+        if np.min(np.max(np.abs(H - q[i]), axis=1)) <= tol:
+            matched_hold += 1
+        else:
+            bad[i] = True
+    return {"matched_run": int(np.sum(covered & ~bad)), "matched_hold": matched_hold,
+            "unmatched": [int(c) for c in cyc[bad]], "offsets": offsets}
+
+
+def rss_kib(pid: int) -> int:
+    """Resident set size of a process (KiB), from /proc/PID/status."""
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    raise LineProxyError(f"no VmRSS for pid {pid}")
+
+
+def __getattr__(name: str) -> Any:
+    if name == "ProxiedTestbed":
+        cls = _make_proxied_testbed()
+        globals()["ProxiedTestbed"] = cls
+        return cls
+    raise AttributeError(name)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

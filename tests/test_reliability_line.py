@@ -1,0 +1,265 @@
+"""Line faults through real processes: sim-puma -- lineproxy -- rakcd over kernel ptys.
+
+Every test builds its own bench (tests/lineproxy.py: ProxiedTestbed), injects one kind of
+fault with the byte-level proxy (bit flips per byte, dropped frames, a stall, a closed and
+reopened port), and then checks:
+
+- what the servo acted on: sim-puma's ``--record`` lists every SETPOINT it accepted; each one
+  must be a set-point the daemon sent (its run telemetry row for that cycle, or the position
+  it was holding), in order, never twice; the cycles missing from the record are bounded by
+  the faults the proxy injected;
+- the counters: the daemon's ``bad_frames`` / ``missed_feedback`` and the servo's
+  ``bad_frames`` reported in FEEDBACK move with the injected faults;
+- the outcome: a short fault rides through (the motion completes, state IDLE, the arm at its
+  target); a long one faults safely (FAULT with a cause, no set-point accepted while faulted)
+  and ``reset`` recovers.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+from pathlib import Path
+
+import pytest
+
+from protocol import FaultCode
+
+from lineproxy import ProxiedTestbed, match_setpoints, read_record, sequence_faults, \
+    telemetry_q_cmd
+
+LOOP_KEYS = ("frames_sent", "feedback_received", "bad_frames", "servo_bad_frames",
+             "missed_feedback", "servo_missed")
+
+
+def _bench(tmp_path: Path, *sim: str, seed: int = 1, **kw) -> ProxiedTestbed:
+    rec = tmp_path / "record.jsonl"
+    return ProxiedTestbed(sim_args=["--record", str(rec), *sim], base_dir=tmp_path,
+                          proxy_seed=seed, **kw)
+
+
+def _record(tb: ProxiedTestbed) -> tuple[list[dict], list[dict]]:
+    """Stop sim-puma cleanly (it flushes and closes the record) and read the record."""
+    tb.kill_sim(signal.SIGTERM)
+    return read_record(Path(tb.dir).parent / "record.jsonl")
+
+
+def _loop(tb: ProxiedTestbed) -> dict:
+    lp = tb.status()["loop"]
+    return {k: lp[k] for k in LOOP_KEYS}
+
+
+def _delta(a: dict, b: dict) -> dict:
+    return {k: b[k] - a[k] for k in a}
+
+
+def _run_rows(tb: ProxiedTestbed, run_id: str) -> list[tuple[float, ...]]:
+    rows: list = []
+    cols: list = []
+    while True:
+        r = tb.call("telemetry", run_id=run_id, offset=len(rows), limit=20000)
+        cols = r["columns"] or cols
+        rows += r["rows"]
+        if len(rows) >= r["total"] or not r["rows"]:
+            return telemetry_q_cmd(cols, rows)
+
+
+def _wait_outcome(tb: ProxiedTestbed, run_id: str, timeout: float = 10.0) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for r in tb.call("runs")["runs"]:
+            if r["run_id"] == run_id and r["outcome"] != "running":
+                return r
+        time.sleep(0.05)
+    raise AssertionError(f"run {run_id} has no outcome after {timeout} s")
+
+
+def _assert_acted_only_on_sent(rx: list[dict], runs: list[list], holds=()) -> dict:
+    seq = sequence_faults([r["cycle"] for r in rx])
+    assert seq["duplicated"] == 0 and seq["reordered"] == 0, seq
+    m = match_setpoints(rx, runs, holds)
+    assert m["unmatched"] == [], f"set-points the daemon never sent were applied: {m['unmatched'][:10]}"
+    assert all(o is not None for o in m["offsets"]), m
+    return {**seq, **m}
+
+
+# ----------------------------------------------------------------------------- corruption
+
+
+@pytest.mark.parametrize("rate", [1e-4, 1e-3, 1e-2])
+def test_corruption_rides_through_and_corrupt_frames_are_never_acted_on(tmp_path: Path,
+                                                                       rate: float) -> None:
+    with _bench(tmp_path) as tb:
+        c0 = _loop(tb)
+        p0 = tb.proxy.stats()["dirs"]
+        tb.proxy.set("both", corrupt=rate)
+        run_id = tb.call("movej", joints_deg=[30, -10, 20, 0, 0, 0], duration_s=3.0)["run_id"]
+        st = tb.wait_state("IDLE", "FAULT", timeout=30)
+        time.sleep(0.3)  # a few more cycles at the hold position, still corrupted
+        tb.proxy.set("both", corrupt=0.0)
+        time.sleep(0.1)
+        c1 = _loop(tb)
+        p1 = tb.proxy.stats()["dirs"]
+        assert st["state"] == "IDLE" and st["cause"] == "MOTION_DONE", st
+        assert st["fault"] is None
+        for got, want in zip(st["joints_deg"], [30, -10, 20, 0, 0, 0]):
+            assert got == pytest.approx(want, abs=0.05)
+        flips_a2b = p1["a2b"]["bytes_corrupted"] - p0["a2b"]["bytes_corrupted"]
+        flips_b2a = p1["b2a"]["bytes_corrupted"] - p0["b2a"]["bytes_corrupted"]
+        d = _delta(c0, c1)
+        # the expected number of flips is rate * bytes (> 4 here even at 1e-4)
+        assert flips_a2b >= 1 and flips_b2a >= 1, (flips_a2b, flips_b2a)
+        # each flipped byte spoils at most two frames (it may split one or merge two)
+        assert 1 <= d["servo_bad_frames"] <= 2 * flips_a2b, (d, flips_a2b)
+        assert 1 <= d["bad_frames"] <= 2 * flips_b2a, (d, flips_b2a)
+        assert d["missed_feedback"] >= 1
+        rows = _run_rows(tb, run_id)
+        assert _wait_outcome(tb, run_id)["cycles"] == len(rows)
+        rx, _ = _record(tb)
+        res = _assert_acted_only_on_sent(rx, [rows])
+        # set-points missing at the servo are accounted for by the flips on the way there
+        assert 1 <= res["lost"] <= 2 * flips_a2b, (res, flips_a2b)
+        assert res["matched_run"] >= len(rows) - res["lost"]
+
+
+# ----------------------------------------------------------------------------- dropped frames
+
+
+def test_dropped_frames_ride_through_and_the_gaps_are_exactly_the_drops(tmp_path: Path) -> None:
+    with _bench(tmp_path) as tb:
+        c0 = _loop(tb)
+        tb.proxy.set("both", drop=0.05)
+        run_id = tb.call("movej", joints_deg=[-25, 10, 0, 15, 0, 0], duration_s=3.0)["run_id"]
+        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 1.0, what="t > 1 s")
+        tb.proxy.request("drop_next", dir="both", frames=20)  # and a burst of 40 ms
+        st = tb.wait_state("IDLE", "FAULT", timeout=30)
+        tb.proxy.set("both", drop=0.0)
+        time.sleep(0.2)
+        c1 = _loop(tb)
+        dropped = tb.proxy.stats()["dirs"]
+        assert st["state"] == "IDLE" and st["cause"] == "MOTION_DONE", st
+        assert st["joints_deg"][0] == pytest.approx(-25, abs=0.05)
+        d = _delta(c0, c1)
+        assert dropped["a2b"]["frames_dropped"] >= 20 + 1
+        assert dropped["b2a"]["frames_dropped"] >= 20 + 1
+        # a lost FEEDBACK is a missed one; a lost SETPOINT is one the servo did not answer
+        assert d["missed_feedback"] >= dropped["b2a"]["frames_dropped"]
+        assert d["bad_frames"] == 0 and d["servo_bad_frames"] == 0  # drops are not corruption
+        rows = _run_rows(tb, run_id)
+        rx, _ = _record(tb)
+        res = _assert_acted_only_on_sent(rx, [rows])
+        # every frame the proxy dropped towards the servo while streaming was a SETPOINT
+        assert res["lost"] == dropped["a2b"]["frames_dropped"], (res, dropped["a2b"])
+
+
+# ----------------------------------------------------------------------------- stalls
+
+
+def test_a_50ms_stall_rides_through_with_the_counters_showing_it(tmp_path: Path) -> None:
+    with _bench(tmp_path) as tb:
+        run_id = tb.call("movej", joints_deg=[0, 0, 0, 40, 0, 0], duration_s=2.5)["run_id"]
+        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.8, what="t > 0.8 s")
+        c0 = _loop(tb)
+        tb.proxy.request("stall", dir="both", seconds=0.05, mode="hold")
+        st = tb.wait_state("IDLE", "FAULT", timeout=30)
+        c1 = _loop(tb)
+        assert st["state"] == "IDLE" and st["cause"] == "MOTION_DONE", st
+        assert st["joints_deg"][3] == pytest.approx(40, abs=0.05)
+        d = _delta(c0, c1)
+        # ~25 periods without FEEDBACK on our side; the servo saw ~25 periods without a set-point
+        assert d["missed_feedback"] >= 10, d
+        assert d["servo_missed"] >= 10, d
+        assert d["bad_frames"] == 0 and d["servo_bad_frames"] == 0
+        rows = _run_rows(tb, run_id)
+        rx, _ = _record(tb)
+        res = _assert_acted_only_on_sent(rx, [rows])
+        assert res["lost"] == 0  # held, then delivered late, in order
+
+
+def test_a_1s_stall_faults_safely_and_reset_recovers(tmp_path: Path) -> None:
+    with _bench(tmp_path) as tb:
+        run_id = tb.call("movej", joints_deg=[35, 0, 0, 0, 0, 0], duration_s=3.0)["run_id"]
+        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.8, what="t > 0.8 s")
+        tb.proxy.request("stall", dir="both", seconds=1.0, mode="drop")
+        st = tb.wait_state("FAULT", timeout=10)
+        assert st["fault"]["code"] == "FEEDBACK_TIMEOUT" and "no FEEDBACK" in st["fault"]["message"]
+        assert _wait_outcome(tb, run_id)["outcome"] == "fault"
+        time.sleep(1.2)  # the stall is over; the fault stays latched
+        st = tb.status()
+        assert st["state"] == "FAULT"
+        r = tb.request("movej", joints_deg=[0] * 6, duration_s=2)
+        assert r["ok"] is False and r["error"]["code"] == "BAD_STATE"
+        stopped_at = st["joints_deg"]
+        assert 0 < stopped_at[0] < 35  # stopped part way, not carried on to the target
+        assert tb.call("reset")
+        st = tb.wait_state("IDLE", timeout=15)
+        hold = [x * 3.141592653589793 / 180 for x in st["commanded_deg"]]
+        run2 = tb.call("movej", joints_deg=[10, 0, 0, 0, 0, 0], duration_s=1.0)["run_id"]
+        st = tb.wait_state("IDLE", "FAULT", timeout=15)
+        assert st["state"] == "IDLE" and st["joints_deg"][0] == pytest.approx(10, abs=0.05)
+        rows1, rows2 = _run_rows(tb, run_id), _run_rows(tb, run2)
+        rx, tx = _record(tb)
+        _assert_acted_only_on_sent(rx, [rows1, rows2], holds=[hold])
+        # the servo's own watchdog stopped the arm during the stall (COMM_TIMEOUT)
+        assert any(t["fault"] == FaultCode.COMM_TIMEOUT for t in tx), "no COMM_TIMEOUT in the servo's FEEDBACK"
+        # nothing was accepted between the stall and the reset: the first set-point after the
+        # silence is the hold position the daemon took after reset, not the rest of the run
+        gaps = [(b["t"] - a["t"], i + 1) for i, (a, b) in enumerate(zip(rx, rx[1:]))]
+        gap, after = max(gaps)
+        assert gap >= 1.0, gap
+        assert max(abs(a - b) for a, b in zip(rx[after]["q"], hold)) <= 1.5e-6
+        assert len(rows1) < 1500  # the first run ended at the fault, not at its 3 s end
+
+
+# ----------------------------------------------------------------------------- port closed
+
+
+def test_port_closed_and_reopened_faults_then_reconnects_and_recovers(tmp_path: Path) -> None:
+    with _bench(tmp_path) as tb:
+        run_id = tb.call("movej", joints_deg=[0, -30, 0, 0, 0, 0], duration_s=3.0)["run_id"]
+        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.8, what="t > 0.8 s")
+        tb.proxy.request("close", side="a", seconds=0.7)
+        st = tb.wait_state("FAULT", timeout=10)
+        assert st["fault"]["code"] == "LINK_LOST", st["fault"]
+        assert _wait_outcome(tb, run_id)["outcome"] == "fault"
+        st = tb.wait_until(lambda s: s["link"]["connected"], timeout=15, what="link back")
+        assert st["state"] == "FAULT" and st["cause"] == "RECONNECTED"
+        assert st["link"]["link_losses"] >= 1
+        assert tb.proxy.stats()["sides"]["a"]["opens"] == 2
+        time.sleep(0.3)
+        assert tb.status()["state"] == "FAULT"  # latched until reset: the arm is not moved
+        tb.call("reset")
+        st = tb.wait_state("IDLE", timeout=15)
+        assert st["fault"] is None
+        hold = [x * 3.141592653589793 / 180 for x in st["commanded_deg"]]
+        run2 = tb.call("movej", joints_deg=[0, -10, 0, 0, 0, 0], duration_s=1.0)["run_id"]
+        st = tb.wait_state("IDLE", "FAULT", timeout=15)
+        assert st["state"] == "IDLE" and st["joints_deg"][1] == pytest.approx(-10, abs=0.05)
+        rows1, rows2 = _run_rows(tb, run_id), _run_rows(tb, run2)
+        rx, tx = _record(tb)
+        _assert_acted_only_on_sent(rx, [rows1, rows2], holds=[hold])
+        assert any(t["fault"] == FaultCode.COMM_TIMEOUT for t in tx)  # the servo's watchdog held it (COMM_TIMEOUT)
+
+
+# ----------------------------------------------------------------------------- the checker itself
+
+
+def test_the_record_checks_catch_foreign_lost_duplicated_and_reordered_setpoints() -> None:
+    rows = [(0.001 * k, 0.0, 0.0, 0.0, 0.0, 0.0) for k in range(50)]
+    hold = (0.0,) * 6
+    rx = [{"cycle": c, "q": list(hold)} for c in range(1, 11)]
+    rx += [{"cycle": 11 + k, "q": list(rows[k])} for k in range(50)]
+    rx += [{"cycle": 61 + k, "q": list(rows[-1])} for k in range(5)]
+    clean = match_setpoints(rx, [rows])
+    assert clean["unmatched"] == [] and clean["offsets"] == [11]
+    assert clean["matched_run"] == 50 and clean["matched_hold"] == 15
+    assert sequence_faults([r["cycle"] for r in rx]) == {
+        "setpoints": 65, "lost": 0, "duplicated": 0, "reordered": 0}
+    forged = [dict(r) for r in rx]
+    forged[30] = {"cycle": forged[30]["cycle"], "q": [forged[30]["q"][0] + 2e-5, 0, 0, 0, 0, 0]}
+    forged[5] = {"cycle": 6, "q": [0.0, 0.0, 0.0, 0.0, 0.3, 0.0]}
+    assert match_setpoints(forged, [rows])["unmatched"] == [6, 31]
+    cyc = [r["cycle"] for r in rx]
+    assert sequence_faults(cyc[:20] + cyc[22:])["lost"] == 2
+    assert sequence_faults(cyc[:20] + [cyc[19]] + cyc[20:])["duplicated"] == 1
+    assert sequence_faults(cyc[:20] + [cyc[21], cyc[20]] + cyc[22:])["reordered"] == 1
