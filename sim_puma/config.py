@@ -39,6 +39,7 @@ DEFAULT_MISS_LIMIT = 10
 DEFAULT_SERVO_RATE_HZ = 1000.0
 DEFAULT_BANDWIDTH_HZ = 50.0
 DEFAULT_DAMPING = 1.0
+INTERPOLATIONS = ("extrapolate", "linear")
 
 
 def encoder_resolution() -> tuple[float, ...]:
@@ -64,6 +65,8 @@ class ServoConfig:
         servo_rate_hz: internal rate at which the joint model is stepped (Hz).
         bandwidth_hz: closed-loop natural frequency of each joint servo (Hz).
         damping: damping ratio of the joint servo (1 = critically damped).
+        interpolation: how set-points become the servo reference, "extrapolate" (velocity
+            feed-forward from consecutive set-points, no lag) or "linear" (one period's delay).
         start: initial joint angles (rad).
         identity: identity string sent in HELLO_ACK.
     """
@@ -78,6 +81,7 @@ class ServoConfig:
     servo_rate_hz: float = DEFAULT_SERVO_RATE_HZ
     bandwidth_hz: float = DEFAULT_BANDWIDTH_HZ
     damping: float = DEFAULT_DAMPING
+    interpolation: str = INTERPOLATIONS[0]
     start: tuple[float, ...] = (0.0,) * N_JOINTS
     identity: str = IDENTITY
 
@@ -111,6 +115,8 @@ class ServoConfig:
                 "--bandwidth-hz: must be positive and at most servo_rate/10.5 "
                 f"({self.servo_rate_hz / 10.5:.0f} Hz at --servo-rate-hz {self.servo_rate_hz:g})"
             )
+        if self.interpolation not in INTERPOLATIONS:
+            raise ConfigError(f"--interpolation: {self.interpolation!r} is not one of {', '.join(INTERPOLATIONS)}")
         if not 0.3 <= self.damping <= 3.0:
             raise ConfigError("--damping: must be in [0.3, 3]")
 

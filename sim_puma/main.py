@@ -25,6 +25,7 @@ from sim_puma.config import (
     DEFAULT_MISS_LIMIT,
     DEFAULT_PERIOD_US,
     DEFAULT_SERVO_RATE_HZ,
+    INTERPOLATIONS,
     N_JOINTS,
     QD_MAX_DEG,
     QDD_MAX_DEG,
@@ -105,6 +106,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help=f"joint servo natural frequency in Hz (default {DEFAULT_BANDWIDTH_HZ:g})")
     arm.add_argument("--damping", type=float, default=DEFAULT_DAMPING,
                      help=f"joint servo damping ratio (default {DEFAULT_DAMPING:g}, critically damped)")
+    arm.add_argument("--interpolation", choices=INTERPOLATIONS, default=INTERPOLATIONS[0],
+                     help="set-point to reference: extrapolate (velocity feed-forward from consecutive "
+                          "set-points, no lag; default) or linear (one period's delay)")
     arm.add_argument("--servo-rate-hz", type=float, default=DEFAULT_SERVO_RATE_HZ,
                      help=f"internal model rate in Hz (default {DEFAULT_SERVO_RATE_HZ:g})")
     arm.add_argument("--no-quantise", action="store_true", help="report unquantised angles (no encoder resolution)")
@@ -167,7 +171,7 @@ def make_configs(args: argparse.Namespace) -> tuple[ServoConfig, FaultConfig]:
         raise UsageError("--period-ms: must be a positive number")
     servo = ServoConfig(period_s=args.period_ms / 1000.0, miss_limit=args.miss_limit,
                         servo_rate_hz=args.servo_rate_hz, bandwidth_hz=args.bandwidth_hz,
-                        damping=args.damping, **kw)  # type: ignore[arg-type]
+                        damping=args.damping, interpolation=args.interpolation, **kw)  # type: ignore[arg-type]
     stuck = None
     if args.stuck_joint is not None:
         if not 1 <= args.stuck_joint <= n:

@@ -13,12 +13,20 @@ second-order servo ``a = wn^2 e + 2 zeta wn (v_ff - qd)`` (natural frequency ``w
 ``zeta``); for large errors the square-root law caps the approach speed so that the joint can
 still stop at its acceleration limit (no overshoot-and-ring of a saturated linear loop).
 
-The reference ``r`` comes from an interpolator, as in a real drive's cyclic-position mode:
-each accepted set-point starts a linear segment from the current reference to the new
-set-point lasting one set-point period; ``v_ff`` is that segment's slope, and when the segment
-ends with no newer set-point the reference holds still (``v_ff = 0``). The interpolator
-delays the reference by one period: a FEEDBACK's measured angles trail the set-point it
-answers by about one period of motion (about 0.27 deg at 135 deg/s and 2 ms).
+The reference ``r`` is built from the set-points in one of two ways (``--interpolation``):
+
+- ``extrapolate`` (default): as a drive with velocity feed-forward from consecutive
+  set-points: on each accepted set-point the reference jumps to it and moves on at
+  ``v_ff = (q_k - q_k-1) / (k periods)`` (or the SETPOINT's own ``qd``) for one period, then
+  stays. For a smooth stream the reference is continuous and the measured angles in a
+  FEEDBACK are within a few hundredths of a degree of the set-point it answers (no lag).
+- ``linear``: as a drive's cyclic-position interpolator: each set-point starts a linear
+  segment from the present reference to it lasting one period (``v_ff`` its slope). This
+  delays the reference by one period: FEEDBACK trails the answered set-point by about one
+  period of motion (0.27 deg at 135 deg/s and 2 ms).
+
+Either way, when the set-point of a period is missing (watchdog, 1.5 periods) or after HOLD
+the reference goes back to the last set-point and holds it with ``v_ff = 0``.
 
 Braking (fault, e-stop, RESET, a new session, SIGTERM) decelerates every joint to rest at
 ``qdd_max``; then the brakes hold it. Encoder quantisation applies to the measured angles
@@ -68,12 +76,17 @@ class ServoModel:
         self.q: list[float] = list(cfg.start)
         self.qd: list[float] = [0.0] * n
         self.ref: list[float] = list(cfg.start)
-        self._target: list[float] = list(cfg.start)
-        self._ref_vel: list[float] = [0.0] * n
-        self._interp_left = 0.0
+        self._target: list[float] = list(cfg.start)  # the last set-point
+        # Reference segment: ref(t) = r0 + v * min(t - t0, dur) while active.
+        self._seg = False
+        self._seg_t0 = 0.0
+        self._seg_dur = 0.0
+        self._seg_r0: list[float] = list(cfg.start)
+        self._seg_v: list[float] = [0.0] * n
         self.stuck: list[bool] = [False] * n
         self.mode = DriveMode.BRAKE
         self.ticks = 0
+        self._zero = [0.0] * n
         self._lo = [lo - HARD_STOP_MARGIN for lo in cfg.q_min]
         self._hi = [hi + HARD_STOP_MARGIN for hi in cfg.q_max]
 
@@ -82,16 +95,38 @@ class ServoModel:
         """Switch the servos on and hold the present angles as the reference."""
         self.ref = list(self.q)
         self._target = list(self.q)
-        self._ref_vel = [0.0] * self.n
-        self._interp_left = 0.0
+        self._seg = False
         self.mode = DriveMode.TRACK
 
-    def set_target(self, q_target: tuple[float, ...] | list[float], duration_s: float) -> None:
-        """Start a linear reference segment to ``q_target`` (rad) lasting ``duration_s`` (s)."""
-        self._target = list(q_target)
+    def ref_at(self, t: float) -> list[float]:
+        """The reference (rad) at time ``t`` (s), without changing it."""
+        if not self._seg:
+            return self.ref
+        e = min(max(t - self._seg_t0, 0.0), self._seg_dur)
+        return [r + v * e for r, v in zip(self._seg_r0, self._seg_v)]
+
+    def set_target(self, q_target: tuple[float, ...] | list[float], duration_s: float, now: float) -> None:
+        """Linear interpolation: from time ``now`` (s) a reference segment from the present
+        reference to ``q_target`` (rad) lasting ``duration_s`` (s), then hold ``q_target``."""
+        r0 = self.ref_at(now)
         inv = 1.0 / duration_s
-        self._ref_vel = [(q_target[j] - self.ref[j]) * inv for j in range(self.n)]
-        self._interp_left = duration_s
+        self._start(now, r0, [(q_target[j] - r0[j]) * inv for j in range(self.n)], duration_s)
+        self._target = list(q_target)
+
+    def set_extrapolated(self, q_set: tuple[float, ...] | list[float], v: tuple[float, ...] | list[float],
+                         duration_s: float, now: float) -> None:
+        """Extrapolation: at time ``now`` (s) the reference jumps to ``q_set`` (rad) and moves
+        on at ``v`` (rad/s) for ``duration_s`` (s), then stays there (until hold_target)."""
+        self._start(now, list(q_set), list(v), duration_s)
+        self._target = list(q_set)
+
+    def _start(self, now: float, r0: list[float], v: list[float], dur: float) -> None:
+        self._seg = True
+        self._seg_t0 = now
+        self._seg_dur = dur
+        self._seg_r0 = r0
+        self._seg_v = v
+        self.ref = list(r0)
 
     def brake(self) -> None:
         """Decelerate every joint to rest at its acceleration limit; then brakes on."""
@@ -109,29 +144,31 @@ class ServoModel:
         self.qd[joint] = 0.0
 
     def _stop_reference(self) -> None:
-        self._interp_left = 0.0
-        self._ref_vel = [0.0] * self.n
+        self._seg = False
 
     # --- dynamics -------------------------------------------------------------------------
-    def step(self) -> None:
-        """Advance the model by one tick ``dt``."""
+    def step(self, t: float) -> None:
+        """Advance the model by one tick ``dt``, ending at time ``t`` (s)."""
         dt = self.dt
         cfg = self.cfg
         q, qd = self.q, self.qd
         if self.mode == DriveMode.TRACK:
-            if self._interp_left > 0.0:
-                h = min(dt, self._interp_left)
-                self._interp_left -= h
-                frac = h / dt
-                ref = self.ref
-                for j in range(self.n):
-                    ref[j] += self._ref_vel[j] * h
-                if self._interp_left <= 1e-12:
-                    self._interp_left = 0.0
-                    self.ref = list(self._target)
-                vff = [v * frac for v in self._ref_vel]
+            if self._seg:
+                e = t - self._seg_t0
+                if e < 0.0:
+                    e = 0.0
+                dur = self._seg_dur
+                if e >= dur:
+                    # Segment over: the feed-forward covers the part of the tick inside it.
+                    frac = max(0.0, dur - (e - dt)) / dt
+                    self.ref = [r + v * dur for r, v in zip(self._seg_r0, self._seg_v)]
+                    vff = [v * frac for v in self._seg_v]
+                    self._seg = False
+                else:
+                    self.ref = [r + v * e for r, v in zip(self._seg_r0, self._seg_v)]
+                    vff = self._seg_v
             else:
-                vff = [0.0] * self.n
+                vff = self._zero
             ref = self.ref
             for j in range(self.n):
                 if self.stuck[j]:

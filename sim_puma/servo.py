@@ -96,6 +96,7 @@ class ServoController:
         self._t_alive = now  # time of the last expected frame (watchdog)
         self._next_tick = now + cfg.dt
         self._refused: set[int] = set()  # refusal codes already reported in this state
+        self._zero_v = (0.0,) * cfg.n_joints
         self._stuck_pending: list[tuple[int, float]] = []
 
     # --- helpers --------------------------------------------------------------------------
@@ -226,11 +227,23 @@ class ServoController:
         code, joint = check_setpoint(q, self._last_sp, cfg.q_min, cfg.q_max, cfg.qd_max, period, cycles, qd)
         if code != FaultCode.NONE:
             return self._latch(code, joint, self._refusal_text(code, joint, cycle, cycles, q, qd))
-        if self.state == ServoState.HOLDING:
+        resumed = self.state == ServoState.HOLDING
+        if resumed:
             self._set_state(ServoState.ENABLED)
             self._t_alive = now
             self._consecutive = 0
-        self.model.set_target(q, period)
+        if cfg.interpolation == "linear":
+            self.model.set_target(q, period, now)
+        else:
+            if qd is not None:
+                v = qd
+            elif self._have_cycle and not resumed:
+                inv = 1.0 / (period * cycles)
+                last = self._last_sp
+                v = tuple([(q[j] - last[j]) * inv for j in range(cfg.n_joints)])
+            else:
+                v = self._zero_v  # first set-point after ENABLE or HOLD
+            self.model.set_extrapolated(q, v, period, now)
         self._last_sp = tuple(q)
         self.applied_cycle = cycle % U32
         self._have_cycle = True
@@ -295,7 +308,7 @@ class ServoController:
                     if t >= item[1]:
                         self.model.stick(item[0])
                         self._stuck_pending.remove(item)
-            self.model.step()
+            self.model.step(t)
             if self.state == ServoState.ENABLED or self.state == ServoState.HOLDING:
                 reports.extend(self._watchdog(t))
             self._next_tick += dt
@@ -311,6 +324,8 @@ class ServoController:
         limit = self.cfg.miss_limit
         missed = math.floor((t - self._t_alive) / period - 0.5)
         if missed > self._consecutive:
+            if self._consecutive == 0 and self.state == ServoState.ENABLED:
+                self.model.hold_target()  # set-point missing: hold the last one, v_ff = 0
             self.missed_total += missed - self._consecutive
             self._consecutive = missed
             if missed >= limit:

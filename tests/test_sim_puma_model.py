@@ -81,10 +81,10 @@ def test_speed_and_acceleration_limits_hold() -> None:
     cfg = ServoConfig()
     m = ServoModel(cfg)
     m.track_from_here()
-    m.set_target((1.0,) + (0.0,) * 5, T)  # a huge step (not plausibility-checked at this level)
+    m.set_target((1.0,) + (0.0,) * 5, T, 0.0)  # a huge step (not plausibility-checked at this level)
     v_prev = 0.0
-    for _ in range(2000):
-        m.step()
+    for k in range(2000):
+        m.step((k + 1) * cfg.dt)
         assert abs(m.qd[0]) <= cfg.qd_max[0] + 1e-12
         assert abs(m.qd[0] - v_prev) <= cfg.qdd_max[0] * cfg.dt + 1e-9
         v_prev = m.qd[0]
