@@ -1,0 +1,226 @@
+"""Process faults through real processes: sim-puma killed and restarted; rakcd SIGTERM, SIGKILL
+and restart; a stuck joint. rakcd.testbed runs sim-puma on a pty and rakcd on it.
+
+What is checked after each: the state and its cause, the run records and telemetry on disk,
+the jobs still stored, and from sim-puma's ``--record`` that the arm was not moved while
+nobody commanded it (every set-point it accepted after a restart is the position it was
+holding, until the next command) and that its own watchdog stopped it meanwhile.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import time
+from pathlib import Path
+
+import pytest
+
+from lineproxy import match_setpoints, read_record, sequence_faults, telemetry_q_cmd
+from protocol import FaultCode, Status
+from rakcd.testbed import Testbed
+
+REPO = Path(__file__).resolve().parent.parent
+CASE_A = REPO / "examples" / "ex1_case_a_100ms.yaml"
+CASE_A_START = "--start-deg=-45,-20,-5,0,50,0"
+CHUNK = 100  # telemetry_chunk_rows for these benches (the default is 250)
+TOL = 1.5e-6  # rad: the wire carries 1 urad
+
+
+def _rows_on_disk(tb: Testbed, run_id: str) -> tuple[list[str], list[list[str]], str]:
+    text = (Path(tb.state_dir) / "runs" / run_id / "telemetry.csv").read_text()
+    lines = text.split("\n")
+    cols = lines[0].split(",")
+    return cols, [ln.split(",") for ln in lines[1:-1]], lines[-1]
+
+
+def _meta(tb: Testbed, run_id: str) -> dict:
+    return json.loads((Path(tb.state_dir) / "runs" / run_id / "meta.json").read_text())
+
+
+def _wait_outcome(tb: Testbed, run_id: str, timeout: float = 10.0) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        m = _meta(tb, run_id)
+        if m["outcome"] != "running":
+            return m
+        time.sleep(0.05)
+    raise AssertionError(f"run {run_id} still running")
+
+
+def _split_lifetimes(rx: list[dict]) -> list[list[dict]]:
+    """rx lines split where the controller's SETPOINT cycle counter restarted (a new rakcd)."""
+    out: list[list[dict]] = [[]]
+    for r in rx:
+        if out[-1] and r["cycle"] <= out[-1][-1]["cycle"]:
+            out.append([])
+        out[-1].append(r)
+    return out
+
+
+def _deg_to_rad(v: list[float]) -> list[float]:
+    return [math.radians(x) for x in v]
+
+
+def _same(q: list[float], h: list[float], tol: float = TOL) -> bool:
+    return max(abs(a - b) for a, b in zip(q, h)) <= tol
+
+
+# ----------------------------------------------------------------------------- rakcd killed
+
+
+def test_rakcd_sigkill_mid_run_then_restart(tmp_path: Path) -> None:
+    rec = tmp_path / "record.jsonl"
+    with Testbed(sim_args=[CASE_A_START, "--record", str(rec)], base_dir=tmp_path,
+                 rakcd_args=["--telemetry-chunk-rows", str(CHUNK)]) as tb:
+        job_id = tb.upload_file(CASE_A)["result"]["job_id"]
+        run_id = tb.call("start", job_id=job_id)["run_id"]
+        st = tb.wait_until(lambda s: s["run"] is not None and s["run"]["cycles"] > 3 * CHUNK + 30,
+                           what="a few chunks")
+        seen = st["run"]["cycles"]
+        assert tb.stop_rakcd(sig=signal.SIGKILL) == -signal.SIGKILL
+        time.sleep(1.0)  # nobody streams: the servo's watchdog must stop and hold the arm
+        # telemetry on disk: whole chunks, every row complete, cycles consecutive
+        cols, rows, tail = _rows_on_disk(tb, run_id)
+        assert tail == ""  # no torn line
+        assert len(rows) % CHUNK == 0 and len(rows) >= seen - 2 * CHUNK, (len(rows), seen)
+        assert all(len(r) == len(cols) for r in rows)
+        ci = cols.index("cycle")
+        cyc = [int(r[ci]) for r in rows]
+        assert cyc == list(range(cyc[0], cyc[0] + len(cyc)))
+        # restart: the job is still there, the run is marked interrupted with its rows
+        tb.start_rakcd(wait_state=None)
+        st = tb.wait_state("IDLE", "FAULT", timeout=20)
+        assert st["state"] == "IDLE", st  # a stale COMM_TIMEOUT of the old session is cleared
+        assert job_id in [j["job_id"] for j in tb.call("list")["jobs"]]
+        runs = {r["run_id"]: r for r in tb.call("runs")["runs"]}
+        assert runs[run_id]["outcome"] == "interrupted" and runs[run_id]["cycles"] == len(rows)
+        assert st["run"] is None
+        held = st["joints_deg"]
+        time.sleep(1.0)
+        st2 = tb.status()
+        assert st2["state"] == "IDLE" and st2["run"] is None
+        for a, b in zip(st2["joints_deg"], held):
+            assert a == pytest.approx(b, abs=1e-3)  # not moved until commanded
+        tb.call("movej", joints_deg=[-40, -20, -5, 0, 50, 0], duration_s=1.5)
+        st = tb.wait_state("IDLE", "FAULT", timeout=15)
+        assert st["state"] == "IDLE" and st["joints_deg"][0] == pytest.approx(-40, abs=0.05)
+        tb.kill_sim(signal.SIGTERM)
+        rx, tx = read_record(rec)
+    first, second = _split_lifetimes(rx)
+    # what the killed daemon sent and the servo applied, against its telemetry on disk
+    q_rows = [tuple(float(r[cols.index(f"q_cmd_{j}")]) for j in range(1, 7)) for r in rows]
+    m = match_setpoints(first, [q_rows])
+    assert m["offsets"][0] is not None
+    sf = sequence_faults([r["cycle"] for r in first])
+    assert sf == {"setpoints": len(first), "lost": 0, "duplicated": 0, "reordered": 0}
+    # set-points after the last row on disk are the (at most two) chunks lost with the process
+    assert len(m["unmatched"]) <= 2 * CHUNK
+    assert all(c > m["offsets"][0] + len(rows) - 1 for c in m["unmatched"])
+    # the servo's watchdog: the first FEEDBACK to the new daemon reports COMM_TIMEOUT, braked
+    t_kill = first[-1]["t"]
+    after = [t for t in tx if t["t"] > t_kill + 0.5]
+    assert after and after[0]["fault"] == FaultCode.COMM_TIMEOUT
+    assert not after[0]["status"] & Status.ENABLED
+    # the new daemon held the arm where the servo had stopped it until the movej
+    hold = after[0]["q"]
+    moved = next(i for i, r in enumerate(second) if not _same(r["q"], hold, 2e-5))
+    assert moved > 200  # ~1 s of set-points at the hold position came first
+    assert all(_same(r["q"], hold, 2e-5) for r in second[:moved])
+
+
+def test_rakcd_sigterm_mid_run_then_restart(tmp_path: Path) -> None:
+    rec = tmp_path / "record.jsonl"
+    with Testbed(sim_args=[CASE_A_START, "--record", str(rec)], base_dir=tmp_path) as tb:
+        job_id = tb.upload_file(CASE_A)["result"]["job_id"]
+        run_id = tb.call("start", job_id=job_id)["run_id"]
+        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 1.0, what="t > 1 s")
+        assert tb.stop_rakcd(sig=signal.SIGTERM) == 0
+        meta = _meta(tb, run_id)
+        assert meta["outcome"] == "stopped"
+        cols, rows, tail = _rows_on_disk(tb, run_id)
+        assert tail == "" and len(rows) == meta["cycles"]  # every row flushed
+        ri = cols.index("rate")
+        assert float(rows[-1][ri]) == pytest.approx(0.0, abs=1e-9)  # ramped to rest
+        tb.start_rakcd()
+        st = tb.status()
+        assert st["state"] == "IDLE" and st["run"] is None
+        assert job_id in [j["job_id"] for j in tb.call("list")["jobs"]]
+        time.sleep(0.8)
+        # after the restart the stored job runs again from where the arm is (checked there)
+        run2 = tb.call("start", job_id=job_id)["run_id"]
+        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.3, what="t > 0.3 s")
+        tb.call("stop")
+        st = tb.wait_state("IDLE", timeout=15)
+        assert st["cause"] == "STOPPED" and _wait_outcome(tb, run2)["outcome"] == "stopped"
+        tb.kill_sim(signal.SIGTERM)
+        rx, tx = read_record(rec)
+    first, second = _split_lifetimes(rx)
+    q_rows = [tuple(float(r[cols.index(f"q_cmd_{j}")]) for j in range(1, 7)) for r in rows]
+    m = match_setpoints(first, [q_rows])
+    assert m["unmatched"] == [], m["unmatched"][:5]
+    hold = second[0]["q"]
+    assert _same(hold, list(q_rows[-1]), 2e-4)  # the new daemon holds where the old one stopped
+    n_still = next((i for i, r in enumerate(second) if not _same(r["q"], hold, 2e-5)), len(second))
+    assert n_still > 300  # ~0.8 s and more at rest before anything was commanded
+
+
+# ----------------------------------------------------------------------------- sim-puma killed
+
+
+def test_servo_crash_and_restart_arm_not_moved_until_reset(tmp_path: Path) -> None:
+    rec1, rec2 = tmp_path / "record1.jsonl", tmp_path / "record2.jsonl"
+    with Testbed(sim_args=["--record", str(rec1)], base_dir=tmp_path) as tb:
+        run_id = tb.call("movej", joints_deg=[0, 0, 50, 0, 0, 0], duration_s=3.0)["run_id"]
+        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.8, what="t > 0.8 s")
+        tb.kill_sim(signal.SIGKILL)
+        st = tb.wait_state("FAULT", timeout=10)
+        assert st["fault"]["code"] == "LINK_LOST"
+        assert _wait_outcome(tb, run_id)["outcome"] == "fault"
+        where = st["joints_deg"]
+        # a new servo process comes up where the arm is (a real arm does not move when its
+        # controller restarts)
+        start = "--start-deg=" + ",".join(f"{x:.4f}" for x in where)
+        tb.start_sim(extra_args=[start, "--record", str(rec2), "--miss-limit=50"])
+        st = tb.wait_until(lambda s: s["link"]["connected"], timeout=15, what="link back")
+        assert st["state"] == "FAULT" and st["cause"] == "RECONNECTED"
+        time.sleep(0.5)
+        assert tb.status()["state"] == "FAULT"
+        tb.call("reset")
+        st = tb.wait_state("IDLE", timeout=15)
+        hold = _deg_to_rad(st["commanded_deg"])
+        time.sleep(0.3)
+        tb.call("movej", joints_deg=[0, 0, 10, 0, 0, 0], duration_s=1.5)
+        st = tb.wait_state("IDLE", "FAULT", timeout=15)
+        assert st["state"] == "IDLE" and st["joints_deg"][2] == pytest.approx(10, abs=0.05)
+        tb.kill_sim(signal.SIGTERM)
+        rx2, tx2 = read_record(rec2)
+    # nothing was accepted before the reset: the first set-point is the hold position
+    assert rx2 and _same(rx2[0]["q"], hold)
+    assert all(t["status"] & Status.ENABLED == 0 for t in tx2[:5])
+    n_still = next(i for i, r in enumerate(rx2) if not _same(r["q"], hold))
+    assert n_still > 100
+    assert sequence_faults([r["cycle"] for r in rx2])["lost"] == 0
+
+
+# ----------------------------------------------------------------------------- stuck joint
+
+
+def test_stuck_joint_is_detected_named_and_streaming_stops(tmp_path: Path) -> None:
+    rec = tmp_path / "record.jsonl"
+    with Testbed(sim_args=["--stuck-joint", "4", "--record", str(rec)], base_dir=tmp_path) as tb:
+        run_id = tb.call("movej", joints_deg=[0, 0, 0, 30, 20, 0], duration_s=2.0)["run_id"]
+        st = tb.wait_state("FAULT", timeout=10)
+        assert st["fault"]["code"] == "FOLLOWING_ERROR" and st["fault"]["joint"] == 4
+        assert st["fault"]["message"].startswith("following error on joint 4: ")
+        meta = _wait_outcome(tb, run_id)
+        assert meta["outcome"] == "fault" and "joint 4" in meta["detail"]
+        n_fault = len(read_record(rec)[0]) if rec.exists() else 0
+        time.sleep(0.5)
+        tb.kill_sim(signal.SIGTERM)
+        rx, tx = read_record(rec)
+    # joint 4 never moved; the others followed until the fault; then streaming stopped
+    assert all(abs(t["q"][3]) < 1e-3 for t in tx)
+    assert len(rx) <= n_fault + 40  # the record is written every 50 ms
+    assert st["joints_deg"][3] == pytest.approx(0.0, abs=0.01)
