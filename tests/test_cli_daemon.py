@@ -268,15 +268,15 @@ def test_watch_on_a_terminal_redraws_and_ctrl_c_exits_0(idle: Testbed) -> None:
 
 def test_watch_piped_plain_and_json(idle: Testbed) -> None:
     env = {k: v for k, v in os.environ.items() if k != "RAKCD_SOCKET"}
-    cases = [((), lambda ln: ln.split()[1] == "state=IDLE"),
-             (("--json",), lambda ln: json.loads(ln)["state"] == "IDLE")]
-    for extra, check in cases:
+    cases = [((), lambda ln: ln.split()[1] == "state=IDLE", signal.SIGINT),
+             (("--json",), lambda ln: json.loads(ln)["state"] == "IDLE", signal.SIGTERM)]
+    for extra, check, sig in cases:
         p = subprocess.Popen([str(BIN / "rakc"), "--socket", idle.socket, "watch", "--interval",
                               "0.1", *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              text=True, env=env)
         try:
             lines = [p.stdout.readline() for _ in range(3)]
-            p.send_signal(signal.SIGINT)
+            p.send_signal(sig)                 # Ctrl-C or systemctl/kill: a clean exit 0
             assert p.wait(15) == 0
             assert "Traceback" not in p.stderr.read()
         finally:

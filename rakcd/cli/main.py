@@ -19,6 +19,7 @@ import math
 import os
 import re
 import shutil
+import signal
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -40,6 +41,14 @@ class ExitCode(enum.IntEnum):
     REFUSED = 4
     FAULT = 5
     INTERRUPTED = 130
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM arrived: unwind like Ctrl-C (the live view restores the cursor), exit 143."""
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise Terminated()
 
 
 class UsageError(Exception):
@@ -845,6 +854,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:
         return int(exc.code) if isinstance(exc.code, int) else ExitCode.USAGE
     try:
+        signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:                 # not the main thread (embedded use): keep the default
+        pass
+    try:
         return int(args.func(args))
     except UsageError as exc:
         _err(str(exc))
@@ -861,10 +874,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ClientError as exc:
         _err(str(exc))
         return ExitCode.OTHER
-    except KeyboardInterrupt:
-        print(file=sys.stderr)
+    except KeyboardInterrupt as exc:
         if args.command == "watch" and not getattr(args, "until_done", False):
             return ExitCode.OK
+        if isinstance(exc, Terminated):
+            return 128 + signal.SIGTERM
+        print(file=sys.stderr)
         _err("interrupted; the daemon carries on (rakc stop ends a run, rakc status shows it)")
         return ExitCode.INTERRUPTED
     except BrokenPipeError:
