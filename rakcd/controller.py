@@ -62,7 +62,7 @@ class ControllerParams:
     gamma: float = 1.0
     damping: str = "manipulability"
     sv0: float = 0.05
-    diagnostics: str = "full"
+    diagnostics: str = "basic"
     baseline: bool = False
     baseline_k: float = 200.0
 

@@ -301,7 +301,7 @@ def parse_job(text: str, source: str = "<job>", base_dir: Path | None = None,
         gamma=gamma,
         damping=cdoc.get("damping", "manipulability"),
         sv0=ctx.number(cdoc.get("sv0", 0.05), "controller.sv0", positive=True),
-        diagnostics=cdoc.get("diagnostics", "full"),
+        diagnostics=cdoc.get("diagnostics", "basic"),
         baseline=cdoc.get("baseline", False),
         baseline_k=ctx.number(cdoc.get("baseline_k", 200.0), "controller.baseline_k", positive=True),
     )
