@@ -357,3 +357,31 @@ def test_estop_status_has_estopped_and_faulted() -> None:
     s.estop(0.01)
     st = s.status()
     assert st & Status.ESTOPPED and st & Status.FAULTED and not st & Status.ENABLED
+
+
+@pytest.mark.parametrize("interp, lo, hi", [("extrapolate", 0.0, 0.08), ("linear", 0.25, 0.29)])
+def test_following_error_at_constant_speed_by_interpolation(interp: str, lo: float, hi: float) -> None:
+    # 90 deg cycloid in 1.333 s (135 deg/s peak), on-time set-points, no quantisation:
+    # extrapolation has no lag, linear interpolation trails by one period (v * T = 0.27 deg).
+    cfg = ServoConfig(interpolation=interp, resolution=(0.0,) * 6)
+    s = enabled(cfg)
+    amp, dur = 90 * DEG, 1.333
+    n = int(dur / T) + 50
+    targets = [(cycloid(amp, dur, (k + 1) * T),) + (0.0,) * 5 for k in range(n)]
+    err, _ = stream(s, targets)
+    assert lo * DEG <= err <= hi * DEG
+
+
+def test_missing_setpoint_returns_to_the_last_one() -> None:
+    # Extrapolation runs for one period only; at the watchdog's first miss the reference goes
+    # back to the last set-point (PROTOCOL.md 6.4: hold it, no extrapolation).
+    s = enabled(ServoConfig(resolution=(0.0,) * 6))
+    v = 100 * DEG
+    targets = [(v * T * (k + 1),) + (0.0,) * 5 for k in range(100)]
+    _, t = stream(s, targets)
+    last = targets[-1][0]
+    s.advance(t + 1.2 * T)
+    assert s.model.ref[0] == pytest.approx(last + v * T, abs=1e-9)  # extrapolated one period
+    s.advance(t + 8 * T)
+    assert s.model.ref[0] == pytest.approx(last, abs=1e-12) and s.status() & Status.HOLDING
+    assert s.model.qd[0] < v  # decelerating (from 100 deg/s this overshoots: v^2/2a = 5 deg)
