@@ -28,7 +28,8 @@ def test_socket_precedence(tmp_path: Path) -> None:
     (run / "arm1").mkdir(parents=True)
     env = {"RAKCD_SOCKET": "/x/env.sock", "RAKCD_INSTANCE": "arm2"}
     assert resolve_socket("/x/arg.sock", "arm1", env, str(run)) == "/x/arg.sock"
-    assert resolve_socket(None, "arm1", env, str(run)) == "/x/env.sock"
+    assert resolve_socket(None, "arm1", env, str(run)) == str(run / "arm1" / "rakcd.sock")
+    assert resolve_socket(None, None, env, str(run)) == "/x/env.sock"
     assert resolve_socket(None, "arm1", {"RAKCD_INSTANCE": "arm2"}, str(run)) == str(run / "arm1" / "rakcd.sock")
     assert resolve_socket(None, None, {"RAKCD_INSTANCE": "arm2"}, str(run)) == str(run / "arm2" / "rakcd.sock")
     # Nothing given, nothing running: the contract default (under run_dir).
@@ -146,6 +147,16 @@ def test_query_commands_take_json() -> None:
 def test_movej_negative_angles_parse() -> None:
     a = build_parser().parse_args(["movej", "0", "-45", "180", "0", "45", "-90", "-d", "3"])
     assert a.joints_deg == [0.0, -45.0, 180.0, 0.0, 45.0, -90.0] and a.duration == 3.0
+
+
+def test_refusal_hints_follow_the_state() -> None:
+    from rakcd.cli.main import _refusal_hint
+    def hint(msg: str) -> str:
+        return _refusal_hint(RequestRefused("x", "BAD_STATE", msg))
+    assert "rakc reset" in hint("cannot move: state is FAULT (servo fault; reset first)")
+    assert "rakc stop" in hint("cannot start: state is MOVING")
+    assert "rakc resume" in hint("cannot start: state is HELD")
+    assert hint("cannot hold: state is IDLE (nothing is moving)") == ""
 
 
 def test_exit_codes_are_stable() -> None:

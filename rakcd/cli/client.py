@@ -59,7 +59,9 @@ class RequestRefused(ClientError):
 def resolve_socket(socket_arg: str | None = None, instance: str | None = None,
                    environ: dict[str, str] | None = None,
                    run_dir: str = "/run/rakcd") -> str:
-    """Pick the socket path: --socket, then $RAKCD_SOCKET, then -i/$RAKCD_INSTANCE, then default.
+    """Pick the socket path: --socket, -i NAME, $RAKCD_SOCKET, $RAKCD_INSTANCE, then default.
+
+    Command-line options beat environment variables; a path beats an instance name.
 
     The default is `/run/rakcd/rakcd.sock` if it exists; otherwise, when exactly one service
     instance socket `/run/rakcd/NAME/rakcd.sock` exists, that one (one arm is the usual case);
@@ -68,11 +70,12 @@ def resolve_socket(socket_arg: str | None = None, instance: str | None = None,
     env = os.environ if environ is None else environ
     if socket_arg:
         return socket_arg
+    if instance:
+        return os.path.join(run_dir, instance, "rakcd.sock")
     if env.get(ENV_SOCKET):
         return env[ENV_SOCKET]
-    name = instance or env.get(ENV_INSTANCE)
-    if name:
-        return os.path.join(run_dir, name, "rakcd.sock")
+    if env.get(ENV_INSTANCE):
+        return os.path.join(run_dir, env[ENV_INSTANCE], "rakcd.sock")
     default = os.path.join(run_dir, "rakcd.sock")
     if os.path.exists(default):
         return default

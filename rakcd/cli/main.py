@@ -655,9 +655,9 @@ _DESCRIPTION = """\
 Drive the rakcd robot controller: upload jobs, start and stop runs, watch the arm, fetch
 telemetry. rakc talks to the daemon over its control socket.
 
-The socket is chosen by, in order: --socket PATH, $RAKCD_SOCKET, -i NAME or $RAKCD_INSTANCE
-(/run/rakcd/NAME/rakcd.sock, the socket of rakcd@NAME.service), else /run/rakcd/rakcd.sock,
-or the only running instance's socket when exactly one runs.
+The socket is chosen by, in order: --socket PATH, -i NAME (/run/rakcd/NAME/rakcd.sock, the
+socket of rakcd@NAME.service), $RAKCD_SOCKET, $RAKCD_INSTANCE, else /run/rakcd/rakcd.sock or,
+when only one instance runs, that instance's socket.
 """
 
 _EXIT_CODES = """\
@@ -912,15 +912,18 @@ def _sim_args(argv: Sequence[str]) -> list[str] | None:
 
 
 def _refusal_hint(exc: RequestRefused) -> str:
-    """What to do next after a refusal, when it is obvious."""
-    m = exc.message.lower()
+    """What to do next after a refusal, when it is obvious (from the state the daemon names)."""
     if exc.code == "BAD_STATE":
-        if "fault" in m:
-            return "\n  the daemon is in FAULT: see rakc status, then clear it with rakc reset"
-        if "moving" in m or "stopping" in m:
-            return "\n  a run is active: wait for it (rakc watch --until-done) or end it with rakc stop"
-        if "held" in m:
-            return "\n  the run is held: rakc resume continues it, rakc stop ends it"
+        m = re.search(r"state is ([A-Z]+)", exc.message)
+        state = m.group(1) if m else ""
+        hint = {"FAULT": "the daemon is in FAULT: see rakc status, then clear it with rakc reset",
+                "MOVING": "a run is active: wait for it (rakc watch --until-done) or end it with rakc stop",
+                "STOPPING": "the run is stopping: wait for IDLE (rakc watch --until-done)",
+                "HELD": "the run is held: rakc resume continues it, rakc stop ends it",
+                "DISCONNECTED": "the servo link is down: check the serial device (rakc status)",
+                "CONNECTING": "the daemon is connecting to the servo: try again in a moment",
+                }.get(state, "")
+        return f"\n  {hint}" if hint else ""
     if exc.code == "NOT_CONNECTED":
         return "\n  the servo link is down: check the serial device and rakc status"
     if exc.code == "NOT_FOUND":
