@@ -377,7 +377,7 @@ def test_missing_setpoint_returns_to_the_last_one() -> None:
     # back to the last set-point (PROTOCOL.md 6.4: hold it, no extrapolation).
     s = enabled(ServoConfig(resolution=(0.0,) * 6))
     v = 100 * DEG
-    targets = [(v * T * (k + 1),) + (0.0,) * 5 for k in range(100)]
+    targets = [(v * T * (k + 1),) + (0.0,) * 5 for k in range(400)]  # long enough to be in step
     _, t = stream(s, targets)
     last = targets[-1][0]
     s.advance(t + 1.2 * T)
