@@ -182,7 +182,22 @@ class Endpoint:
             if self.faults.drop():
                 continue
             self.frames_in += 1
-            self.handle(msg, now)
+            try:
+                self.handle(msg, now)
+            except Exception as e:  # a servo bug must not kill the servo: latch INTERNAL, go on
+                self.internal_error(msg, e, now)
+
+    def internal_error(self, msg: Message, e: Exception, now: float) -> None:
+        """Latch INTERNAL after an unexpected error while handling ``msg``; log one line."""
+        self.log(f"sim-puma: internal error handling {type(msg).__name__} seq {msg.seq}: "
+                 f"{type(e).__name__}: {e}")
+        self.servo.model.brake()
+        reports = self.servo.latch_internal(f"{type(e).__name__} handling {type(msg).__name__}")
+        try:
+            self._send_faults(reports, now)
+            self._feedback(now, msg.seq)
+        except Exception as e2:  # noqa: BLE001 - last resort, keep serving
+            self.log(f"sim-puma: internal error while reporting it: {type(e2).__name__}: {e2}")
 
     def _lost(self, e: OSError) -> None:
         self.log(f"sim-puma: link lost ({e}); waiting for {self.link.path} to come back")

@@ -266,6 +266,10 @@ class ServoController:
                            f"{math.degrees(cfg.qd_max[j]):.1f} deg/s")
         return head + f"{len(q)} joints given, servo has {cfg.n_joints}"
 
+    def latch_internal(self, detail: str) -> list[FaultReport]:
+        """Latch INTERNAL (a bug of the servo itself) and brake."""
+        return self._latch(FaultCode.INTERNAL, -1, "internal error: " + detail)
+
     def _latch(self, code: int, joint: int, detail: str) -> list[FaultReport]:
         self._set_state(ServoState.FAULT)
         self.fault = int(code)

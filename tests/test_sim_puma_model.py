@@ -385,3 +385,42 @@ def test_missing_setpoint_returns_to_the_last_one() -> None:
     s.advance(t + 8 * T)
     assert s.model.ref[0] == pytest.approx(last, abs=1e-12) and s.status() & Status.HOLDING
     assert s.model.qd[0] < v  # decelerating (from 100 deg/s this overshoots: v^2/2a = 5 deg)
+
+
+def test_internal_error_latches_internal_and_keeps_serving() -> None:
+    # A bug while handling a frame must latch INTERNAL and answer, not kill the servo.
+    from protocol import Decoder, Fault, Feedback, Heartbeat, encode_frame
+    from sim_puma.endpoint import Endpoint
+
+    class Sink:
+        path = "sink"
+
+        def __init__(self, incoming: bytes) -> None:
+            self.incoming = incoming
+            self.data = b""
+
+        def read(self) -> bytes:
+            d, self.incoming = self.incoming, b""
+            return d
+
+        def write(self, d: bytes) -> None:
+            self.data += d
+
+    s = ServoController(ServoConfig(), 0.0)
+    sink = Sink(encode_frame(Heartbeat(5, 0)) + encode_frame(Heartbeat(6, 0)))
+    logged: list[str] = []
+    ep = Endpoint(sink, s, FaultInjector(FaultConfig(), 0.0), log=logged.append)  # type: ignore[arg-type]
+    calls = []
+
+    def buggy(now: float) -> None:
+        calls.append(now)
+        if len(calls) == 1:
+            raise ZeroDivisionError("bug")
+
+    s.heartbeat = buggy  # type: ignore[method-assign]
+    ep._receive(0.0)
+    msgs = Decoder().feed(sink.data)
+    assert [type(m) for m in msgs] == [Fault, Feedback, Feedback]  # both heartbeats answered
+    assert msgs[0].code == FaultCode.INTERNAL and "ZeroDivisionError" in msgs[0].detail
+    assert msgs[1].fault == FaultCode.INTERNAL and s.state == ServoState.FAULT
+    assert "internal error" in logged[0] and "seq 5" in logged[0]
