@@ -132,6 +132,9 @@ class Bench:
     def rakcd(self, port: str, *extra: str) -> Proc:
         p = self.start([str(BIN / "rakcd"), "--port", port, "--socket", str(self.sock),
                         "--state-dir", str(self.state),
+                        # A shared VM stalls 5-130 ms: allow 5 deg for 10 cycles of following
+                        # error (default 2 deg, 3 cycles); a lost link still faults at once.
+                        "--following-error-deg", "5", "--following-error-cycles", "10",
                         "--reconnect-interval-s", "0.2", *extra], "rakcd")
         wait_until(self.sock.exists, 30, "the rakcd socket")
         return p
