@@ -114,10 +114,13 @@ def test_histogram_percentiles_match_numpy() -> None:
         h.add(float(v))
     s = h.summary()
     for key, q in (("median", 50), ("p99", 99), ("p999", 99.9)):
-        # 1 us bins, nearest rank: exactly the inverted-CDF percentile of the floored data
-        assert s[key] == np.percentile(np.floor(data), q, method="inverted_cdf"), key
+        want = np.percentile(np.floor(data), q, method="inverted_cdf")
+        if want < 1024:  # 1 us bins, nearest rank: exact
+            assert s[key] == want, key
+        else:  # 16 us bins above 1 ms: the bin's lower edge
+            assert want - 16 < s[key] <= want, key
     assert s["max"] == round(data.max())
-    assert h.count_over(1000) == int((np.floor(data) > 1000).sum())
+    assert h.count_over(400) == int((np.floor(data) > 400).sum())
     h.reset()
     assert h.summary()["p99"] == 0.0 and h.count == 0
 

@@ -155,6 +155,9 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("spin_us", float, 200.0,
             "sleep until this long before each deadline, then spin", unit="us",
             check=_range(0, 2000)),
+    Setting("switch_interval_us", float, 50.0,
+            "Python GIL switch interval: the longest a client thread delays the loop's wake-up "
+            "(kept below spin_us)", unit="us", check=_range(5, 5000)),
     Setting("with_velocity", bool, False, "send joint velocity feed-forward in SETPOINT"),
     Setting("telemetry_chunk_rows", int, 250,
             "telemetry rows per chunk written to disk (a SIGKILL loses at most one chunk)",
@@ -197,6 +200,7 @@ class Config:
     mlockall: bool = True
     cpu: int | None = None
     spin_us: float = 200.0
+    switch_interval_us: float = 50.0
     with_velocity: bool = False
     telemetry_chunk_rows: int = 250
     max_request_bytes: int = 4 * 1024 * 1024

@@ -199,6 +199,10 @@ class Daemon:
         self._servo_fault_seen: tuple[int, int] | None = None
         self._last_rtt_us: float | None = None
         self._ever_enabled = False
+        self._collects = 0
+        self.gc_max_us = 0.0
+        self._stats_lock = threading.Lock()
+        self._stats_cache: tuple[float, dict[str, Any]] | None = None
 
     # ================================================================== lifecycle
 
@@ -300,10 +304,19 @@ class Daemon:
                 self._maybe_collect(t1, deadline)
 
     def _maybe_collect(self, now: int, deadline: int) -> None:
-        """gc.collect only when no motion is streamed, at most once a second, with time left."""
+        """gc.collect only when no motion is streamed, at most once a second, with time left.
+
+        The young generations every second, a full collection every 10th time (the start-up
+        heap is frozen, so a full pass only walks what was allocated since).
+        """
         if now - self._last_collect_ns > 1_000_000_000 and deadline - now > self.period_ns // 2:
             self._last_collect_ns = now
-            gc.collect(1)
+            self._collects += 1
+            t0 = time.monotonic_ns()
+            gc.collect(2 if self._collects % 10 == 0 else 1)
+            us = (time.monotonic_ns() - t0) / 1000.0
+            if us > self.gc_max_us:
+                self.gc_max_us = us
 
     def _on_readable(self, now_ns: int) -> None:
         """Called from wait_until when the port is readable: read and stamp arrivals."""
@@ -811,6 +824,7 @@ class Daemon:
         if state == self.state and cause == self.cause and not force:
             return
         prev = self.state
+        self._stats_cache = None  # a status after a transition shows fresh statistics
         self.state = state
         self.cause = cause
         self.state_since = time.time()
@@ -1220,13 +1234,26 @@ class Daemon:
             self.over_05 = self.over_1 = self.deadlines_skipped = 0
             self.missed_feedback = 0
             self.stats_since = time.time()
+            self._stats_cache = None
             return {"reset": True}
 
         return self.call_in_loop(do)
 
     # ------------------------------------------------------------------ status
 
-    def loop_stats(self) -> dict[str, Any]:
+    def loop_stats(self, max_age_s: float = 0.1) -> dict[str, Any]:
+        """Loop statistics; recomputed at most every ``max_age_s`` (shared by all clients,
+        so polling clients cost the loop's GIL little)."""
+        now = time.monotonic()
+        with self._stats_lock:
+            cached = self._stats_cache
+            if cached is not None and now - cached[0] < max_age_s:
+                return cached[1]
+            st = self._compute_loop_stats()
+            self._stats_cache = (now, st)
+            return st
+
+    def _compute_loop_stats(self) -> dict[str, Any]:
         return {
             "cycles": self.h_late.count,
             "period_us": self.period_us,
@@ -1244,6 +1271,8 @@ class Daemon:
             "servo_missed": self.servo_missed,
             "missed_feedback": self.missed_feedback,
             "since": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(self.stats_since)),
+            "gc_collections": self._collects,
+            "gc_max_us": round(self.gc_max_us, 1),
             "realtime": self.rt.as_dict(),
         }
 

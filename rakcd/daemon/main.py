@@ -78,7 +78,7 @@ def _run(cfg, log: logging.Logger) -> int:
     from .store import StoreError
 
     # Short GIL switch interval: a client thread holding the GIL delays the loop at most this.
-    sys.setswitchinterval(0.0002)
+    sys.setswitchinterval(cfg.switch_interval_us * 1e-6)
     # Small thread stacks: under mlockall(MCL_FUTURE) every new thread's stack is populated.
     threading.stack_size(512 * 1024)
     notifier = Notifier()
