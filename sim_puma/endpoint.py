@@ -12,7 +12,8 @@ at rest) or the next due event; it never busy-polls. Per wake-up:
    tick, at most one tick old, like a real drive's sampled encoder), send a FAULT when the
    watchdog latched one;
 4. between frames: write the record buffer (every 10 ms: a few lines) and collect young garbage
-   (once a second; automatic collection is off, so it never pauses the reply path).
+   (once a second, a full pass every 30 s; automatic collection is off, so it never pauses
+   the reply path).
 
 Answering before catching the model up keeps the reply path short, and it makes a stall of
 this process harmless when the controller's set-points were already waiting in the buffer:
@@ -52,6 +53,7 @@ U32 = 0xFFFFFFFF
 RECORD_FLUSH_S = 0.01
 # Young-generation garbage collection between frames (automatic gc is off in sim-puma).
 GC_EVERY_S = 1.0
+FULL_GC_EVERY = 30
 # Longest select timeout when nothing is due (s): bounds the reaction to a stop request.
 MAX_WAIT_S = 0.05
 # On SIGTERM: keep serving while braking for at most this long (s).
@@ -86,6 +88,7 @@ class Endpoint:
         self._tx_delayed: list[tuple[float, bytes]] = []
         self._last_flush = clock()
         self._last_gc = clock()
+        self._gc_rounds = 0
         self._next_reopen = 0.0
         self.frames_in = 0
         self.frames_out = 0
@@ -221,7 +224,10 @@ class Endpoint:
             self.recorder.flush()
             self._last_flush = now
         if now - self._last_gc >= GC_EVERY_S:
-            gc.collect(0)
+            self._gc_rounds += 1
+            # Young generation every second; a full pass (cheap: the start-up heap is frozen)
+            # every FULL_GC_EVERY rounds catches any reference cycle that got older.
+            gc.collect(2 if self._gc_rounds % FULL_GC_EVERY == 0 else 0)
             self._last_gc = now
 
     def _wait_until(self, now: float, stalled: bool) -> float:
