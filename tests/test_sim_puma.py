@@ -315,9 +315,11 @@ def test_corrupt_rx_is_counted_in_bad_frames(tmp_path: Path) -> None:
         got = heartbeats(c, n)
     fbs = [m for _, m in got if isinstance(m, Feedback)]
     bad = max(fb.bad_frames for fb in fbs)
-    assert bad > 0 and len(fbs) < n
-    assert len(fbs) + bad <= n  # each frame is answered or counted bad (two may merge into one)
-    assert len(fbs) > n // 4
+    lost = n - len(fbs)
+    assert lost > 0 and len(fbs) > n // 4
+    # Every lost frame shows up as bad: a flip is caught by the CRC (1 count), a flip that
+    # makes a 0x00 splits a frame in two (2), a flipped delimiter merges two frames (1 for 2).
+    assert lost / 2 <= bad <= 3 * lost
 
 
 def test_corrupt_tx_reaches_the_controller_as_bad_frames(tmp_path: Path) -> None:
