@@ -108,6 +108,12 @@ def summarize(job: Job, tel: dict[str, np.ndarray], run: JobRun, wall: float, di
     sim_time = cycles * run.period
     x0 = run.x0 * scale
     h = tel["h_norm"][np.isfinite(tel["h_norm"])]
+    b = tel["bound"]
+    fin = np.isfinite(b) & (b > 0)
+    enorm = np.linalg.norm(tel["e"], axis=1)
+    bound = {"cycles_with_guarantee_pct": float(100 * fin.mean()) if cycles else 0.0,
+             "within_bound_pct": float(100 * np.mean(enorm[fin] <= b[fin])) if fin.any() else None,
+             "median_bound": float(np.median(b[fin])) if fin.any() else None}
     return {
         "job": job.name,
         "robot": job.robot_name,
@@ -117,6 +123,7 @@ def summarize(job: Job, tel: dict[str, np.ndarray], run: JobRun, wall: float, di
         "max_h_norm": float(np.max(h)) if h.size else None,
         "max_k_norm": float(np.nanmax(tel["k_norm"])) if cycles else None,
         "det_j_sign_changes": changes if det.size else None,
+        "error_bound": bound,
         "diverged": bool(diverged),
         "diverged_at_s": t_div,
         "cycles": cycles,
@@ -144,6 +151,12 @@ def format_table(results: list[SimResult]) -> str:
             out.append(f"  max ||H||              {s['max_h_norm']:.3f}")
         if s["det_j_sign_changes"] is not None:
             out.append(f"  det J sign changes     {s['det_j_sign_changes']}")
+        eb = s.get("error_bound") or {}
+        if eb and eb.get("within_bound_pct") is None:
+            out.append("  error bound q/k (eq 30) premise k > 0 held in no cycle (mismatch beyond the proof's limit)")
+        elif eb:
+            out.append(f"  error bound q/k (eq 30) premise k > 0 in {eb['cycles_with_guarantee_pct']:.0f} % of cycles; "
+                       f"||E|| <= q/k in {eb['within_bound_pct']:.1f} % of those (median q/k {eb['median_bound'] * 1e3:.3f} e-3 SI)")
         out.append(f"  diverged               {'yes at t = %.3f s' % s['diverged_at_s'] if s['diverged'] else 'no'}")
         out.append(f"  cycles                 {s['cycles']}")
         if cu:
