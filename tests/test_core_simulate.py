@@ -135,3 +135,9 @@ def test_joint_move_cycloidal():
     np.testing.assert_allclose(speed, JointMove.peak_speed(np.zeros(2), [1.0, -0.5], 1.0), rtol=1e-3)
     with pytest.raises(ValueError):
         JointMove(np.zeros(2), np.ones(3), 1.0)
+
+
+def test_error_bound_eq30_holds_where_its_premise_does():
+    s = simulate(load_job(EX / "ex1_case_a_100ms.yaml")).summary["error_bound"]
+    assert s["cycles_with_guarantee_pct"] > 10
+    assert s["within_bound_pct"] == 100.0
