@@ -5,6 +5,7 @@ The commands against a real rakcd + sim-puma are in tests/test_cli_daemon.py.
 from __future__ import annotations
 
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -278,3 +279,23 @@ def test_bash_completion() -> None:
     assert "--duration" in _complete("rakc movej --")
     assert _complete("rakc upload --format ") == ["yaml", "csv"]
     assert _complete("rakc start ") == []      # no daemon: no ids, no error output
+
+
+@pytest.mark.skipif(os.geteuid() != 0 or not shutil.which("setpriv"),
+                    reason="needs root to run rakc as another user")
+def test_permission_denied_says_which_group(tmp_path: Path) -> None:
+    tmp_path.chmod(0o755)
+    path = tmp_path / "rakcd.sock"
+    srv = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    srv.bind(str(path))
+    path.chmod(0o660)                           # root:root 0660, like the daemon's socket
+    srv.listen(1)
+    try:
+        r = subprocess.run(["setpriv", "--reuid=nobody", "--regid=nogroup", "--clear-groups",
+                            sys.executable, "-m", "rakcd.cli.main", "--socket", str(path), "status"],
+                           capture_output=True, text=True, timeout=60,
+                           env={**os.environ, "PYTHONPATH": str(REPO)})
+    finally:
+        srv.close()
+    assert r.returncode == 3, r.stderr
+    assert f"permission denied on {path}" in r.stderr and "usermod -aG rakcd" in r.stderr
