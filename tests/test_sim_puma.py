@@ -500,3 +500,64 @@ def test_encode_frame_roundtrip_through_pty_with_all_byte_values(tmp_path: Path)
         d = Decoder()
         assert d.feed(encode_frame(fb)) == [fb]
         assert fb.q[0] == pytest.approx(q[0], abs=2e-6) and fb.q[1] == pytest.approx(q[1], abs=2e-6)
+
+
+def test_random_frames_each_get_exactly_one_answer_and_consistent_status(tmp_path: Path) -> None:
+    """Fuzz through the pty: 400 random frames (sessions, commands, plausible and implausible
+    set-points). Each HELLO gets exactly one HELLO_ACK, every other frame exactly one FEEDBACK
+    (FAULT frames may come besides), in order, and status bits agree with the fault code."""
+    import random
+
+    from protocol import Enable, Hello, HelloAck
+
+    rng = random.Random(4)
+    with SimPuma(tmp_path, *ROBUST) as sim, ProtoClient(sim.link) as c:
+        cycle = 0
+        q = [0.0] * 6
+        last_seq = 0
+        applied: set[int] = set()
+        faults: set[int] = set()
+        last_status = 0
+        for i in range(400):
+            op = rng.choices(["hello", "bad_hello", "hold", "estop", "heartbeat", "enable", "reset", "setpoint"],
+                             weights=[3, 1, 2, 1, 2, 4, 3, 30])[0]
+            if not last_status & Status.ENABLED and rng.random() < 0.5:  # steer towards streaming
+                op = ("hello" if not last_status & Status.CONFIGURED else
+                      "reset" if last_status & Status.FAULTED else "enable")
+            if op in ("hello", "bad_hello"):
+                period = 2000 if op == "hello" else rng.choice([1000, 4000])
+                c.send(Hello(c.next_seq(), c.stamp(), PROTOCOL_VERSION, 6, period, "fuzz"))
+                ack = c.recv(HelloAck)
+                assert ack.accepted == (op == "hello"), (i, ack)
+                answer = ack
+            else:
+                if op == "setpoint":
+                    cycle += rng.choice([1, 1, 1, 0, 2, -1])
+                    j = rng.randrange(6)
+                    q[j] += 0.05 if rng.random() < 0.03 else rng.uniform(-0.002, 0.002)  # 0.05: too large
+                    c.send(Setpoint(c.next_seq(), c.stamp(), cycle & 0xFFFFFFFF, tuple(q)))
+                else:
+                    kind = {"enable": Enable, "hold": Hold, "estop": Estop, "reset": Reset,
+                            "heartbeat": Heartbeat}[op]
+                    c.send(kind(c.next_seq(), c.stamp()))
+                fb = c.recv(Feedback)
+                st = fb.status
+                assert bool(st & Status.FAULTED) == (fb.fault != FaultCode.NONE), (i, op, fb)
+                assert not (st & Status.ENABLED and st & Status.FAULTED), (i, op, fb)
+                assert bool(st & Status.ESTOPPED) == (fb.fault == FaultCode.ESTOP), (i, op, fb)
+                if st & Status.HOLDING:
+                    assert st & Status.ENABLED
+                answer = fb
+                applied.add(fb.applied_cycle)
+                faults.add(fb.fault)
+                last_status = st
+                q = list(fb.q) if not st & Status.ENABLED else q  # restart from measured
+            assert answer.seq > last_seq  # the servo's frames come in order
+            last_seq = answer.seq
+            c.take(Fault)
+        # The fuzz reached streaming and the interesting faults.
+        assert len(applied) > 20
+        assert {FaultCode.STEP_TOO_LARGE, FaultCode.ESTOP} <= faults
+        # Nothing extra arrived: no duplicate answers.
+        assert not [m for m in c.drain(0.1) if isinstance(m, (Feedback, HelloAck))]
+        assert sim.alive()
