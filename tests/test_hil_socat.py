@@ -6,7 +6,8 @@ through the `rakc` CLI as a user would.
 
 Covers: a full uploaded run; socat killed mid-run -> rakcd faults and keeps running; socat
 restarted -> rakcd reconnects, and runs again after `rakc reset`; the same daemon driving a
-servo "on another host" through `socket://127.0.0.1:PORT`.
+servo "on another host" through `socket://127.0.0.1:PORT`; and the bench built from the
+ExecStart lines of rakcd-hil-pty@, sim-puma@ and rakcd@.service (systemd is not PID 1 here).
 """
 from __future__ import annotations
 
@@ -28,6 +29,7 @@ REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 EXAMPLE = REPO / "examples" / "ex1_case_a_100ms.yaml"
 SOCAT = shutil.which("socat")
+START_DEG = "--start-deg=-45,-20,-5,0,50,0"        # the example job's start joints
 pytestmark = pytest.mark.skipif(SOCAT is None, reason="socat is not installed (make socat)")
 
 
@@ -181,7 +183,7 @@ def _assert_done(bench: Bench, r: subprocess.CompletedProcess[str]) -> str:
 def test_full_uploaded_run_then_link_loss_and_recovery(bench: Bench) -> None:
     a, b = bench.tmp / "A", bench.tmp / "B"
     socat = bench.socat_pty_pair(a, b)
-    bench.sim_puma("--port", str(a), "--start-deg=-45,-20,-5,0,50,0")
+    bench.sim_puma("--port", str(a), START_DEG)
     daemon = bench.rakcd(str(b))
     bench.wait_state("IDLE")
 
@@ -230,7 +232,7 @@ def _free_tcp_port() -> int:
 def test_servo_on_another_host_through_socket_url(bench: Bench) -> None:
     """rakcd -> socket://127.0.0.1:PORT -> socat TCP-LISTEN -> pty -> sim-puma."""
     link = bench.tmp / "servo-pty"
-    bench.sim_puma("--pty", str(link), "--start-deg=-45,-20,-5,0,50,0")
+    bench.sim_puma("--pty", str(link), START_DEG)
     port = _free_tcp_port()
     tcp = bench.start([SOCAT, "-d", "-d", f"TCP-LISTEN:{port},bind=127.0.0.1,reuseaddr,fork",
                        f"FILE:{link},rawer"], "socat-tcp")
@@ -238,5 +240,48 @@ def test_servo_on_another_host_through_socket_url(bench: Bench) -> None:
     bench.rakcd(f"socket://127.0.0.1:{port}")
     st = bench.wait_state("IDLE")
     assert st["link"]["port"] == f"socket://127.0.0.1:{port}"
+    r = bench.rakc("upload", str(EXAMPLE), "--start", "--follow", "--interval", "0.5")
+    _assert_done(bench, r)
+
+
+def _exec_lines(unit: str, key: str, name: str, run_root: Path, etc: Path) -> list[list[str]]:
+    """The unit's `key=` command lines, %i expanded and /run, /etc/rakcd, /usr/local/bin
+    moved to the test's directories and this install, split like systemd does (shell quotes)."""
+    import shlex
+    out = []
+    for line in (REPO / "systemd" / unit).read_text().splitlines():
+        if line.startswith(key + "="):
+            cmd = (line.split("=", 1)[1].replace("%i", name)
+                   .replace("/usr/local/bin/", f"{BIN}/").replace("/usr/bin/socat", SOCAT or "socat")
+                   .replace("/etc/rakcd/", f"{etc}/").replace("/run/", f"{run_root}/"))
+            out.append(shlex.split(cmd))
+    assert out, f"{unit} has no {key}="
+    return out
+
+
+def test_bench_from_the_unit_files(bench: Bench) -> None:
+    """rakcd-hil-pty@, sim-puma@ and rakcd@ as their ExecStart lines say, then a run."""
+    name = "bench"
+    run_root, etc = bench.tmp / "run", bench.tmp / "etc"
+    (run_root / "rakcd-hil" / name).mkdir(parents=True)      # RuntimeDirectory=rakcd-hil/%i
+    (run_root / "rakcd" / name).mkdir(parents=True)          # RuntimeDirectory=rakcd/%i
+    etc.mkdir()
+    hil = run_root / "rakcd-hil" / name
+    (etc / f"{name}.yaml").write_text(f"port: {hil / 'controller'}\nrobot: puma562\n"
+                                      "following_error_deg: 5\nfollowing_error_cycles: 10\n")
+    [socat] = _exec_lines("rakcd-hil-pty@.service", "ExecStart", name, run_root, etc)
+    bench.start(socat, "socat-unit")
+    [post] = _exec_lines("rakcd-hil-pty@.service", "ExecStartPost", name, run_root, etc)
+    assert subprocess.run(post, timeout=30).returncode == 0      # both links exist
+    assert os.path.realpath(hil / "servo").startswith("/dev/pts/")
+    [sim] = _exec_lines("sim-puma@.service", "ExecStart", name, run_root, etc)
+    sim = [a for a in sim if a != "$SIM_PUMA_ARGS"] + ["--miss-limit", "50", START_DEG]
+    bench.start(sim, "sim-puma-unit").wait_for("sim-puma: ready")
+    [daemon] = _exec_lines("rakcd@.service", "ExecStart", name, run_root, etc)
+    daemon = [a.replace("/var/lib/", f"{bench.tmp}/var-lib/") for a in daemon]
+    bench.sock = run_root / "rakcd" / name / "rakcd.sock"
+    bench.start(daemon, "rakcd-unit")
+    wait_until(bench.sock.exists, 30, "the rakcd socket")
+    bench.wait_state("IDLE")
     r = bench.rakc("upload", str(EXAMPLE), "--start", "--follow", "--interval", "0.5")
     _assert_done(bench, r)
