@@ -116,6 +116,16 @@ def test_movej_reaches_target_and_records_run(tb: Testbed) -> None:
     assert max(steps) < math.radians(180) * 0.002 * 1.25
 
 
+def test_velocity_feed_forward_stream_is_accepted_by_the_servo(tmp_path: Path) -> None:
+    """--with-velocity sends SETPOINT with qd (the servo checks it against its speed limits)."""
+    with Testbed(rakcd_args=["--with-velocity"], base_dir=tmp_path) as tb:
+        tb.call("movej", joints_deg=[0, 0, 20, 0, 0, 0], duration_s=1.0)
+        st = tb.wait_state("IDLE", timeout=15)
+        assert st["cause"] == "MOTION_DONE"
+        assert st["joints_deg"][2] == pytest.approx(20, abs=0.05)
+        assert st["fault"] is None and st["loop"]["servo_bad_frames"] == 0
+
+
 def test_movej_refusals_name_the_problem(tb: Testbed) -> None:
     r = tb.request("movej", joints_deg=[0, 0, 0, 0, 170, 0], duration_s=5)
     assert not r["ok"] and r["error"]["code"] == "REJECTED"

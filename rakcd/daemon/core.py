@@ -199,6 +199,9 @@ class Daemon:
         self._servo_fault_seen: tuple[int, int] | None = None
         self._last_rtt_us: float | None = None
         self._ever_enabled = False
+        self._qd_zero: tuple[float, ...] | None = (
+            (0.0,) * self.n_servo if cfg.with_velocity else None)
+        self._qd_out = self._qd_zero
         self._collects = 0
         self.gc_max_us = 0.0
         self._stats_lock = threading.Lock()
@@ -386,7 +389,7 @@ class Daemon:
             elif self.streaming:
                 q, comp_us = self._next_setpoint(now, late_us)
                 if self.streaming and q is not None:
-                    frame = P.Setpoint(cycle=0, q=q, qd=None)
+                    frame = P.Setpoint(cycle=0, q=q, qd=self._qd_out)
                 else:  # the step faulted: hold the servo instead of sending it
                     frame = P.Hold() if self._hold_pending else P.Heartbeat()
                     self._hold_pending = False
@@ -695,6 +698,7 @@ class Daemon:
         if hold is None:
             return None, 0.0
         if run is None:
+            self._qd_out = self._qd_zero
             return tuple(hold), 0.0
         rate = self._current_rate()
         n = run.n_model
@@ -714,7 +718,14 @@ class Daemon:
         for j in range(n):
             q[j] = float(q_model[j])
         q_t = tuple(q)
-        problem = self._check_setpoint(q_t)
+        if self.cfg.with_velocity:
+            qd = [0.0] * self.n_servo
+            mqd = getattr(run.motion, "qd", None)
+            if mqd is not None:
+                for j in range(n):
+                    qd[j] = float(mqd[j])
+            self._qd_out = tuple(qd)
+        problem = self._check_setpoint(q_t, self._qd_out)
         if problem:
             self._fault(Cause.SETPOINT_INVALID, f"{problem} at t = {run.motion.t:.3f} s "
                         f"of run {run.run_id}; not sent", joint=None)
@@ -755,7 +766,8 @@ class Daemon:
         if m > run.err_max_m:
             run.err_max_m = m
 
-    def _check_setpoint(self, q: tuple[float, ...]) -> str | None:
+    def _check_setpoint(self, q: tuple[float, ...],
+                        qd: tuple[float, ...] | None = None) -> str | None:
         """Our own plausibility check before sending (same rules as the servo's)."""
         for j, x in enumerate(q):
             if not math.isfinite(x):
@@ -765,13 +777,16 @@ class Daemon:
         if lim is None or last is None:
             return None
         code, j = P.check_setpoint(q, last, lim["q_min"], lim["q_max"], lim["qd_max"],
-                                   self.cfg.period_s, 1)
+                                   self.cfg.period_s, 1, qd)
         if code == P.FaultCode.NONE:
             return None
         if code == P.FaultCode.JOINT_LIMIT:
             return (f"set-point of joint {j + 1} ({math.degrees(q[j]):.2f} deg) is outside the "
                     f"servo's limits [{math.degrees(lim['q_min'][j]):.1f}, "
                     f"{math.degrees(lim['q_max'][j]):.1f}] deg")
+        if code == P.FaultCode.VELOCITY_LIMIT and qd is not None:
+            return (f"velocity feed-forward of joint {j + 1} ({math.degrees(qd[j]):.1f} deg/s) "
+                    f"exceeds the servo's limit {math.degrees(lim['qd_max'][j]):.1f} deg/s")
         if code == P.FaultCode.STEP_TOO_LARGE:
             return (f"set-point step of joint {j + 1} "
                     f"({math.degrees(abs(q[j] - last[j])):.3f} deg) exceeds what the joint can "
@@ -1297,7 +1312,7 @@ class Daemon:
             "fault": ({k: self.fault.get(k) for k in ("code", "message", "joint", "servo_code",
                                                       "time")} if self.fault else None),
             "joints_deg": _deg(self.q_meas),
-            "commanded_deg": _deg(self.q_cmd if self.streaming or self.run else self.q_cmd),
+            "commanded_deg": _deg(self.q_cmd),
             "run": self.run_status(),
             "link": {"port": self.cfg.port, "connected": self.phase == Phase.READY,
                      "phase": self.phase.name, "servo_identity": self.servo_identity or None,
