@@ -140,9 +140,10 @@ class Endpoint:
         s = self.servo
         t = type(msg)
         if t is Setpoint:
+            reports = s.setpoint(msg.cycle, msg.q, msg.qd, now)
             if self.recorder is not None:
-                self.recorder.rx(msg.seq, msg.cycle, now, msg.q)
-            self._send_faults(s.setpoint(msg.cycle, msg.q, msg.qd, now), now)
+                self.recorder.rx(msg.seq, msg.cycle, now, msg.q, s.last_applied)
+            self._send_faults(reports, now)
             self._feedback(now, msg.seq)
         elif t is Heartbeat:
             s.heartbeat(now)

@@ -2,7 +2,8 @@
 
 One object per line (docs/INTERFACES.md section 2)::
 
-    {"dir": "rx", "type": "SETPOINT", "seq": 12, "cycle": 40, "t": 0.081234, "q": [...]}
+    {"dir": "rx", "type": "SETPOINT", "seq": 12, "cycle": 40, "t": 0.081234, "q": [...],
+     "applied": true}
     {"dir": "tx", "type": "FEEDBACK", "seq": 13, "cycle": 40, "t": 0.081301, "q": [...],
      "reply_to": 12, "status": 1, "fault": 0}
 
@@ -11,7 +12,9 @@ One object per line (docs/INTERFACES.md section 2)::
 since start-up (the time origin of the fault-injection times, just before the ready line):
 for rx when the read that delivered the frame returned, for tx when the frame was written to
 the link (queued, with ``--latency-ms``), so ``tx.t - rx.t`` of a reply is the servo's reply
-latency. ``q`` joint angles in rad (commanded for rx, measured for tx). tx
+latency. ``q`` joint angles in rad (commanded for rx, measured for tx). rx lines add
+``applied``: whether the servo accepted and followed the set-point (false when it was
+refused, stale, or arrived while not enabled). tx
 lines add ``reply_to`` (seq of the frame answered), ``status`` and ``fault``. Frames dropped
 by ``--drop-rx`` never arrived and are not recorded.
 
@@ -48,9 +51,9 @@ class Recorder:
         except OSError as e:
             raise RecordError(f"--record {self.path}: cannot open: {e.strerror}") from e
 
-    def rx(self, seq: int, cycle: int, t: float, q: tuple[float, ...]) -> None:
-        """Note a SETPOINT received at time ``t`` (s, monotonic)."""
-        self._buf.append(("rx", seq, cycle, t, q))
+    def rx(self, seq: int, cycle: int, t: float, q: tuple[float, ...], applied: bool) -> None:
+        """Note a SETPOINT received at time ``t`` (s, monotonic); ``applied``: accepted."""
+        self._buf.append(("rx", seq, cycle, t, q, applied))
 
     def tx(self, seq: int, cycle: int, t: float, q: tuple[float, ...], reply_to: int,
            status: int, fault: int) -> None:
@@ -76,7 +79,7 @@ class Recorder:
         t = round(item[3] - self.t0, 6)
         if item[0] == "rx":
             obj = {"dir": "rx", "type": "SETPOINT", "seq": item[1], "cycle": item[2], "t": t,
-                   "q": list(item[4])}
+                   "q": list(item[4]), "applied": item[5]}
         else:
             obj = {"dir": "tx", "type": "FEEDBACK", "seq": item[1], "cycle": item[2], "t": t,
                    "q": list(item[4]), "reply_to": item[5], "status": item[6], "fault": item[7]}

@@ -97,6 +97,7 @@ class ServoController:
         self._next_tick = now + cfg.dt
         self._refused: set[int] = set()  # refusal codes already reported in this state
         self._zero_v = (0.0,) * cfg.n_joints
+        self.last_applied = False  # whether the last SETPOINT was accepted
         self._stuck_pending: list[tuple[int, float]] = []
 
     # --- helpers --------------------------------------------------------------------------
@@ -201,8 +202,12 @@ class ServoController:
 
     def setpoint(self, cycle: int, q: tuple[float, ...], qd: tuple[float, ...] | None,
                  now: float) -> list[FaultReport]:
-        """Check and follow one SETPOINT (angles rad, velocities rad/s)."""
+        """Check and follow one SETPOINT (angles rad, velocities rad/s).
+
+        Sets :attr:`last_applied` to whether it was accepted and is being followed.
+        """
         cfg = self.cfg
+        self.last_applied = False
         self._frame(now)
         if not self.session:
             return self._refuse(FaultCode.NO_HANDSHAKE, -1,
@@ -247,6 +252,7 @@ class ServoController:
         self._last_sp = tuple(q)
         self.applied_cycle = cycle % U32
         self._have_cycle = True
+        self.last_applied = True
         return []
 
     def _refusal_text(self, code: int, j: int, cycle: int, cycles: int, q: tuple[float, ...],

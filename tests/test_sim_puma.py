@@ -160,7 +160,8 @@ def test_follows_a_2ms_stream_and_records_it(tmp_path: Path) -> None:
     rx = [x for x in lines if x["dir"] == "rx"]
     tx = [x for x in lines if x["dir"] == "tx"]
     assert [x["cycle"] for x in rx] == list(range(1, n + 1))
-    assert all(x["type"] == "SETPOINT" for x in rx) and all(x["type"] == "FEEDBACK" for x in tx)
+    assert all(x["type"] == "SETPOINT" and x["applied"] for x in rx)
+    assert all(x["type"] == "FEEDBACK" for x in tx)
     for x, q in zip(rx, qs):
         assert x["q"] == pytest.approx(list(q), abs=1e-6)
     seqs = [x["seq"] for x in rx]
@@ -226,12 +227,21 @@ def test_velocity_limit_refused(tmp_path: Path) -> None:
 
 
 def test_setpoint_before_enable_and_before_hello(tmp_path: Path) -> None:
-    with SimPuma(tmp_path) as sim, ProtoClient(sim.link) as c:
-        fb = c.setpoint(1, (0.01,) + (0.0,) * 5)
-        assert c.recv(Fault).code == FaultCode.NO_HANDSHAKE and fb.applied_cycle == 0
-        assert c.hello().accepted
-        fb = c.setpoint(2, (0.01,) + (0.0,) * 5)
-        assert c.recv(Fault).code == FaultCode.NOT_ENABLED and fb.applied_cycle == 0
+    rec = tmp_path / "rec.jsonl"
+    with SimPuma(tmp_path, "--record", str(rec), *ROBUST) as sim:
+        with ProtoClient(sim.link) as c:
+            fb = c.setpoint(1, (0.01,) + (0.0,) * 5)
+            assert c.recv(Fault).code == FaultCode.NO_HANDSHAKE and fb.applied_cycle == 0
+            assert c.hello().accepted
+            fb = c.setpoint(2, (0.01,) + (0.0,) * 5)
+            assert c.recv(Fault).code == FaultCode.NOT_ENABLED and fb.applied_cycle == 0
+            session(c)
+            assert c.setpoint(3, (0.001,) + (0.0,) * 5).applied_cycle == 3
+            c.setpoint(3, (0.002,) + (0.0,) * 5)  # duplicate cycle: ignored
+            c.setpoint(4, (0.2,) + (0.0,) * 5)  # too large a step: refused
+        assert sim.terminate() == 0
+    rx = [json.loads(x) for x in rec.read_text().splitlines() if '"rx"' in x]
+    assert [(x["cycle"], x["applied"]) for x in rx] == [(1, False), (2, False), (3, True), (3, False), (4, False)]
 
 
 # --------------------------------------------------------------------------- watchdog
