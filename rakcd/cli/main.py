@@ -5,7 +5,7 @@ documented with an example in `rakc COMMAND --help` and docs/CLI.md.
 
 Exit codes (stable, see `ExitCode`): 0 ok, 1 other error, 2 usage, 3 daemon not reachable,
 4 request refused by the daemon (its reason on stderr), 5 fault (the robot or a followed run
-faulted), 130 interrupted.
+faulted), 130 interrupted (Ctrl-C), 143 terminated (SIGTERM).
 """
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ import shutil
 import signal
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn, TextIO
 
@@ -222,8 +222,7 @@ def _outcome_running(outcome: Any) -> bool:
     return outcome in (None, "", "running", "RUNNING", "moving", "MOVING", "held", "HELD")
 
 
-def _follow(args: argparse.Namespace, run_id: Any, screen: _Screen | None = None,
-            events: Iterator[dict[str, Any]] | None = None) -> int:
+def _follow(args: argparse.Namespace, run_id: Any, screen: _Screen | None = None) -> int:
     """Show the live view until run `run_id` ends; return the exit code (0 done, 5 fault).
 
     `run_id` None follows the next run seen (the current one, or the next to start).
@@ -233,8 +232,8 @@ def _follow(args: argparse.Namespace, run_id: Any, screen: _Screen | None = None
     last: dict[str, Any] = {}
     try:
         with _client(args) as c:
-            for ev in (events or c.subscribe(_interval_to_every(interval),
-                                             idle_timeout=max(30.0, 4 * interval))):
+            for ev in c.subscribe(_interval_to_every(interval),
+                                  idle_timeout=max(30.0, 4 * interval)):
                 last = ev
                 screen.show(ev)
                 run = ev.get("run") or None
