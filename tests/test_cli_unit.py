@@ -299,3 +299,11 @@ def test_permission_denied_says_which_group(tmp_path: Path) -> None:
         srv.close()
     assert r.returncode == 3, r.stderr
     assert f"permission denied on {path}" in r.stderr and "usermod -aG rakcd" in r.stderr
+
+
+def test_docs_cover_every_command() -> None:
+    text = (REPO / "docs" / "CLI.md").read_text()
+    for name in COMMANDS:
+        assert f"### `rakc {name}" in text or f"`rakc {name}`" in text.split("## Commands")[1], name
+    for code in ExitCode:
+        assert f"| {int(code)} |" in text, code
