@@ -146,9 +146,10 @@ def test_wait_until_wakes_for_readable_fd_and_still_waits_for_the_deadline() -> 
         os.write(w, b"x")
         seen: list[int] = []
 
-        def on_readable(now: int) -> None:
+        def on_readable(now: int) -> bool:
             seen.append(now)
             os.read(r, 10)
+            return True
 
         deadline = time.monotonic_ns() + 20_000_000
         wait_until(deadline, 200_000, r, on_readable)
@@ -236,3 +237,31 @@ def test_atomic_write_replaces_whole_file(tmp_path: Path) -> None:
     atomic_write(p, json.dumps({"a": 2}).encode())
     assert json.loads(p.read_text()) == {"a": 2}
     assert [x.name for x in tmp_path.iterdir()] == ["f.json"]
+
+
+# ----------------------------------------------------------------------------- controller defaults
+
+
+def test_controller_defaults_fill_only_missing_keys(tmp_path: Path) -> None:
+    import yaml
+
+    from rakcd.daemon.checker import parse
+    from rakcd.job import JobError
+
+    doc = yaml.safe_load((REPO / "examples" / "ex1_case_a_100ms.yaml").read_text())
+    del doc["controller"]["sigma"]
+    text = yaml.safe_dump(doc)
+    job = parse("a.yaml", "yaml", text, "puma562", {"sigma": 0.3, "alpha": 5.0})
+    assert job.params.sigma == 0.3  # filled from the daemon's defaults
+    assert job.params.alpha == 1e9  # the job's own value wins
+    assert parse("a.yaml", "yaml", text, "puma562", None).params.sigma == 0.7
+    with pytest.raises(JobError) as ei:
+        parse("a.yaml", "yaml", text, "puma562", {"sigma": -1})
+    assert "controller defaults" in str(ei.value)
+    f = tmp_path / "c.yaml"
+    f.write_text("controller: {sigmaa: 1}\n")
+    with pytest.raises(C.ConfigError) as ce:
+        C.load_config(["--config", str(f), "--port", "socket://x:1"])
+    assert ce.value.setting == "controller" and "sigmaa" in str(ce.value)
+    cfg, _ = C.load_config(["--port", "socket://x:1", "--controller", '{"sigma": 0.5}'])
+    assert cfg.controller == {"sigma": 0.5}

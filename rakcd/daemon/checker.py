@@ -21,13 +21,35 @@ def warm_up() -> bool:
     return True
 
 
-def parse(name: str, fmt: str, content: str, default_robot: str):
-    """A Job from uploaded text; raises rakcd.job.JobError."""
-    from rakcd.job import parse_job, parse_samples_job
+def parse(name: str, fmt: str, content: str, default_robot: str,
+          controller_defaults: dict | None = None):
+    """A Job from uploaded text; raises rakcd.job.JobError.
+
+    ``controller_defaults`` (the daemon's ``controller`` setting) fill the job's
+    ``controller:`` keys it does not set. Errors are reported against the text as uploaded.
+    """
+    import yaml
+
+    from rakcd.job import JobError, parse_job, parse_samples_job
 
     if fmt == "csv":
-        return parse_samples_job(content, source=name, robot=default_robot)
-    return parse_job(content, source=name, default_robot=default_robot)
+        extra = {"controller": dict(controller_defaults)} if controller_defaults else None
+        return parse_samples_job(content, source=name, robot=default_robot, defaults=extra)
+    job = parse_job(content, source=name, default_robot=default_robot)  # errors name lines
+    if not controller_defaults:
+        return job
+    doc = yaml.safe_load(content)
+    ctl = dict(controller_defaults)
+    ctl.update(doc.get("controller") or {})
+    doc["controller"] = ctl
+    try:
+        merged = parse_job(yaml.safe_dump(doc, sort_keys=False), source=name,
+                           default_robot=default_robot)
+    except JobError as exc:
+        raise JobError("controller", f"with the daemon's controller defaults: {exc.message}",
+                       name) from None
+    merged.text = content
+    return merged
 
 
 def _jsonable(v: Any) -> Any:
@@ -49,7 +71,8 @@ def _jsonable(v: Any) -> Any:
 
 def check_upload(name: str, fmt: str, content: str, default_robot: str, n_servo: int,
                  theta0_servo: list[float], q_min: list[float] | None,
-                 q_max: list[float] | None, qd_max: list[float] | None) -> dict[str, Any]:
+                 q_max: list[float] | None, qd_max: list[float] | None,
+                 controller_defaults: dict | None = None) -> dict[str, Any]:
     """Validate and simulate a job from ``theta0_servo`` (rad, servo joints).
 
     Returns ``{"ok": True, "duration", "robot", "summary"}``, or ``{"ok": False, "kind":
@@ -59,7 +82,7 @@ def check_upload(name: str, fmt: str, content: str, default_robot: str, n_servo:
     from rakcd.run import check_job
 
     try:
-        job = parse(name, fmt, content, default_robot)
+        job = parse(name, fmt, content, default_robot, controller_defaults)
     except JobError as exc:
         return {"ok": False, "kind": "invalid", "message": str(exc), "t_fail": None}
     robot = job.robot

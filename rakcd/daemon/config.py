@@ -116,6 +116,9 @@ SETTINGS: tuple[Setting, ...] = (
             "robot model the servo drives (rakcd.robots name or a DH YAML path); its "
             "servo_joints must match the servo's joint count"),
     Setting("period_s", float, 0.002, "control period", unit="s", check=_period),
+    Setting("controller", dict, dict,
+            "controller defaults: job `controller:` keys (docs/JOBS.md) used when an uploaded "
+            "job (or CSV of samples) does not set them; flag: a JSON object"),
     Setting("socket", str, default_socket_path,
             "control socket path (default $RUNTIME_DIRECTORY/rakcd.sock or /run/rakcd/rakcd.sock)"),
     Setting("socket_mode", int, 0o660, "file mode of the control socket", check=_mode),
@@ -185,6 +188,7 @@ class Config:
     baud: int = DEFAULT_BAUD
     robot: str = "puma562"
     period_s: float = 0.002
+    controller: dict = field(default_factory=dict)
     socket: str = DEFAULT_SOCKET
     socket_mode: int = 0o660
     state_dir: str = DEFAULT_STATE_DIR
@@ -240,6 +244,24 @@ def _coerce(s: Setting, value: Any, source: str) -> Any:
         if not math.isfinite(value):
             raise ConfigError(s.name, f"must be finite, got {value!r}", source)
         return value
+    if s.kind is dict:
+        if isinstance(value, str):
+            import json
+
+            try:
+                value = json.loads(value)
+            except ValueError:
+                raise ConfigError(s.name, f"must be a JSON object, got {value!r}", source) \
+                    from None
+        if not isinstance(value, dict):
+            raise ConfigError(s.name, f"must be a mapping, got {value!r}", source)
+        from rakcd.job import CONTROLLER_KEYS
+
+        for k in value:
+            if k not in CONTROLLER_KEYS:
+                raise ConfigError(s.name, f"unknown controller key {k!r} (known: "
+                                  f"{', '.join(sorted(CONTROLLER_KEYS))})", source)
+        return dict(value)
     if s.kind is str:
         if not isinstance(value, str) or not value:
             raise ConfigError(s.name, f"must be a non-empty string, got {value!r}", source)
@@ -267,6 +289,8 @@ def build_arg_parser() -> argparse.ArgumentParser:
         if s.kind is bool:
             p.add_argument(s.flag, dest=s.name, action=argparse.BooleanOptionalAction,
                            default=None, help=s.help)
+        elif s.kind is dict:
+            p.add_argument(s.flag, dest=s.name, default=None, metavar="JSON", help=s.help)
         elif s.kind is int:
             p.add_argument(s.flag, dest=s.name, type=lambda x: int(x, 0), default=None,
                            metavar="N", help=s.help + unit)
@@ -398,11 +422,14 @@ def settings_table_markdown() -> str:
              "|---|---|---|---|---|---|"]
     for s in SETTINGS:
         d = s.default
-        if callable(d):
+        if d is dict:
+            d = "{}"
+        elif callable(d):
             d = "(see meaning)"
         elif s.name == "socket_mode":
             d = oct(d).replace("0o", "0")
-        kind = s.kind.__name__ + (" or null" if s.nullable else "")
+        kind = ("mapping" if s.kind is dict else s.kind.__name__) + (
+            " or null" if s.nullable else "")
         if s.choices:
             kind = " \\| ".join(s.choices)
         flag = s.flag if s.kind is not bool else f"{s.flag} / --no-{s.flag[2:]}"

@@ -321,17 +321,20 @@ class Daemon:
             if us > self.gc_max_us:
                 self.gc_max_us = us
 
-    def _on_readable(self, now_ns: int) -> None:
-        """Called from wait_until when the port is readable: read and stamp arrivals."""
+    def _on_readable(self, now_ns: int) -> bool:
+        """Called from wait_until when the port is readable: read and stamp arrivals.
+
+        Returns False when the link is gone (stop watching its descriptor)."""
         if self.link is None:
-            return
+            return False
         try:
             data = self.link.read_available()
         except LinkLost as exc:
             self._link_lost(str(exc))
-            return
+            return False
         if data:
             self._decode(data, now_ns)
+        return self.link is not None
 
     def _decode(self, data: bytes, now_ns: int) -> None:
         for msg in self.decoder.feed(data):
@@ -977,7 +980,7 @@ class Daemon:
         lim = self.servo_limits or {}
         return self._pool_submit(check_upload, name, fmt, content, self.cfg.robot, self.n_servo,
                                  list(theta0), lim.get("q_min"), lim.get("q_max"),
-                                 lim.get("qd_max"))
+                                 lim.get("qd_max"), self.cfg.controller)
 
     def cmd_upload(self, args: dict[str, Any]) -> dict[str, Any]:
         name = args.get("name")
@@ -1118,7 +1121,8 @@ class Daemon:
         from rakcd.job import JobError
 
         try:
-            job = parse(meta["name"], meta.get("format", "yaml"), content, self.cfg.robot)
+            job = parse(meta["name"], meta.get("format", "yaml"), content, self.cfg.robot,
+                        self.cfg.controller)
         except JobError as exc:
             raise RequestError(ErrorCode.INVALID_JOB, str(exc)) from None
         n = int(job.robot.n)

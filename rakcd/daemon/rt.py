@@ -101,12 +101,13 @@ def setup_loop_thread(fifo: bool, priority: int, mlock: bool, cpu: int | None) -
 
 
 def wait_until(deadline_ns: int, spin_ns: int, fd: int | None = None,
-               on_readable: Callable[[int], None] | None = None) -> None:
+               on_readable: Callable[[int], bool] | None = None) -> None:
     """Block until the monotonic clock reaches ``deadline_ns`` (absolute, ns).
 
     Sleeps (in select() when ``fd`` is given, calling ``on_readable(now_ns)`` each time it
-    becomes readable) until ``deadline_ns - spin_ns``, then spins on the clock. The spin is
-    short (default 200 us) so a SCHED_FIFO thread never hogs a CPU.
+    becomes readable; it returns False to stop watching the fd) until ``deadline_ns -
+    spin_ns``, then spins on the clock. The spin is short (default 200 us) so a SCHED_FIFO
+    thread never hogs a CPU.
     """
     clock = time.monotonic_ns
     wake = deadline_ns - spin_ns
@@ -120,8 +121,8 @@ def wait_until(deadline_ns: int, spin_ns: int, fd: int | None = None,
                 r = ()
                 fd = None  # the port went away; the cycle's read will notice
                 time.sleep(max(0.0, (wake - clock()) / 1e9))
-            if r:
-                on_readable(clock())
+            if r and not on_readable(clock()):
+                fd = None  # e.g. the port closed: sleep plainly for the rest
         else:
             time.sleep(timeout)
         now = clock()
