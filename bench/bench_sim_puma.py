@@ -232,9 +232,11 @@ def main() -> int:
     if "socat" in kinds and shutil.which("socat") is None:
         print("socat is not installed (make socat); running the pty part only", file=sys.stderr)
         kinds = ["pty"]
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())} ({os.cpu_count()} CPUs)")
     with tempfile.TemporaryDirectory(prefix="bench-sim-puma-") as d:
         for k in kinds:
             run_transport(k, a.seconds, Path(d), a.rt_priority)
+    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 
 
