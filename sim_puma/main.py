@@ -173,6 +173,8 @@ def make_configs(args: argparse.Namespace) -> tuple[ServoConfig, FaultConfig]:
                         servo_rate_hz=args.servo_rate_hz, bandwidth_hz=args.bandwidth_hz,
                         damping=args.damping, interpolation=args.interpolation, **kw)  # type: ignore[arg-type]
     stuck = None
+    if args.stuck_joint is None and args.stuck_at:
+        raise UsageError("--stuck-at: needs --stuck-joint J")
     if args.stuck_joint is not None:
         if not 1 <= args.stuck_joint <= n:
             raise UsageError(f"--stuck-joint: {args.stuck_joint} is not a joint number 1..{n}")
