@@ -575,3 +575,15 @@ def test_random_frames_each_get_exactly_one_answer_and_consistent_status(tmp_pat
         # Nothing extra arrived: no duplicate answers.
         assert not [m for m in c.drain(0.1) if isinstance(m, (Feedback, HelloAck))]
         assert sim.alive()
+
+
+def test_rt_priority_runs_under_sched_fifo_or_says_why_not(tmp_path: Path) -> None:
+    try:
+        sim = SimPuma(tmp_path, "--rt-priority", "10")
+    except SimPumaError as e:  # not permitted here: it must say so clearly, exit 2
+        assert "cannot switch to SCHED_FIFO" in str(e), e
+        return
+    with sim, ProtoClient(sim.link) as c:
+        assert os.sched_getscheduler(sim.proc.pid) == os.SCHED_FIFO
+        assert os.sched_getparam(sim.proc.pid).sched_priority == 10
+        assert c.hello().accepted
