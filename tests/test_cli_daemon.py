@@ -347,3 +347,18 @@ def test_sim_passthrough() -> None:
     assert "x (mm)" in r.stdout
     r = subprocess.run([str(BIN / "rakc"), "sim", "--help"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "usage: rakc sim" in r.stdout
+
+
+def test_demo_json_keep(tmp_path: Path) -> None:
+    """--json prints one JSON document on stdout (progress on stderr); --keep keeps the bench."""
+    keep = tmp_path / "kept"
+    r = subprocess.run([str(BIN / "rakc"), "demo", "--json", "--keep", str(keep)],
+                       capture_output=True, text=True, timeout=180, cwd=REPO)
+    assert r.returncode == 0, r.stdout + r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["outcome"] == "completed" and doc["rows"] == doc["cycles"] > 0
+    assert [c["name"] for c in doc["tracking"]] == ["x", "y", "z", "h"]
+    assert all(c["unit"] == "mm" and 0 < c["max_abs_error"] < 5 for c in doc["tracking"])
+    assert "state=" in r.stderr
+    [bench] = list(keep.glob("rakcd-tb-*"))
+    assert (bench / "rakcd.log").read_text() and list((bench / "state" / "runs").iterdir())

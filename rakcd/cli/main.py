@@ -256,7 +256,7 @@ def _follow(args: argparse.Namespace, run_id: Any, screen: _Screen | None = None
         entry = _run_outcome(args, run_id)
     outcome = entry.get("outcome") if entry else None
     if entry is not None and not screen.json:
-        _err_or_out = sys.stderr if fault or _outcome_failed(outcome) else sys.stdout
+        _err_or_out = sys.stderr if fault or _outcome_failed(outcome) else screen.stream
         print(f"run {run_id} ended: {outcome or 'unknown'}"
               + (f", {entry['cycles']} cycles" if isinstance(entry.get("cycles"), int) else ""),
               file=_err_or_out)
