@@ -346,6 +346,8 @@ def cmd_list(args: argparse.Namespace) -> int:
         rows = [(j.get("job_id"), j.get("name"), _fmt_time(j.get("uploaded")),
                  _fmt_s(j.get("duration")), j.get("robot")) for j in jobs]
         print("\n".join(render.table(("JOB", "NAME", "UPLOADED", "DURATION", "ROBOT"), rows)))
+    else:
+        _err("no jobs uploaded yet: send one with rakc upload FILE")
     return ExitCode.OK
 
 
@@ -433,6 +435,8 @@ def cmd_runs(args: argparse.Namespace) -> int:
         rows = [(r.get("run_id"), r.get("job_id"), r.get("name"), _fmt_time(r.get("started")),
                  r.get("cycles"), r.get("outcome")) for r in runs]
         print("\n".join(render.table(("RUN", "JOB", "NAME", "STARTED", "CYCLES", "OUTCOME"), rows)))
+    else:
+        _err("no runs yet: start one with rakc start JOB, rakc upload FILE --start or rakc movej")
     return ExitCode.OK
 
 
@@ -743,7 +747,7 @@ def build_parser() -> argparse.ArgumentParser:
              "  $ rakc upload examples/ex1_case_a_100ms.yaml --start --follow   # run it and watch\n"
              "  The daemon validates the file; an error names the line and field:\n"
              "  rakc: bad.yaml:7: tasks[0].gain: must be > 0\n"
-             "  Prints the job id (with --start: the run id).",
+             "  Prints the job id (with --start: the run id). --follow implies --start.",
              (js, follow), cmd_upload)
     sp.add_argument("file", metavar="FILE", help="job file: .yaml/.yml (job) or .csv (samples)")
     sp.add_argument("--name", help="name of the job (default: the file name without extension)")
