@@ -56,6 +56,8 @@ GC_EVERY_S = 1.0
 FULL_GC_EVERY = 30
 # Longest select timeout when nothing is due (s): bounds the reaction to a stop request.
 MAX_WAIT_S = 0.05
+# A partial frame older than this (s) is discarded when new bytes arrive.
+STALE_PARTIAL_S = 0.5
 # On SIGTERM: keep serving while braking for at most this long (s).
 BRAKE_TIMEOUT_S = 1.0
 
@@ -85,6 +87,8 @@ class Endpoint:
         self.seq = 0
         self.stop_requested = False
         self.unexpected = 0  # frames of a type a servo never receives
+        self.stale_partials = 0  # partial frames discarded after a silence
+        self._last_rx = clock()
         self._tx_delayed: list[tuple[float, bytes]] = []
         self._last_flush = clock()
         self._last_gc = clock()
@@ -131,8 +135,10 @@ class Endpoint:
             self.recorder.tx(fb.seq, fb.applied_cycle, self.clock(), q, reply_to, status, s.fault)
 
     def bad_frames(self) -> int:
-        """Frames dropped by the decoder plus frames of a type the servo never receives."""
-        return (self.decoder.errors + self.decoder.stats["unknown_type"] + self.unexpected) & U32
+        """FEEDBACK ``bad_frames``: frames dropped by the decoder (all kinds but unknown type,
+        PROTOCOL.md 2), frames of a servo-to-controller type, and partial frames discarded
+        after a silence."""
+        return (self.decoder.errors + self.unexpected + self.stale_partials) & U32
 
     # --- receiving ------------------------------------------------------------------------
     def handle(self, msg: Message, now: float) -> None:
@@ -182,6 +188,12 @@ class Endpoint:
             return
         if not data:
             return
+        if self.decoder.pending and now - self._last_rx > STALE_PARTIAL_S:
+            # A frame begun long ago (e.g. by a controller that has since closed the port)
+            # must not swallow the next controller's first frame.
+            self.decoder.reset()
+            self.stale_partials += 1
+        self._last_rx = now
         for msg in self.decoder.feed(self.faults.corrupt_in(data)):
             if self.faults.drop():
                 continue

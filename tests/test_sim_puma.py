@@ -587,3 +587,13 @@ def test_rt_priority_runs_under_sched_fifo_or_says_why_not(tmp_path: Path) -> No
         assert os.sched_getscheduler(sim.proc.pid) == os.SCHED_FIFO
         assert os.sched_getparam(sim.proc.pid).sched_priority == 10
         assert c.hello().accepted
+
+
+def test_a_partial_frame_left_by_a_previous_peer_does_not_eat_the_next_frame(tmp_path: Path) -> None:
+    with SimPuma(tmp_path) as sim:
+        with ProtoClient(sim.link) as c:
+            c.send_raw(encode_frame(Heartbeat(1, 0))[:6])  # closes mid-frame
+        time.sleep(0.7)
+        with ProtoClient(sim.link) as c2:
+            fb = c2.command(Heartbeat)  # answered: the stale half frame was discarded
+            assert fb.bad_frames == 1
