@@ -626,16 +626,22 @@ def match_setpoints(rx: Sequence[dict[str, Any]], runs: Sequence[Sequence[Sequen
     """Check that every set-point the servo received is one the daemon sent.
 
     ``rx``: record rx lines of one daemon lifetime (cycle numbers from one counter).
-    ``runs``: the q_cmd rows (rad) of each run's telemetry, in any order: each run's rows were
-    sent as consecutive SETPOINT cycles, so a run maps to one cycle offset (found as the most
-    common ``cycle - row`` among approximate matches, then checked row by row).
+    ``runs``: the q_cmd rows (rad) of each run's telemetry, in the order the runs were
+    started: each run's rows were sent as consecutive SETPOINT cycles after the previous run's,
+    so a run maps to one cycle offset (the most common ``cycle - row`` among approximate
+    matches after the previous run, then checked row by row).
     ``holds``: positions the daemon held between runs besides the first set-point and the
     last row of each run (e.g. the measured joints after a reset).
+
+    A set-point outside every run must equal the last row of the run before it, the first
+    set-point, or one of ``holds``.
 
     Returns counts: ``matched_run`` (set-points equal to their run's row), ``matched_hold``,
     ``unmatched`` (cycles of set-points equal to nothing the daemon recorded sending), and
     ``offsets`` (cycle of row 0 per run, None when the run was not found).
     """
+    import bisect
+
     import numpy as np
 
     if not rx:
@@ -643,22 +649,24 @@ def match_setpoints(rx: Sequence[dict[str, Any]], runs: Sequence[Sequence[Sequen
     cyc = np.array([r["cycle"] for r in rx], dtype=np.int64)
     q = np.array([r["q"] for r in rx], dtype=float)
     by_cycle = {int(c): i for i, c in enumerate(cyc)}
+    keys: dict[bytes, list[int]] = {}
+    for i, row in enumerate(np.round(q / 1e-5).astype(np.int64)):
+        keys.setdefault(row.tobytes(), []).append(i)
+    start = 0  # rx index where the next run may begin
     covered = np.zeros(len(rx), dtype=bool)
     bad = np.zeros(len(rx), dtype=bool)
     offsets: list[int | None] = []
-    hold_list = [tuple(q[0])] + [tuple(h) for h in holds]
+    ends: list[tuple[int, tuple[float, ...]]] = []
     for rows in runs:
         if not rows:
             offsets.append(None)
             continue
         R = np.asarray(rows, dtype=float)
-        hold_list.append(tuple(R[-1]))
-        key = {}
-        for k, row in enumerate(np.round(R / 1e-5).astype(np.int64)):
-            key.setdefault(row.tobytes(), []).append(k)
         votes: dict[int, int] = {}
-        for i, row in enumerate(np.round(q / 1e-5).astype(np.int64)):
-            for k in key.get(row.tobytes(), ())[:4]:
+        for k, row in enumerate(np.round(R / 1e-5).astype(np.int64)):
+            lst = keys.get(row.tobytes(), ())
+            j = bisect.bisect_left(lst, start)
+            for i in lst[j:j + 4]:
                 off = int(cyc[i]) - k
                 votes[off] = votes.get(off, 0) + 1
         if not votes:
@@ -666,18 +674,24 @@ def match_setpoints(rx: Sequence[dict[str, Any]], runs: Sequence[Sequence[Sequen
             continue
         off = max(votes.items(), key=lambda kv: kv[1])[0]
         offsets.append(off)
-        for k in range(len(R)):
-            i = by_cycle.get(off + k)
-            if i is None:
-                continue  # lost on the line
-            covered[i] = True
-            if np.max(np.abs(q[i] - R[k])) > tol:
-                bad[i] = True
-    H = np.asarray(hold_list, dtype=float)
-    idle = ~covered
+        ends.append((off + len(R) - 1, tuple(R[-1])))
+        idx = [by_cycle.get(off + k, -1) for k in range(len(R))]
+        have = np.array([k for k, i in enumerate(idx) if i >= 0], dtype=np.int64)
+        if len(have):
+            ii = np.array([idx[k] for k in have], dtype=np.int64)
+            covered[ii] = True
+            err = np.max(np.abs(q[ii] - R[have]), axis=1)
+            bad[ii[err > tol]] = True
+            start = int(ii.max()) + 1
+    ends.sort()
+    end_cycles = [e[0] for e in ends]
+    H = np.asarray([tuple(q[0])] + [tuple(h) for h in holds], dtype=float)
     matched_hold = 0
-    for i in np.nonzero(idle)[0]:
-        if np.min(np.max(np.abs(H - q[i]), axis=1)) <= tol:
+    for i in np.nonzero(~covered)[0]:
+        j = bisect.bisect_left(end_cycles, int(cyc[i])) - 1
+        if j >= 0 and np.max(np.abs(q[i] - np.asarray(ends[j][1]))) <= tol:
+            matched_hold += 1
+        elif np.min(np.max(np.abs(H - q[i]), axis=1)) <= tol:
             matched_hold += 1
         else:
             bad[i] = True

@@ -1,0 +1,325 @@
+"""Soak: rakcd streaming to sim-puma at 2 ms for N minutes with repeated uploads and runs.
+
+    python bench/soak.py [--minutes 10 | --seconds S] [--json FILE] [--keep]
+
+Real processes (rakcd.testbed: sim-puma on a pty with ``--record``, rakcd on it). Over and
+over: upload one of the paper's Example 1 jobs under a new name (the daemon checks it offline
+in its checker process), move the arm to the job's start with ``movej``, start the job, wait
+for it to end. Meanwhile a status client polls ``status`` at 20 Hz and a subscriber reads the
+telemetry event stream. At the end the servo is stopped (its record is flushed) and:
+
+- **set-points at the servo** (its record): none lost, duplicated or reordered (the SETPOINT
+  cycle numbers it received are 1, 2, 3, ... without a gap), and every one of them is one the
+  daemon sent: a row of that run's telemetry for that very cycle, or the position held
+  between runs;
+- **telemetry rows equal cycles**: each run's telemetry has exactly the rows its record
+  counts, and they are the consecutive set-points the servo received;
+- **memory**: the daemon's resident set size after the first round and at the end (and its
+  samples over the soak);
+- **loop statistics** over the whole soak (reset after the first round): wake-up lateness,
+  overruns, compute time per cycle, round trip, missed feedback, bad frames;
+- the status client's answers and the worst answer time, and whether any fault occurred.
+
+Prints a summary; ``--json`` writes it as JSON. Exit status 0 when every check holds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "tests"))
+
+import yaml  # noqa: E402
+
+from lineproxy import match_setpoints, read_record, rss_kib, sequence_faults, telemetry_q_cmd  # noqa: E402
+from rakcd.testbed import RequestFailed, Testbed  # noqa: E402
+
+JOBS = [REPO / "examples" / n for n in ("ex1_case_a_100ms.yaml", "ex1_case_b_100ms.yaml",
+                                        "ex1_case_a_never.yaml", "ex1_case_b_never.yaml")]
+
+
+class StatusClient(threading.Thread):
+    """Polls ``status`` on its own connection at ``hz``; counts answers, errors, faults."""
+
+    def __init__(self, tb: Testbed, hz: float = 20.0) -> None:
+        super().__init__(name="soak-status", daemon=True)
+        self.tb = tb
+        self.period = 1.0 / hz
+        self.stop = threading.Event()
+        self.answers = 0
+        self.errors: list[str] = []
+        self.worst_s = 0.0
+        self.states: dict[str, int] = {}
+        self.faults: list[Any] = []
+
+    def run(self) -> None:
+        try:
+            c = self.tb.connect()
+        except OSError as exc:
+            self.errors.append(f"connect: {exc}")
+            return
+        try:
+            while not self.stop.is_set():
+                t0 = time.monotonic()
+                try:
+                    r = c.request("status")
+                except Exception as exc:  # noqa: BLE001 - counted
+                    self.errors.append(str(exc))
+                    return
+                dt = time.monotonic() - t0
+                self.worst_s = max(self.worst_s, dt)
+                if not r.get("ok"):
+                    self.errors.append(json.dumps(r.get("error")))
+                else:
+                    st = r["result"]
+                    self.answers += 1
+                    self.states[st["state"]] = self.states.get(st["state"], 0) + 1
+                    if st["fault"] is not None and (not self.faults or self.faults[-1] != st["fault"]):
+                        self.faults.append(st["fault"])
+                self.stop.wait(max(0.0, self.period - dt))
+        finally:
+            c.close()
+
+
+class Subscriber(threading.Thread):
+    """Reads the telemetry event stream (every 25 cycles) and checks cycles increase."""
+
+    def __init__(self, tb: Testbed) -> None:
+        super().__init__(name="soak-subscribe", daemon=True)
+        self.tb = tb
+        self.stop = threading.Event()
+        self.events = 0
+        self.non_increasing = 0
+        self.error = ""
+
+    def run(self) -> None:
+        last = -1
+        try:
+            for ev in self.tb.subscribe(every=25):
+                if ev.get("event") == "telemetry":
+                    self.events += 1
+                    if ev["cycle"] <= last:
+                        self.non_increasing += 1
+                    last = ev["cycle"]
+                if self.stop.is_set():
+                    break
+        except Exception as exc:  # noqa: BLE001 - reported
+            if not self.stop.is_set():
+                self.error = str(exc)
+
+
+def _run_rows(tb: Testbed, run_id: str) -> list[tuple[float, ...]]:
+    rows: list = []
+    cols: list = []
+    while True:
+        r = tb.call("telemetry", run_id=run_id, offset=len(rows), limit=20000)
+        cols = r["columns"] or cols
+        rows += r["rows"]
+        if len(rows) >= r["total"] or not r["rows"]:
+            return telemetry_q_cmd(cols, rows)
+
+
+def _movej(tb: Testbed, target: list[float], duration: float) -> str:
+    try:
+        return tb.call("movej", joints_deg=target, duration_s=duration)["run_id"]
+    except RequestFailed as exc:
+        if exc.code == "REJECTED" and "duration_s >=" in (exc.message or ""):
+            need = float(exc.message.rsplit(">=", 1)[1])
+            return tb.call("movej", joints_deg=target, duration_s=math.ceil(need * 1.2 + 0.5))["run_id"]
+        raise
+
+
+def run_soak(seconds: float, base_dir: str | Path | None = None, keep: bool = False,
+             log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Run the soak for ``seconds`` (after a first warm-up round) and return the summary."""
+    base = Path(base_dir) if base_dir else Path(tempfile.mkdtemp(prefix="rakcd-soak-"))
+    rec = base / "record.jsonl"
+    jobs = [(p, yaml.safe_load(p.read_text())) for p in JOBS]
+    summary: dict[str, Any] = {"seconds_requested": seconds}
+    with Testbed(sim_args=["--start-deg=-45,-20,-5,0,50,0", "--record", str(rec)],
+                 base_dir=base, keep=keep) as tb:
+        assert tb.rakcd is not None
+        pid = tb.rakcd.pid
+        status = StatusClient(tb)
+        sub = Subscriber(tb)
+        rss: list[tuple[float, int]] = []
+        rounds = {"uploads": 0, "job_runs": 0, "movej_runs": 0, "outcomes": {}}
+        upload_s: list[float] = []
+
+        def one_round(i: int) -> None:
+            path, doc = jobs[i % len(jobs)]
+            t0 = time.monotonic()
+            res = tb.call("upload", name=f"soak-{i:04d}-{path.name}", format="yaml",
+                          content=path.read_text())
+            upload_s.append(time.monotonic() - t0)
+            rounds["uploads"] += 1
+            start = list(doc["start_deg"]) + [0.0] * (6 - len(doc["start_deg"]))
+            _movej(tb, start, 2.0)
+            tb.wait_state("IDLE", "FAULT", timeout=60)
+            rounds["movej_runs"] += 1
+            tb.call("start", job_id=res["job_id"])
+            st = tb.wait_state("IDLE", "FAULT", timeout=120)
+            rounds["job_runs"] += 1
+            rounds["outcomes"][st["cause"]] = rounds["outcomes"].get(st["cause"], 0) + 1
+            if st["state"] != "IDLE":
+                raise RuntimeError(f"round {i}: {st['state']} {st['fault']}")
+
+        one_round(0)  # warm-up: first imports, checker process, first run
+        tb.call("reset_stats")
+        rss_start = rss_kib(pid)
+        rss.append((0.0, rss_start))
+        status.start()
+        sub.start()
+        t_start = time.monotonic()
+        i = 1
+        next_rss = 5.0
+        error = ""
+        try:
+            while time.monotonic() - t_start < seconds:
+                one_round(i)
+                i += 1
+                el = time.monotonic() - t_start
+                if el >= next_rss:
+                    rss.append((round(el, 1), rss_kib(pid)))
+                    next_rss = el + 5.0
+                if i % 10 == 0:
+                    log(f"soak: {el:.0f} s, {i} rounds, RSS {rss[-1][1] / 1024:.1f} MiB")
+        except Exception as exc:  # noqa: BLE001 - reported in the summary
+            error = f"{type(exc).__name__}: {exc}"
+        elapsed = time.monotonic() - t_start
+        rss_end = rss_kib(pid)
+        rss.append((round(elapsed, 1), rss_end))
+        final = tb.status()
+        status.stop.set()
+        sub.stop.set()
+        status.join(5)
+        sub.join(5)
+        runs = tb.call("runs")["runs"]
+        run_rows = {r["run_id"]: _run_rows(tb, r["run_id"]) for r in runs}
+        tb.kill_sim(signal.SIGTERM)  # flushes and closes the record
+        rx, tx = read_record(rec)
+        log_text = tb.rakcd_log()
+
+    seq = sequence_faults([r["cycle"] for r in rx])
+    m = match_setpoints(rx, list(run_rows.values()))
+    rows_vs_cycles = [r["run_id"] for r in runs if len(run_rows[r["run_id"]]) != r["cycles"]]
+    lp = final["loop"]
+    summary.update({
+        "elapsed_s": round(elapsed, 1),
+        "rounds": i - 1, **{k: v for k, v in rounds.items()},
+        "upload_check_s": {"median": round(sorted(upload_s)[len(upload_s) // 2], 3),
+                           "max": round(max(upload_s), 3)} if upload_s else None,
+        "runs_total": len(runs),
+        "run_outcomes": _count(r["outcome"] for r in runs),
+        "setpoints_at_servo": seq["setpoints"],
+        "first_cycle": rx[0]["cycle"] if rx else None,
+        "lost": seq["lost"] + ((rx[0]["cycle"] - 1) if rx else 0),
+        "duplicated": seq["duplicated"],
+        "reordered": seq["reordered"],
+        "setpoints_matching_a_run_row": m["matched_run"],
+        "setpoints_matching_the_hold": m["matched_hold"],
+        "setpoints_never_sent": len(m["unmatched"]),
+        "runs_not_found_in_record": sum(1 for o in m["offsets"] if o is None),
+        "telemetry_rows": sum(len(v) for v in run_rows.values()),
+        "runs_rows_differ_from_cycles": rows_vs_cycles,
+        "feedback_at_servo": len(tx),
+        "rss_kib_start": rss_start,
+        "rss_kib_end": rss_end,
+        "rss_kib_max": max(v for _, v in rss),
+        "rss_samples": rss,
+        "loop": {k: lp.get(k) for k in ("cycles", "lateness_us", "overruns_over_0_5ms",
+                                        "overruns_over_1ms", "deadlines_skipped", "compute_us",
+                                        "cycle_us", "rtt_us", "frames_sent", "feedback_received",
+                                        "missed_feedback", "bad_frames", "servo_bad_frames",
+                                        "servo_missed", "realtime")},
+        "status_client": {"answers": status.answers, "errors": status.errors[:5],
+                          "worst_answer_ms": round(status.worst_s * 1000, 1),
+                          "states_seen": status.states, "faults_seen": status.faults},
+        "subscriber": {"events": sub.events, "non_increasing": sub.non_increasing,
+                       "error": sub.error},
+        "final_state": final["state"],
+        "fault_lines_in_log": sum(1 for ln in log_text.splitlines() if "FAULT" in ln),
+        "error": error,
+    })
+    summary["ok"] = bool(
+        not error and summary["lost"] == 0 and seq["duplicated"] == 0 and seq["reordered"] == 0
+        and not m["unmatched"] and summary["runs_not_found_in_record"] == 0
+        and not rows_vs_cycles and not status.errors and not status.faults
+        and final["state"] == "IDLE" and sub.non_increasing == 0 and not sub.error)
+    return summary
+
+
+def _count(it) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for x in it:
+        out[x] = out.get(x, 0) + 1
+    return out
+
+
+def format_summary(s: dict[str, Any]) -> str:
+    lp = s["loop"]
+    lat, comp, rtt = lp["lateness_us"], lp["compute_us"], lp["rtt_us"]
+    lines = [
+        f"soak: {s['elapsed_s']:.0f} s at 2 ms, {s['rounds']} rounds "
+        f"({s['uploads']} uploads, {s['job_runs']} job runs, {s['movej_runs']} movej runs; "
+        f"outcomes {s['run_outcomes']})",
+        f"  set-points at the servo: {s['setpoints_at_servo']}  lost {s['lost']}  duplicated "
+        f"{s['duplicated']}  reordered {s['reordered']}  never sent {s['setpoints_never_sent']}",
+        f"  ... of which run rows {s['setpoints_matching_a_run_row']} (telemetry rows "
+        f"{s['telemetry_rows']}), hold {s['setpoints_matching_the_hold']}; runs with rows != "
+        f"cycles: {len(s['runs_rows_differ_from_cycles'])}",
+        f"  daemon RSS: {s['rss_kib_start'] / 1024:.1f} MiB after warm-up -> "
+        f"{s['rss_kib_end'] / 1024:.1f} MiB at the end (max {s['rss_kib_max'] / 1024:.1f})",
+        f"  loop: {lp['cycles']} cycles; lateness us median {lat.get('median')} p99 "
+        f"{lat.get('p99')} p99.9 {lat.get('p999')} max {lat.get('max')}; >0.5 ms "
+        f"{lp['overruns_over_0_5ms']}, >1 ms {lp['overruns_over_1ms']}, skipped "
+        f"{lp['deadlines_skipped']}",
+        f"  compute us median {comp.get('median')} p99 {comp.get('p99')} max {comp.get('max')}; "
+        f"round trip us median {rtt.get('median')} p99 {rtt.get('p99')} max {rtt.get('max')}",
+        f"  missed feedback {lp['missed_feedback']}, bad frames {lp['bad_frames']} (servo "
+        f"{lp['servo_bad_frames']}), servo missed periods {lp['servo_missed']}",
+        f"  status client: {s['status_client']['answers']} answers, worst "
+        f"{s['status_client']['worst_answer_ms']} ms, errors {len(s['status_client']['errors'])}, "
+        f"faults {len(s['status_client']['faults_seen'])}; subscriber events "
+        f"{s['subscriber']['events']}",
+        f"  upload check s: {s['upload_check_s']}",
+        f"  result: {'OK' if s['ok'] else 'FAILED'}" + (f" ({s['error']})" if s["error"] else ""),
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--minutes", type=float, default=10.0, help="soak length (default 10)")
+    p.add_argument("--seconds", type=float, default=None, help="soak length in seconds (overrides --minutes)")
+    p.add_argument("--json", metavar="FILE", help="write the summary as JSON")
+    p.add_argument("--keep", action="store_true", help="keep the bench directory (logs, record)")
+    args = p.parse_args(argv)
+    seconds = args.seconds if args.seconds is not None else args.minutes * 60.0
+    base = tempfile.mkdtemp(prefix="rakcd-soak-")
+    print(f"soak: {seconds:g} s in {base}", flush=True)
+    s = run_soak(seconds, base_dir=base, keep=args.keep, log=lambda t: print(t, flush=True))
+    print(format_summary(s))
+    if args.json:
+        Path(args.json).write_text(json.dumps(s, indent=1))
+    if not args.keep:
+        import shutil
+
+        shutil.rmtree(base, ignore_errors=True)
+    return 0 if s["ok"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
