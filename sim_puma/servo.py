@@ -221,6 +221,7 @@ class ServoController:
         else:
             # Periods really missed by now (the tick-driven count may lag by up to a tick).
             missed_now = max(self._consecutive, math.floor((now - self._t_alive) / period - 0.5))
+            self.missed_total += missed_now - self._consecutive
             self._t_alive = now
             self._consecutive = 0
         if self._have_cycle:

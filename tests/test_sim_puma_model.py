@@ -424,3 +424,14 @@ def test_internal_error_latches_internal_and_keeps_serving() -> None:
     assert msgs[0].code == FaultCode.INTERNAL and "ZeroDivisionError" in msgs[0].detail
     assert msgs[1].fault == FaultCode.INTERNAL and s.state == ServoState.FAULT
     assert "internal error" in logged[0] and "seq 5" in logged[0]
+
+
+def test_a_late_setpoint_counts_its_missed_period_even_between_ticks() -> None:
+    # Deadline = last + 1.5 periods (3 ms); a set-point at 3.2 ms after the last one has
+    # missed one period even if no servo tick ran in between (PROTOCOL.md 6.4).
+    s = enabled(ServoConfig(servo_rate_hz=100.0, bandwidth_hz=5.0))  # 10 ms ticks
+    assert s.setpoint(1, (0.0,) * 6, None, 0.0001) == []
+    assert s.setpoint(2, (0.0,) * 6, None, 0.0001 + 0.0032) == []
+    assert s.missed_total == 1
+    assert s.setpoint(3, (0.0,) * 6, None, 0.0001 + 0.0032 + 0.0021) == []
+    assert s.missed_total == 1
