@@ -4,7 +4,8 @@
 
 Prints, flushed, ``sim-puma: serving <path>`` then ``sim-puma: ready`` on stdout; notices go to
 stderr. Exit status: 0 after SIGTERM/SIGINT (the arm is braked and the record flushed) or when
-``--exit-after`` elapses; 2 for bad options or a link that cannot be set up.
+``--exit-after`` elapses; 2 for bad options, a link or record file that cannot be set up;
+1 if the record file cannot be written later.
 """
 
 from __future__ import annotations

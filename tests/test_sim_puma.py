@@ -490,11 +490,13 @@ def test_bad_link_paths_give_a_clear_error(tmp_path: Path) -> None:
     regular.write_text("keep me")
     for args, word in ((["--pty", str(regular)], "not a symlink"),
                        (["--pty", str(tmp_path / "no" / "dir")], "does not exist"),
-                       (["--port", str(tmp_path / "nodev")], "cannot open")):
+                       (["--port", str(tmp_path / "nodev")], "cannot open"),
+                       (["--pty", str(tmp_path / "l"), "--record", str(tmp_path / "no" / "r.jsonl")], "--record")):
         r = subprocess.run(SIM_PUMA_CMD + args, capture_output=True, text=True, cwd=REPO, timeout=30,
                            env={**os.environ, "PYTHONPATH": str(REPO)})
         assert r.returncode == 2 and word in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert regular.read_text() == "keep me"
+    assert not os.path.lexists(tmp_path / "l")  # the pty link is removed again
 
 
 def test_protocol_imports_nothing_from_sim_puma() -> None:
