@@ -90,7 +90,7 @@ def run_demo(args: argparse.Namespace) -> int:
             status = c.request("status")
             runs = c.request("runs").get("runs") or []
         entry = next((r for r in runs if r.get("run_id") == run_id), {})
-        columns, rows = fetch_telemetry(ns, run_id)
+        columns, rows, _ = fetch_telemetry(ns, run_id)
         arrays = telemetry_arrays(columns, rows)
         names, units = list(job.row_names), list(job.row_units)
         loop = status.get("loop") or {}

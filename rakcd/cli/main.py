@@ -440,10 +440,16 @@ def cmd_runs(args: argparse.Namespace) -> int:
     return ExitCode.OK
 
 
-def fetch_telemetry(args: argparse.Namespace, run_id: Any) -> tuple[list[str], list[list[Any]]]:
-    """All telemetry rows of a run, fetched page by page over one connection."""
+def fetch_telemetry(args: argparse.Namespace, run_id: Any
+                    ) -> tuple[list[str], list[list[Any]], dict[str, Any]]:
+    """All telemetry rows of a run, page by page over one connection.
+
+    Returns (columns, rows, info): info is the rest of the daemon's last answer (outcome, and
+    `row_names`/`row_units` when the daemon publishes them).
+    """
     columns: list[str] = []
     rows: list[list[Any]] = []
+    info: dict[str, Any] = {}
     with _client(args) as c:
         offset = 0
         while True:
@@ -452,10 +458,21 @@ def fetch_telemetry(args: argparse.Namespace, run_id: Any) -> tuple[list[str], l
             page = res.get("rows") or []
             rows.extend(page)
             offset += len(page)
+            info = {k: v for k, v in res.items() if k not in ("columns", "rows")}
             total = res.get("total")
             if not page or (isinstance(total, int) and offset >= total):
                 break
-    return columns, rows
+    return columns, rows, info
+
+
+def _row_labels(args: argparse.Namespace, info: dict[str, Any]) -> tuple[list[str], list[str]]:
+    """Posture row names and units: from --job FILE, else from the daemon's answer, else none."""
+    if getattr(args, "job", None):
+        return _job_rows(args.job)
+    names, units = info.get("row_names"), info.get("row_units")
+    if isinstance(names, list) and isinstance(units, list) and len(names) == len(units):
+        return [str(n) for n in names], [str(u) for u in units]
+    return [], []
 
 
 def _flat(columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> tuple[list[str], list[list[Any]]]:
@@ -535,7 +552,7 @@ def _job_rows(job_file: str | None) -> tuple[list[str], list[str]]:
 
 def cmd_telemetry(args: argparse.Namespace) -> int:
     run_id = _run_id_arg(args, args.run_id)
-    columns, rows = fetch_telemetry(args, run_id)
+    columns, rows, info = fetch_telemetry(args, run_id)
     if args.json:
         _print_json({"run_id": run_id, "columns": columns, "rows": rows})
         return ExitCode.OK
@@ -560,7 +577,7 @@ def cmd_telemetry(args: argparse.Namespace) -> int:
     if t is not None and len(t):
         print(f"time:    {float(t[0]):.3f} .. {float(t[-1]):.3f} s")
     print(f"columns: {', '.join(columns)}")
-    names, units = _job_rows(args.job)
+    names, units = _row_labels(args, info)
     for line in tracking_summary(arrays, names, units):
         print(line)
     print(f"(write every row with: rakc telemetry {run_id} --csv FILE)")
@@ -617,7 +634,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         from rakcd.plots import write_plots
     except ImportError as exc:
         raise LocalError(f"report needs rakcd.plots (matplotlib): {exc}") from None
-    columns, rows = fetch_telemetry(args, run_id)
+    columns, rows, info = fetch_telemetry(args, run_id)
     if not rows:
         raise LocalError(f"run {run_id} has no telemetry rows to plot")
     out = Path(args.out)
@@ -626,7 +643,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise LocalError(f"cannot create {out}: {exc.strerror}") from None
     arrays = telemetry_arrays(columns, rows)
-    names, units = _job_rows(args.job)
+    names, units = _row_labels(args, info)
     if "e" in arrays and not units:
         k = arrays["e"].shape[1]
         _err(f"no --job FILE given: the error plots need the job's posture rows; "
