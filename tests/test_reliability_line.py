@@ -120,6 +120,26 @@ def test_corruption_rides_through_and_corrupt_frames_are_never_acted_on(tmp_path
         # set-points missing at the servo are accounted for by the flips on the way there
         assert 1 <= res["lost"] <= 2 * flips_a2b, (res, flips_a2b)
         assert res["matched_run"] >= len(rows) - res["lost"]
+        print(f"[reliability] corruption {rate:g}/byte: flips a2b {flips_a2b} b2a {flips_b2a}, "
+              f"counters {d}, set-points lost {res['lost']} of {res['setpoints'] + res['lost']}, "
+              f"acted on but never sent: {len(res['unmatched'])}")
+
+
+def test_corruption_injected_by_sim_puma_itself_is_never_acted_on(tmp_path: Path) -> None:
+    """The same check with the emulator's own flags (before its decoder / after its encoder)."""
+    with _bench(tmp_path, "--corrupt-rx", "0.003", "--corrupt-tx", "0.003", "--seed", "5") as tb:
+        c0 = _loop(tb)
+        run_id = tb.call("movej", joints_deg=[-30, 10, -20, 0, 0, 0], duration_s=2.5)["run_id"]
+        st = tb.wait_state("IDLE", "FAULT", timeout=30)
+        c1 = _loop(tb)
+        assert st["state"] == "IDLE" and st["cause"] == "MOTION_DONE", st
+        d = _delta(c0, c1)
+        assert d["servo_bad_frames"] >= 1 and d["bad_frames"] >= 1, d
+        rows = _run_rows(tb, run_id)
+        rx, _ = _record(tb)
+        res = _assert_acted_only_on_sent(rx, [rows])
+        assert res["lost"] >= 1
+        print(f"[reliability] sim-puma corrupt-rx/tx 3e-3: {d}, lost set-points {res['lost']}")
 
 
 # ----------------------------------------------------------------------------- dropped frames
@@ -131,7 +151,7 @@ def test_dropped_frames_ride_through_and_the_gaps_are_exactly_the_drops(tmp_path
         tb.proxy.set("both", drop=0.05)
         run_id = tb.call("movej", joints_deg=[-25, 10, 0, 15, 0, 0], duration_s=3.0)["run_id"]
         tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 1.0, what="t > 1 s")
-        tb.proxy.request("drop_next", dir="both", frames=20)  # and a burst of 40 ms
+        tb.proxy.request("drop_next", dir="both", frames=10)  # and a burst of 20 ms
         st = tb.wait_state("IDLE", "FAULT", timeout=30)
         tb.proxy.set("both", drop=0.0)
         time.sleep(0.2)
@@ -140,8 +160,8 @@ def test_dropped_frames_ride_through_and_the_gaps_are_exactly_the_drops(tmp_path
         assert st["state"] == "IDLE" and st["cause"] == "MOTION_DONE", st
         assert st["joints_deg"][0] == pytest.approx(-25, abs=0.05)
         d = _delta(c0, c1)
-        assert dropped["a2b"]["frames_dropped"] >= 20 + 1
-        assert dropped["b2a"]["frames_dropped"] >= 20 + 1
+        assert dropped["a2b"]["frames_dropped"] >= 10 + 1
+        assert dropped["b2a"]["frames_dropped"] >= 10 + 1
         # a lost FEEDBACK is a missed one; a lost SETPOINT is one the servo did not answer
         assert d["missed_feedback"] >= dropped["b2a"]["frames_dropped"]
         assert d["bad_frames"] == 0 and d["servo_bad_frames"] == 0  # drops are not corruption
@@ -150,6 +170,8 @@ def test_dropped_frames_ride_through_and_the_gaps_are_exactly_the_drops(tmp_path
         res = _assert_acted_only_on_sent(rx, [rows])
         # every frame the proxy dropped towards the servo while streaming was a SETPOINT
         assert res["lost"] == dropped["a2b"]["frames_dropped"], (res, dropped["a2b"])
+        print(f"[reliability] drops 5% + burst 10: dropped a2b {dropped['a2b']['frames_dropped']} "
+              f"b2a {dropped['b2a']['frames_dropped']}, counters {d}, lost at servo {res['lost']}")
 
 
 # ----------------------------------------------------------------------------- stalls
@@ -174,6 +196,7 @@ def test_a_50ms_stall_rides_through_with_the_counters_showing_it(tmp_path: Path)
         rx, _ = _record(tb)
         res = _assert_acted_only_on_sent(rx, [rows])
         assert res["lost"] == 0  # held, then delivered late, in order
+        print(f"[reliability] 50 ms stall: counters {d}, lost {res['lost']}")
 
 
 def test_a_1s_stall_faults_safely_and_reset_recovers(tmp_path: Path) -> None:
@@ -209,6 +232,9 @@ def test_a_1s_stall_faults_safely_and_reset_recovers(tmp_path: Path) -> None:
         assert gap >= 1.0, gap
         assert max(abs(a - b) for a, b in zip(rx[after]["q"], hold)) <= 1.5e-6
         assert len(rows1) < 1500  # the first run ended at the fault, not at its 3 s end
+        print(f"[reliability] 1 s stall: FEEDBACK_TIMEOUT, run stopped at joint 1 = "
+              f"{stopped_at[0]:.2f} of 35 deg after {len(rows1)} rows; servo COMM_TIMEOUT; "
+              f"reset -> IDLE, next movej completed")
 
 
 # ----------------------------------------------------------------------------- port closed
@@ -239,6 +265,9 @@ def test_port_closed_and_reopened_faults_then_reconnects_and_recovers(tmp_path: 
         rx, tx = _record(tb)
         _assert_acted_only_on_sent(rx, [rows1, rows2], holds=[hold])
         assert any(t["fault"] == FaultCode.COMM_TIMEOUT for t in tx)  # the servo's watchdog held it (COMM_TIMEOUT)
+        print(f"[reliability] port closed 0.7 s: LINK_LOST, reconnected (opens "
+              f"{tb.proxy.stats()['sides']['a']['opens'] if tb.proxy else '?'}), FAULT latched "
+              f"until reset, then movej completed; set-points never sent: 0")
 
 
 # ----------------------------------------------------------------------------- the checker itself

@@ -128,6 +128,9 @@ def test_rakcd_sigkill_mid_run_then_restart(tmp_path: Path) -> None:
     moved = next(i for i, r in enumerate(second) if not _same(r["q"], hold, 2e-5))
     assert moved > 200  # ~1 s of set-points at the hold position came first
     assert all(_same(r["q"], hold, 2e-5) for r in second[:moved])
+    print(f"[reliability] SIGKILL: {seen} rows seen, {len(rows)} on disk (chunk {CHUNK}), "
+          f"{len(m['unmatched'])} set-points past the last chunk; servo COMM_TIMEOUT; "
+          f"{moved} set-points at the hold after restart before the movej")
 
 
 def test_rakcd_sigterm_mid_run_then_restart(tmp_path: Path) -> None:
@@ -164,6 +167,8 @@ def test_rakcd_sigterm_mid_run_then_restart(tmp_path: Path) -> None:
     assert _same(hold, list(q_rows[-1]), 2e-4)  # the new daemon holds where the old one stopped
     n_still = next((i for i, r in enumerate(second) if not _same(r["q"], hold, 2e-5)), len(second))
     assert n_still > 300  # ~0.8 s and more at rest before anything was commanded
+    print(f"[reliability] SIGTERM: outcome stopped, {len(rows)} rows == cycles, "
+          f"{n_still} set-points at the hold after restart")
 
 
 # ----------------------------------------------------------------------------- sim-puma killed
