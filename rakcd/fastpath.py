@@ -17,13 +17,40 @@ import os
 
 import numpy as np
 
+def exec_memory_allowed() -> bool:
+    """True when this process may make memory executable (a JIT needs it).
+
+    False under systemd's MemoryDenyWriteExecute=yes, prctl(PR_SET_MDWE), or an SELinux execmem
+    denial: then the reference numpy path is used instead of crashing at the first compile.
+    """
+    import ctypes
+    import mmap
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.mprotect.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int]
+        page = mmap.mmap(-1, mmap.PAGESIZE, prot=mmap.PROT_READ | mmap.PROT_WRITE)
+        buf = ctypes.c_char.from_buffer(page)
+        ok = libc.mprotect(ctypes.addressof(buf), mmap.PAGESIZE, mmap.PROT_READ | mmap.PROT_EXEC) == 0
+        del buf
+        page.close()
+        return ok
+    except (OSError, AttributeError, ValueError):
+        return False
+
+
+#: why the compiled path is off, or "" when it is on
+JIT_UNAVAILABLE = ""
 try:  # numba is an optional accelerator
     if os.environ.get("RAKCD_NO_JIT"):
         raise ImportError("disabled by RAKCD_NO_JIT")
+    if not exec_memory_allowed():
+        raise ImportError("executable memory is denied here (e.g. MemoryDenyWriteExecute=yes)")
     from numba import njit as _njit
     HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - exercised when numba is absent
+except ImportError as _exc:  # exercised when numba is absent or JIT is not allowed
     HAVE_NUMBA = False
+    JIT_UNAVAILABLE = str(_exc)
 
 
 def _jit(fn):
@@ -203,9 +230,33 @@ class Plan:
         self.x = np.zeros(m)
 
 
+_compiled: bool | None = None
+
+
+def _compile_once() -> bool:
+    """Compile (or load from cache) the kernel with a trial call; False if the JIT fails here."""
+    global _compiled, HAVE_NUMBA, JIT_UNAVAILABLE
+    if _compiled is None:
+        try:
+            n, m = 1, 1
+            z1, zm = np.zeros(n), np.zeros(m)
+            i1 = np.zeros(1, np.int64)
+            cycle(z1, z1, zm, zm, True, False, 1.0, z1, z1, z1, z1, z1, 1, np.zeros((2, 3, 3)), np.zeros((2, 3)),
+                  np.array([TASK_JOINT], np.int64), i1, np.zeros((1, 3)), i1, i1, 1,
+                  np.zeros((m, m)), np.zeros((m, m)), zm, 1.0, 0.0, np.zeros((n, m)), np.zeros((m, n)),
+                  CRIT_NONE, z1, np.ones(n), 0.0, z1, 0.002, zm.copy(), zm.copy(), np.zeros((m, m)), z1.copy(),
+                  z1.copy(), z1.copy())
+            _compiled = True
+        except Exception as exc:  # PermissionError (no executable memory), LLVM or cache trouble
+            _compiled = False
+            HAVE_NUMBA = False
+            JIT_UNAVAILABLE = f"the JIT failed here: {exc}"
+    return _compiled
+
+
 def make_plan(posture, criterion) -> Plan | None:
     """A Plan for this posture and criterion, or None when the fast path does not apply."""
-    if not HAVE_NUMBA:
+    if not HAVE_NUMBA or not _compile_once():
         return None
     from .criteria import JointLimitAvoidance, MinimalMotion, NoCriterion
     from .tasks import ElbowHeightTask, JointTask, OrientationTask, PositionTask

@@ -65,3 +65,28 @@ def test_no_jit_switch_uses_the_reference_path():
     out = subprocess.run([sys.executable, "-c", code], env={**os.environ, "RAKCD_NO_JIT": "1"},
                          capture_output=True, text=True, timeout=60)
     assert out.stdout.strip() == "False", out.stderr
+
+
+def test_denied_executable_memory_falls_back_to_the_reference_path():
+    """Under systemd's MemoryDenyWriteExecute (here: prctl PR_SET_MDWE) numba cannot JIT; a run must
+    still work, on the numpy path, instead of failing at its first step."""
+    code = r'''
+import ctypes, sys
+libc = ctypes.CDLL(None, use_errno=True)
+if libc.prctl(65, 1, 0, 0, 0) != 0:          # PR_SET_MDWE, PR_MDWE_REFUSE_EXEC_GAIN
+    print("NO_MDWE"); sys.exit(0)
+from rakcd import fastpath
+from rakcd.job import load_job
+from rakcd.run import JobRun
+run = JobRun(load_job(sys.argv[1]), diagnostics="basic")
+for _ in range(100):
+    run.step()
+print(fastpath.HAVE_NUMBA, run.controller._plan is None, repr(fastpath.JIT_UNAVAILABLE))
+'''
+    out = subprocess.run([sys.executable, "-c", code, str(EX / "ex1_case_a_100ms.yaml")],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    if out.stdout.strip() == "NO_MDWE":
+        pytest.skip("this kernel has no PR_SET_MDWE (Linux < 6.3)")
+    have, fallback, why = out.stdout.split(maxsplit=2)
+    assert have == "False" and fallback == "True" and "executable memory" in why
