@@ -118,6 +118,10 @@ class Testbed:
             servo faults COMM_TIMEOUT). Default 50 (100 ms): this shared VM's host stalls
             (5-130 ms, docs in /work/shared/notes) would otherwise trip the emulator's own
             clock; None keeps sim-puma's default (10). Ignored if sim_args sets it.
+        following_error_deg: rakcd's ``--following-error-deg`` for the bench. Default 5: when
+            the emulator process is descheduled for tens of ms on this VM its joints fall that
+            far behind and a 2 deg threshold (rakcd's default) faults spuriously. None keeps
+            rakcd's default. Ignored if rakcd_args sets it.
     """
 
     __test__ = False  # not a pytest test class
@@ -127,11 +131,15 @@ class Testbed:
                  config: dict[str, Any] | None = None, wait_state: str | None = "IDLE",
                  base_dir: str | Path | None = None, keep: bool = False,
                  timeout: float = 30.0, start_sim: bool = True,
-                 miss_limit: int | None = 50) -> None:
+                 miss_limit: int | None = 50,
+                 following_error_deg: float | None = 5.0) -> None:
         self.sim_args = list(sim_args)
         if miss_limit is not None and not any(a.startswith("--miss-limit") for a in sim_args):
             self.sim_args += [f"--miss-limit={miss_limit}"]
         self.rakcd_args = list(rakcd_args)
+        if following_error_deg is not None and not any(
+                a.startswith("--following-error-deg") for a in rakcd_args):
+            self.rakcd_args += [f"--following-error-deg={following_error_deg:g}"]
         self.env = dict(env or {})
         self.rakcd_env = dict(rakcd_env or {})
         self.config = config

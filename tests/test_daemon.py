@@ -294,7 +294,8 @@ def test_servo_killed_mid_run_faults_then_reconnects_and_resets(tb: Testbed) -> 
 
 
 def test_stuck_joint_is_detected_and_named(tmp_path: Path) -> None:
-    with Testbed(sim_args=["--stuck-joint", "2", "--stuck-at", "0.5"], base_dir=tmp_path) as tb:
+    with Testbed(sim_args=["--stuck-joint", "2", "--stuck-at", "0.5"],
+                 following_error_deg=None, base_dir=tmp_path) as tb:  # rakcd's default, 2 deg
         time.sleep(0.6)
         tb.call("movej", joints_deg=[0, -30, 0, 0, 0, 0], duration_s=2.0)
         st = tb.wait_state("FAULT", timeout=10)

@@ -151,6 +151,10 @@ SETTINGS: tuple[Setting, ...] = (
             "run the loop thread under SCHED_FIFO when permitted (a log line says when not)"),
     Setting("fifo_priority", int, 50, "SCHED_FIFO priority of the loop thread",
             check=_range(1, 99)),
+    Setting("helper_priority", int, 0,
+            "SCHED_FIFO priority of the client and telemetry threads when the loop runs "
+            "SCHED_FIFO (0 = SCHED_OTHER): they share the GIL with the loop, and one preempted "
+            "while holding it would stall the loop", check=_range(0, 98)),
     Setting("mlockall", bool, True, "lock the process memory (mlockall) when permitted"),
     Setting("cpu", int, None,
             "CPU the loop thread is pinned to (default: the last CPU the process may use; "
@@ -201,6 +205,7 @@ class Config:
     stop_time_s: float = 0.5
     sched_fifo: bool = True
     fifo_priority: int = 50
+    helper_priority: int = 0
     mlockall: bool = True
     cpu: int | None = None
     spin_us: float = 200.0
@@ -407,6 +412,9 @@ def validate_semantics(cfg: Config, sources: dict[str, str] | None = None) -> No
     problem = baud_problem(cfg.port, cfg.baud, n_servo, cfg.period_s, cfg.with_velocity)
     if problem:
         raise ConfigError("baud", problem, sources.get("baud", "default"))
+    if cfg.helper_priority >= cfg.fifo_priority:
+        raise ConfigError("helper_priority", f"must be below fifo_priority "
+                          f"({cfg.fifo_priority})", sources.get("helper_priority", "default"))
     if cfg.spin_us * 1e-6 >= cfg.period_s:
         raise ConfigError("spin_us", f"must be shorter than the period "
                           f"({cfg.period_s * 1e6:g} us)", sources.get("spin_us", "default"))

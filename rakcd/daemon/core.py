@@ -39,7 +39,7 @@ import protocol as P
 from .config import Config, baud_problem
 from .link import LinkError, LinkLost, SerialLink
 from .notify import Notifier
-from .rt import Histogram, RtReport, setup_loop_thread, wait_until
+from .rt import Histogram, RtReport, set_helper_priority, setup_loop_thread, wait_until
 from .states import Cause, ErrorCode, RequestError, State
 from .store import Store, utc_now
 from .telemetry import RunTelemetry, TelemetryWriter
@@ -239,7 +239,12 @@ class Daemon:
         self.tw.stop(timeout=3.0)
         with self._pool_lock:
             if self._pool is not None:
+                # A check still running must not hold up the exit: end the worker.
+                procs = list(getattr(self._pool, "_processes", {}).values())
                 self._pool.shutdown(wait=False, cancel_futures=True)
+                for p in procs:
+                    if p.is_alive():
+                        p.terminate()
                 self._pool = None
         if self.link is not None:
             self.link.close()
@@ -251,6 +256,10 @@ class Daemon:
         try:
             self.rt = setup_loop_thread(self.cfg.sched_fifo, self.cfg.fifo_priority,
                                         self.cfg.mlockall, self.cfg.cpu)
+            if self.rt.fifo and self.cfg.helper_priority > 0:
+                set_helper_priority(self.cfg.helper_priority)
+                log.info("client and telemetry threads run SCHED_FIFO priority %d",
+                         self.cfg.helper_priority)
             gc.collect()
             gc.freeze()
             gc.disable()

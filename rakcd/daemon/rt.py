@@ -16,6 +16,7 @@ import ctypes.util
 import logging
 import os
 import select
+import threading
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -98,6 +99,33 @@ def setup_loop_thread(fifo: bool, priority: int, mlock: bool, cpu: int | None) -
     for m in msgs:
         log.info("%s", m)
     return rep
+
+
+_boosted = threading.local()
+_helper_priority = 0  # SCHED_FIFO priority for helper threads; 0 = leave them SCHED_OTHER
+
+
+def set_helper_priority(priority: int) -> None:
+    """Helper threads started after this (client, writer) call :func:`boost_helper`."""
+    global _helper_priority
+    _helper_priority = priority
+
+
+def boost_helper() -> None:
+    """Called at the start of a helper thread: run it SCHED_FIFO at the helper priority.
+
+    The loop shares the GIL with these threads; one of them preempted by an ordinary process
+    while it holds the GIL would stall the loop until the scheduler runs it again. At the
+    lowest real-time priority they are not preempted by ordinary processes (and still yield
+    to the loop, which runs at a higher priority).
+    """
+    if _helper_priority <= 0 or getattr(_boosted, "done", False):
+        return
+    _boosted.done = True
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(_helper_priority))
+    except OSError:
+        pass
 
 
 def wait_until(deadline_ns: int, spin_ns: int, fd: int | None = None,

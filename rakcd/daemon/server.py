@@ -184,6 +184,9 @@ class ControlServer:
     # ------------------------------------------------------------------ one client
 
     def _client(self, conn: socket.socket) -> None:
+        from .rt import boost_helper
+
+        boost_helper()
         buf = b""
         try:
             conn.settimeout(None)

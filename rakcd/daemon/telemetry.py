@@ -171,8 +171,11 @@ class TelemetryWriter:
         return self._idle.wait(timeout)
 
     def _run(self) -> None:
+        from .rt import boost_helper
+
         while True:
             item = self._q.get()
+            boost_helper()  # once the loop has said whether helpers run SCHED_FIFO
             if item is None:
                 break
             if callable(item):
