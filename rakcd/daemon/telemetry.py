@@ -11,7 +11,7 @@ names end in ``_us`` (microseconds). Columns: ``wall_s`` (since the run started)
 ``t`` (trajectory time reached), ``rate``, ``q_cmd_1..N`` and ``q_meas_1..N`` (servo joints,
 rad), then the motion's diagnostics flattened (a list ``e`` becomes ``e_1..e_k``: e.g. ``xd``,
 ``x``, ``e``, ``k_norm``, ``beta``, ``w``, ``h_norm``, ``det_j``), then ``compute_us``,
-``lateness_us``, ``rtt_us``. A missing value is an empty field.
+``lateness_us``, ``rtt_us``. A missing value is ``nan``.
 """
 
 from __future__ import annotations
@@ -73,6 +73,7 @@ class RunTelemetry:
         self._chunk = writer.chunk_rows
         self._columns: list[str] | None = None
         self._diag_cols: list[tuple[str, str, int]] | None = None
+        self._fmt = ""
 
     def append(self, row: tuple) -> None:
         """Loop thread: add one raw row (layout RAW_FIELDS); hands over full chunks."""
@@ -94,6 +95,7 @@ class RunTelemetry:
     # -- writer thread side
 
     def format_chunk(self, chunk: Sequence[tuple]) -> str:
+        """CSV text of raw rows (one %-format call per row; a missing value is ``nan``)."""
         out: list[str] = []
         if self._columns is None:
             diag = chunk[0][6] or {}
@@ -104,24 +106,32 @@ class RunTelemetry:
                              + [f"q_meas_{j + 1}" for j in range(n)]
                              + [c for c, _, _ in self._diag_cols] + list(TAIL_COLUMNS))
             out.append(",".join(self._columns))
+            self._fmt = ",".join(["%.10g", "%d"] + ["%.10g"] * (len(self._columns) - 2))
         dcols = self._diag_cols or []
         n = self.n_joints
+        nan = math.nan
+        nan_q = [nan] * n
+        fmt = self._fmt
         for r in chunk:
             wall, cycle, t, rate, qc, qm, diag, comp, late, rtt = r
-            vals = [_fmt(wall), str(cycle), _fmt(t), _fmt(rate)]
-            vals += [_fmt(x) for x in qc] if qc is not None else [""] * n
-            vals += [_fmt(x) for x in qm] if qm is not None else [""] * n
+            vals = [wall, cycle, t, rate]
+            vals += qc if qc is not None else nan_q
+            vals += qm if qm is not None else nan_q
             diag = diag or {}
             for _, k, i in dcols:
                 v = diag.get(k)
-                if i >= 0:
+                if i >= 0 and v is not None:
                     try:
                         v = v[i]
                     except (TypeError, IndexError, KeyError):
                         v = None
-                vals.append(_fmt(v))
-            vals += [_fmt(comp), _fmt(late), _fmt(rtt)]
-            out.append(",".join(vals))
+                vals.append(nan if v is None else v)
+            vals += (nan if comp is None else comp, nan if late is None else late,
+                     nan if rtt is None else rtt)
+            try:
+                out.append(fmt % tuple(vals))
+            except TypeError:  # an odd value: format one by one
+                out.append(",".join(_fmt(v) for v in vals))
         return "\n".join(out) + "\n"
 
 
