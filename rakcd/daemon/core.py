@@ -256,6 +256,7 @@ class Daemon:
         try:
             self.rt = setup_loop_thread(self.cfg.sched_fifo, self.cfg.fifo_priority,
                                         self.cfg.mlockall, self.cfg.cpu)
+            self._keep_helpers_off_loop_cpu()
             if self.rt.fifo and self.cfg.helper_priority > 0:
                 set_helper_priority(self.cfg.helper_priority)
                 log.info("client and telemetry threads run SCHED_FIFO priority %d",
@@ -269,6 +270,35 @@ class Daemon:
         finally:
             gc.enable()
             self._loop_done.set()
+
+    def _keep_helpers_off_loop_cpu(self) -> None:
+        """Move every other thread of the process off the loop's CPU (new threads inherit).
+
+        A helper holding the GIL on the loop's CPU is preempted by the loop, which then
+        waits for the GIL that helper can only release once it runs again.
+        """
+        cpu = self.rt.cpu
+        if cpu is None:
+            return
+        try:
+            others = set(os.sched_getaffinity(os.getpid())) - {cpu}
+        except OSError:
+            return
+        if not others:
+            return
+        me = threading.get_native_id()
+        moved = 0
+        for t in threading.enumerate():
+            tid = getattr(t, "native_id", None)
+            if tid is None or tid == me:
+                continue
+            try:
+                os.sched_setaffinity(tid, others)
+                moved += 1
+            except OSError:
+                pass
+        log.info("%d helper threads kept off CPU %d (on %s)", moved, cpu,
+                 ",".join(map(str, sorted(others))))
 
     def _loop(self) -> None:
         period = self.period_ns
