@@ -306,8 +306,12 @@ def test_stuck_joint_is_detected_and_named(tmp_path: Path) -> None:
 
 
 def test_feedback_silence_faults(tmp_path: Path) -> None:
-    with Testbed(sim_args=["--stall-at", "1.0", "--stall-for", "1.0"],
-                 base_dir=tmp_path) as tb:
+    # rakcd first (no servo yet: DISCONNECTED), then the servo, so its stall (counted from
+    # its own start) surely comes after the handshake.
+    with Testbed(sim_args=["--stall-at", "2.5", "--stall-for", "1.0"], start_sim=False,
+                 wait_state="DISCONNECTED", base_dir=tmp_path) as tb:
+        tb.start_sim()
+        tb.wait_state("IDLE", timeout=10)
         st = tb.wait_state("FAULT", timeout=10)
         assert st["fault"]["code"] == "FEEDBACK_TIMEOUT"
         assert "no FEEDBACK" in st["fault"]["message"]
