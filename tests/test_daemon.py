@@ -323,6 +323,17 @@ def test_feedback_silence_faults(tmp_path: Path) -> None:
         assert tb.wait_state("IDLE", timeout=15)["fault"] is None
 
 
+def test_joint_count_mismatch_is_refused_at_handshake(tmp_path: Path) -> None:
+    # A 7-joint robot model against the 6-joint servo: never streams, says why.
+    with Testbed(rakcd_args=["--robot", "iiwa14"], wait_state="FAULT",
+                 base_dir=tmp_path) as tb:
+        st = tb.status()
+        assert st["fault"]["code"] == "HANDSHAKE_FAILED"
+        assert "JOINT_COUNT" in st["fault"]["message"] or "joint count" in st["fault"]["message"]
+        assert tb.request("reset")["error"]["code"] == "NOT_CONNECTED"
+        assert st["loop"]["frames_sent"] >= 1 and st["commanded_deg"] is None
+
+
 # ----------------------------------------------------------------------------- systemd notify
 
 

@@ -570,10 +570,26 @@ class Daemon:
         self.servo_miss_limit = ack.miss_limit
         log.info("handshake with %r: %d joints, period %d us, miss limit %d",
                  ack.identity, ack.n_joints, ack.period_us, ack.miss_limit)
+        self._compare_limits(ack)
         self.phase = Phase.JOINTS
         self._phase_deadline = now + int(self.cfg.connect_timeout_s * 1e9)
         self._last_fb_ns = now
         self._cycles_since_fb = 0
+
+    def _compare_limits(self, ack: P.HelloAck) -> None:
+        """Log where the servo's limits are tighter than the model's (those then apply)."""
+        n = min(int(self.robot.n), len(ack.q_min))
+        for j in range(n):
+            lo, hi = float(self.robot.q_min[j]), float(self.robot.q_max[j])
+            if ack.q_min[j] > lo + 1e-6 or ack.q_max[j] < hi - 1e-6:
+                log.warning("servo joint %d limits [%.1f, %.1f] deg are tighter than the "
+                            "model's [%.1f, %.1f] deg; the servo's apply", j + 1,
+                            math.degrees(ack.q_min[j]), math.degrees(ack.q_max[j]),
+                            math.degrees(lo), math.degrees(hi))
+            if j < len(ack.qd_max) and ack.qd_max[j] < float(self.robot.qd_max[j]) - 1e-6:
+                log.warning("servo joint %d speed limit %.1f deg/s is below the model's "
+                            "%.1f deg/s; the servo's applies", j + 1,
+                            math.degrees(ack.qd_max[j]), math.degrees(self.robot.qd_max[j]))
 
     def _on_servo_fault_frame(self, f: P.Fault) -> None:
         if not self.streaming:
