@@ -261,6 +261,24 @@ def test_sigterm_mid_run_stops_smoothly_and_exits_zero(tb_case_a: Testbed) -> No
     assert "SHUTDOWN" in tb.rakcd_log() or "shutdown" in tb.rakcd_log()
 
 
+def test_sigkill_loses_at_most_one_telemetry_chunk(tb_case_a: Testbed) -> None:
+    tb = tb_case_a
+    job_id = tb.upload_file(CASE_A)["result"]["job_id"]
+    run_id = tb.call("start", job_id=job_id)["run_id"]
+    st = tb.wait_until(lambda s: s["run"] is not None and s["run"]["cycles"] > 700,
+                       what="700 cycles")
+    seen = st["run"]["cycles"]
+    tb.stop_rakcd(signal.SIGKILL)
+    path = Path(tb.state_dir) / "runs" / run_id / "telemetry.csv"
+    rows = path.read_text().count("\n") - 1
+    assert rows >= seen - 250  # telemetry_chunk_rows = 250
+    assert rows % 250 == 0  # whole chunks only
+    tb.start_rakcd(wait_state=None)  # the servo latched COMM_TIMEOUT meanwhile: cleared
+    meta = _run_meta(tb, run_id)
+    assert meta["outcome"] == "interrupted" and meta["cycles"] == rows
+    assert tb.wait_state("IDLE", timeout=15)["fault"] is None
+
+
 # ----------------------------------------------------------------------------- faults
 
 
