@@ -197,6 +197,9 @@ class AdaptiveController:
             self._x = np.zeros(m)
             self._kbuf = np.zeros((m, m))
             self._flip = 0
+            self._nu = params.nu
+            from .fastpath import cycle
+            self._cycle = cycle
 
     # -- pseudoinverse -------------------------------------------------------------------
     def _inverse(self, jac: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -278,16 +281,15 @@ class AdaptiveController:
     def _step_fast(self, xd: np.ndarray, xd_dot: np.ndarray, q_feedback: np.ndarray | None,
                    null_scale: float) -> np.ndarray:
         """:meth:`step` through the compiled kernel of :mod:`rakcd.fastpath` (same equations)."""
-        from .fastpath import cycle
-
         p, pl = self.p, self._plan
         updated = False
-        if self.i == 0 or (p.nu is not None and self.i % p.nu == 0):
+        nu = self._nu
+        if self.i == 0 or (nu is not None and self.i % nu == 0):
             updated = self._update_inverse(self.robot.kinematics(self.theta))
         f = self._flip
         omega, theta_next, e = self._bufs[f], self._theta_bufs[f], self._e_bufs[f]
         q_x = self.theta if q_feedback is None else np.ascontiguousarray(q_feedback, dtype=np.float64)
-        kf = cycle(q_x, self.theta, xd, xd_dot, self.i == 0, p.baseline, p.baseline_k,
+        kf = self._cycle(q_x, self.theta, xd, xd_dot, self.i == 0, p.baseline, p.baseline_k,
                    pl.a, pl.ca, pl.sa, pl.d, pl.off, pl.nf, pl.Rs, pl.os, pl.ttype, pl.tframe, pl.toff,
                    pl.trow, pl.tjoint, pl.end_frame,
                    self.k_i, self.kp, self.e_prev, self._c1, self._c2, self.g_hat, self.j_hat,
