@@ -108,8 +108,19 @@ class JobRun:
     def done(self) -> bool:
         return self.t >= self.duration - 1e-9
 
-    def step(self, q_measured: np.ndarray | None = None, rate: float = 1.0) -> np.ndarray:
-        """One cycle: X_d at the trajectory time, one controller step; returns the next joint set-point (rad)."""
+    def step(self, q_measured: np.ndarray | None = None, rate: float = 1.0,
+             q_reference: np.ndarray | None = None) -> np.ndarray:
+        """One cycle: X_d at the trajectory time, one controller step; returns the next joint set-point (rad).
+
+        Measured mode: ``q_measured`` are the servo's measured joints. They arrive a cycle or two
+        late, and X computed from late joints destabilises the loop (ERRATA: a one-cycle lag doubles
+        the errors and makes T_J = never diverge). Give ``q_reference``, the set-point that
+        measurement answers, and X is computed from Theta_i + (q_measured - q_reference): this
+        cycle's joints corrected by the arm's measured deviation (a stuck joint, a servo offset),
+        without the transport delay.
+        """
+        if q_measured is not None and q_reference is not None:
+            q_measured = self.q + (np.asarray(q_measured, dtype=float) - np.asarray(q_reference, dtype=float))
         if rate != 1.0:
             self._on_grid = False
         if self._on_grid:

@@ -141,3 +141,44 @@ def test_error_bound_eq30_holds_where_its_premise_does():
     s = simulate(load_job(EX / "ex1_case_a_100ms.yaml")).summary["error_bound"]
     assert s["cycles_with_guarantee_pct"] > 10
     assert s["within_bound_pct"] == 100.0
+
+
+@pytest.mark.parametrize("name", ["ex1_case_a_100ms.yaml", "ex1_case_a_never.yaml"])
+def test_measured_mode_with_late_feedback_needs_the_reference(name):
+    """Feedback two cycles old: with q_reference the run tracks as in commanded mode; without it, it diverges."""
+    job = load_job(EX / name)
+
+    def run(use_ref):
+        r = JobRun(job)
+        sent = [r.q.copy()]
+        worst = 0.0
+        while not r.done:
+            old = sent[max(0, len(sent) - 3)]
+            q = r.step(old.copy(), q_reference=old if use_ref else None)
+            sent.append(q.copy())
+            worst = max(worst, float(np.max(np.abs(r.controller.e_prev))))
+            if not np.isfinite(worst) or worst > 0.05:
+                return worst
+        return worst
+
+    assert run(True) < 1.5e-3
+    assert run(False) > 0.05
+
+
+def test_measured_mode_sees_a_stuck_joint_and_compensates():
+    """A joint stuck from t = 0.5 s: the measured deviation enters X, the other joints take over."""
+    job = load_job(EX / "ex1_case_a_100ms.yaml")
+    r = JobRun(job)
+    sent = [r.q.copy()]
+    stuck = None
+    arm = r.q.copy()
+    while not r.done:
+        ref = sent[-1]
+        q = r.step(arm.copy(), q_reference=ref)
+        sent.append(q.copy())
+        arm = q.copy()
+        if r.t >= 0.5:
+            stuck = arm[3] if stuck is None else stuck
+            arm[3] = stuck                      # joint 4 does not move any more
+    final_tip_error = np.abs(r.controller.e_prev[:3]).max()
+    assert final_tip_error < 2e-3               # the redundant arm still reaches the goal
