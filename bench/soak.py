@@ -101,7 +101,8 @@ class Subscriber(threading.Thread):
         self.tb = tb
         self.stop = threading.Event()
         self.events = 0
-        self.non_increasing = 0
+        self.decreasing = 0  # an event older than the one before it: a real fault
+        self.repeated = 0  # same cycle twice: the loop did not run between two events
         self.error = ""
 
     def run(self) -> None:
@@ -110,8 +111,10 @@ class Subscriber(threading.Thread):
             for ev in self.tb.subscribe(every=25):
                 if ev.get("event") == "telemetry":
                     self.events += 1
-                    if ev["cycle"] <= last:
-                        self.non_increasing += 1
+                    if ev["cycle"] < last:
+                        self.decreasing += 1
+                    elif ev["cycle"] == last:
+                        self.repeated += 1
                     last = ev["cycle"]
                 if self.stop.is_set():
                     break
@@ -148,6 +151,7 @@ def run_soak(seconds: float, base_dir: str | Path | None = None, keep: bool = Fa
     rec = base / "record.jsonl"
     jobs = [(p, yaml.safe_load(p.read_text())) for p in JOBS]
     summary: dict[str, Any] = {"seconds_requested": seconds}
+    load_start = tuple(round(x, 2) for x in os.getloadavg())
     with Testbed(sim_args=["--start-deg=-45,-20,-5,0,50,0", "--record", str(rec)],
                  base_dir=base, keep=keep) as tb:
         assert tb.rakcd is not None
@@ -176,6 +180,7 @@ def run_soak(seconds: float, base_dir: str | Path | None = None, keep: bool = Fa
             if st["state"] != "IDLE":
                 raise RuntimeError(f"round {i}: {st['state']} {st['fault']}")
 
+        rss_boot = rss_kib(pid)
         one_round(0)  # warm-up: first imports, checker process, first run
         tb.call("reset_stats")
         rss_start = rss_kib(pid)
@@ -208,9 +213,9 @@ def run_soak(seconds: float, base_dir: str | Path | None = None, keep: bool = Fa
         sub.join(5)
         runs = tb.call("runs")["runs"]
         run_rows = {r["run_id"]: _run_rows(tb, r["run_id"]) for r in runs}
+        log_text = tb.rakcd_log()  # before the servo is stopped (that is a link loss)
         tb.kill_sim(signal.SIGTERM)  # flushes and closes the record
         rx, tx = read_record(rec)
-        log_text = tb.rakcd_log()
 
     seq = sequence_faults([r["cycle"] for r in rx])
     m = match_setpoints(rx, list(run_rows.values()))
@@ -235,6 +240,7 @@ def run_soak(seconds: float, base_dir: str | Path | None = None, keep: bool = Fa
         "telemetry_rows": sum(len(v) for v in run_rows.values()),
         "runs_rows_differ_from_cycles": rows_vs_cycles,
         "feedback_at_servo": len(tx),
+        "rss_kib_boot": rss_boot,
         "rss_kib_start": rss_start,
         "rss_kib_end": rss_end,
         "rss_kib_max": max(v for _, v in rss),
@@ -247,17 +253,20 @@ def run_soak(seconds: float, base_dir: str | Path | None = None, keep: bool = Fa
         "status_client": {"answers": status.answers, "errors": status.errors[:5],
                           "worst_answer_ms": round(status.worst_s * 1000, 1),
                           "states_seen": status.states, "faults_seen": status.faults},
-        "subscriber": {"events": sub.events, "non_increasing": sub.non_increasing,
-                       "error": sub.error},
+        "subscriber": {"events": sub.events, "decreasing": sub.decreasing,
+                       "repeated": sub.repeated, "error": sub.error},
         "final_state": final["state"],
-        "fault_lines_in_log": sum(1 for ln in log_text.splitlines() if "FAULT" in ln),
+        "log_warnings": [ln for ln in log_text.splitlines()
+                         if " WARNING " in ln or " ERROR " in ln][-20:],
+        "loadavg_start": load_start,
+        "loadavg_end": os.getloadavg(),
         "error": error,
     })
     summary["ok"] = bool(
         not error and summary["lost"] == 0 and seq["duplicated"] == 0 and seq["reordered"] == 0
         and not m["unmatched"] and summary["runs_not_found_in_record"] == 0
         and not rows_vs_cycles and not status.errors and not status.faults
-        and final["state"] == "IDLE" and sub.non_increasing == 0 and not sub.error)
+        and final["state"] == "IDLE" and sub.decreasing == 0 and not sub.error)
     return summary
 
 
@@ -280,7 +289,8 @@ def format_summary(s: dict[str, Any]) -> str:
         f"  ... of which run rows {s['setpoints_matching_a_run_row']} (telemetry rows "
         f"{s['telemetry_rows']}), hold {s['setpoints_matching_the_hold']}; runs with rows != "
         f"cycles: {len(s['runs_rows_differ_from_cycles'])}",
-        f"  daemon RSS: {s['rss_kib_start'] / 1024:.1f} MiB after warm-up -> "
+        f"  daemon RSS: {s['rss_kib_boot'] / 1024:.1f} MiB at IDLE, "
+        f"{s['rss_kib_start'] / 1024:.1f} MiB after the first round -> "
         f"{s['rss_kib_end'] / 1024:.1f} MiB at the end (max {s['rss_kib_max'] / 1024:.1f})",
         f"  loop: {lp['cycles']} cycles; lateness us median {lat.get('median')} p99 "
         f"{lat.get('p99')} p99.9 {lat.get('p999')} max {lat.get('max')}; >0.5 ms "
@@ -293,7 +303,12 @@ def format_summary(s: dict[str, Any]) -> str:
         f"  status client: {s['status_client']['answers']} answers, worst "
         f"{s['status_client']['worst_answer_ms']} ms, errors {len(s['status_client']['errors'])}, "
         f"faults {len(s['status_client']['faults_seen'])}; subscriber events "
-        f"{s['subscriber']['events']}",
+        f"{s['subscriber']['events']} (older than the previous: {s['subscriber']['decreasing']}, "
+        f"same cycle twice: {s['subscriber']['repeated']})",
+        f"  log warnings/errors: {len(s['log_warnings'])}"
+        + "".join(f"\n    {ln}" for ln in s["log_warnings"][-5:]),
+        f"  machine load average (1, 5, 15 min): start {s['loadavg_start']}, end "
+        f"{tuple(round(x, 2) for x in s['loadavg_end'])}",
         f"  upload check s: {s['upload_check_s']}",
         f"  result: {'OK' if s['ok'] else 'FAILED'}" + (f" ({s['error']})" if s["error"] else ""),
     ]

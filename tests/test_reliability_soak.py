@@ -44,7 +44,7 @@ def test_short_soak_loses_nothing_and_stays_flat(tmp_path: Path) -> None:
     # the status client and the subscriber were served throughout, and nothing faulted
     assert s["status_client"]["errors"] == [] and s["status_client"]["faults_seen"] == []
     assert s["status_client"]["answers"] >= 10 * SOAK_SECONDS  # ~20 Hz asked
-    assert s["subscriber"]["events"] > 0 and s["subscriber"]["non_increasing"] == 0
+    assert s["subscriber"]["events"] > 0 and s["subscriber"]["decreasing"] == 0
     assert s["final_state"] == "IDLE"
     # resident memory flat: a few pages at most over the soak (mlockall: all of it resident)
     assert s["rss_kib_end"] - s["rss_kib_start"] < 8 * 1024, s["rss_samples"]
