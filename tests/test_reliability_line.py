@@ -232,6 +232,13 @@ def test_a_1s_stall_faults_safely_and_reset_recovers(tmp_path: Path) -> None:
         assert gap >= 1.0, gap
         assert max(abs(a - b) for a, b in zip(rx[after]["q"], hold)) <= 1.5e-6
         assert len(rows1) < 1500  # the first run ended at the fault, not at its 3 s end
+        # and the arm stood still from the end of the stall until that hold: the FEEDBACK the
+        # servo sent in between (answering heartbeats) all read the same joints
+        t_back, t_hold = rx[after - 1]["t"] + 1.0, rx[after]["t"]
+        still = [t["q"] for t in tx if t_back < t["t"] < t_hold]
+        assert len(still) > 100, len(still)
+        spread = max(max(q[j] for q in still) - min(q[j] for q in still) for j in range(6))
+        assert spread <= 2e-4, spread  # a count or two of the encoders at most
         print(f"[reliability] 1 s stall: FEEDBACK_TIMEOUT, run stopped at joint 1 = "
               f"{stopped_at[0]:.2f} of 35 deg after {len(rows1)} rows; servo COMM_TIMEOUT; "
               f"reset -> IDLE, next movej completed")
@@ -268,6 +275,35 @@ def test_port_closed_and_reopened_faults_then_reconnects_and_recovers(tmp_path: 
         print(f"[reliability] port closed 0.7 s: LINK_LOST, reconnected (opens "
               f"{tb.proxy.stats()['sides']['a']['opens'] if tb.proxy else '?'}), FAULT latched "
               f"until reset, then movej completed; set-points never sent: 0")
+
+
+def test_servo_side_port_closed_and_reopened_faults_then_recovers(tmp_path: Path) -> None:
+    """The servo's end of the line goes away; sim-puma reattaches when it is back."""
+    with _bench(tmp_path) as tb:
+        run_id = tb.call("movej", joints_deg=[0, 0, 0, 0, 30, 0], duration_s=3.0)["run_id"]
+        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.8, what="t > 0.8 s")
+        tb.proxy.request("close", side="b", seconds=0.5)
+        st = tb.wait_state("FAULT", timeout=10)
+        fault = st["fault"]
+        assert fault["code"] in ("FEEDBACK_TIMEOUT", "SERVO_FAULT"), fault
+        assert _wait_outcome(tb, run_id)["outcome"] == "fault"
+        # sim-puma reattaches to the new pty; FEEDBACK flows again; the fault stays latched
+        st = tb.wait_until(lambda s: s["loop"]["feedback_received"] > st["loop"]["feedback_received"] + 50,
+                           timeout=15, what="feedback again")
+        assert st["state"] == "FAULT"
+        assert "reattached" in tb.sim_log()
+        tb.call("reset")
+        st = tb.wait_state("IDLE", timeout=15)
+        hold = [x * 3.141592653589793 / 180 for x in st["commanded_deg"]]
+        run2 = tb.call("movej", joints_deg=[0, 0, 0, 0, 10, 0], duration_s=1.0)["run_id"]
+        st = tb.wait_state("IDLE", "FAULT", timeout=15)
+        assert st["state"] == "IDLE" and st["joints_deg"][4] == pytest.approx(10, abs=0.05)
+        rows1, rows2 = _run_rows(tb, run_id), _run_rows(tb, run2)
+        rx, tx = _record(tb)
+        _assert_acted_only_on_sent(rx, [rows1, rows2], holds=[hold])
+        assert tb.proxy is not None and tb.proxy.stats()["sides"]["b"]["opens"] == 2
+        print(f"[reliability] servo side closed 0.5 s: {fault['code']} ({fault['message']}); "
+              f"sim-puma reattached; reset -> IDLE; next movej completed")
 
 
 # ----------------------------------------------------------------------------- the checker itself
