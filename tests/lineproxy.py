@@ -615,10 +615,22 @@ def sequence_faults(cycles: Sequence[int]) -> dict[str, int]:
     return {"setpoints": len(cycles), "lost": lost, "duplicated": dup, "reordered": reord}
 
 
-def telemetry_q_cmd(columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[tuple[float, ...]]:
-    """The q_cmd_1..N columns of telemetry rows (rad)."""
-    idx = [i for i, c in enumerate(columns) if c.startswith("q_cmd_")]
-    return [tuple(float(r[i]) for i in idx) for r in rows]
+def telemetry_q_cmd(columns: Sequence[str], rows: Sequence[Sequence[Any]],
+                    prefix: str = "q_cmd_") -> list[tuple[float, ...]]:
+    """The q_cmd_1..N (or another ``prefix``) columns of telemetry rows (rad)."""
+    idx = [i for i, c in enumerate(columns) if c.startswith(prefix)]
+    return [tuple(float(r[i]) for i in idx) for r in rows if all(r[i] is not None for i in idx)]
+
+
+def feedback_not_sent(tx: Sequence[dict[str, Any]], q_meas: Sequence[Sequence[float]]) -> list[int]:
+    """Rows of telemetry whose measured joints equal no FEEDBACK the servo sent (its record).
+
+    The daemon's ``q_meas_*`` is the joints of the last FEEDBACK it accepted; a corrupt
+    FEEDBACK it acted on would carry joints the servo never reported. Compared on the wire's
+    1 urad grid.
+    """
+    sent = {tuple(int(round(x * 1e6)) for x in t["q"]) for t in tx}
+    return [k for k, q in enumerate(q_meas) if tuple(int(round(x * 1e6)) for x in q) not in sent]
 
 
 def match_setpoints(rx: Sequence[dict[str, Any]], runs: Sequence[Sequence[Sequence[float]]],

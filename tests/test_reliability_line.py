@@ -25,8 +25,8 @@ import pytest
 
 from protocol import FaultCode
 
-from lineproxy import ProxiedTestbed, match_setpoints, read_record, sequence_faults, \
-    telemetry_q_cmd
+from lineproxy import ProxiedTestbed, feedback_not_sent, match_setpoints, read_record, \
+    sequence_faults, telemetry_q_cmd
 
 LOOP_KEYS = ("frames_sent", "feedback_received", "bad_frames", "servo_bad_frames",
              "missed_feedback", "servo_missed")
@@ -53,7 +53,7 @@ def _delta(a: dict, b: dict) -> dict:
     return {k: b[k] - a[k] for k in a}
 
 
-def _run_rows(tb: ProxiedTestbed, run_id: str) -> list[tuple[float, ...]]:
+def _run_rows(tb: ProxiedTestbed, run_id: str, prefix: str = "q_cmd_") -> list[tuple[float, ...]]:
     rows: list = []
     cols: list = []
     while True:
@@ -61,7 +61,7 @@ def _run_rows(tb: ProxiedTestbed, run_id: str) -> list[tuple[float, ...]]:
         cols = r["columns"] or cols
         rows += r["rows"]
         if len(rows) >= r["total"] or not r["rows"]:
-            return telemetry_q_cmd(cols, rows)
+            return telemetry_q_cmd(cols, rows, prefix)
 
 
 def _wait_outcome(tb: ProxiedTestbed, run_id: str, timeout: float = 10.0) -> dict:
@@ -114,9 +114,13 @@ def test_corruption_rides_through_and_corrupt_frames_are_never_acted_on(tmp_path
         assert 1 <= d["bad_frames"] <= 2 * flips_b2a, (d, flips_b2a)
         assert d["missed_feedback"] >= 1
         rows = _run_rows(tb, run_id)
+        q_meas = _run_rows(tb, run_id, "q_meas_")
         assert _wait_outcome(tb, run_id)["cycles"] == len(rows)
-        rx, _ = _record(tb)
+        rx, tx = _record(tb)
         res = _assert_acted_only_on_sent(rx, [rows])
+        # the other way: every FEEDBACK the daemon took (its q_meas) is one the servo sent
+        assert len(q_meas) >= len(rows) - 5
+        assert feedback_not_sent(tx, q_meas) == []
         # set-points missing at the servo are accounted for by the flips on the way there
         assert 1 <= res["lost"] <= 2 * flips_a2b, (res, flips_a2b)
         assert res["matched_run"] >= len(rows) - res["lost"]
@@ -136,8 +140,10 @@ def test_corruption_injected_by_sim_puma_itself_is_never_acted_on(tmp_path: Path
         d = _delta(c0, c1)
         assert d["servo_bad_frames"] >= 1 and d["bad_frames"] >= 1, d
         rows = _run_rows(tb, run_id)
-        rx, _ = _record(tb)
+        q_meas = _run_rows(tb, run_id, "q_meas_")
+        rx, tx = _record(tb)
         res = _assert_acted_only_on_sent(rx, [rows])
+        assert feedback_not_sent(tx, q_meas) == []
         assert res["lost"] >= 1
         print(f"[reliability] sim-puma corrupt-rx/tx 3e-3: {d}, lost set-points {res['lost']}")
 
@@ -328,3 +334,11 @@ def test_the_record_checks_catch_foreign_lost_duplicated_and_reordered_setpoints
     assert sequence_faults(cyc[:20] + cyc[22:])["lost"] == 2
     assert sequence_faults(cyc[:20] + [cyc[19]] + cyc[20:])["duplicated"] == 1
     assert sequence_faults(cyc[:20] + [cyc[21], cyc[20]] + cyc[22:])["reordered"] == 1
+
+
+def test_the_feedback_check_catches_joints_the_servo_never_reported() -> None:
+    tx = [{"q": [k * 1e-4, 0.0, 0.0, 0.0, 0.0, 0.0]} for k in range(100)]
+    q_meas = [tuple(t["q"]) for t in tx[::3]]
+    assert feedback_not_sent(tx, q_meas) == []
+    q_meas[7] = (7e-4 + 3e-6, 0.0, 0.0, 0.0, 0.0, 0.0)
+    assert feedback_not_sent(tx, q_meas) == [7]
