@@ -43,7 +43,8 @@ sys.path.insert(0, str(REPO / "tests"))
 
 import yaml  # noqa: E402
 
-from lineproxy import match_setpoints, read_record, rss_kib, sequence_faults, telemetry_q_cmd  # noqa: E402
+from lineproxy import feedback_not_sent, match_setpoints, read_record, rss_kib, sequence_faults, \
+    telemetry_q_cmd  # noqa: E402
 from rakcd.testbed import RequestFailed, Testbed  # noqa: E402
 
 JOBS = [REPO / "examples" / n for n in ("ex1_case_a_100ms.yaml", "ex1_case_b_100ms.yaml",
@@ -123,7 +124,8 @@ class Subscriber(threading.Thread):
                 self.error = str(exc)
 
 
-def _run_rows(tb: Testbed, run_id: str) -> list[tuple[float, ...]]:
+def _run_rows(tb: Testbed, run_id: str) -> tuple[list[tuple[float, ...]], list[tuple[float, ...]]]:
+    """(q_cmd rows, q_meas rows) of a run's telemetry."""
     rows: list = []
     cols: list = []
     while True:
@@ -131,7 +133,7 @@ def _run_rows(tb: Testbed, run_id: str) -> list[tuple[float, ...]]:
         cols = r["columns"] or cols
         rows += r["rows"]
         if len(rows) >= r["total"] or not r["rows"]:
-            return telemetry_q_cmd(cols, rows)
+            return telemetry_q_cmd(cols, rows), telemetry_q_cmd(cols, rows, "q_meas_")
 
 
 def _movej(tb: Testbed, target: list[float], duration: float) -> str:
@@ -212,13 +214,16 @@ def run_soak(seconds: float, base_dir: str | Path | None = None, keep: bool = Fa
         status.join(5)
         sub.join(5)
         runs = tb.call("runs")["runs"]
-        run_rows = {r["run_id"]: _run_rows(tb, r["run_id"]) for r in runs}
+        both = {r["run_id"]: _run_rows(tb, r["run_id"]) for r in runs}
+        run_rows = {k: v[0] for k, v in both.items()}
+        meas_rows = [q for v in both.values() for q in v[1]]
         log_text = tb.rakcd_log()  # before the servo is stopped (that is a link loss)
         tb.kill_sim(signal.SIGTERM)  # flushes and closes the record
         rx, tx = read_record(rec)
 
     seq = sequence_faults([r["cycle"] for r in rx])
     m = match_setpoints(rx, list(run_rows.values()))
+    fb_unsent = feedback_not_sent(tx, meas_rows)
     rows_vs_cycles = [r["run_id"] for r in runs if len(run_rows[r["run_id"]]) != r["cycles"]]
     lp = final["loop"]
     summary.update({
@@ -240,6 +245,7 @@ def run_soak(seconds: float, base_dir: str | Path | None = None, keep: bool = Fa
         "telemetry_rows": sum(len(v) for v in run_rows.values()),
         "runs_rows_differ_from_cycles": rows_vs_cycles,
         "feedback_at_servo": len(tx),
+        "feedback_taken_never_sent": len(fb_unsent),
         "rss_kib_boot": rss_boot,
         "rss_kib_start": rss_start,
         "rss_kib_end": rss_end,
@@ -264,7 +270,7 @@ def run_soak(seconds: float, base_dir: str | Path | None = None, keep: bool = Fa
     })
     summary["ok"] = bool(
         not error and summary["lost"] == 0 and seq["duplicated"] == 0 and seq["reordered"] == 0
-        and not m["unmatched"] and summary["runs_not_found_in_record"] == 0
+        and not m["unmatched"] and summary["runs_not_found_in_record"] == 0 and not fb_unsent
         and not rows_vs_cycles and not status.errors and not status.faults
         and final["state"] == "IDLE" and sub.decreasing == 0 and not sub.error)
     return summary
@@ -289,6 +295,8 @@ def format_summary(s: dict[str, Any]) -> str:
         f"  ... of which run rows {s['setpoints_matching_a_run_row']} (telemetry rows "
         f"{s['telemetry_rows']}), hold {s['setpoints_matching_the_hold']}; runs with rows != "
         f"cycles: {len(s['runs_rows_differ_from_cycles'])}",
+        f"  FEEDBACK at the servo {s['feedback_at_servo']}; telemetry rows whose measured joints "
+        f"the servo never sent: {s['feedback_taken_never_sent']}",
         f"  daemon RSS: {s['rss_kib_boot'] / 1024:.1f} MiB at IDLE, "
         f"{s['rss_kib_start'] / 1024:.1f} MiB after the first round -> "
         f"{s['rss_kib_end'] / 1024:.1f} MiB at the end (max {s['rss_kib_max'] / 1024:.1f})",

@@ -39,6 +39,8 @@ def test_short_soak_loses_nothing_and_stays_flat(tmp_path: Path) -> None:
     assert s["setpoints_matching_a_run_row"] == s["telemetry_rows"]
     assert s["setpoints_matching_a_run_row"] + s["setpoints_matching_the_hold"] == \
         s["setpoints_at_servo"]
+    # ... and every FEEDBACK the daemon acted on is one the servo sent
+    assert s["feedback_taken_never_sent"] == 0
     # telemetry rows equal cycles, run by run
     assert s["runs_rows_differ_from_cycles"] == []
     # the status client and the subscriber were served throughout, and nothing faulted
