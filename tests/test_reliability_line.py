@@ -205,6 +205,23 @@ def test_a_50ms_stall_rides_through_with_the_counters_showing_it(tmp_path: Path)
         print(f"[reliability] 50 ms stall: counters {d}, lost {res['lost']}")
 
 
+def test_a_50ms_stall_of_the_servo_itself_rides_through(tmp_path: Path) -> None:
+    """sim-puma's own --stall-at/--stall-for: the servo stops reading and answering."""
+    with _bench(tmp_path, "--stall-at", "6.0", "--stall-for", "0.05") as tb:
+        c0 = _loop(tb)
+        run_id = tb.call("movej", joints_deg=[0, 0, -20, 0, 0, 0], duration_s=6.0)["run_id"]
+        st = tb.wait_state("IDLE", "FAULT", timeout=30)
+        c1 = _loop(tb)
+        assert st["state"] == "IDLE" and st["cause"] == "MOTION_DONE", st
+        d = _delta(c0, c1)
+        assert d["missed_feedback"] >= 10 and d["servo_missed"] >= 10, d
+        rows = _run_rows(tb, run_id)
+        rx, _ = _record(tb)
+        res = _assert_acted_only_on_sent(rx, [rows])
+        assert res["lost"] == 0  # the set-points waited in the pty and were all applied
+        print(f"[reliability] 50 ms stall of sim-puma: counters {d}, lost {res['lost']}")
+
+
 def test_a_1s_stall_faults_safely_and_reset_recovers(tmp_path: Path) -> None:
     with _bench(tmp_path) as tb:
         run_id = tb.call("movej", joints_deg=[35, 0, 0, 0, 0, 0], duration_s=3.0)["run_id"]
