@@ -163,6 +163,12 @@ def test_rakcd_sigterm_mid_run_then_restart(tmp_path: Path) -> None:
     q_rows = [tuple(float(r[cols.index(f"q_cmd_{j}")]) for j in range(1, 7)) for r in rows]
     m = match_setpoints(first, [q_rows])
     assert m["unmatched"] == [], m["unmatched"][:5]
+    # the servo's watchdog took over when the old daemon went quiet: the first FEEDBACK to the
+    # new one reports COMM_TIMEOUT, drives disabled
+    t_exit = first[-1]["t"]
+    after = [t for t in tx if t["t"] > t_exit + 0.5]
+    assert after and after[0]["fault"] == FaultCode.COMM_TIMEOUT, after[:1]
+    assert not after[0]["status"] & Status.ENABLED
     hold = second[0]["q"]
     assert _same(hold, list(q_rows[-1]), 2e-4)  # the new daemon holds where the old one stopped
     n_still = next((i for i, r in enumerate(second) if not _same(r["q"], hold, 2e-5)), len(second))
