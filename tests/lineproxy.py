@@ -22,7 +22,10 @@ Run as a process (``python tests/lineproxy.py --a A --b B --control SOCK``; it p
 socket, one request per connection: ``{"cmd": "stats"}``, ``{"cmd": "set", "dir": "a2b",
 "corrupt": 1e-3, "drop": 0.0}``, ``{"cmd": "drop_next", "dir": "b2a", "frames": 5}``,
 ``{"cmd": "stall", "dir": "both", "seconds": 0.05, "mode": "hold"}``, ``{"cmd": "close",
-"side": "a", "seconds": 0.5}``, ``{"cmd": "open", "side": "a"}``, ``{"cmd": "quit"}``.
+"side": "a", "seconds": 0.5}``, ``{"cmd": "open", "side": "a"}``, ``{"cmd": "forge", "dir":
+"a2b", "frames": 1, "delta": 1e-3}`` (re-encode the next SETPOINT/FEEDBACK with joint 1 moved
+by delta rad and a valid CRC: an undetectable corruption, to show the record checks catch
+it), ``{"cmd": "quit"}``.
 
 From tests use :class:`LineProxy` (starts and stops the process) and :class:`ProxiedTestbed`
 (sim-puma -- proxy -- rakcd, a :class:`rakcd.testbed.Testbed` with the proxy in the line).
@@ -72,6 +75,10 @@ class _Direction:
         self.stall_until = 0.0
         self.stall_mode = "hold"
         self.held = bytearray()
+        self.forge_next = 0  # frames to re-encode with joint 1 moved by forge_delta (valid CRC)
+        self.forge_delta = 0.0
+        self._forge_buf = bytearray()
+        self.forged: list[dict[str, Any]] = []
         self.c = dict(bytes_in=0, bytes_out=0, frames_in=0, frames_dropped=0,
                       bytes_corrupted=0, bytes_stall_dropped=0, bytes_stall_held=0,
                       bytes_lost_closed=0, stalls=0)
@@ -91,11 +98,48 @@ class _Direction:
         u = 1.0 - self._rng_c.random()  # (0, 1]
         return int(math.log(u) / math.log1p(-p))
 
+    def _forge(self, data: bytes) -> bytes:
+        """Replace whole SETPOINT/FEEDBACK frames by valid ones with joint 1 moved (a test of
+        the checks: an undetectable corruption). Only frames wholly inside ``data`` after any
+        partial one are touched."""
+        from protocol import Decoder, Feedback, Setpoint, encode_frame  # imported in main()
+
+        out = bytearray()
+        buf = self._forge_buf + data
+        self._forge_buf = bytearray()
+        while buf:
+            i = buf.find(0)
+            if i < 0:
+                if self.forge_next > 0:
+                    self._forge_buf = bytearray(buf)  # wait for the rest of the frame
+                else:
+                    out += buf
+                break
+            frame = bytes(buf[:i + 1])
+            del buf[:i + 1]
+            if self.forge_next > 0:
+                msgs = Decoder().feed(frame)
+                if len(msgs) == 1 and isinstance(msgs[0], (Setpoint, Feedback)):
+                    m = msgs[0]
+                    q = (m.q[0] + self.forge_delta,) + tuple(m.q[1:])
+                    import dataclasses
+
+                    m2 = dataclasses.replace(m, q=q)
+                    frame = encode_frame(m2)
+                    self.forge_next -= 1
+                    self.forged.append({"type": type(m).__name__, "seq": m.seq,
+                                        "cycle": getattr(m, "cycle", getattr(m, "applied_cycle", None)),
+                                        "q": list(q)})
+            out += frame
+        return bytes(out)
+
     def process(self, data: bytes, now: float) -> bytes:
         """Bytes to forward now for ``data`` just read (drop, corrupt, stall applied)."""
         c = self.c
         c["bytes_in"] += len(data)
         c["frames_in"] += data.count(0)
+        if self.forge_next > 0 or self._forge_buf:
+            data = self._forge(data)
         # 1. frame drops, on the frame boundaries of the bytes as sent
         if self.drop > 0.0 or self.drop_next > 0 or self._dropping:
             out = bytearray()
@@ -156,7 +200,8 @@ class _Direction:
 
     def stats(self) -> dict[str, Any]:
         return {**self.c, "corrupt": self.corrupt, "drop": self.drop,
-                "drop_next": self.drop_next, "stalled": time.monotonic() < self.stall_until}
+                "drop_next": self.drop_next, "stalled": time.monotonic() < self.stall_until,
+                "forged": list(self.forged), "forge_next": self.forge_next}
 
 
 class _Side:
@@ -283,6 +328,11 @@ class Proxy:
             for d in self._dirs(req.get("dir", "both")):
                 d.drop_next += int(req["frames"])
             return {}
+        if cmd == "forge":
+            for d in self._dirs(req.get("dir", "both")):
+                d.forge_delta = float(req.get("delta", 1e-3))
+                d.forge_next += int(req.get("frames", 1))
+            return {}
         if cmd == "stall":
             mode = req.get("mode", "hold")
             if mode not in ("hold", "drop"):
@@ -403,6 +453,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--corrupt", type=float, default=0.0, help="initial corruption per byte, both ways")
     args = p.parse_args(argv)
+    # protocol is only needed by "forge"; import it now so the first forge does not stall
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    import protocol  # noqa: F401
     proxy = Proxy(args.a, args.b, args.control, args.seed)
     for d in proxy.dirs.values():
         d.set_corrupt(args.corrupt)
