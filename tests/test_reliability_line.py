@@ -330,20 +330,20 @@ def test_servo_side_port_closed_and_reopened_faults_then_recovers(tmp_path: Path
 
 
 def test_the_checks_catch_a_forged_frame_end_to_end(tmp_path: Path) -> None:
-    """Negative control through the real processes: the proxy re-encodes one SETPOINT and five
+    """Negative control through the real processes: the proxy re-encodes one SETPOINT and twenty
     FEEDBACKs with joint 1 moved 1 mrad and a valid CRC (what an undetected corruption would
     be). Both sides act on them, and the record checks must name exactly those frames."""
     with _bench(tmp_path) as tb:
         run_id = tb.call("movej", joints_deg=[20, 0, 0, 0, 0, 0], duration_s=2.0)["run_id"]
         tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.8, what="t > 0.8 s")
         tb.proxy.request("forge", dir="a2b", frames=1, delta=1e-3)
-        # five FEEDBACKs in a row: telemetry keeps the last FEEDBACK of each cycle, and two
-        # may arrive in one cycle
-        tb.proxy.request("forge", dir="b2a", frames=5, delta=1e-3)
+        # twenty FEEDBACKs in a row (40 ms): telemetry keeps the last FEEDBACK of each cycle,
+        # and several may arrive in one cycle when this host stalls
+        tb.proxy.request("forge", dir="b2a", frames=20, delta=1e-3)
         st = tb.wait_state("IDLE", "FAULT", timeout=20)
         assert st["state"] == "IDLE", st  # 1 mrad passes every plausibility check
         forged = {d: tb.proxy.stats()["dirs"][d]["forged"] for d in ("a2b", "b2a")}
-        assert len(forged["a2b"]) == 1 and len(forged["b2a"]) == 5, forged
+        assert len(forged["a2b"]) == 1 and len(forged["b2a"]) == 20, forged
         rows = _run_rows(tb, run_id)
         q_meas = _run_rows(tb, run_id, "q_meas_")
         rx, tx = _record(tb)
