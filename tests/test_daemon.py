@@ -341,6 +341,20 @@ def test_feedback_silence_faults(tmp_path: Path) -> None:
         assert tb.wait_state("IDLE", timeout=15)["fault"] is None
 
 
+def test_unreachable_url_port_never_stalls_the_loop(tmp_path: Path) -> None:
+    # A non-routable address: pyserial's connect blocks for seconds (or fails at once when
+    # there is no route); either way it happens off the loop, which keeps its period.
+    with Testbed(start_sim=False, wait_state="DISCONNECTED", base_dir=tmp_path,
+                 rakcd_args=["--port", "socket://10.255.255.1:9"]) as tb:
+        c0 = tb.status()["cycle"]
+        time.sleep(2.0)
+        st = tb.status()
+        # no servo ever answered: retrying, nothing latched
+        assert st["state"] in ("DISCONNECTED", "CONNECTING") and st["fault"] is None
+        assert st["cycle"] - c0 > 500  # ~1000 periods in 2 s
+        assert st["loop"]["lateness_us"]["max"] < 1_000_000
+
+
 def test_joint_count_mismatch_is_refused_at_handshake(tmp_path: Path) -> None:
     # A 7-joint robot model against the 6-joint servo: never streams, says why.
     with Testbed(rakcd_args=["--robot", "iiwa14"], wait_state="FAULT",

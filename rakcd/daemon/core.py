@@ -202,6 +202,7 @@ class Daemon:
         self._qd_zero: tuple[float, ...] | None = (
             (0.0,) * self.n_servo if cfg.with_velocity else None)
         self._qd_out = self._qd_zero
+        self._open_future: cf.Future | None = None
         self._collects = 0
         self.gc_max_us = 0.0
         self._stats_lock = threading.Lock()
@@ -479,13 +480,31 @@ class Daemon:
     def _try_open(self, now: int) -> None:
         if now < self._next_open_ns:
             return
-        self._next_open_ns = now + int(self.cfg.reconnect_interval_s * 1e9)
         link = SerialLink(self.cfg.port, self.cfg.baud)
-        try:
-            link.open()
-        except LinkError as exc:
-            self._note_open_failure(str(exc))
-            return
+        if link.is_url:
+            # A network URL connects with a timeout of seconds: never on the loop thread.
+            fut = self._open_future
+            if fut is None:
+                self._open_future = fut = cf.Future()
+                threading.Thread(target=self._open_off_loop, args=(link, fut),
+                                 name="rakcd-open", daemon=True).start()
+                return
+            if not fut.done():
+                return
+            self._open_future = None
+            self._next_open_ns = now + int(self.cfg.reconnect_interval_s * 1e9)
+            try:
+                link = fut.result()
+            except LinkError as exc:
+                self._note_open_failure(str(exc))
+                return
+        else:
+            self._next_open_ns = now + int(self.cfg.reconnect_interval_s * 1e9)
+            try:
+                link.open()
+            except LinkError as exc:
+                self._note_open_failure(str(exc))
+                return
         if not link.is_pty and not link.is_url:
             problem = baud_problem(self.cfg.port, self.cfg.baud, self.n_servo, self.cfg.period_s,
                                    self.cfg.with_velocity)
@@ -501,6 +520,24 @@ class Daemon:
         if self.fault is None:
             self._set_state(State.CONNECTING, Cause.PORT_OPENED)
         self._send_hello(now)
+
+    def _open_off_loop(self, link: SerialLink, fut: cf.Future) -> None:
+        """Helper thread (started by the loop): drop the loop's priority and CPU, open."""
+        try:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+            if self.rt.cpu is not None:
+                others = set(os.sched_getaffinity(os.getpid())) - {self.rt.cpu}
+                if others:
+                    os.sched_setaffinity(0, others)
+        except OSError:
+            pass
+        try:
+            link.open()
+            fut.set_result(link)
+        except LinkError as exc:
+            fut.set_exception(exc)
+        except Exception as exc:  # pyserial URL handlers raise a variety of errors
+            fut.set_exception(LinkError(f"cannot open {link.port}: {exc}"))
 
     def _note_open_failure(self, text: str, cause: Cause = Cause.PORT_UNAVAILABLE) -> None:
         if text != self._last_open_error:
@@ -535,12 +572,17 @@ class Daemon:
 
     def _link_lost(self, text: str) -> None:
         """The port vanished: report, stop streaming, latch a fault, retry the port later."""
-        was_up = self.phase != Phase.DOWN
+        was_up = self.phase >= Phase.JOINTS  # the handshake had succeeded
         self.link_losses += 1
-        log.error("link lost: %s", text)
+        if was_up or text != self._last_open_error:
+            log.error("link lost: %s", text)
         self._drop_link(text)
         if was_up:
             self._fault(Cause.LINK_LOST, f"lost the link to the servo: {text}")
+        else:  # gone during the handshake: nothing was controlled through it; retry
+            self._last_open_error = text
+            if self.fault is None:
+                self._set_state(State.DISCONNECTED, Cause.LINK_LOST)
 
     def _on_hello_ack(self, ack: P.HelloAck) -> None:
         if self.phase != Phase.HELLO:
