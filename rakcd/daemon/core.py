@@ -203,6 +203,8 @@ class Daemon:
             (0.0,) * self.n_servo if cfg.with_velocity else None)
         self._qd_out = self._qd_zero
         self._open_future: cf.Future | None = None
+        self._wd_cycles = 0
+        self._wd_skipped = 0
         self._collects = 0
         self.gc_max_us = 0.0
         self._stats_lock = threading.Lock()
@@ -1005,6 +1007,13 @@ class Daemon:
         srv = self.server
         if srv is not None and not srv.alive:
             return False, "control server thread died"
+        # The loop itself: most of its deadlines since the last ping missed means it cannot
+        # keep its period (e.g. starved of CPU); let systemd see it.
+        ran = self.cycles - self._wd_cycles
+        skipped = self.deadlines_skipped - self._wd_skipped
+        self._wd_cycles, self._wd_skipped = self.cycles, self.deadlines_skipped
+        if skipped > max(10, ran):
+            return False, f"the loop missed {skipped} of {ran + skipped} deadlines"
         return True, ""
 
     def _watchdog(self, now: int) -> None:
