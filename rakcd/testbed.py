@@ -58,6 +58,14 @@ def _python_env(extra: dict[str, str] | None) -> dict[str, str]:
     return env
 
 
+def _drain(stream: Any) -> None:
+    try:
+        while stream.read(65536):
+            pass
+    except (OSError, ValueError):
+        pass
+
+
 class JsonLinesClient:
     """A minimal blocking JSON-lines client of the control socket (one connection)."""
 
@@ -217,6 +225,9 @@ class Testbed:
             if chunk:
                 buf += chunk
                 if READY_LINE.encode() in buf:
+                    # Keep draining its stdout so it can never block on a full pipe.
+                    os.set_blocking(proc.stdout.fileno(), True)
+                    threading.Thread(target=_drain, args=(proc.stdout,), daemon=True).start()
                     return proc
             if proc.poll() is not None:
                 raise TestbedError(f"sim-puma exited with {proc.returncode}: "
@@ -241,7 +252,10 @@ class Testbed:
                 p.kill()
                 p.wait(5.0)
         if p.stdout is not None:
-            p.stdout.close()
+            try:
+                p.stdout.close()
+            except OSError:
+                pass
 
     def sim_log(self) -> str:
         return "\n".join(p.read_text(errors="replace") for p in self._sim_logs if p.exists())
