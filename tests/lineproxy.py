@@ -619,6 +619,16 @@ def _make_proxied_testbed():  # imported lazily: the proxy process itself needs 
                 r, _, _ = select.select([fd], [], [], min(left, 0.2))
                 if r:
                     buf += os.read(fd, 4096)
+            import threading
+
+            def drain() -> None:  # keep its stdout pipe from ever filling up
+                try:
+                    while os.read(fd, 65536):
+                        pass
+                except OSError:
+                    pass
+
+            threading.Thread(target=drain, daemon=True).start()
             return proc
 
         def close(self) -> None:
