@@ -14,14 +14,13 @@ import socket
 import stat
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import pytest
 import yaml
 
-from rakcd.testbed import JsonLinesClient, RequestFailed, Testbed
+from rakcd.testbed import Testbed
 
 REPO = Path(__file__).resolve().parent.parent
 CASE_A = REPO / "examples" / "ex1_case_a_100ms.yaml"

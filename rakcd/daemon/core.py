@@ -25,7 +25,6 @@ import logging
 import math
 import multiprocessing
 import os
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
