@@ -93,6 +93,25 @@ def test_connects_reads_the_arm_and_holds_it(tmp_path: Path) -> None:
         assert st2["state"] == "IDLE" and st2["loop"]["frames_sent"] > loop["frames_sent"]
 
 
+def test_realtime_measures_are_options_and_logged(tmp_path: Path) -> None:
+    with Testbed(rakcd_args=["--no-sched-fifo", "--no-mlockall", "--cpu", "-1"],
+                 base_dir=tmp_path) as tb:
+        rt = tb.status()["loop"]["realtime"]
+        assert rt == {"sched_fifo": False, "fifo_priority": 0, "mlockall": False, "cpu": None}
+        log = tb.rakcd_log()
+        for line in ("SCHED_FIFO: disabled by config", "mlockall: disabled by config",
+                     "CPU affinity: disabled by config"):
+            assert line in log
+        tb.call("movej", joints_deg=[3, 0, 0, 0, 0, 0], duration_s=0.5)
+        assert tb.wait_state("IDLE", timeout=10)["cause"] == "MOTION_DONE"
+    with Testbed(base_dir=tmp_path) as tb:  # defaults: root here, so all are granted
+        rt = tb.status()["loop"]["realtime"]
+        if os.geteuid() == 0:
+            assert rt["sched_fifo"] and rt["mlockall"] and rt["cpu"] is not None
+        else:
+            assert "not permitted" in tb.rakcd_log() or rt["sched_fifo"]
+
+
 def test_movej_reaches_target_and_records_run(tb: Testbed) -> None:
     target = [20.0, -30.0, 40.0, 10.0, -15.0, 25.0]
     run_id = tb.call("movej", joints_deg=target, duration_s=1.0)["run_id"]
