@@ -241,6 +241,16 @@ def main(argv: list[str] | None = None) -> int:
                 extra = f", client: {d['client_polls']} status polls, {d['client_events']} events"
             print(f"{name}: {d['runs']} Case A runs, {d['faults']} faults, servo missed "
                   f"{d['servo_missed']}, deadlines skipped {d['deadlines_skipped']}{extra}")
+    print("\ngoals with SCHED_FIFO (issue 5): lateness p99 <= 100 us, p99.9 <= 400 us, "
+          "overruns > 1 ms <= 0.05 % of cycles")
+    for name, d in results.items():
+        if "SCHED_FIFO" not in name and "noise floor (deadline" not in name:
+            continue
+        lat = d["lateness_us"]
+        pct = 100.0 * d["overruns_over_1ms"] / max(1, d["cycles"])
+        marks = [("p99", lat["p99"] <= 100), ("p99.9", lat["p999"] <= 400),
+                 ("> 1 ms", pct <= 0.05)]
+        print(f"  {name}: " + ", ".join(f"{k} {'met' if ok else 'missed'}" for k, ok in marks))
     if a.json:
         Path(a.json).write_text(json.dumps(results, indent=1))
     return 0
