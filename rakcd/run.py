@@ -43,8 +43,12 @@ class JointMove:
     def done(self) -> bool:
         return self.t >= self.duration - 1e-12
 
-    def step(self, q_measured: np.ndarray | None = None, rate: float = 1.0) -> np.ndarray:
-        """Advance one period (scaled by ``rate``) and return the joint set-point (rad)."""
+    def step(self, q_measured: np.ndarray | None = None, rate: float = 1.0,
+             q_reference: np.ndarray | None = None) -> np.ndarray:
+        """Advance one period (scaled by ``rate``) and return the joint set-point (rad).
+
+        A joint move is open loop: the measured joints are not used (the daemon watches the following error).
+        """
         self.t = min(self.duration, self.t + rate * self.period)
         g, dg = cycloid(self.t, self.duration)
         self.q = self.q_from + self._delta * g
@@ -70,7 +74,7 @@ class JobRun:
     BLOCK = 512
 
     def __init__(self, job, theta0: np.ndarray | None = None, period: float | None = None,
-                 diagnostics: str | None = None) -> None:
+                 diagnostics: str | None = None, measured_filter_s: float = 0.05) -> None:
         from .controller import AdaptiveController
 
         params = job.params
@@ -99,6 +103,9 @@ class JobRun:
         self.q = theta0.copy()
         self.qd = np.zeros_like(self.q)
         self.cycles = 0
+        # measured mode: low-passed deviation of the arm from the set-points (see step)
+        self._dev = None
+        self._dev_gain = self.period / (measured_filter_s + self.period) if measured_filter_s > 0 else 1.0
         # X_d on the period grid, evaluated in blocks while the run is never time-scaled
         self._on_grid = True
         self._block_start = -(10**9)
@@ -115,12 +122,19 @@ class JobRun:
         Measured mode: ``q_measured`` are the servo's measured joints. They arrive a cycle or two
         late, and X computed from late joints destabilises the loop (ERRATA: a one-cycle lag doubles
         the errors and makes T_J = never diverge). Give ``q_reference``, the set-point that
-        measurement answers, and X is computed from Theta_i + (q_measured - q_reference): this
-        cycle's joints corrected by the arm's measured deviation (a stuck joint, a servo offset),
-        without the transport delay.
+        measurement answers, and X is computed from Theta_i + D, D the measured deviation
+        q_measured - q_reference low-passed with time constant ``measured_filter_s``: this cycle's
+        joints corrected by the arm's quasi-static deviation (a stuck joint, an offset), without
+        the transport delay and without the servo's own dynamic lag, which the adaptive gain
+        would otherwise amplify into a divergence.
         """
         if q_measured is not None and q_reference is not None:
-            q_measured = self.q + (np.asarray(q_measured, dtype=float) - np.asarray(q_reference, dtype=float))
+            dev = np.asarray(q_measured, dtype=float) - np.asarray(q_reference, dtype=float)
+            if self._dev is None:
+                self._dev = dev.copy()
+            else:
+                self._dev += self._dev_gain * (dev - self._dev)
+            q_measured = self.q + self._dev
         if rate != 1.0:
             self._on_grid = False
         if self._on_grid:

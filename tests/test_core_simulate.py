@@ -149,7 +149,7 @@ def test_measured_mode_with_late_feedback_needs_the_reference(name):
     job = load_job(EX / name)
 
     def run(use_ref):
-        r = JobRun(job)
+        r = JobRun(job, measured_filter_s=0.0)
         sent = [r.q.copy()]
         worst = 0.0
         while not r.done:
@@ -163,6 +163,39 @@ def test_measured_mode_with_late_feedback_needs_the_reference(name):
 
     assert run(True) < 1.5e-3
     assert run(False) > 0.05
+
+
+def test_measured_mode_through_the_emulated_servo_dynamics():
+    """sim-puma's joint servo model (50 Hz, acceleration limits) in the loop, feedback 2 cycles late:
+    with the low-passed deviation the run tracks as in commanded mode; the raw deviation diverges."""
+    from sim_puma.config import ServoConfig
+    from sim_puma.model import ServoModel
+
+    job = load_job(EX / "ex1_case_a_100ms.yaml")
+
+    def run(tau):
+        m = ServoModel(ServoConfig(start=tuple(job.theta0) + (0.0,)))
+        m.track_from_here()
+        r = JobRun(job, measured_filter_s=tau)
+        sent, meas, t, prev, worst = [r.q.copy()], [np.array(m.measured()[:5])], 0.0, None, 0.0
+        while not r.done:
+            k = len(sent) - 1
+            q = r.step(meas[max(0, k - 2)], q_reference=sent[max(0, k - 2)])
+            if not np.all(np.isfinite(q)) or np.max(np.abs(q - sent[-1])) > 0.05:
+                return math.inf
+            qq = list(q) + [0.0]
+            m.set_extrapolated(qq, [(a - b) / 0.002 for a, b in zip(qq, prev or qq)], 0.002, t)
+            prev = qq
+            for _ in range(2):
+                t += 0.001
+                m.step(t)
+            sent.append(q.copy())
+            meas.append(np.array(m.measured()[:5]))
+            worst = max(worst, float(np.max(np.abs(r.controller.e_prev))))
+        return worst
+
+    assert run(0.05) < 1.5e-3
+    assert run(0.0) == math.inf
 
 
 def test_measured_mode_sees_a_stuck_joint_and_compensates():

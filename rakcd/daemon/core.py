@@ -144,6 +144,7 @@ class Daemon:
         self.fault: dict[str, Any] | None = None
         self.state_since = time.time()
         self.q_meas: tuple[float, ...] | None = None
+        self.q_meas_ref: tuple[float, ...] | None = None
         self.q_cmd: tuple[float, ...] | None = None
         self.servo_status = 0
         self.servo_identity = ""
@@ -679,6 +680,9 @@ class Daemon:
         self._last_fb_ns = t_arr
         self._cycles_since_fb = 0
         self.q_meas = fb.q
+        # the set-point this FEEDBACK answers (measured mode compares the two; see JobRun.step)
+        ri = fb.applied_cycle % SENT_RING
+        self.q_meas_ref = self._sent_q[ri] if self._sent_cyc[ri] == fb.applied_cycle else None
         self.servo_status = fb.status
         self.servo_bad_frames = fb.bad_frames
         self.servo_missed = fb.missed
@@ -804,11 +808,13 @@ class Daemon:
         rate = self._current_rate()
         n = run.n_model
         q_meas = self.q_meas
-        q_fb = (np.asarray(q_meas[:n]) if self.cfg.feedback_mode == "measured"
-                and q_meas is not None else None)
+        q_fb = q_ref = None
+        if self.cfg.feedback_mode == "measured" and q_meas is not None and self.q_meas_ref is not None:
+            q_fb = np.asarray(q_meas[:n])
+            q_ref = np.asarray(self.q_meas_ref[:n])
         t0 = time.perf_counter_ns()
         try:
-            q_model = run.motion.step(q_fb, rate)
+            q_model = run.motion.step(q_fb, rate, q_ref)
         except Exception as exc:
             log.exception("motion step failed")
             self._fault(Cause.CONTROLLER_ERROR, f"the controller failed at t = "
