@@ -503,29 +503,17 @@ def test_bad_config_exits_2_naming_the_setting(tmp_path: Path) -> None:
     assert "feedback_mode" in p.stderr and "Traceback" not in p.stderr
 
 
-def test_measured_feedback_mode_is_stopped_by_the_daemon_not_the_servo(tmp_path: Path) -> None:
-    """Measured mode closes the loop through the servo (X from FEEDBACK).
-
-    With the emulator's 50 Hz joint servo the paper's gains (alpha = 1e9) do not tolerate the
-    feedback lag and the run diverges (reported to the core's owner). What the daemon owns is
-    that such a run ends in a daemon-side fault naming the problem before any implausible
-    set-point reaches the servo; a run that does complete must be within the commanded-mode
-    bound.
-    """
+def test_measured_feedback_mode_runs_case_a_within_bounds(tmp_path: Path) -> None:
+    """Measured mode: X from the servo's FEEDBACK (corrected by the set-point it answers)."""
     with Testbed(sim_args=[CASE_A_START], rakcd_args=["--feedback-mode", "measured"],
                  base_dir=tmp_path) as tb:
         job_id = tb.upload_file(CASE_A)["result"]["job_id"]
         run_id = tb.call("start", job_id=job_id)["run_id"]
         st = tb.wait_state("IDLE", "FAULT", timeout=30)
+        assert st["state"] == "IDLE" and st["cause"] == "MOTION_DONE", st["fault"]
         meta = _wait_run_outcome(tb, run_id)
-        assert meta["feedback_mode"] == "measured"
-        if st["state"] == "IDLE":
-            assert meta["outcome"] == "completed" and meta["error_mm_max"] <= 1.5
-        else:
-            assert meta["outcome"] == "fault"
-            assert st["fault"]["code"] in ("FOLLOWING_ERROR", "SETPOINT_INVALID"), st["fault"]
-            assert "FAULTED" not in st["link"]["servo_status_flags"]  # the servo never saw it
-            cols, rows = _telemetry(tb, run_id)
-            # the controller was fed the measured joints, which lag the commanded ones
-            i_c, i_m = cols.index("q_cmd_1"), cols.index("q_meas_1")
-            assert any(r[i_m] is not None and abs(r[i_c] - r[i_m]) > 1e-4 for r in rows)
+        assert meta["feedback_mode"] == "measured" and meta["outcome"] == "completed"
+        cols, rows = _telemetry(tb, run_id)
+        for k in range(1, 5):
+            i = cols.index(f"e_{k}")
+            assert max(abs(r[i]) for r in rows) <= 1.5e-3, cols[i]
