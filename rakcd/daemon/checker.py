@@ -104,7 +104,7 @@ def check_upload(name: str, fmt: str, content: str, default_robot: str, n_servo:
     res = check_job(job, theta0, q_min=lo, q_max=hi, qd_max=vmax)
     if not res.ok:
         t = res.t_fail
-        at = f" at t = {t:.3f} s" if t is not None else ""
+        at = f" at t = {t:.3f} s" if t is not None and "at t =" not in res.reason else ""
         return {"ok": False, "kind": "rejected", "message": f"{res.reason}{at}",
                 "t_fail": None if t is None else float(t), "summary": _jsonable(res.summary)}
     return {"ok": True, "duration": float(job.duration), "robot": job.robot_name,

@@ -111,7 +111,23 @@ def preload_core() -> list[str]:
     np.linalg.pinv(a[:4])
     np.linalg.svd(a)
     np.linalg.det(a)
+    # Compile (or load from numba's cache) the controller's fast path now, not in the first run.
+    try:
+        from rakcd import fastpath
+        if fastpath.HAVE_NUMBA:
+            fastpath._compile_once()
+    except ImportError:
+        pass
     return missing
+
+
+def controller_path() -> str:
+    """One line saying which implementation of the controller cycle runs here."""
+    from rakcd import fastpath
+
+    if fastpath.HAVE_NUMBA:
+        return "controller: compiled fast path (numba)"
+    return f"controller: numpy reference path ({fastpath.JIT_UNAVAILABLE or 'numba unavailable'})"
 
 
 class Daemon:
@@ -122,6 +138,7 @@ class Daemon:
 
         self.cfg = cfg
         preload_core()
+        log.info("%s", controller_path())
         self.robot = load_robot(cfg.robot)
         self.n_servo = int(getattr(self.robot, "servo_joints", self.robot.n))
         self.period_ns = int(round(cfg.period_s * 1e9))
@@ -1156,8 +1173,11 @@ class Daemon:
             raise RequestError(ErrorCode.NOT_FOUND, f"no run {run_id!r} (see 'runs')")
         cols, rows, total = read_telemetry(self.store.run_dir(run_id) / "telemetry.csv",
                                            offset, limit)
-        return {"run_id": run_id, "columns": cols, "rows": rows, "total": total,
-                "offset": offset, "outcome": meta.get("outcome")}
+        out = {"run_id": run_id, "columns": cols, "rows": rows, "total": total,
+               "offset": offset, "outcome": meta.get("outcome")}
+        if meta.get("row_names") is not None:   # posture rows of a job run (SI units: m, rad)
+            out["row_names"], out["row_units"] = meta["row_names"], meta.get("row_units")
+        return out
 
     def _new_run(self, kind: str, name: str, job_id: str | None, motion: Any, n_model: int,
                  duration: float, err_rows: tuple[int, ...], extra: dict[str, Any]) -> RunInfo:
@@ -1250,7 +1270,8 @@ class Daemon:
         err_rows = tuple(i for i, u in enumerate(getattr(job, "row_units", []) or [])
                          if u in ("m", "mm"))
         run = self._new_run("job", meta["name"], job_id, motion, n, float(job.duration),
-                            err_rows, {"robot": job.robot_name})
+                            err_rows, {"robot": job.robot_name, "row_names": list(job.row_names),
+                                       "row_units": list(job.row_units)})
         return self.call_in_loop(lambda: self._install_run(run, Cause.JOB_STARTED, theta0))
 
     def cmd_movej(self, args: dict[str, Any]) -> dict[str, Any]:
