@@ -517,3 +517,14 @@ def test_measured_feedback_mode_runs_case_a_within_bounds(tmp_path: Path) -> Non
         for k in range(1, 5):
             i = cols.index(f"e_{k}")
             assert max(abs(r[i]) for r in rows) <= 1.5e-3, cols[i]
+
+
+def test_telemetry_names_the_posture_rows_and_the_log_names_the_controller_path(tmp_path: Path) -> None:
+    with Testbed(sim_args=[CASE_A_START], base_dir=tmp_path) as tb:
+        job_id = tb.upload_file(CASE_A)["result"]["job_id"]
+        run_id = tb.call("start", job_id=job_id)["run_id"]
+        tb.wait_state("IDLE", "FAULT", timeout=30)
+        _wait_run_outcome(tb, run_id)
+        res = tb.call("telemetry", run_id=run_id, offset=0, limit=5)
+        assert res["row_names"] == ["x", "y", "z", "h"] and res["row_units"] == ["m", "m", "m", "m"]
+        assert "controller: compiled fast path" in tb.rakcd_log() or "controller: numpy reference path" in tb.rakcd_log()
