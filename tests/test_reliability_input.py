@@ -56,6 +56,7 @@ CONFIG_CASES = [
     ("baud too low", "baud: 9600\n", "baud", "bit/s"),
     ("invalid UTF-8", b"port: \xff\xfe\n", "config", ""),
     ("deep nesting", "robot: " + "[" * 3000 + "]" * 3000 + "\n", "config", "YAML"),
+    ("empty YAML tag", "period_s: !!float\n", "config", "YAML"),
 ]
 
 
