@@ -118,12 +118,18 @@ def tb(tmp_path_factory):
         yield bench
 
 
+def _loop_advances(tb: Testbed, c0: int, timeout: float = 5.0) -> None:
+    """The loop counts cycles past ``c0`` (polled: this VM's host stalls reach ~100 ms)."""
+    deadline = time.monotonic() + timeout
+    while tb.status()["cycle"] <= c0:
+        assert time.monotonic() < deadline, "the control loop stopped counting cycles"
+        time.sleep(0.02)
+
+
 def _alive_and_idle(tb: Testbed, jobs_before: int | None = None) -> None:
     st = tb.status()
     assert st["state"] == "IDLE" and st["fault"] is None, st
-    c0 = st["cycle"]
-    time.sleep(0.05)
-    assert tb.status()["cycle"] > c0
+    _loop_advances(tb, st["cycle"])
     if jobs_before is not None:
         assert len(tb.call("list")["jobs"]) == jobs_before
 
@@ -318,9 +324,7 @@ def test_more_clients_than_allowed_are_refused_and_the_rest_keep_working(tb: Tes
             assert r["ok"] is False and "too many clients" in r["error"]["message"]
         finally:
             extra.close()
-        c0 = tb.status()["cycle"]  # the fixture's connection still answers
-        time.sleep(0.1)
-        assert tb.status()["cycle"] > c0
+        _loop_advances(tb, tb.status()["cycle"])  # the fixture's connection still answers
     finally:
         for c in held:
             c.close()

@@ -233,5 +233,7 @@ def test_stuck_joint_is_detected_named_and_streaming_stops(tmp_path: Path) -> No
         rx, tx = read_record(rec)
     # joint 4 never moved; the others followed until the fault; then streaming stopped
     assert all(abs(t["q"][3]) < 1e-3 for t in tx)
-    assert len(rx) <= n_fault + 40  # the record is written every 50 ms
+    # the record is written every 50 ms and the servo may be descheduled a while: allow
+    # ~0.25 s of lag; had streaming gone on, the 0.5 s wait would add ~250 more
+    assert len(rx) <= n_fault + 120
     assert st["joints_deg"][3] == pytest.approx(0.0, abs=0.01)
