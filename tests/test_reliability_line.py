@@ -168,8 +168,11 @@ def test_dropped_frames_ride_through_and_the_gaps_are_exactly_the_drops(tmp_path
         d = _delta(c0, c1)
         assert dropped["a2b"]["frames_dropped"] >= 10 + 1
         assert dropped["b2a"]["frames_dropped"] >= 10 + 1
-        # a lost FEEDBACK is a missed one; a lost SETPOINT is one the servo did not answer
-        assert d["missed_feedback"] >= dropped["b2a"]["frames_dropped"]
+        # every frame is answered by one FEEDBACK unless the proxy dropped it or its answer:
+        # frames sent - drops both ways = FEEDBACK received (a few in flight at the edges)
+        lost_both = dropped["a2b"]["frames_dropped"] + dropped["b2a"]["frames_dropped"]
+        assert abs(d["frames_sent"] - lost_both - d["feedback_received"]) <= 4, (d, lost_both)
+        assert d["missed_feedback"] >= 1
         assert d["bad_frames"] == 0 and d["servo_bad_frames"] == 0  # drops are not corruption
         rows = _run_rows(tb, run_id)
         rx, _ = _record(tb)
