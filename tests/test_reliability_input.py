@@ -118,6 +118,27 @@ def tb(tmp_path_factory):
         yield bench
 
 
+@pytest.fixture(autouse=True)
+def _starts_idle(request):
+    """Each test against the shared daemon starts from IDLE. If an earlier test (or a host
+    stall) left it faulted, this test fails saying so and the daemon is reset, so one problem
+    does not cascade into every later test."""
+    if "tb" not in request.fixturenames:
+        yield
+        return
+    bench = request.getfixturevalue("tb")
+    st = bench.status()
+    if st["state"] != "IDLE":
+        found = (st["state"], st["cause"], st["fault"])
+        if st["state"] == "FAULT":
+            bench.request("reset")
+        try:
+            bench.wait_state("IDLE", timeout=20)
+        finally:
+            pytest.fail(f"the shared daemon was {found} when this test began; reset it")
+    yield
+
+
 def _loop_advances(tb: Testbed, c0: int, timeout: float = 5.0) -> None:
     """The loop counts cycles past ``c0`` (polled: this VM's host stalls reach ~100 ms)."""
     deadline = time.monotonic() + timeout
