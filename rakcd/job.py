@@ -85,34 +85,49 @@ class Job:
 
 
 # ----------------------------------------------------------------------------- line numbers
-def _line_map(text: str) -> dict[str, int]:
-    """Field path -> 1-based line, from the YAML node tree."""
+#: most YAML nodes a job may expand to (aliases count each time they are used)
+MAX_NODES = 200_000
+
+
+def _line_map(text: str, source: str = "<job>") -> dict[str, int]:
+    """Field path -> 1-based line, from the YAML node tree.
+
+    Raises JobError for a document nested too deeply or expanding to more than MAX_NODES nodes
+    (an alias bomb); returns {} when the text is not valid YAML (the loader reports that).
+    """
     lines: dict[str, int] = {}
     try:
         root = yaml.compose(text, Loader=yaml.SafeLoader)
-    except yaml.YAMLError:
+    except RecursionError:
+        raise JobError("", "YAML nested too deeply", source) from None
+    except (yaml.YAMLError, ValueError, TypeError, IndexError):
         return lines
-
-    def walk(node: Any, path: str) -> None:
+    if root is None:
+        return lines
+    stack = [(root, "")]
+    visits = 0
+    while stack:
+        node, path = stack.pop()
+        visits += 1
+        if visits > MAX_NODES:
+            raise JobError("", f"the document expands to more than {MAX_NODES} YAML nodes (aliases?)", source)
         lines.setdefault(path, node.start_mark.line + 1)
         if isinstance(node, yaml.MappingNode):
             for k, v in node.value:
-                p = f"{path}.{k.value}" if path else str(k.value)
-                lines[p] = k.start_mark.line + 1
-                walk(v, p)
+                key = k.value if isinstance(k, yaml.ScalarNode) else "?"
+                p = f"{path}.{key}" if path else str(key)
+                lines.setdefault(p, k.start_mark.line + 1)
+                stack.append((v, p))
         elif isinstance(node, yaml.SequenceNode):
             for i, v in enumerate(node.value):
-                walk(v, f"{path}[{i}]")
-
-    if root is not None:
-        walk(root, "")
+                stack.append((v, f"{path}[{i}]"))
     return lines
 
 
 class _Ctx:
     def __init__(self, source: str, text: str) -> None:
         self.source = source
-        self.lines = _line_map(text)
+        self.lines = _line_map(text, source)
 
     def err(self, path: str, message: str) -> JobError:
         line = None
@@ -204,13 +219,30 @@ def parse_job(text: str, source: str = "<job>", base_dir: Path | None = None,
     """Parse and validate a YAML job. Raises JobError naming the line and field."""
     if len(text.encode("utf-8", "replace")) > MAX_JOB_BYTES:
         raise JobError("", f"file too large ({len(text)} bytes > {MAX_JOB_BYTES})", source)
+    ctx = _Ctx(source, text)        # refuses over-deep or alias-bomb documents first
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         problem = getattr(exc, "problem", None) or str(exc)
         raise JobError("", f"not valid YAML: {problem}", source, mark.line + 1 if mark else None) from None
-    ctx = _Ctx(source, text)
+    except RecursionError:
+        raise JobError("", "YAML nested too deeply", source) from None
+    except (ValueError, TypeError, IndexError, OverflowError, AttributeError) as exc:
+        # PyYAML's constructors raise these on some malformed scalars (e.g. an empty tagged float)
+        raise JobError("", f"not valid YAML: {exc}", source) from None
+    try:
+        return _parse_doc(doc, ctx, text, source, base_dir, default_robot)
+    except JobError:
+        raise
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError, OverflowError, RecursionError) as exc:
+        # a shape the checks above did not anticipate: still a clear refusal, never a traceback
+        raise JobError("", f"invalid job ({type(exc).__name__}: {exc})", source) from None
+
+
+def _parse_doc(doc: Any, ctx: "_Ctx", text: str, source: str, base_dir: Path | None,
+               default_robot: str | None) -> Job:
+    """The checks of :func:`parse_job` on the loaded document."""
     if not isinstance(doc, dict):
         raise ctx.err("", "a job file must be a YAML mapping (key: value lines)")
     ctx.keys(doc, "", TOP_KEYS)
@@ -243,7 +275,7 @@ def parse_job(text: str, source: str = "<job>", base_dir: Path | None = None,
         if not isinstance(t, dict) or "type" not in t:
             raise ctx.err(path, "each task needs a type (position, orientation, elbow_height, joint)")
         kind = t["type"]
-        if kind not in TASK_TYPES:
+        if not isinstance(kind, str) or kind not in TASK_TYPES:
             raise ctx.err(f"{path}.type", f"unknown task {kind!r} (known: {', '.join(TASK_TYPES)})")
         ctx.keys(t, path, TASK_KEYS[kind])
         spec = dict(t)
@@ -263,11 +295,11 @@ def parse_job(text: str, source: str = "<job>", base_dir: Path | None = None,
 
     # criterion --------------------------------------------------------------------------
     crit_doc = doc.get("criterion", {"type": "none"})
-    if isinstance(crit_doc, str):
-        crit_doc = {"type": crit_doc}
+    if isinstance(crit_doc, str) or crit_doc is None:
+        crit_doc = {"type": crit_doc or "none"}
     ctx.keys(crit_doc, "criterion", {"type", "gamma"})
     ckind = crit_doc.get("type", "none")
-    if ckind not in CRITERIA:
+    if not isinstance(ckind, str) or ckind not in CRITERIA:
         raise ctx.err("criterion.type", f"unknown criterion {ckind!r} (known: {', '.join(CRITERIA)})")
     gamma = ctx.number(crit_doc.get("gamma", 1.0), "criterion.gamma", nonneg=True)
     criterion_spec = {"type": ckind}
@@ -342,7 +374,7 @@ def parse_job(text: str, source: str = "<job>", base_dir: Path | None = None,
     segment_specs = []
     for i, s in enumerate(traj_doc):
         path = f"trajectory[{i}]"
-        if not isinstance(s, dict) or s.get("type") not in SEGMENT_KEYS:
+        if not isinstance(s, dict) or not isinstance(s.get("type"), str) or s.get("type") not in SEGMENT_KEYS:
             raise ctx.err(f"{path}.type", f"each segment needs a type: {', '.join(SEGMENT_KEYS)}")
         kind = s["type"]
         ctx.keys(s, path, SEGMENT_KEYS[kind])

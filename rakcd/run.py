@@ -176,19 +176,21 @@ class CheckResult:
 
 
 def check_job(job, theta0: np.ndarray | None = None, q_min: np.ndarray | None = None,
-              q_max: np.ndarray | None = None, qd_max: np.ndarray | None = None) -> CheckResult:
+              q_max: np.ndarray | None = None, qd_max: np.ndarray | None = None,
+              period: float | None = None) -> CheckResult:
     """Simulate ``job`` offline from ``theta0`` and refuse what the arm must not do.
 
     Fails, with the time and a sentence, on: a joint leaving [q_min, q_max] (the tighter of the
     model's and the given limits), a joint speed above qd_max, a tracking error beyond the job's
-    limits (target out of reach or too fast: diverged), or a non-finite value.
+    limits (target out of reach or too fast: diverged), or a non-finite value. ``period`` (s), when
+    given, is the loop's: a job written for another period is refused.
     """
     robot = job.robot
     lo = robot.q_min if q_min is None else np.maximum(robot.q_min, np.asarray(q_min, float)[: robot.n])
     hi = robot.q_max if q_max is None else np.minimum(robot.q_max, np.asarray(q_max, float)[: robot.n])
     vmax = robot.qd_max if qd_max is None else np.minimum(robot.qd_max, np.asarray(qd_max, float)[: robot.n])
     try:
-        run = JobRun(job, theta0, diagnostics="off")
+        run = JobRun(job, theta0, period=period, diagnostics="off")
     except RunError as exc:
         return CheckResult(False, str(exc), 0.0)
     units = job.row_units

@@ -72,7 +72,8 @@ def _jsonable(v: Any) -> Any:
 def check_upload(name: str, fmt: str, content: str, default_robot: str, n_servo: int,
                  theta0_servo: list[float], q_min: list[float] | None,
                  q_max: list[float] | None, qd_max: list[float] | None,
-                 controller_defaults: dict | None = None) -> dict[str, Any]:
+                 controller_defaults: dict | None = None,
+                 period_s: float | None = None) -> dict[str, Any]:
     """Validate and simulate a job from ``theta0_servo`` (rad, servo joints).
 
     Returns ``{"ok": True, "duration", "robot", "summary"}``, or ``{"ok": False, "kind":
@@ -101,7 +102,7 @@ def check_upload(name: str, fmt: str, content: str, default_robot: str, n_servo:
     lo = robot.q_min if q_min is None else np.maximum(robot.q_min, cut(q_min))
     hi = robot.q_max if q_max is None else np.minimum(robot.q_max, cut(q_max))
     vmax = robot.qd_max if qd_max is None else np.minimum(robot.qd_max, cut(qd_max))
-    res = check_job(job, theta0, q_min=lo, q_max=hi, qd_max=vmax)
+    res = check_job(job, theta0, q_min=lo, q_max=hi, qd_max=vmax, period=period_s)
     if not res.ok:
         t = res.t_fail
         at = f" at t = {t:.3f} s" if t is not None and "at t =" not in res.reason else ""

@@ -1108,7 +1108,7 @@ class Daemon:
         lim = self.servo_limits or {}
         return self._pool_submit(check_upload, name, fmt, content, self.cfg.robot, self.n_servo,
                                  list(theta0), lim.get("q_min"), lim.get("q_max"),
-                                 lim.get("qd_max"), self.cfg.controller)
+                                 lim.get("qd_max"), self.cfg.controller, self.cfg.period_s)
 
     def cmd_upload(self, args: dict[str, Any]) -> dict[str, Any]:
         name = args.get("name")
