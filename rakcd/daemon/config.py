@@ -343,6 +343,10 @@ def baud_problem(port: str, baud: int, n_joints: int, period_s: float,
     return None
 
 
+#: largest config file read (bytes)
+MAX_CONFIG_BYTES = 1 << 20
+
+
 def load_config(argv: list[str] | None = None) -> tuple[Config, argparse.Namespace]:
     """Parse flags, read --config YAML, apply defaults, validate; raise ConfigError.
 
@@ -354,16 +358,26 @@ def load_config(argv: list[str] | None = None) -> tuple[Config, argparse.Namespa
     if ns.config:
         path = Path(ns.config)
         try:
+            size = path.stat().st_size
+            if size > MAX_CONFIG_BYTES:
+                raise ConfigError("config", f"{path} is too large ({size} bytes > {MAX_CONFIG_BYTES}): "
+                                  "a config file is a few lines of settings", str(path))
             text = path.read_text(encoding="utf-8")
         except OSError as exc:
             raise ConfigError("config", f"cannot read {path}: {exc.strerror}", "--config") \
                 from None
+        except UnicodeDecodeError as exc:
+            raise ConfigError("config", f"{path} is not UTF-8 text (byte {exc.start})", str(path)) from None
         try:
             data = yaml.safe_load(text)
         except yaml.YAMLError as exc:
             mark = getattr(exc, "problem_mark", None)
             at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
             raise ConfigError("config", f"{path} is not valid YAML{at}", str(path)) from None
+        except RecursionError:
+            raise ConfigError("config", f"{path}: YAML nested too deeply", str(path)) from None
+        except (ValueError, TypeError, IndexError, OverflowError, AttributeError) as exc:
+            raise ConfigError("config", f"{path} is not valid YAML: {exc}", str(path)) from None
         if data is None:
             data = {}
         if not isinstance(data, dict):

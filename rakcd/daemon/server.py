@@ -259,6 +259,8 @@ class ControlServer:
             except (ValueError, UnicodeDecodeError) as exc:
                 raise RequestError(ErrorCode.BAD_REQUEST, f"request is not JSON: {exc}") \
                     from None
+            except RecursionError:
+                raise RequestError(ErrorCode.BAD_REQUEST, "request is nested too deeply") from None
             if not isinstance(req, dict):
                 raise RequestError(ErrorCode.BAD_REQUEST, "a request must be a JSON object "
                                    "like {\"id\": 1, \"cmd\": \"status\"}")
