@@ -144,9 +144,10 @@ def test_upload_start_follow_runs_telemetry_report(idle: Testbed, tmp_path: Path
     pngs = [Path(p) for p in r.stdout.split()]
     assert (tmp_path / "rep" / "errors.png") in pngs
     assert all(p.stat().st_size > 1000 and p.read_bytes()[:4] == b"\x89PNG" for p in pngs)
-    r = rakc(idle, "report", run_id, "--out", str(tmp_path / "rep2"))     # no job: no error plots
-    assert r.returncode == 0 and "--job" in r.stderr
-    assert not (tmp_path / "rep2" / "errors.png").exists() and list((tmp_path / "rep2").glob("*.png"))
+    # no --job: the daemon publishes the run's posture rows, so the error figures are there too
+    r = rakc(idle, "report", run_id, "--out", str(tmp_path / "rep2"))
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "rep2" / "errors.png").exists()
 
 
 def test_upload_csv_samples_and_watch_until_done(idle: Testbed, tmp_path: Path) -> None:
