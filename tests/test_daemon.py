@@ -528,3 +528,27 @@ def test_telemetry_names_the_posture_rows_and_the_log_names_the_controller_path(
         res = tb.call("telemetry", run_id=run_id, offset=0, limit=5)
         assert res["row_names"] == ["x", "y", "z", "h"] and res["row_units"] == ["m", "m", "m", "m"]
         assert "controller: compiled fast path" in tb.rakcd_log() or "controller: numpy reference path" in tb.rakcd_log()
+
+
+def test_idle_clients_are_disconnected_and_open_modes_refused(tmp_path: Path) -> None:
+    """A connection that never sends is closed after client_idle_timeout_s (so idle clients cannot
+    hold every slot); a world-accessible socket mode is refused at start."""
+    from rakcd.testbed import JsonLinesClient
+
+    with Testbed(rakcd_args=["--client-idle-timeout-s", "0.5", "--max-clients", "3"], base_dir=tmp_path) as tb:
+        idle = []
+        for _ in range(2):                              # + the testbed's own client = 3
+            s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            s.connect(tb.socket)
+            idle.append(s)
+        time.sleep(1.5)
+        for s in idle:
+            s.settimeout(5)
+            data = s.recv(4096)
+            assert b"client_idle_timeout_s" in data
+            s.close()
+        with JsonLinesClient(tb.socket) as c:          # every slot is free again
+            assert c.request("status")["ok"]
+    p = subprocess.run([sys.executable, "-m", "rakcd.daemon.main", "--check-config", "--socket-mode", "0777"],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "socket_mode" in p.stderr and "every local user" in p.stderr

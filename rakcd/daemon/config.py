@@ -102,7 +102,20 @@ def _period(v: float) -> str | None:
 
 
 def _mode(v: int) -> str | None:
-    return None if 0 <= v <= 0o777 else "must be a file mode between 0 and 0o777"
+    if not 0 <= v <= 0o777:
+        return "must be a file mode between 0 and 0o777"
+    if v & 0o007:
+        return (f"{v:#o} lets every local user command the arm: give access through the "
+                "socket's group (0660 or stricter)")
+    return None
+
+
+def _int_arg(text: str) -> int:
+    """An integer flag: decimal, 0x.., 0o.., or a file mode written the Unix way (0660)."""
+    t = text.strip()
+    if len(t) > 1 and t[0] == "0" and t.isdigit():
+        return int(t, 8)
+    return int(t, 0)
 
 
 SETTINGS: tuple[Setting, ...] = (
@@ -176,6 +189,9 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("client_send_timeout_s", float, 2.0,
             "a client that does not read its responses for this long is disconnected",
             unit="s", check=_positive),
+    Setting("client_idle_timeout_s", float, 120.0,
+            "a client that sends no request for this long is disconnected (subscriptions excepted), "
+            "so idle connections cannot hold every max_clients slot", unit="s", check=_positive),
     Setting("max_jobs", int, 1000, "uploaded jobs kept in the state directory",
             check=_positive),
     Setting("log_level", str, "info", "stderr log level", choices=LOG_LEVELS),
@@ -215,6 +231,7 @@ class Config:
     max_request_bytes: int = 4 * 1024 * 1024
     max_clients: int = 16
     client_send_timeout_s: float = 2.0
+    client_idle_timeout_s: float = 120.0
     max_jobs: int = 1000
     log_level: str = "info"
     config_file: str | None = field(default=None)
@@ -297,7 +314,7 @@ def build_arg_parser() -> argparse.ArgumentParser:
         elif s.kind is dict:
             p.add_argument(s.flag, dest=s.name, default=None, metavar="JSON", help=s.help)
         elif s.kind is int:
-            p.add_argument(s.flag, dest=s.name, type=lambda x: int(x, 0), default=None,
+            p.add_argument(s.flag, dest=s.name, type=_int_arg, default=None,
                            metavar="N", help=s.help + unit)
         elif s.kind is float:
             p.add_argument(s.flag, dest=s.name, type=float, default=None, metavar="X",

@@ -89,7 +89,8 @@ def _run(cfg, log: logging.Logger) -> int:
         return EXIT_CONFIG
     server = ControlServer(daemon, cfg.socket, mode=cfg.socket_mode,
                            max_request=cfg.max_request_bytes, max_clients=cfg.max_clients,
-                           send_timeout=cfg.client_send_timeout_s)
+                           send_timeout=cfg.client_send_timeout_s,
+                           idle_timeout=cfg.client_idle_timeout_s)
     try:
         server.bind()
     except ServerError as exc:

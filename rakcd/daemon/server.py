@@ -25,6 +25,9 @@ from .states import ErrorCode, RequestError
 log = logging.getLogger("rakcd.server")
 
 
+#: a client that sends no request for this long is disconnected (subscriptions excepted)
+IDLE_TIMEOUT_S = 120.0
+
 class ServerError(Exception):
     """The control socket cannot be served (names the path and the reason)."""
 
@@ -51,8 +54,10 @@ class ControlServer:
     """Serves the daemon's commands on a Unix socket."""
 
     def __init__(self, daemon: Any, path: str, mode: int = 0o660, max_request: int = 1 << 22,
-                 max_clients: int = 16, send_timeout: float = 2.0) -> None:
+                 max_clients: int = 16, send_timeout: float = 2.0,
+                 idle_timeout: float = IDLE_TIMEOUT_S) -> None:
         self.daemon = daemon
+        self.idle_timeout = idle_timeout
         self.path = path
         self.mode = mode
         self.max_request = max_request
@@ -187,12 +192,14 @@ class ControlServer:
         from .rt import boost_helper
 
         boost_helper()
-        buf = b""
+        buf = bytearray()
+        scan = 0                       # bytes of buf already searched for a newline
         try:
-            conn.settimeout(None)
+            conn.settimeout(self.idle_timeout)
             while not self._closing.is_set():
-                nl = buf.find(b"\n")
+                nl = buf.find(b"\n", scan)
                 if nl < 0:
+                    scan = len(buf)
                     if len(buf) > self.max_request:
                         self._send(conn, {"id": None, "ok": False, "error": {
                             "code": ErrorCode.TOO_LARGE.name,
@@ -200,14 +207,23 @@ class ControlServer:
                                        f"(max_request_bytes); connection closed"}})
                         return
                     try:
+                        conn.settimeout(self.idle_timeout)
                         chunk = conn.recv(65536)
+                    except socket.timeout:
+                        self._send(conn, {"id": None, "ok": False, "error": {
+                            "code": ErrorCode.BAD_REQUEST.name,
+                            "message": f"no request for {self.idle_timeout:g} s "
+                                       "(client_idle_timeout_s); connection closed"}})
+                        return
                     except OSError:
                         return
                     if not chunk:
                         return
                     buf += chunk
                     continue
-                line, buf = buf[:nl], buf[nl + 1:]
+                line = bytes(buf[:nl])
+                del buf[:nl + 1]
+                scan = 0
                 if len(line) > self.max_request:
                     self._send(conn, {"id": None, "ok": False, "error": {
                         "code": ErrorCode.TOO_LARGE.name,
