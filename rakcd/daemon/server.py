@@ -205,6 +205,7 @@ class ControlServer:
                             "code": ErrorCode.TOO_LARGE.name,
                             "message": f"request longer than {self.max_request} bytes "
                                        f"(max_request_bytes); connection closed"}})
+                        self._drain(conn)
                         return
                     try:
                         conn.settimeout(self.idle_timeout)
@@ -245,6 +246,21 @@ class ControlServer:
                 conn.close()
             except OSError:
                 pass
+
+    @staticmethod
+    def _drain(conn: socket.socket, limit: int = 64 << 20, quiet_s: float = 0.5) -> None:
+        """Discard what the client is still sending of a refused request (up to its newline,
+        ``limit`` bytes, or ``quiet_s`` of silence), so it can finish writing and read the refusal."""
+        got = 0
+        try:
+            conn.settimeout(quiet_s)
+            while got < limit:
+                chunk = conn.recv(1 << 16)
+                if not chunk or b"\n" in chunk:
+                    return
+                got += len(chunk)
+        except OSError:
+            return
 
     def _send(self, conn: socket.socket, obj: dict[str, Any]) -> bool:
         try:
