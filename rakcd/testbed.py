@@ -79,12 +79,31 @@ class JsonLinesClient:
         self._lock = threading.Lock()
 
     def request(self, cmd: str, **args: Any) -> dict[str, Any]:
-        """Send one request and return the whole response object."""
+        """Send one request and return the whole response object.
+
+        If the daemon closed this connection for idleness (client_idle_timeout_s), reconnect once.
+        """
         with self._lock:
             self._id += 1
-            line = json.dumps({"id": self._id, "cmd": cmd, **args}) + "\n"
-            self._sock.sendall(line.encode())
-            return self.read()
+            line = (json.dumps({"id": self._id, "cmd": cmd, **args}) + "\n").encode()
+            try:
+                self._sock.sendall(line)
+                resp = self.read()
+            except (OSError, TestbedError):
+                resp = None
+            if resp is None or (resp.get("id") is None and "client_idle_timeout_s" in str(resp.get("error"))):
+                self._reconnect()
+                self._sock.sendall(line)
+                resp = self.read()
+            return resp
+
+    def _reconnect(self) -> None:
+        timeout = self._sock.gettimeout()
+        self.close()
+        self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        self._sock.settimeout(timeout)
+        self._sock.connect(self.path)
+        self._file = self._sock.makefile("rb")
 
     def send_raw(self, data: bytes) -> None:
         self._sock.sendall(data)

@@ -552,3 +552,9 @@ def test_idle_clients_are_disconnected_and_open_modes_refused(tmp_path: Path) ->
     p = subprocess.run([sys.executable, "-m", "rakcd.daemon.main", "--check-config", "--socket-mode", "0777"],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and "socket_mode" in p.stderr and "every local user" in p.stderr
+
+
+def test_testbed_client_survives_an_idle_disconnect(tmp_path: Path) -> None:
+    with Testbed(rakcd_args=["--client-idle-timeout-s", "0.3"], base_dir=tmp_path) as tb:
+        time.sleep(1.0)
+        assert tb.call("status")["state"] == "IDLE"
