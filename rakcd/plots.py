@@ -121,7 +121,7 @@ def write_plots(telemetry: dict, out_dir: Path | str, robot=None, title: str = "
         ax = fig.add_subplot(projection="3d")
         stride = max(1, len(q) // 15)
         for k in list(range(0, len(q), stride)) + [len(q) - 1]:
-            kin = robot.kinematics(q[k])
+            kin = robot.kinematics(q[k][: robot.n])
             chain = [np.zeros(3)] + [kin.point(p) for p in ("shoulder", "elbow", "wrist", "plate", "tip", "flange")
                                      if p in kin.points]
             c = np.array(chain) * 1e3

@@ -147,7 +147,7 @@ def test_upload_start_follow_runs_telemetry_report(idle: Testbed, tmp_path: Path
     # no --job: the daemon publishes the run's posture rows, so the error figures are there too
     r = rakc(idle, "report", run_id, "--out", str(tmp_path / "rep2"))
     assert r.returncode == 0, r.stderr
-    assert (tmp_path / "rep2" / "errors.png").exists()
+    assert (tmp_path / "rep2" / "errors.png").exists() and (tmp_path / "rep2" / "trace.png").exists()
 
 
 def test_upload_csv_samples_and_watch_until_done(idle: Testbed, tmp_path: Path) -> None:

@@ -650,7 +650,14 @@ def cmd_report(args: argparse.Namespace) -> int:
              f"plotting joints and norms only ({k} error rows skipped)")
     if units:
         arrays["row_names"], arrays["row_units"] = names, units
-    for p in write_plots(arrays, out):
+    robot = None
+    if info.get("robot"):
+        try:
+            from rakcd.robots import RobotError, load_robot
+            robot = load_robot(str(info["robot"]))
+        except (RobotError, OSError):
+            robot = None                      # no arm trace, the other figures still
+    for p in write_plots(arrays, out, robot=robot):
         print(p)
     return ExitCode.OK
 

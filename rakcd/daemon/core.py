@@ -1175,6 +1175,8 @@ class Daemon:
                                            offset, limit)
         out = {"run_id": run_id, "columns": cols, "rows": rows, "total": total,
                "offset": offset, "outcome": meta.get("outcome")}
+        if meta.get("robot"):
+            out["robot"] = meta["robot"]
         if meta.get("row_names") is not None:   # posture rows of a job run (SI units: m, rad)
             out["row_names"], out["row_units"] = meta["row_names"], meta.get("row_units")
         return out
