@@ -335,20 +335,28 @@ def cmd_upload(args: argparse.Namespace) -> int:
     return ExitCode.OK
 
 
+def _print_listing(args: argparse.Namespace, items: list[dict[str, Any]], id_key: str,
+                   header: tuple[str, ...], row: Any, empty: str) -> int:
+    """A list answer as JSON (--json), ids only (-q), a table, or a hint when it is empty."""
+    if args.json:
+        _print_json(items)
+    elif args.quiet:
+        for it in items:
+            print(it.get(id_key))
+    elif items:
+        print("\n".join(render.table(header, [row(it) for it in items])))
+    else:
+        _err(empty)
+    return ExitCode.OK
+
+
 def cmd_list(args: argparse.Namespace) -> int:
     jobs = _request(args, "list").get("jobs") or []
-    if args.json:
-        _print_json(jobs)
-    elif args.quiet:
-        for j in jobs:
-            print(j.get("job_id"))
-    elif jobs:
-        rows = [(j.get("job_id"), j.get("name"), _fmt_time(j.get("uploaded")),
-                 _fmt_s(j.get("duration")), j.get("robot")) for j in jobs]
-        print("\n".join(render.table(("JOB", "NAME", "UPLOADED", "DURATION", "ROBOT"), rows)))
-    else:
-        _err("no jobs uploaded yet: send one with rakc upload FILE")
-    return ExitCode.OK
+    return _print_listing(
+        args, jobs, "job_id", ("JOB", "NAME", "UPLOADED", "DURATION", "ROBOT"),
+        lambda j: (j.get("job_id"), j.get("name"), _fmt_time(j.get("uploaded")),
+                   _fmt_s(j.get("duration")), j.get("robot")),
+        "no jobs uploaded yet: send one with rakc upload FILE")
 
 
 def _job_id_arg(v: str) -> str:
@@ -426,18 +434,11 @@ def cmd_watch(args: argparse.Namespace) -> int:
 
 def cmd_runs(args: argparse.Namespace) -> int:
     runs = _request(args, "runs").get("runs") or []
-    if args.json:
-        _print_json(runs)
-    elif args.quiet:
-        for r in runs:
-            print(r.get("run_id"))
-    elif runs:
-        rows = [(r.get("run_id"), r.get("job_id"), r.get("name"), _fmt_time(r.get("started")),
-                 r.get("cycles"), r.get("outcome")) for r in runs]
-        print("\n".join(render.table(("RUN", "JOB", "NAME", "STARTED", "CYCLES", "OUTCOME"), rows)))
-    else:
-        _err("no runs yet: start one with rakc start JOB, rakc upload FILE --start or rakc movej")
-    return ExitCode.OK
+    return _print_listing(
+        args, runs, "run_id", ("RUN", "JOB", "NAME", "STARTED", "CYCLES", "OUTCOME"),
+        lambda r: (r.get("run_id"), r.get("job_id"), r.get("name"), _fmt_time(r.get("started")),
+                   r.get("cycles"), r.get("outcome")),
+        "no runs yet: start one with rakc start JOB, rakc upload FILE --start or rakc movej")
 
 
 def fetch_telemetry(args: argparse.Namespace, run_id: Any
