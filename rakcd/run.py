@@ -67,8 +67,9 @@ class JobRun:
     """A job stepped once per period: trajectory time, X_d, and the adaptive controller.
 
     ``theta0``: the arm's model joints (rad) at start; X_d is relative to X(theta0) unless absolute.
-    While ``rate`` stays 1, X_d is taken from blocks evaluated on the period grid (t = i T_c);
-    after the first time-scaled step it is evaluated at the scaled time, cycle by cycle.
+    While ``rate`` is 1, X_d is taken from blocks evaluated on the period grid (t = t_anchor + k T_c,
+    t_anchor = 0 unless the run was time-scaled); during a hold/stop/resume ramp it is evaluated
+    at the scaled time, cycle by cycle.
     """
 
     BLOCK = 512
@@ -107,9 +108,13 @@ class JobRun:
         self._dev = None
         self._dev_gain = self.period / (measured_filter_s + self.period) if measured_filter_s > 0 else 1.0
         # X_d on the period grid, evaluated in blocks while the run is never time-scaled
-        self._on_grid = True
-        self._block_start = -(10**9)
+        # While rate is 1 the trajectory time is t_anchor + k T_c, k counting from the last time-scaled
+        # step (0 for a run never scaled): X_d comes from blocks of evaluate_many on that grid.
+        self._t_anchor = 0.0
+        self._k = 0
+        self._block_start = None
         self._block_xd = self._block_xdd = None
+        self._t_step = 0.0
 
     @property
     def done(self) -> bool:
@@ -135,33 +140,36 @@ class JobRun:
             else:
                 self._dev += self._dev_gain * (dev - self._dev)
             q_measured = self.q + self._dev
-        if rate != 1.0:
-            self._on_grid = False
-        if self._on_grid:
-            i = self.cycles
-            if not self._block_start <= i < self._block_start + self.BLOCK:
-                self._block_start = i
-                ts = (i + np.arange(self.BLOCK)) * self.period
-                self._block_xd, self._block_xdd = self.trajectory.evaluate_many(ts)
-                self._block_xd = np.ascontiguousarray(self._block_xd)
-                self._block_xdd = np.ascontiguousarray(self._block_xdd)
-            j = i - self._block_start
+        if rate == 1.0:
+            k = self._k
+            if self._block_start is None or not self._block_start <= k < self._block_start + self.BLOCK:
+                self._block_start = k
+                ts = self._t_anchor + (k + np.arange(self.BLOCK)) * self.period
+                xd, xdd = self.trajectory.evaluate_many(ts)
+                self._block_xd, self._block_xdd = np.ascontiguousarray(xd), np.ascontiguousarray(xdd)
+            j = k - self._block_start
             self.xd[:] = self._block_xd[j]
             self.xd_dot[:] = self._block_xdd[j]
-        else:
+        else:                                  # a hold / stop / resume ramp
             self.trajectory.evaluate(self.t, self.xd, self.xd_dot)
             self.xd_dot *= rate
+        self._t_step = self.t
         q_next = self.controller.step(self.xd, self.xd_dot, q_measured, null_scale=rate).copy()
         self.qd = self.controller.omega.copy()
         self.q = q_next
         self.cycles += 1
-        self.t = self.cycles * self.period if self._on_grid else self.t + rate * self.period
+        if rate == 1.0:
+            self._k += 1
+            self.t = self._t_anchor + self._k * self.period
+        else:
+            self.t += rate * self.period
+            self._t_anchor, self._k, self._block_start = self.t, 0, None
         return q_next
 
     def row(self) -> dict:
         """Diagnostics of the last cycle (SI): xd, x, e, k_norm, beta, w, h_norm, det_j, bound."""
         d = self.controller.diag
-        return {"t": self.t - self.period, "xd": self.xd.tolist(), "x": d.x.tolist(), "e": d.e.tolist(),
+        return {"t": self._t_step, "xd": self.xd.tolist(), "x": d.x.tolist(), "e": d.e.tolist(),
                 "k_norm": d.k_norm, "beta": d.beta, "w": d.w, "h_norm": d.h_norm, "det_j": d.det_j, "bound": d.bound}
 
 

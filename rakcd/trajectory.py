@@ -198,38 +198,11 @@ class Trajectory:
         return xd, xdd
 
     def evaluate(self, t: float, xd: np.ndarray, xd_dot: np.ndarray) -> None:
-        """Write X_d(t) and dX_d/dt(t) (SI) into the preallocated ``xd`` and ``xd_dot``."""
-        xd[:] = self.x0
-        xd_dot[:] = 0.0
-        for seg, start in zip(self.segments, self._starts):
-            if isinstance(seg, Cycloidal):
-                g, dg = cycloid(t - seg.t0, seg.duration)
-                s = start[seg.rows]
-                goal = seg.goal if seg.absolute else s + seg.goal
-                if t >= seg.t0:
-                    xd[seg.rows] = s + (goal - s) * g
-                    xd_dot[seg.rows] = (goal - s) * dg
-            elif isinstance(seg, SpiralCircle):
-                v = seg.spiral_speed * (t - seg.t0)
-                g, dg = cycloid(v, seg.period)
-                dg *= seg.spiral_speed
-                w = TWO_PI * seg.direction / seg.period
-                tt = t - seg.t0
-                c = np.array([seg.radius * math.sin(w * tt), seg.radius * math.cos(w * tt), 0.0])
-                dc = np.array([seg.radius * w * math.cos(w * tt), -seg.radius * w * math.sin(w * tt), 0.0])
-                Rm = seg.rotation()
-                p, dp = Rm @ c, Rm @ dc
-                pr = seg.position_rows
-                xd[pr] = start[pr] + p * g
-                xd_dot[pr] = dp * g + p * dg
-                if seg.orientation_goal is not None:
-                    orr = seg.orientation_rows
-                    qv = seg.orientation_goal - start[orr]
-                    xd[orr] = start[orr] + qv * g
-                    xd_dot[orr] = qv * dg
-            elif isinstance(seg, Sampled):
-                tc = min(max(t, float(seg.times[0])), float(seg.times[-1]))
-                val = seg._spline(tc)
-                base = 0.0 if seg.absolute else self.x0[seg.rows]
-                xd[seg.rows] = base + val
-                xd_dot[seg.rows] = seg._dspline(tc) if seg.times[0] < t < seg.times[-1] else 0.0
+        """Write X_d(t) and dX_d/dt(t) (SI) into the preallocated ``xd`` and ``xd_dot``.
+
+        The same equations as :meth:`evaluate_many`, at one time (the daemon's off-grid path after
+        a hold or a time-scaled stop; on the period grid runs take X_d from evaluate_many blocks).
+        """
+        a, b = self.evaluate_many(np.array([t]))
+        xd[:] = a[0]
+        xd_dot[:] = b[0]
