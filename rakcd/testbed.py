@@ -45,6 +45,21 @@ class RequestFailed(TestbedError):
         super().__init__(f"{cmd}: {self.code}: {self.message}")
 
 
+def stop_process(p: subprocess.Popen, sig: int = signal.SIGTERM, timeout: float = 5.0) -> int | None:
+    """Signal ``p`` (if it still runs), wait up to ``timeout`` s, then SIGKILL; returns its exit code."""
+    if p.poll() is None:
+        try:
+            p.send_signal(sig)
+        except ProcessLookupError:
+            pass
+        try:
+            p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(5.0)
+    return p.returncode
+
+
 def _python_env(extra: dict[str, str] | None) -> dict[str, str]:
     env = dict(os.environ)
     repo = str(Path(__file__).resolve().parent.parent)
@@ -260,16 +275,7 @@ class Testbed:
         p, self.sim = self.sim, None
         if p is None:
             return
-        if p.poll() is None:
-            try:
-                p.send_signal(sig)
-            except ProcessLookupError:
-                pass
-            try:
-                p.wait(5.0)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(5.0)
+        stop_process(p, sig)
         if p.stdout is not None:
             try:
                 p.stdout.close()
@@ -339,17 +345,7 @@ class Testbed:
         p, self.rakcd = self.rakcd, None
         if p is None:
             return None
-        if p.poll() is None:
-            try:
-                p.send_signal(sig)
-            except ProcessLookupError:
-                pass
-            try:
-                p.wait(timeout)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(5.0)
-        return p.returncode
+        return stop_process(p, sig, timeout)
 
     # ------------------------------------------------------------------ client
 

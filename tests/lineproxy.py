@@ -49,6 +49,8 @@ import tty
 from pathlib import Path
 from typing import Any, Sequence
 
+from rakcd.testbed import stop_process
+
 DIRS = ("a2b", "b2a")
 SIDES = ("a", "b")
 MAX_OUT = 1 << 20  # bytes queued for a master that does not take them; beyond: dropped
@@ -540,13 +542,7 @@ class LineProxy:
 
     def stop(self) -> None:
         try:
-            if self.proc.poll() is None:
-                self.proc.terminate()
-                try:
-                    self.proc.wait(5.0)
-                except subprocess.TimeoutExpired:
-                    self.proc.kill()
-                    self.proc.wait(5.0)
+            stop_process(self.proc)
         finally:
             if self.proc.stdout is not None:
                 self.proc.stdout.close()

@@ -26,6 +26,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import TypeVar
 
+from rakcd.testbed import stop_process
+
 import serial
 
 from protocol import (
@@ -135,13 +137,7 @@ class SimPuma:
     def stop(self) -> None:
         """Make sure the process is gone (SIGTERM, then SIGKILL) and close the pipes."""
         try:
-            if self.proc.poll() is None:
-                self.proc.send_signal(signal.SIGTERM)
-                try:
-                    self.proc.wait(5.0)
-                except subprocess.TimeoutExpired:
-                    self.proc.kill()
-                    self.proc.wait()
+            stop_process(self.proc)
         finally:
             if self.proc.stdout is not None:
                 self.proc.stdout.close()
@@ -295,13 +291,7 @@ class SocatPair:
     def stop(self) -> None:
         """Kill socat (it removes its links)."""
         try:
-            if self.proc.poll() is None:
-                self.proc.terminate()
-                try:
-                    self.proc.wait(5.0)
-                except subprocess.TimeoutExpired:
-                    self.proc.kill()
-                    self.proc.wait()
+            stop_process(self.proc)
         finally:
             self._log.close()
 
