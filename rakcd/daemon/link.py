@@ -18,7 +18,7 @@ import select
 
 import serial
 
-from .config import is_pty_path, is_url
+from .ports import is_pty_path, is_url
 
 log = logging.getLogger("rakcd.link")
 

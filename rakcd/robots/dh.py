@@ -21,7 +21,6 @@ import math
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from .base import Kinematics, Robot, RobotError
 
@@ -84,6 +83,8 @@ class DHRobot(Robot):
 
 def load_dh(path: str | Path) -> DHRobot:
     """Load a DH robot description (YAML, mm and deg); errors name the file and the field."""
+    import yaml  # lazily: the real-time process imports the robot models, not YAML
+
     path = Path(path)
     try:
         doc = yaml.safe_load(path.read_text())
