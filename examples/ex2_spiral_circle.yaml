@@ -7,7 +7,7 @@ robot: puma562
 start_deg: [0, 0, 0, 0, 30, 0]
 tasks:
   - {type: position, point: plate}    # rows x, y, z (mm)
-  - {type: orientation}               # rows rx, ry, rz (deg), equivalent-axis vector
+  - {type: orientation, representation: equivalent_axis}   # rows rx, ry, rz (deg): the paper's eqs 55-57
 criterion: none
 controller:
   period_ms: 2

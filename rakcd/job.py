@@ -21,7 +21,7 @@ from .controller import ControllerError, ControllerParams
 from .criteria import CRITERIA, Criterion
 from .posture import Posture
 from .robots import Robot, RobotError, load_robot
-from .tasks import TASK_TYPES, Task, TaskError
+from .tasks import DEFAULT_ORIENTATION, ORIENTATION_REPRESENTATIONS, TASK_TYPES, Task, TaskError, make_task
 from .trajectory import Cycloidal, Sampled, SpiralCircle, Trajectory, TrajectoryError
 
 #: largest job file accepted (bytes)
@@ -176,8 +176,7 @@ class _Ctx:
 
 # ----------------------------------------------------------------------------- builders
 def _make_task(spec: dict) -> Task:
-    args = {k: v for k, v in spec.items() if k != "type"}
-    return TASK_TYPES[spec["type"]](**args)
+    return make_task(spec)
 
 
 def _make_segment(spec: dict):
@@ -197,7 +196,7 @@ def _make_segment(spec: dict):
 
 TASK_KEYS = {
     "position": {"type", "point", "name"},
-    "orientation": {"type", "jacobian", "name"},
+    "orientation": {"type", "representation", "jacobian", "name"},
     "elbow_height": {"type", "point", "name"},
     "joint": {"type", "joint", "name"},
 }
@@ -281,6 +280,14 @@ def _parse_doc(doc: Any, ctx: "_Ctx", text: str, source: str, base_dir: Path | N
         spec = dict(t)
         if kind == "position" and "point" not in spec:
             spec["point"] = "tip" if "tip" in robot.point_names else robot.point_names[-1]
+        if kind == "orientation":
+            rep = spec.setdefault("representation", DEFAULT_ORIENTATION)
+            if not isinstance(rep, str) or rep not in ORIENTATION_REPRESENTATIONS:
+                raise ctx.err(f"{path}.representation", f"unknown orientation representation {rep!r} "
+                              f"(known: {', '.join(ORIENTATION_REPRESENTATIONS)})")
+            if rep != "equivalent_axis" and "jacobian" in spec:
+                raise ctx.err(f"{path}.jacobian", "jacobian (exact or geometric) is an option of representation: "
+                              "equivalent_axis (the paper's); rotation_vector always uses the geometric Jacobian")
         task_specs.append(spec)
     try:
         posture = Posture(robot, [_make_task(s) for s in task_specs])

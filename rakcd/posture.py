@@ -1,4 +1,10 @@
-"""The posture vector X (eq 4): an ordered stack of task rows, with its Jacobian J (eq 5)."""
+"""The posture vector X (eq 4): an ordered stack of task rows, with its Jacobian J (eq 5).
+
+Besides X and J the posture gives the controller its two tracking terms of eq 34: the error
+E = X_d - X (:meth:`Posture.error`) and the feedforward dX_d (:meth:`Posture.rate`). For the
+paper's tasks they are the plain difference and the plain derivative; a task whose error is not
+a difference (the rotation-vector orientation, log(R_d R^T)) supplies its own rows of both.
+"""
 
 from __future__ import annotations
 
@@ -24,6 +30,29 @@ class Posture:
         for t in self.tasks:
             self._slices.append(slice(i, i + t.rows))
             i += t.rows
+        #: (task, rows) of the tasks whose error is not X_d - X
+        self._own_error = [(t, s) for t, s in zip(self.tasks, self._slices) if not t.difference_error]
+
+    @property
+    def difference_error(self) -> bool:
+        """True when E = X_d - X and the feedforward is dX_d for every row (the paper's tasks only)."""
+        return not self._own_error
+
+    def error(self, xd: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """E (SI), shape (m,): X_d - X, with each task's own rows where its error is not a difference."""
+        e = xd - x
+        for t, s in self._own_error:
+            e[s] = t.error(xd[s], x[s])
+        return e
+
+    def rate(self, xd: np.ndarray, xd_dot: np.ndarray) -> np.ndarray:
+        """The feedforward of eq 34 (SI/s), shape (m,): dX_d, in each task's Jacobian velocity space."""
+        if not self._own_error:
+            return xd_dot
+        u = np.array(xd_dot, dtype=float)
+        for t, s in self._own_error:
+            u[s] = t.rate(xd[s], xd_dot[s])
+        return u
 
     def value(self, kin: Kinematics, out: np.ndarray | None = None) -> np.ndarray:
         """X (SI), shape (m,)."""

@@ -1,7 +1,12 @@
-"""Rotation utilities: Rodrigues rotation (eq 51) and the equivalent-axis vector (eqs 55-57).
+"""Rotation utilities: Rodrigues rotation (eq 51), the equivalent-axis vector (eqs 55-57), SO(3) log.
 
 The equivalent-axis (axis-angle) vector phi = theta * k of a rotation matrix R follows the
 paper's appendix, with every branch: the general case, theta near 0 and theta near pi.
+
+:func:`rotation_vector` is the same quantity computed through a unit quaternion (Shepperd's
+method, then theta = 2 atan2(|v|, w)): accurate to machine precision at every angle, including
+theta = pi, where the appendix formulas lose digits. :func:`rotation_error` (log of R_d R^T) and
+:func:`left_jacobian` serve the rotation-vector orientation task (:mod:`rakcd.tasks.rotation_vector`).
 """
 
 from __future__ import annotations
@@ -79,3 +84,75 @@ def rotvec_rate_matrix(phi: np.ndarray) -> np.ndarray:
     else:
         coef = 1.0 / theta**2 - (1.0 + math.cos(theta)) / (2.0 * theta * math.sin(theta))
     return np.eye(3) - 0.5 * S + coef * (S @ S)
+
+
+def matrix_to_quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
+    """Unit quaternion (w, x, y, z), w >= 0, of rotation matrix ``R`` (Shepperd's method).
+
+    The largest of 4 w^2, 4 x^2, 4 y^2, 4 z^2 (trace and diagonal) picks the square root taken, so
+    no branch divides by a small number.
+    """
+    r11, r12, r13 = float(R[0, 0]), float(R[0, 1]), float(R[0, 2])
+    r21, r22, r23 = float(R[1, 0]), float(R[1, 1]), float(R[1, 2])
+    r31, r32, r33 = float(R[2, 0]), float(R[2, 1]), float(R[2, 2])
+    tr = r11 + r22 + r33
+    if not math.isfinite(tr):
+        return math.nan, math.nan, math.nan, math.nan     # a diverged run: propagate, do not raise
+    if tr >= r11 and tr >= r22 and tr >= r33:
+        s = 2.0 * math.sqrt(max(0.0, 1.0 + tr))
+        w, x, y, z = 0.25 * s, (r32 - r23) / s, (r13 - r31) / s, (r21 - r12) / s
+    elif r11 >= r22 and r11 >= r33:
+        s = 2.0 * math.sqrt(max(0.0, 1.0 + r11 - r22 - r33))
+        w, x, y, z = (r32 - r23) / s, 0.25 * s, (r12 + r21) / s, (r13 + r31) / s
+    elif r22 >= r33:
+        s = 2.0 * math.sqrt(max(0.0, 1.0 - r11 + r22 - r33))
+        w, x, y, z = (r13 - r31) / s, (r12 + r21) / s, 0.25 * s, (r23 + r32) / s
+    else:
+        s = 2.0 * math.sqrt(max(0.0, 1.0 - r11 - r22 + r33))
+        w, x, y, z = (r21 - r12) / s, (r13 + r31) / s, (r23 + r32) / s, 0.25 * s
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    return w / norm, x / norm, y / norm, z / norm
+
+
+def rotation_vector(R: np.ndarray) -> np.ndarray:
+    """Rotation vector theta k (rad), 0 <= theta <= pi, of rotation matrix ``R`` (the SO(3) log).
+
+    Equals :func:`equivalent_axis` (eqs 55-57) wherever that is well conditioned; at theta = pi
+    the sign of k is the one of the quaternion branch (either names the same rotation).
+    """
+    w, x, y, z = matrix_to_quaternion(R)
+    sin_half = math.sqrt(x * x + y * y + z * z)
+    if sin_half < 1e-12:
+        return np.array([2.0 * x, 2.0 * y, 2.0 * z])        # theta ~ 2 sin(theta/2)
+    theta = 2.0 * math.atan2(sin_half, w)
+    f = theta / sin_half
+    return np.array([f * x, f * y, f * z])
+
+
+def rotation_error(R_d: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Orientation error e = log(R_d R^T) (rad, world frame): the rotation that takes R to R_d.
+
+    |e| is the angle between the two orientations (at most pi); e is continuous in R except where
+    that angle is exactly pi, far from any tracked pose.
+    """
+    return rotation_vector(R_d @ R.T)
+
+
+def left_jacobian(phi: np.ndarray) -> np.ndarray:
+    """Left Jacobian J_l(phi) of SO(3): omega = J_l(phi) d(phi)/dt for R = exp(phi), omega in world frame.
+
+    J_l = I + (1 - cos theta) / theta^2 S(phi) + (theta - sin theta) / theta^3 S(phi)^2, the inverse
+    of :func:`rotvec_rate_matrix`. Invertible for theta < 2 pi: at theta = pi, where the
+    equivalent-axis rates of eqs 55-57 blow up, it is regular (det J_l = 2 (1 - cos theta) / theta^2).
+    """
+    phi = np.asarray(phi, dtype=float)
+    theta = float(np.linalg.norm(phi))
+    S = skew(phi)
+    if theta < 1e-4:
+        a, b = 0.5 - theta * theta / 24.0, 1.0 / 6.0 - theta * theta / 120.0
+    else:
+        a = (1.0 - math.cos(theta)) / theta**2
+        b = (theta - math.sin(theta)) / theta**3
+    return np.eye(3) + a * S + b * (S @ S)

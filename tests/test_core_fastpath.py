@@ -47,7 +47,7 @@ def test_minimal_motion_and_dh_robot_use_the_fast_path():
     text = """
 robot: iiwa14
 start_deg: [10, 30, 0, -60, 0, 45, 0]
-tasks: [{type: position, point: flange}, {type: orientation}]
+tasks: [{type: position, point: flange}, {type: orientation, representation: equivalent_axis}]
 criterion: {type: minimal_motion, gamma: 0.5}
 controller: {alpha: 1.0e+8, sigma: 1.0}
 trajectory: [{type: cycloidal, rows: [x, y, z], by: [50, -30, 20], duration_s: 1}]

@@ -117,3 +117,41 @@ def test_sample_file_reference(tmp_path):
                                        + "trajectory:\n  - {type: samples, rows: [x], file: path.csv}\n")
     job = load_job(tmp_path / "job.yaml")
     assert job.segment_specs[0]["values"][1] == [pytest.approx(0.005)]
+
+
+# -- orientation representation ------------------------------------------------------------------
+ORI = """\
+robot: puma562
+start_deg: [0, 0, 0, 0, 30, 0]
+tasks:
+  - {type: position, point: plate}
+  - {type: orientation}
+"""
+
+
+def test_new_jobs_get_the_rotation_vector_orientation_by_default():
+    from rakcd.tasks import OrientationTask, RotationVectorTask
+    job = parse_job(ORI, "job.yaml")
+    assert job.task_specs[1]["representation"] == "rotation_vector"
+    assert isinstance(job.posture().tasks[1], RotationVectorTask)
+    paper = parse_job(ORI.replace("{type: orientation}", "{type: orientation, representation: equivalent_axis, jacobian: geometric}"))
+    assert type(paper.posture().tasks[1]) is OrientationTask and paper.posture().tasks[1].mode == "geometric"
+
+
+def test_shipped_examples_name_the_papers_representation():
+    """examples/ reproduce the paper: every orientation task there says equivalent_axis explicitly."""
+    seen = 0
+    for p in EXAMPLES:
+        for spec in load_job(p).task_specs:
+            if spec["type"] == "orientation":
+                assert spec["representation"] == "equivalent_axis", p.name
+                assert "representation: equivalent_axis" in p.read_text()
+                seen += 1
+    assert seen >= 1
+
+
+def test_orientation_representation_errors_name_the_field():
+    msg = err(ORI.replace("{type: orientation}", "{type: orientation, representation: euler}"))
+    assert "job.yaml:5: tasks[1].representation: unknown orientation representation 'euler'" in msg
+    msg = err(ORI.replace("{type: orientation}", "{type: orientation, jacobian: exact}"))
+    assert "tasks[1].jacobian" in msg and "equivalent_axis" in msg
