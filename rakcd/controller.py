@@ -254,7 +254,8 @@ class AdaptiveController:
         q_x = self.theta if q_feedback is None else q_feedback
         kin = self.robot.kinematics(q_x)
         x = self.posture.value(kin)
-        e = xd - x
+        e = self.posture.error(xd, x)               # X_d - X; log(R_d R^T) for rotation-vector rows
+        xd_dot = self.posture.rate(xd, xd_dot)      # dX_d; omega_d for rotation-vector rows
         if p.baseline:
             self.k = p.baseline_k * np.eye(self.m)
         elif self.i > 0:
