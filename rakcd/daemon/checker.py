@@ -13,6 +13,17 @@ from typing import Any
 import numpy as np
 
 
+def init_worker() -> None:
+    """In the checker process: die with the daemon (PR_SET_PDEATHSIG), never outlive it."""
+    import ctypes
+    import signal
+
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def warm_up() -> bool:
     """Import the core in the checker process so the first upload is quick."""
     import rakcd.job  # noqa: F401

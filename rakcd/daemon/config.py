@@ -180,6 +180,10 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("switch_interval_us", float, 50.0,
             "Python GIL switch interval: the longest a client thread delays the loop's wake-up "
             "(kept below spin_us)", unit="us", check=_range(5, 5000)),
+    Setting("loop_backend", str, "numpy",
+            "implementation of the controller cycle in the real-time process: numpy, or "
+            "compiled (numba; ~150 MiB more locked memory, needs W+X memory)",
+            choices=("numpy", "compiled")),
     Setting("with_velocity", bool, False, "send joint velocity feed-forward in SETPOINT"),
     Setting("telemetry_chunk_rows", int, 250,
             "telemetry rows per chunk written to disk (a SIGKILL loses at most one chunk)",
@@ -228,6 +232,7 @@ class Config:
     cpu: int | None = None
     spin_us: float = 200.0
     switch_interval_us: float = 50.0
+    loop_backend: str = "numpy"
     with_velocity: bool = False
     telemetry_chunk_rows: int = 250
     max_request_bytes: int = 4 * 1024 * 1024

@@ -1,9 +1,9 @@
 """``rakcd``: the controller daemon's entry point.
 
-Reads the configuration (``--config FILE`` + flags), starts the loop, the control socket,
-the telemetry writer; tells systemd READY=1 once the socket listens; on SIGTERM/SIGINT stops
-any motion smoothly, flushes telemetry and exits 0. Logs go to stderr through a queue, so the
-loop thread never waits on a write to the terminal or the journal.
+Reads the configuration (``--config FILE`` + flags) and runs the service process
+(:mod:`.service`), which starts the real-time process (:mod:`.loop`); tells systemd READY=1 once
+the loop runs and the socket listens; on SIGTERM/SIGINT stops any motion smoothly, writes the
+telemetry and exits 0. Logs go to stderr through a queue (the loop's arrive over its channel).
 
 Exit codes: 0 clean stop, 1 runtime failure (loop died), 2 bad configuration or cannot
 start (socket in use, state directory not writable).
@@ -72,22 +72,18 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(cfg, log: logging.Logger) -> int:
-    from .core import Daemon
     from .notify import Notifier
     from .server import ControlServer, ServerError
+    from .service import Service
     from .store import StoreError
 
-    # Short GIL switch interval: a client thread holding the GIL delays the loop at most this.
-    sys.setswitchinterval(cfg.switch_interval_us * 1e-6)
-    # Small thread stacks: under mlockall(MCL_FUTURE) every new thread's stack is populated.
-    threading.stack_size(512 * 1024)
     notifier = Notifier()
     try:
-        daemon = Daemon(cfg, notifier)
+        service = Service(cfg, notifier)
     except StoreError as exc:
         log.error("%s", exc)
         return EXIT_CONFIG
-    server = ControlServer(daemon, cfg.socket, mode=cfg.socket_mode,
+    server = ControlServer(service, cfg.socket, mode=cfg.socket_mode,
                            max_request=cfg.max_request_bytes, max_clients=cfg.max_clients,
                            send_timeout=cfg.client_send_timeout_s,
                            idle_timeout=cfg.client_idle_timeout_s)
@@ -96,38 +92,40 @@ def _run(cfg, log: logging.Logger) -> int:
     except ServerError as exc:
         log.error("%s", exc)
         return EXIT_CONFIG
-    daemon.server = server
+    service.server = server
     stop_requested = threading.Event()
 
     def on_signal(signum: int, _frame: object) -> None:
         log.info("received %s", signal.Signals(signum).name)
         stop_requested.set()
-        daemon.request_shutdown()
+        service.closing()
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    daemon.start()
+    try:
+        service.start()
+    except (RuntimeError, OSError) as exc:
+        log.error("cannot start the real-time loop: %s", exc)
+        server.close()
+        service.shutdown(timeout=2.0)
+        return EXIT_RUNTIME
     server.start()
     log.info("rakcd serving %s; servo port %s, robot %s, period %g ms, state dir %s",
              cfg.socket, cfg.port, cfg.robot, cfg.period_s * 1000, cfg.state_dir)
-    notifier.ready(f"{daemon.state.name}: listening on {cfg.socket}")
+    notifier.ready(f"{service.state.name}: listening on {cfg.socket}")
     if notifier.watchdog_usec:
-        log.info("systemd watchdog: %g s, pinged every %g s from the loop while healthy",
-                 notifier.watchdog_usec / 1e6, notifier.watchdog_interval_ns / 1e9)
-    code = EXIT_OK
-    while not daemon.wait_loop(0.5):
-        if not daemon.loop_alive and not stop_requested.is_set():
-            break
-    if not stop_requested.is_set():
-        log.error("the control loop ended unexpectedly")
-        code = EXIT_RUNTIME
+        log.info("systemd watchdog: %g s, pinged by the real-time loop while it keeps its "
+                 "deadlines", notifier.watchdog_usec / 1e6)
+    while not stop_requested.wait(0.5):
+        service.watch_loop()
     t0 = time.monotonic()
+    notifier.stopping(f"stopping ({service.state.name})")
     server.close()
-    daemon.close()
+    service.shutdown()
     notifier.stopping("stopped")
     notifier.close()
     log.info("stopped in %.2f s", time.monotonic() - t0)
-    return code
+    return EXIT_OK
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -173,9 +173,10 @@ class Histogram:
 
     __slots__ = ("_bins", "_last", "count", "max", "total")
 
-    def __init__(self, max_us: int = 20000) -> None:
+    def __init__(self, max_us: int = 20000, bins: np.ndarray | None = None) -> None:
         self._last = self._index(max_us)
-        self._bins = np.zeros(self._last + 1, dtype=np.int64)
+        # ``bins``: an int64 buffer to count into (shared memory), else a private array
+        self._bins = np.zeros(self._last + 1, dtype=np.int64) if bins is None else bins
         self.count = 0
         self.max = 0.0
         self.total = 0.0

@@ -47,6 +47,7 @@ class Cause(IntEnum):
     RECONNECTED = 20  # link back after a loss: FAULT latched until reset
     BAUD_TOO_LOW = 21  # the opened port is a real UART too slow for the stream
     SERVO_DISABLED = 22  # the servo stopped reporting ENABLED without a fault
+    LOOP_DIED = 23  # the real-time process ended unexpectedly (reset starts a new one)
 
 
 class ErrorCode(IntEnum):
