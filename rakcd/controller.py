@@ -23,6 +23,7 @@ import numpy as np
 
 from .criteria.base import Criterion, NoCriterion
 from .criteria.manipulability import Manipulability, manipulability
+from .jacobian import PostureJacobian
 from .posture import Posture
 
 
@@ -48,6 +49,14 @@ class ControllerParams:
     diagnostics: "full" (||H||, det J, bound q/k each cycle: one extra Jacobian and SVD),
         "basic" (E, beta, w, ||K||), or "off".
     baseline: the comparison law: fixed K = baseline_k I and an exact pseudoinverse every cycle.
+    jacobian_update: "periodic" (every T_J, eq 39) or "event" (:mod:`rakcd.trigger`: when the
+        estimated mismatch rate reaches a threshold; T_J, if given, is then the longest interval,
+        and the new G-hat is used at once).
+    event_threshold_m_s, event_threshold_rad_s: the event trigger's thresholds on the unpredicted
+        task velocity of length rows (m/s) and angle rows (rad/s).
+    event_min_cycles: least spacing of two event-triggered updates (cycles).
+    backend: "auto" (compiled where numba can run it, unless diagnostics are full), "numpy" or
+        "compiled" (refused later if the posture or the host cannot run it).
     """
 
     period: float = 0.002
@@ -65,6 +74,11 @@ class ControllerParams:
     diagnostics: str = "basic"
     baseline: bool = False
     baseline_k: float = 200.0
+    jacobian_update: str = "periodic"
+    event_threshold_m_s: float = 0.035
+    event_threshold_rad_s: float = 0.05
+    event_min_cycles: int = 1
+    backend: str = "auto"
 
     def validate(self) -> None:
         def pos(name: str, v: float, strict: bool = True) -> None:
@@ -86,6 +100,14 @@ class ControllerParams:
         pos("baseline_k", self.baseline_k)
         if self.damping not in ("manipulability", "singular_value", "none"):
             raise ControllerError(f"damping must be manipulability, singular_value or none, got {self.damping!r}")
+        if self.jacobian_update not in ("periodic", "event"):
+            raise ControllerError(f"jacobian_update must be periodic or event, got {self.jacobian_update!r}")
+        pos("event_threshold_m_s", self.event_threshold_m_s)
+        pos("event_threshold_rad_s", self.event_threshold_rad_s)
+        if isinstance(self.event_min_cycles, bool) or not isinstance(self.event_min_cycles, int) or self.event_min_cycles < 1:
+            raise ControllerError(f"event_min_cycles must be a whole number >= 1, got {self.event_min_cycles!r}")
+        if self.backend not in ("auto", "numpy", "compiled"):
+            raise ControllerError(f"backend must be auto, numpy or compiled, got {self.backend!r}")
         if self.diagnostics not in ("full", "basic", "off"):
             raise ControllerError(f"diagnostics must be full, basic or off, got {self.diagnostics!r}")
         for name, v in (("kp", self.kp), ("k0", self.k0)):
@@ -139,6 +161,8 @@ class Diagnostics:
     k_norm: float = math.nan
     bound: float = math.nan
     updated: bool = False
+    inversions: int = 0          # pseudoinverse updates so far (eq 37), the first one included
+    mismatch: float = math.nan   # event trigger's estimate after this cycle (1.0 = threshold), rakcd.trigger
 
 
 class AdaptiveController:
@@ -187,9 +211,28 @@ class AdaptiveController:
         self._c1 = (1.0 - 0.5 * params.sigma * dt) / (1.0 + 0.5 * params.sigma * dt)
         self._c2 = 0.5 * params.alpha * dt / (1.0 + 0.5 * params.sigma * dt)
         self.x0 = posture.x(theta0)
-        # compiled fast path of the per-cycle work (same equations), unless full diagnostics are asked for
-        from .fastpath import make_plan
-        self._plan = None if params.diagnostics == "full" else make_plan(posture, self.criterion)
+        self._jacobian = PostureJacobian(posture)   # J (eq 5) in plain floats for the numpy path
+        # compiled fast path of the per-cycle work (same equations), unless full diagnostics or numpy are asked for
+        from .fastpath import JIT_UNAVAILABLE, make_plan
+        if params.backend == "compiled" and params.diagnostics == "full":
+            raise ControllerError("backend compiled does not compute full diagnostics: use basic or off, or backend numpy")
+        use_plan = params.backend == "compiled" or (params.backend == "auto" and params.diagnostics != "full")
+        self._plan = make_plan(posture, self.criterion) if use_plan else None
+        if params.backend == "compiled" and self._plan is None:
+            raise ControllerError("backend compiled is not available for this posture or host"
+                                  f"{': ' + JIT_UNAVAILABLE if JIT_UNAVAILABLE else ''}")
+        self.inversions = 0
+        self._last_update = 0
+        self._event = params.jacobian_update == "event" and not params.baseline
+        if self._event:
+            from .trigger import compiled_mismatch_rate, mismatch_rate, row_inv_scale, update_due
+            self._update_due = update_due
+            self._inv_scale = row_inv_scale(posture.row_units, params.period, params.event_threshold_m_s,
+                                            params.event_threshold_rad_s)
+            self._rate_fn = compiled_mismatch_rate if self._plan is not None and compiled_mismatch_rate else mismatch_rate
+            self._x_prev, self._q_prev = self.x0.copy(), theta0.copy()
+            self._mismatch = 0.0
+            self._own_error = not getattr(posture, "difference_error", True)
         if self._plan is not None:
             self._bufs = [np.zeros(n), np.zeros(n)]          # omega, alternating
             self._theta_bufs = [np.zeros(n), np.zeros(n)]
@@ -217,18 +260,41 @@ class AdaptiveController:
             beta = beta_singular_value(s_min, p.beta0, p.sv0)
         else:
             beta = 0.0
-        return damped_pseudoinverse(jac, beta), w, beta
+        if beta:                                      # J J^T + beta I, in place (eq 37)
+            jjt.flat[:: jjt.shape[0] + 1] += beta
+        return np.linalg.solve(jjt, jac).T, w, beta
+
+    def _inverse_compiled(self) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """J-hat, G-hat, w, beta at Theta_i in one compiled call (:func:`rakcd.fastpath.update`)."""
+        from .fastpath import UPDATE_JACOBIAN_ONLY, UPDATE_MANIPULABILITY, UPDATE_NONE, update
+        p, pl = self.p, self._plan
+        if p.baseline or p.damping == "singular_value":
+            mode = UPDATE_JACOBIAN_ONLY               # exact pinv / s_min by SVD: numpy below
+        else:
+            mode = UPDATE_MANIPULABILITY if p.damping == "manipulability" else UPDATE_NONE
+        jac, g = np.empty((self.m, self.n)), np.empty((self.n, self.m))
+        w, beta, ok = update(self.theta, pl.a, pl.ca, pl.sa, pl.d, pl.off, pl.nf, pl.Rs, pl.os, pl.ttype, pl.tframe,
+                             pl.toff, pl.trow, pl.tjoint, pl.tmode, pl.end_frame, mode, p.beta0, p.w0, jac, g)
+        if mode == UPDATE_JACOBIAN_ONLY or not ok:    # not ok: J J^T + beta I singular; numpy says how
+            g, w, beta = self._inverse(jac)
+        return jac, g, w, beta
 
     def _update_inverse(self, kin) -> bool:
-        """Recompute J-hat, G-hat on schedule (eqs 37-39). Returns True when a new one is in use."""
-        nu = self.p.nu
-        i = self.i
-        due = i == 0 if nu is None else i % nu == 0
-        if not due:
+        """Recompute J-hat, G-hat on schedule (eqs 37-39). Returns True when a new one is in use.
+
+        ``kin``: the kinematics at Theta_i if the caller has them (None: computed here when due).
+        """
+        if not self._due():
             return False
-        jac = self.posture.jacobian(kin)
-        g, self.w, self.beta = self._inverse(jac)
-        if i == 0 or not self.p.delay or self.p.baseline:
+        i = self.i
+        self.inversions += 1
+        self._last_update = i
+        if self._plan is not None:
+            jac, g, self.w, self.beta = self._inverse_compiled()
+        else:
+            jac = self._jacobian(self.robot.kinematics(self.theta) if kin is None else kin)
+            g, self.w, self.beta = self._inverse(jac)
+        if i == 0 or not self.p.delay or self.p.baseline or self._event:
             self.g_hat, self.j_hat = g, jac
             self._g_pending, self._j_pending = g, jac
         else:
@@ -237,6 +303,24 @@ class AdaptiveController:
         if not self.criterion.every_cycle:
             self.criterion.gradient(self.theta, self.z)
         return True
+
+    def _due(self) -> bool:
+        """Is a pseudoinverse update due this cycle: periodic every T_J (eq 39), or the event trigger."""
+        i = self.i
+        if i == 0:
+            return True
+        nu = self.p.nu
+        if self._event:
+            return self._update_due(i - self._last_update, self._mismatch, self.p.event_min_cycles, nu)
+        return nu is not None and i % nu == 0
+
+    def _observe(self, x: np.ndarray, q_x: np.ndarray) -> None:
+        """After a cycle in event mode: the trigger's mismatch estimate from X_i - X_i-1 and q_i - q_i-1."""
+        dx = self.posture.error(x, self._x_prev) if self._own_error else x - self._x_prev
+        self._mismatch = self._rate_fn(dx, self.j_hat, q_x - self._q_prev, self._inv_scale)
+        self._x_prev[:] = x
+        self._q_prev[:] = q_x
+        self.diag.mismatch = self._mismatch
 
     # -- one cycle -----------------------------------------------------------------------
     def step(self, xd: np.ndarray, xd_dot: np.ndarray, q_feedback: np.ndarray | None = None,
@@ -261,7 +345,7 @@ class AdaptiveController:
         elif self.i > 0:
             self.k_i = self._c1 * self.k_i + self._c2 * (np.outer(e, e) + np.outer(self.e_prev, self.e_prev))
             self.k = self.kp + self.k_i
-        updated = self._update_inverse(kin if q_feedback is None else self.robot.kinematics(self.theta))
+        updated = self._update_inverse(kin if q_feedback is None else None)
         if self.criterion.every_cycle:
             self.criterion.gradient(self.theta, self.z)
         g = self.g_hat
@@ -272,6 +356,8 @@ class AdaptiveController:
         theta_next = self.theta + (0.5 * p.period) * (omega + self.omega_prev)
         if p.diagnostics != "off":
             self._diagnose(kin, x, e, xd_dot, updated)
+        if self._event:
+            self._observe(x, q_x)
         self.omega_prev = omega
         self.omega = omega
         self.e_prev = e
@@ -283,10 +369,7 @@ class AdaptiveController:
                    null_scale: float) -> np.ndarray:
         """:meth:`step` through the compiled kernel of :mod:`rakcd.fastpath` (same equations)."""
         p, pl = self.p, self._plan
-        updated = False
-        nu = self._nu
-        if self.i == 0 or (nu is not None and self.i % nu == 0):
-            updated = self._update_inverse(self.robot.kinematics(self.theta))
+        updated = self._update_inverse(None)
         f = self._flip
         omega, theta_next, e = self._bufs[f], self._theta_bufs[f], self._e_bufs[f]
         q_x = self.theta if q_feedback is None else np.ascontiguousarray(q_feedback, dtype=np.float64)
@@ -300,6 +383,9 @@ class AdaptiveController:
         if p.diagnostics != "off":
             d = self.diag
             d.e, d.x, d.updated, d.w, d.beta, d.k_norm = e, self._x, updated, self.w, self.beta, kf
+            d.inversions = self.inversions
+        if self._event:
+            self._observe(self._x, q_x)
         self.omega_prev = omega
         self.omega = omega
         self.e_prev = e
@@ -311,11 +397,11 @@ class AdaptiveController:
     def _diagnose(self, kin, x, e, xd_dot, updated: bool) -> None:
         d = self.diag
         d.e, d.x, d.updated = e, x, updated
-        d.w, d.beta = self.w, self.beta
+        d.w, d.beta, d.inversions = self.w, self.beta, self.inversions
         if self.p.diagnostics == "basic":
             d.k_norm = float(np.linalg.norm(self.k))   # Frobenius: cheap upper bound of lambda_max
             return
-        jac = self.posture.jacobian(kin)
+        jac = self._jacobian(kin)
         h = np.eye(self.m) - jac @ self.g_hat
         eta = float(np.linalg.norm(h, 2))
         d.h_norm = eta

@@ -5,7 +5,8 @@ fuses the per-cycle work of that method — forward kinematics, X, E, the K_I up
 Omega of eq 34/39 and the trapezoid of eq 33 — into one compiled call, for robots that have a
 DH description and tasks of the four built-in types, with criteria ``none``, ``joint_limits``
 or ``minimal_motion``. Anything else (and ``RAKCD_NO_JIT=1``, or numba missing) uses the
-reference path. The pseudoinverse update (every T_J) stays in Python.
+reference path. :func:`update` is the pseudoinverse update of the same stacks (J-hat of eq 5 from
+the DH frames, w, beta of eq 38, G-hat of eq 37 by Cholesky), so an update cycle stays compiled too.
 
 Both paths compute the same equations; tests hold them to agree within 1e-9 over whole runs.
 """
@@ -62,6 +63,8 @@ def _jit(fn):
 
 TASK_POSITION, TASK_ORIENTATION, TASK_HEIGHT, TASK_JOINT = 0, 1, 2, 3
 CRIT_NONE, CRIT_JOINT_LIMITS, CRIT_MINIMAL_MOTION = 0, 1, 2
+#: what :func:`update` does after the Jacobian: beta of eq 38, beta = 0, or nothing (the caller inverts)
+UPDATE_MANIPULABILITY, UPDATE_NONE, UPDATE_JACOBIAN_ONLY = 0, 1, 2
 EPS = 1e-6
 
 if HAVE_NUMBA:
@@ -188,6 +191,130 @@ if HAVE_NUMBA:
             theta_next[j] = theta[j] + 0.5 * dt * (omega[j] + omega_prev[j])
         return math.sqrt(kf)
 
+    @_jit
+    def _cholesky(A, L, m, shift):
+        """L L^T = A + shift I (lower L, m x m); returns False if not positive definite."""
+        for r in range(m):
+            for c in range(r + 1):
+                s = A[r, c] + (shift if r == c else 0.0)
+                for k in range(c):
+                    s -= L[r, k] * L[c, k]
+                if r == c:
+                    if not s > 0.0:
+                        return False
+                    L[r, r] = math.sqrt(s)
+                else:
+                    L[r, c] = s / L[c, c]
+            for c in range(r + 1, m):
+                L[r, c] = 0.0
+        return True
+
+    @_jit
+    def _jacobian(q, a, ca, sa, d, off, nf, Rs, os_, ttype, tframe, toff, trow, tjoint, tmode, end_frame, jac):
+        """J = dX/dq (eq 5) of the posture stack at q: a_j x (p - o_j), a_j, L(phi) J_w, unit rows."""
+        _fk(q, a, ca, sa, d, off, nf, Rs, os_)
+        n = jac.shape[1]
+        for r in range(jac.shape[0]):
+            for j in range(n):
+                jac[r, j] = 0.0
+        phi = np.zeros(3)
+        for t in range(ttype.shape[0]):
+            r = trow[t]
+            kind = ttype[t]
+            if kind == TASK_JOINT:
+                jac[r, tjoint[t]] = 1.0
+            elif kind == TASK_ORIENTATION:
+                ne = min(end_frame, n)
+                if tmode[t] == 0:            # exact: L(phi) J_w (rotations.rotvec_rate_matrix)
+                    _equivalent_axis(Rs[end_frame], phi, 0)
+                    th = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
+                    if th < 1e-6:
+                        coef = 1.0 / 12.0 + th * th / 720.0
+                    else:
+                        coef = 1.0 / th ** 2 - (1.0 + math.cos(th)) / (2.0 * th * math.sin(th))
+                    S = np.zeros((3, 3))
+                    S[0, 1], S[0, 2], S[1, 2] = -phi[2], phi[1], -phi[0]
+                    S[1, 0], S[2, 0], S[2, 1] = phi[2], -phi[1], phi[0]
+                    L = np.empty((3, 3))
+                    for i in range(3):
+                        for c in range(3):
+                            s2 = S[i, 0] * S[0, c] + S[i, 1] * S[1, c] + S[i, 2] * S[2, c]
+                            L[i, c] = (1.0 if i == c else 0.0) - 0.5 * S[i, c] + coef * s2
+                    for j in range(ne):
+                        for i in range(3):
+                            jac[r + i, j] = L[i, 0] * Rs[j, 0, 2] + L[i, 1] * Rs[j, 1, 2] + L[i, 2] * Rs[j, 2, 2]
+                else:                        # geometric: the joint axes
+                    for j in range(ne):
+                        for i in range(3):
+                            jac[r + i, j] = Rs[j, i, 2]
+            else:
+                f = tframe[t]
+                p = np.empty(3)
+                for i in range(3):
+                    p[i] = os_[f, i] + Rs[f, i, 0] * toff[t, 0] + Rs[f, i, 1] * toff[t, 1] + Rs[f, i, 2] * toff[t, 2]
+                for j in range(min(f, n)):
+                    ax, ay, az = Rs[j, 0, 2], Rs[j, 1, 2], Rs[j, 2, 2]
+                    dx, dy, dz = p[0] - os_[j, 0], p[1] - os_[j, 1], p[2] - os_[j, 2]
+                    if kind == TASK_POSITION:
+                        jac[r, j] = ay * dz - az * dy
+                        jac[r + 1, j] = az * dx - ax * dz
+                        jac[r + 2, j] = ax * dy - ay * dx
+                    else:
+                        jac[r, j] = ax * dy - ay * dx
+
+    @_jit
+    def update(q, a, ca, sa, d, off, nf, Rs, os_, ttype, tframe, toff, trow, tjoint, tmode, end_frame,
+               damping, beta0, w0, jac, g):
+        """The pseudoinverse update (eqs 37, 38) at joints q into ``jac`` (m x n) and ``g`` (n x m).
+
+        damping: UPDATE_MANIPULABILITY (beta of eq 38), UPDATE_NONE (beta = 0, eq 35) or
+        UPDATE_JACOBIAN_ONLY (J only; the caller inverts). Returns (w, beta, ok); ok is False when
+        J J^T + beta I is not positive definite (g is then not written).
+        """
+        _jacobian(q, a, ca, sa, d, off, nf, Rs, os_, ttype, tframe, toff, trow, tjoint, tmode, end_frame, jac)
+        m, n = jac.shape[0], jac.shape[1]
+        A = np.empty((m, m))
+        for r in range(m):
+            for c in range(r + 1):
+                s = 0.0
+                for k in range(n):
+                    s += jac[r, k] * jac[c, k]
+                A[r, c] = s
+                A[c, r] = s
+        L = np.empty((m, m))
+        w = 0.0
+        if _cholesky(A, L, m, 0.0):          # w = sqrt(det(J J^T)) = prod L_ii
+            w = 1.0
+            for r in range(m):
+                w *= L[r, r]
+        if damping == UPDATE_JACOBIAN_ONLY:
+            return w, 0.0, True
+        beta = 0.0
+        if damping == UPDATE_MANIPULABILITY and w < w0:
+            beta = beta0 * (1.0 - w / w0) ** 2
+        if (beta != 0.0 or w == 0.0) and not _cholesky(A, L, m, beta):
+            return w, beta, False
+        # (J J^T + beta I) X = J by forward and back substitution; G = X^T
+        X = jac.copy()
+        for r in range(m):
+            for k in range(r):
+                l = L[r, k]
+                for j in range(n):
+                    X[r, j] -= l * X[k, j]
+            for j in range(n):
+                X[r, j] /= L[r, r]
+        for r in range(m - 1, -1, -1):
+            for k in range(r + 1, m):
+                l = L[k, r]
+                for j in range(n):
+                    X[r, j] -= l * X[k, j]
+            for j in range(n):
+                X[r, j] /= L[r, r]
+        for j in range(n):
+            for r in range(m):
+                g[j, r] = X[r, j]
+        return w, beta, True
+
 
 class Plan:
     """Constant arrays describing one posture stack for :func:`cycle`."""
@@ -205,6 +332,7 @@ class Plan:
         self.toff = np.zeros((k, 3))
         self.trow = np.array(row_starts, np.int64)
         self.tjoint = np.zeros(k, np.int64)
+        self.tmode = np.zeros(k, np.int64)      # orientation Jacobian: 0 exact (L(phi) J_w), 1 geometric
         self.end_frame = int(end_frame)
         from .tasks import ElbowHeightTask, JointTask, OrientationTask, PositionTask
         for i, t in enumerate(tasks):
@@ -212,6 +340,7 @@ class Plan:
                 self.ttype[i], self.tjoint[i] = TASK_JOINT, t.joint - 1
             elif isinstance(t, OrientationTask):
                 self.ttype[i] = TASK_ORIENTATION
+                self.tmode[i] = 0 if t.mode == "exact" else 1
             else:
                 frame, offset = points[t.point]
                 self.ttype[i] = TASK_POSITION if isinstance(t, PositionTask) else TASK_HEIGHT
@@ -246,6 +375,8 @@ def _compile_once() -> bool:
                   np.zeros((m, m)), np.zeros((m, m)), zm, 1.0, 0.0, np.zeros((n, m)), np.zeros((m, n)),
                   CRIT_NONE, z1, np.ones(n), 0.0, z1, 0.002, zm.copy(), zm.copy(), np.zeros((m, m)), z1.copy(),
                   z1.copy(), z1.copy())
+            update(z1, z1, z1, z1, z1, z1, 1, np.zeros((2, 3, 3)), np.zeros((2, 3)), np.array([TASK_JOINT], np.int64),
+                   i1, np.zeros((1, 3)), i1, i1, i1, 1, UPDATE_MANIPULABILITY, 0.0, 1.0, np.zeros((m, n)), np.zeros((n, m)))
             _compiled = True
         except Exception as exc:  # PermissionError (no executable memory), LLVM or cache trouble
             _compiled = False

@@ -166,3 +166,108 @@ def test_bad_parameters_are_refused(field, value):
     p = ControllerParams(**{field: value})
     with pytest.raises(ControllerError, match=field.split("_")[0]):
         p.validate()
+
+
+# -- the numpy path's Jacobian -----------------------------------------------------------------------
+
+@pytest.mark.parametrize("robot_name", ["puma562", "puma562_extra_link", "puma562_dh", "iiwa14"])
+def test_posture_jacobian_equals_the_tasks_own_rows(robot_name):
+    """rakcd.jacobian (plain floats) = Posture.jacobian (the tasks' numpy rows), every task type."""
+    from rakcd.jacobian import PostureJacobian
+    from rakcd.tasks import JointTask, OrientationTask
+    from rakcd.tasks.rotation_vector import RotationVectorTask
+    robot = load_robot(robot_name)
+    pts = robot.point_names
+    tasks = [PositionTask(pts[-1]), OrientationTask(), OrientationTask(jacobian="geometric", name="g"),
+             RotationVectorTask(name="rv"), JointTask(2)]
+    if "elbow" in pts:
+        tasks.append(ElbowHeightTask())
+    post = Posture(robot, tasks)
+    jac = PostureJacobian(post)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        kin = robot.kinematics(rng.uniform(robot.q_min, robot.q_max))
+        np.testing.assert_allclose(jac(kin), post.jacobian(kin), atol=1e-14)
+
+
+# -- the event trigger (rakcd.trigger), pure functions -----------------------------------------------
+
+def test_mismatch_rate_is_the_unpredicted_motion_in_thresholds():
+    from rakcd.trigger import compiled_mismatch_rate, mismatch_rate, row_inv_scale
+    rng = np.random.default_rng(4)
+    j_hat = rng.normal(size=(4, 5))
+    dq = rng.normal(scale=1e-3, size=5)
+    inv = row_inv_scale(["m", "m", "m", "rad"], 0.002, 0.035, 0.05)
+    np.testing.assert_allclose(inv, 1 / (0.002 * np.array([0.035, 0.035, 0.035, 0.05])))
+    assert mismatch_rate(j_hat @ dq, j_hat, dq, inv) == pytest.approx(0.0, abs=1e-12)   # J-hat predicted it all
+    dx = j_hat @ dq + np.array([0.0, -0.002 * 0.07, 0.0, 0.0])    # row y moved 70 mm/s more than predicted
+    assert mismatch_rate(dx, j_hat, dq, inv) == pytest.approx(2.0)
+    dx = j_hat @ dq + np.array([0.0, 0.0, 0.0, 0.002 * 0.025])    # angle row at half its threshold
+    assert mismatch_rate(dx, j_hat, dq, inv) == pytest.approx(0.5)
+    if compiled_mismatch_rate is not None:
+        assert compiled_mismatch_rate(dx, j_hat, dq, inv) == pytest.approx(0.5, rel=1e-12)
+
+
+def test_update_due_threshold_spacing_and_ceiling():
+    from rakcd.trigger import update_due
+    assert not update_due(5, 0.99, 1, None)
+    assert update_due(5, 1.0, 1, None)
+    assert not update_due(3, 5.0, 4, None)           # too soon after the last one
+    assert update_due(4, 5.0, 4, None)
+    assert update_due(50, 0.0, 1, 50)                 # T_J is the ceiling
+    assert not update_due(49, 0.0, 1, 50)
+
+
+def _count(params, steps=1500):
+    post = case_a_posture()
+    c = AdaptiveController(post, params, Q0, JointLimitAvoidance())
+    x0 = post.x(Q0)
+    v = np.array([0.2, 0.2, -0.1, 0.0])
+    spacing, last = [], 0
+    for i in range(steps):
+        c.step(x0 + v * min(i, 500) * params.period, v if i < 500 else 0 * v)
+        if c.diag.updated and i:
+            spacing.append(i - last)
+            last = i
+    return c, spacing
+
+
+def test_periodic_schedule_counts_its_inversions():
+    c, spacing = _count(ControllerParams(jacobian_period=0.1, diagnostics="basic"))
+    assert c.inversions == 30 and set(spacing) == {50}
+    c, _ = _count(ControllerParams(jacobian_period=None, diagnostics="basic"))
+    assert c.inversions == 1
+
+
+def test_event_schedule_updates_while_moving_and_not_at_rest():
+    """A 1 s motion at 300 mm/s then rest: the trigger fires during the motion, the ceiling T_J at rest."""
+    c, spacing = _count(ControllerParams(jacobian_period=None, jacobian_update="event", diagnostics="basic"))
+    assert 3 <= c.inversions < 100
+    assert c.diag.mismatch < 1.0                     # at rest nothing is unpredicted
+    c2, spacing2 = _count(ControllerParams(jacobian_period=0.5, jacobian_update="event", diagnostics="basic"))
+    assert max(spacing2) <= 250 and c2.inversions >= c.inversions
+    c3, _ = _count(ControllerParams(jacobian_period=None, jacobian_update="event", event_threshold_m_s=0.005,
+                                    diagnostics="basic"))
+    assert c3.inversions > c.inversions               # a lower threshold updates more often
+
+
+def test_event_update_is_used_at_once():
+    """In event mode the new G-hat is the one in use from the cycle it is computed in (no eq 39 delay)."""
+    post = case_a_posture()
+    c = AdaptiveController(post, ControllerParams(jacobian_update="event", jacobian_period=0.01, diagnostics="basic"),
+                           Q0, NoCriterion())
+    x0 = post.x(Q0)
+    v = np.array([0.2, 0.2, -0.1, 0.0])
+    for i in range(12):
+        theta = c.theta.copy()
+        c.step(x0 + v * i * 0.002, v)
+        if i == 5:                                    # the ceiling: 10 ms = 5 cycles
+            assert c.diag.updated
+            np.testing.assert_allclose(c.g_hat, damped_pseudoinverse(post.jac(theta), 0.0), atol=1e-12)
+
+
+@pytest.mark.parametrize("field, value", [("jacobian_update", "sometimes"), ("event_threshold_m_s", 0),
+                                          ("event_min_cycles", 0), ("backend", "gpu")])
+def test_bad_event_and_backend_parameters_are_refused(field, value):
+    with pytest.raises(ControllerError, match=field):
+        ControllerParams(**{field: value}).validate()

@@ -90,3 +90,80 @@ print(fastpath.HAVE_NUMBA, run.controller._plan is None, repr(fastpath.JIT_UNAVA
         pytest.skip("this kernel has no PR_SET_MDWE (Linux < 6.3)")
     have, fallback, why = out.stdout.split(maxsplit=2)
     assert have == "False" and fallback == "True" and "executable memory" in why
+
+
+def _update_pair(job, q, damping="manipulability"):
+    """G-hat, J-hat, w, beta at q from the compiled update and from the numpy update of the same job."""
+    from dataclasses import replace
+    j = replace(job, params=replace(job.params, damping=damping))
+    fast, ref = JobRun(j, diagnostics="basic").controller, JobRun(j, diagnostics="full").controller
+    out = []
+    for c in (fast, ref):
+        c.theta = np.array(q, dtype=float)
+        c.i = 0
+        c._update_inverse(None)
+        out.append((c.j_hat, c.g_hat, c.w, c.beta))
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in EX.glob("ex*.yaml")))
+@pytest.mark.parametrize("damping", ["manipulability", "none", "singular_value"])
+def test_compiled_update_equals_the_numpy_update(name, damping):
+    """fastpath.update (Jacobian from the DH frames, Cholesky) = Posture Jacobian + numpy solve,
+    at random joints and near the wrist singularity (theta5 = 0, where beta of eq 38 is active)."""
+    job = load_job(EX / name)
+    rng = np.random.default_rng(1)
+    poses = [job.theta0 + rng.normal(scale=0.4, size=job.theta0.shape) for _ in range(5)]
+    sing = job.theta0.copy()
+    sing[4] = 1e-4
+    for q in poses + [sing]:
+        (jf, gf, wf, bf), (jr, gr, wr, br) = _update_pair(job, q, damping)
+        np.testing.assert_allclose(jf, jr, atol=1e-12)
+        np.testing.assert_allclose(gf, gr, rtol=1e-9, atol=1e-9)
+        assert wf == pytest.approx(wr, rel=1e-9, abs=1e-15) and bf == pytest.approx(br, rel=1e-9, abs=1e-15)
+
+
+def test_compiled_update_geometric_orientation_jacobian():
+    text = (EX / "ex2_spiral_circle.yaml").read_text().replace(
+        "{type: orientation, representation: equivalent_axis}",
+        "{type: orientation, representation: equivalent_axis, jacobian: geometric}")
+    job = parse_job(text)
+    assert job.posture().tasks[1].mode == "geometric"
+    (jf, gf, _, _), (jr, gr, _, _) = _update_pair(job, job.theta0 + 0.3)
+    np.testing.assert_allclose(jf, jr, atol=1e-12)
+    np.testing.assert_allclose(gf, gr, atol=1e-9)
+
+
+def test_update_cycles_stay_compiled():
+    """No numpy Jacobian or solve on an update cycle of the compiled backend: the update is one kernel call."""
+    job = load_job(EX / "ex1_case_a_100ms.yaml")
+    run = JobRun(job, diagnostics="basic")
+    c = run.controller
+    calls = []
+    c.posture.jacobian = lambda *a, **k: calls.append("posture.jacobian")
+    c._inverse = lambda *a, **k: calls.append("numpy inverse")
+    for _ in range(120):
+        run.step()
+    assert calls == [] and c.inversions == 3        # cycles 0, 50 and 100
+
+
+@pytest.mark.parametrize("mode", ["periodic", "event"])
+def test_explicit_backends_agree(mode):
+    """backend: numpy and backend: compiled give the same set-points, inversion for inversion."""
+    from dataclasses import replace
+    base = load_job(EX / "ex1_case_a_100ms.yaml")
+    p = replace(base.params, jacobian_update=mode)
+    a = JobRun(replace(base, params=replace(p, backend="numpy")))
+    b = JobRun(replace(base, params=replace(p, backend="compiled")))
+    assert a.controller._plan is None and b.controller._plan is not None
+    while not a.done:
+        np.testing.assert_allclose(a.step(), b.step(), atol=1e-9)
+    assert a.controller.inversions == b.controller.inversions
+
+
+def test_backend_compiled_refuses_full_diagnostics():
+    from dataclasses import replace
+    from rakcd.controller import ControllerError
+    base = load_job(EX / "ex1_case_a_100ms.yaml")
+    with pytest.raises(ControllerError, match="full diagnostics"):
+        JobRun(replace(base, params=replace(base.params, backend="compiled")), diagnostics="full")
