@@ -15,9 +15,12 @@ at rest) or the next due event; it never busy-polls. Per wake-up:
    (once a second, a full pass every 30 s; automatic collection is off, so it never pauses
    the reply path).
 
-Answering before catching the model up keeps the reply path short, and it makes a stall of
-this process harmless when the controller's set-points were already waiting in the buffer:
-they are processed before the watchdog looks at the clock.
+Answering before catching the model up keeps the reply path short. After a gap (the
+watchdog deadline passed before the read: this process stalled, or the line delivered a late
+burst) it is the other way round (PROTOCOL.md 6.4): the ticks and the watchdog run first (a
+gap of miss_limit periods is a COMM_TIMEOUT), the input is drained, and the backlog acts as a
+whole: a HOLD or ESTOP anywhere in it wins, else only its newest set-point is applied; one
+FEEDBACK answers it.
 """
 
 from __future__ import annotations
@@ -47,7 +50,7 @@ from protocol import (
 from sim_puma.faults import FaultInjector
 from sim_puma.link import REOPEN_INTERVAL_S, Link, LinkLost
 from sim_puma.record import Recorder
-from sim_puma.servo import FaultReport, ServoController
+from sim_puma.servo import FaultReport, ServoController, backlog_plan
 
 U32 = 0xFFFFFFFF
 RECORD_FLUSH_S = 0.01
@@ -60,6 +63,12 @@ MAX_WAIT_S = 0.05
 STALE_PARTIAL_S = 0.5
 # On SIGTERM: keep serving while braking for at most this long (s).
 BRAKE_TIMEOUT_S = 1.0
+# Draining a backlog: read on until the input is quiet this long (s), at most this many reads
+# (x READ_CHUNK bytes); a pty passes a backlog on in 4 KB pieces.
+DRAIN_QUIET_S = 0.001
+MAX_DRAIN_READS = 64
+# Frames answered with FEEDBACK (HELLO gets HELLO_ACK; servo-to-controller types nothing).
+_ANSWERED = (Setpoint, Heartbeat, Enable, Hold, Estop, Reset)
 
 
 class Endpoint:
@@ -96,6 +105,7 @@ class Endpoint:
         self._next_reopen = 0.0
         self.frames_in = 0
         self.frames_out = 0
+        self.backlogs = 0  # drains acted on as a backlog (after a gap)
 
     # --- sending --------------------------------------------------------------------------
     def _stamp(self) -> int:
@@ -141,48 +151,88 @@ class Endpoint:
         return (self.decoder.errors + self.unexpected + self.stale_partials) & U32
 
     # --- receiving ------------------------------------------------------------------------
-    def handle(self, msg: Message, now: float) -> None:
-        """Act on one decoded frame and answer it."""
+    def handle(self, msg: Message, now: float, superseded: bool = False, after_gap: bool = False,
+               answer: bool = True) -> None:
+        """Act on one decoded frame and answer it.
+
+        ``superseded``: a SETPOINT of a backlog that is not acted on (recorded, not applied);
+        ``after_gap``: the newest SETPOINT of a backlog; ``answer``: send this frame's FEEDBACK
+        (False inside a backlog, which is answered once, see :meth:`_act`).
+        """
         s = self.servo
         t = type(msg)
         if t is Setpoint:
-            reports = s.setpoint(msg.cycle, msg.q, msg.qd, now)
+            if superseded:
+                s.last_applied = False
+                s.superseded_total += 1
+                reports = []
+            else:
+                reports = s.setpoint(msg.cycle, msg.q, msg.qd, now, after_gap)
             if self.recorder is not None:
                 self.recorder.rx(msg.seq, msg.cycle, now, msg.q, s.last_applied)
             self._send_faults(reports, now)
-            self._feedback(now, msg.seq)
         elif t is Heartbeat:
             s.heartbeat(now)
-            self._feedback(now, msg.seq)
         elif t is Hello:
-            res = s.hello(msg.version, msg.n_joints, msg.period_us, now)
-            cfg = s.cfg
-            self._send(HelloAck(self._next_seq(), self._stamp(), res.accepted, res.error, cfg.n_joints,
-                                cfg.period_us, cfg.q_min, cfg.q_max, cfg.qd_max, cfg.miss_limit,
-                                cfg.identity), now)
-            if res.accepted:
-                self.log(f"sim-puma: session opened by {msg.identity!r}")
-            else:
-                self._send_faults([FaultReport(res.error, -1, "HELLO refused: " + res.detail)], now)
-                self.log(f"sim-puma: HELLO refused: {res.detail}")
+            self._hello(msg, now)  # type: ignore[arg-type]
+            return  # answered by HELLO_ACK, not FEEDBACK
         elif t is Enable:
             self._send_faults(s.enable(now), now)
-            self._feedback(now, msg.seq)
         elif t is Hold:
             s.hold(now)
-            self._feedback(now, msg.seq)
         elif t is Estop:
             self._send_faults(s.estop(now), now)
-            self._feedback(now, msg.seq)
         elif t is Reset:
             s.reset(now)
-            self._feedback(now, msg.seq)
         else:
             self.unexpected += 1  # HELLO_ACK, FEEDBACK, FAULT: servo-to-controller types
+            return
+        if answer:
+            self._feedback(now, msg.seq)
+
+    def _hello(self, msg: Hello, now: float) -> None:
+        s = self.servo
+        res = s.hello(msg.version, msg.n_joints, msg.period_us, now)
+        cfg = s.cfg
+        self._send(HelloAck(self._next_seq(), self._stamp(), res.accepted, res.error, cfg.n_joints,
+                            cfg.period_us, cfg.q_min, cfg.q_max, cfg.qd_max, cfg.miss_limit,
+                            cfg.identity), now)
+        if res.accepted:
+            self.log(f"sim-puma: session opened by {msg.identity!r}")
+        else:
+            self._send_faults([FaultReport(res.error, -1, "HELLO refused: " + res.detail)], now)
+            self.log(f"sim-puma: HELLO refused: {res.detail}")
+
+    def _act(self, msgs: list[Message], now: float, gap: bool) -> None:
+        """Act on the frames of one drain of the input. After a gap a drain of more than one
+        frame is a backlog (PROTOCOL.md 6.4): HOLD or ESTOP anywhere in it supersedes every
+        SETPOINT in it, else only the newest SETPOINT is applied; other frames act in order;
+        the backlog is answered with one FEEDBACK (to its newest answerable frame)."""
+        if not gap or len(msgs) < 2:
+            for msg in msgs:
+                self._guarded(msg, now)
+            return
+        self.backlogs += 1
+        reply_to = None
+        for msg, (superseded, newest) in zip(msgs, backlog_plan(msgs)):
+            self._guarded(msg, now, superseded=superseded, after_gap=newest, answer=False)
+            if type(msg) in _ANSWERED:
+                reply_to = msg.seq
+        if reply_to is not None:
+            self._feedback(now, reply_to)
+
+    def _guarded(self, msg: Message, now: float, **kw: bool) -> None:
+        try:
+            self.handle(msg, now, **kw)
+        except Exception as e:  # a servo bug must not kill the servo: latch INTERNAL, go on
+            self.internal_error(msg, e, now)
 
     def _receive(self, now: float) -> None:
+        gap = self.servo.gap(now)  # decided before reading: frames read now form a backlog
         try:
             data = self.link.read()
+            if gap and data:
+                data = self._drain(data)
         except LinkLost as e:
             self._lost(e)
             return
@@ -194,14 +244,29 @@ class Endpoint:
             self.decoder.reset()
             self.stale_partials += 1
         self._last_rx = now
-        for msg in self.decoder.feed(self.faults.corrupt_in(data)):
+        if gap:  # the watchdog looks at the clock before a backlog is acted on
+            self._send_faults(self.servo.advance(now), now)
+        msgs = []
+        for msg in self.decoder.feed(self.faults.corrupt_in(bytes(data))):
             if self.faults.drop():
                 continue
             self.frames_in += 1
-            try:
-                self.handle(msg, now)
-            except Exception as e:  # a servo bug must not kill the servo: latch INTERNAL, go on
-                self.internal_error(msg, e, now)
+            msgs.append(msg)
+        self._act(msgs, now, gap)
+
+    def _drain(self, data: bytes) -> bytes:
+        """After a gap: read on until the input stays quiet for DRAIN_QUIET_S, so that the
+        whole backlog is known before any of it acts (a pty hands it over in 4 KB pieces)."""
+        buf = bytearray(data)
+        fd = self.link.fileno()
+        for _ in range(MAX_DRAIN_READS):
+            if fd is None or not select.select([fd], [], [], DRAIN_QUIET_S)[0]:
+                break
+            chunk = self.link.read()
+            if not chunk:
+                break
+            buf += chunk
+        return bytes(buf)
 
     def internal_error(self, msg: Message, e: Exception, now: float) -> None:
         """Latch INTERNAL after an unexpected error while handling ``msg``; log one line."""

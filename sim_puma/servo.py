@@ -16,11 +16,14 @@ Implements protocol/PROTOCOL.md section 6 (session and timing). States (stable n
   periods, the velocity feed-forward) before it is followed. A failing set-point is refused
   with a latched fault (JOINT_COUNT_MISMATCH, JOINT_LIMIT, STEP_TOO_LARGE, VELOCITY_LIMIT), not
   followed even partially, and the arm brakes. A set-point whose cycle is not newer than the
-  last applied one (duplicate, reordered) is ignored. A SETPOINT before HELLO is refused with
+  last applied one (duplicate, reordered) is ignored and does not feed the watchdog. After a
+  gap (:meth:`ServoController.gap`) the shell acts on a backlog through :func:`backlog_plan`:
+  a HOLD or ESTOP anywhere in it wins, else only its newest set-point is applied (no
+  velocity feed-forward). A SETPOINT before HELLO is refused with
   NO_HANDSHAKE, one while disabled with NOT_ENABLED. Repeated refusals of one kind produce one
   FAULT until the state changes.
-- Watchdog (ENABLED and HOLDING): the expected frame is a SETPOINT while streaming and any
-  valid frame while holding; each resets the deadline to now + 1.5 periods. Every period past
+- Watchdog (ENABLED and HOLDING): the expected frame is a (non-stale) SETPOINT while streaming
+  and any valid frame but a stale SETPOINT while holding; each resets the deadline to now + 1.5 periods. Every period past
   it counts one missed period (status HOLDING while streaming: the last set-point is held,
   feed-forward 0); ``miss_limit`` consecutive ones latch COMM_TIMEOUT and brake.
 - A stuck joint is not a fault here: a real joint controller whose motor has failed reports
@@ -36,13 +39,16 @@ import math
 from dataclasses import dataclass
 from enum import IntEnum
 
-from protocol import PROTOCOL_VERSION, FaultCode, Status, check_setpoint, step_cycles
+from protocol import (PROTOCOL_VERSION, Estop, FaultCode, Hold, Message, Setpoint, Status, check_setpoint,
+                      cycles_elapsed, step_cycles)
 from sim_puma.config import ServoConfig
 from sim_puma.model import DriveMode, ServoModel
 
 U32 = 1 << 32
 # Catch-up bound: after a longer gap in calls to advance() the tick grid is re-based.
 MAX_CATCHUP_TICKS = 2000
+# The watchdog deadline: an expected frame keeps the servo alive for this many periods.
+GRACE_PERIODS = 1.5
 
 
 class ServoState(IntEnum):
@@ -92,6 +98,8 @@ class ServoController:
         self._have_cycle = False
         self._last_sp: tuple[float, ...] = tuple(cfg.start)
         self.missed_total = 0
+        self.stale_total = 0  # stale / duplicate SETPOINTs ignored
+        self.superseded_total = 0  # SETPOINTs of a backlog not acted on (PROTOCOL.md 6.4)
         self._consecutive = 0  # consecutive missed periods (watchdog)
         self._t_alive = now  # time of the last expected frame (watchdog)
         self._next_tick = now + cfg.dt
@@ -200,21 +208,33 @@ class ServoController:
         """HEARTBEAT: the expected frame while holding; no other effect."""
         self._frame(now)
 
+    def gap(self, now: float) -> bool:
+        """True when the watchdog deadline has passed at ``now`` (s): the servo is enabled and
+        no expected frame was taken for more than 1.5 periods. Frames read now form a backlog
+        (PROTOCOL.md 6.4): :meth:`advance` must run first, then only the newest set-point acts."""
+        return (self.state in (ServoState.ENABLED, ServoState.HOLDING)
+                and now - self._t_alive > GRACE_PERIODS * self.cfg.period_s)
+
     def setpoint(self, cycle: int, q: tuple[float, ...], qd: tuple[float, ...] | None,
-                 now: float) -> list[FaultReport]:
+                 now: float, after_gap: bool = False) -> list[FaultReport]:
         """Check and follow one SETPOINT (angles rad, velocities rad/s).
 
-        Sets :attr:`last_applied` to whether it was accepted and is being followed.
+        A stale SETPOINT (cycle not newer than the applied one) is ignored entirely: not
+        applied, not a fault, and it does not feed the watchdog. ``after_gap``: this is the
+        newest set-point of a backlog (PROTOCOL.md 6.4); it is followed without velocity
+        feed-forward. Sets :attr:`last_applied` to whether it was accepted and is followed.
         """
         cfg = self.cfg
         self.last_applied = False
-        self._frame(now)
         if not self.session:
             return self._refuse(FaultCode.NO_HANDSHAKE, -1,
                                 f"SETPOINT cycle {cycle} ignored: no session, send HELLO first")
         if self.state not in (ServoState.ENABLED, ServoState.HOLDING):
             return self._refuse(FaultCode.NOT_ENABLED, -1,
                                 f"SETPOINT cycle {cycle} ignored: servo is {self.state.name}")
+        if self._have_cycle and cycles_elapsed(cycle, self.applied_cycle) <= 0:
+            self.stale_total += 1
+            return []  # stale or duplicate: ignored, and not the expected frame (watchdog)
         period = cfg.period_s
         if self.state == ServoState.HOLDING:
             missed_now = 0  # k = 1 for the first SETPOINT after HOLD
@@ -224,12 +244,7 @@ class ServoController:
             self.missed_total += missed_now - self._consecutive
             self._t_alive = now
             self._consecutive = 0
-        if self._have_cycle:
-            cycles = step_cycles(cycle, self.applied_cycle, missed_now)
-            if cycles <= 0:
-                return []  # stale or duplicate: ignored
-        else:
-            cycles = 1
+        cycles = step_cycles(cycle, self.applied_cycle, missed_now) if self._have_cycle else 1
         code, joint = check_setpoint(q, self._last_sp, cfg.q_min, cfg.q_max, cfg.qd_max, period, cycles, qd)
         if code != FaultCode.NONE:
             return self._latch(code, joint, self._refusal_text(code, joint, cycle, cycles, q, qd))
@@ -241,14 +256,14 @@ class ServoController:
         if cfg.interpolation == "linear":
             self.model.set_target(q, period, now)
         else:
-            if qd is not None:
+            if qd is not None and not after_gap:
                 v = qd
-            elif self._have_cycle and not resumed:
+            elif self._have_cycle and not resumed and not after_gap:
                 inv = 1.0 / (period * cycles)
                 last = self._last_sp
                 v = tuple([(q[j] - last[j]) * inv for j in range(cfg.n_joints)])
             else:
-                v = self._zero_v  # first set-point after ENABLE or HOLD
+                v = self._zero_v  # first set-point after ENABLE, HOLD or a gap
             self.model.set_extrapolated(q, v, period, now)
         self._last_sp = tuple(q)
         self.applied_cycle = cycle % U32
@@ -373,6 +388,22 @@ class ServoController:
         return s
 
 
+def backlog_plan(msgs: list[Message]) -> list[tuple[bool, bool]]:
+    """How to act on a backlog (PROTOCOL.md 6.4): one ``(superseded, newest)`` per frame.
+
+    A HOLD or ESTOP anywhere in the backlog supersedes every SETPOINT in it; otherwise every
+    SETPOINT but the last one is superseded and the last is the ``newest`` (followed without
+    velocity feed-forward). Other frames are neither. Pure.
+    """
+    sp = [i for i, m in enumerate(msgs) if isinstance(m, Setpoint)]
+    stop = any(isinstance(m, (Hold, Estop)) for m in msgs)
+    newest = -1 if stop or not sp else sp[-1]
+    plan = [(False, False)] * len(msgs)
+    for i in sp:
+        plan[i] = (i != newest, i == newest)
+    return plan
+
+
 # Plain ints of the Status flags: IntFlag arithmetic costs microseconds in the reply path.
 _CONFIGURED = int(Status.CONFIGURED)
 _ENABLED = int(Status.ENABLED)
@@ -383,4 +414,4 @@ _IN_MOTION = int(Status.IN_MOTION)
 _BRAKING = int(Status.BRAKING)
 
 
-__all__ = ["FaultReport", "HelloResult", "ServoController", "ServoState"]
+__all__ = ["FaultReport", "HelloResult", "ServoController", "ServoState", "backlog_plan"]

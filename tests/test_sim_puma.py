@@ -144,9 +144,16 @@ def test_follows_a_2ms_stream_and_records_it(tmp_path: Path) -> None:
             fbs = stream(c, qs)
             final = c.command(Heartbeat)
         assert sim.terminate() == 0
-    # One FEEDBACK per SETPOINT, in order, naming the cycle it applied.
-    assert len(fbs) == n
-    assert [fb.applied_cycle for fb in fbs] == list(range(1, n + 1))
+    # One FEEDBACK per SETPOINT, in order, naming the cycle it applied; except that set-points
+    # bunched up by a host stall of this process arrive after a gap as a backlog, answered once
+    # and acted on by its newest set-point only (PROTOCOL.md 6.4).
+    lines = [json.loads(x) for x in rec.read_text().splitlines()]
+    rx = [x for x in lines if x["dir"] == "rx"]
+    tx = [x for x in lines if x["dir"] == "tx"]
+    superseded = [x for x in rx if not x["applied"]]
+    assert len(fbs) + len(superseded) == n and len(superseded) < 0.1 * n
+    applied = [fb.applied_cycle for fb in fbs]
+    assert applied == sorted(set(applied)) and applied[-1] == n
     assert all(fb.status & Status.ENABLED and fb.fault == FaultCode.NONE for fb in fbs)
     # Following error (measured vs the set-point answered) well below a degree on most
     # cycles (a host stall of this process can bunch set-points up now and then).
@@ -156,20 +163,22 @@ def test_follows_a_2ms_stream_and_records_it(tmp_path: Path) -> None:
     for j in range(6):
         assert final.q[j] == pytest.approx(scale[j] * amp, abs=0.01 * DEG)
     # The record: every set-point received once, in order, with its angles; every feedback.
-    lines = [json.loads(x) for x in rec.read_text().splitlines()]
-    rx = [x for x in lines if x["dir"] == "rx"]
-    tx = [x for x in lines if x["dir"] == "tx"]
     assert [x["cycle"] for x in rx] == list(range(1, n + 1))
-    assert all(x["type"] == "SETPOINT" and x["applied"] for x in rx)
+    assert all(x["type"] == "SETPOINT" for x in rx)
+    read_at = [x["t"] for x in rx]
+    for i, x in enumerate(rx):  # each one not applied was followed by a newer one in its drain
+        assert x["applied"] or (i + 1 < n and read_at[i + 1] == x["t"]), x
     assert all(x["type"] == "FEEDBACK" for x in tx)
     for x, q in zip(rx, qs):
         assert x["q"] == pytest.approx(list(q), abs=1e-6)
     seqs = [x["seq"] for x in rx]
     assert seqs == sorted(seqs) and len(set(seqs)) == n
-    # Feedbacks to the stream: reply_to names each set-point's seq once; cycles and seqs rise.
+    # Feedbacks to the stream: reply_to names each answered set-point's seq once; cycles and
+    # seqs rise.
+    answered = [x["seq"] for x in rx if x["applied"]]
     tx_stream = [x for x in tx if x["reply_to"] in set(seqs)]
-    assert [x["reply_to"] for x in tx_stream] == seqs
-    assert [x["cycle"] for x in tx_stream] == list(range(1, n + 1))
+    assert [x["reply_to"] for x in tx_stream] == answered
+    assert [x["cycle"] for x in tx_stream] == applied
     assert [x["seq"] for x in tx_stream] == [fb.seq for fb in fbs]
     # Times: rx when the read returned, tx when written; each reply after its set-point.
     for side in (rx, tx):
@@ -282,7 +291,7 @@ def test_hold_then_resume(tmp_path: Path) -> None:
         assert fb.status & Status.HOLDING
         hb = heartbeats(c, 40, linger=0.01)  # 80 ms > the miss limit: heartbeats keep it alive
         fbs = [m for _, m in hb if isinstance(m, Feedback)]
-        assert len(fbs) == 40
+        assert 30 <= len(fbs) <= 40  # heartbeats bunched up by a host stall are answered once
         assert all(m.fault == FaultCode.NONE and m.status & Status.HOLDING for m in fbs)
         fb = c.setpoint(2, (0.002,) + (0.0,) * 5)
         assert fb.applied_cycle == 2 and not fb.status & Status.HOLDING

@@ -190,15 +190,16 @@ def test_watchdog_holds_then_faults_comm_timeout() -> None:
     assert s.enable(0.1) == []
 
 
-def test_backlog_after_own_stall_is_not_a_timeout() -> None:
-    # The set-points were in the buffer while this process stalled: processing them before
-    # catching the model up must not latch COMM_TIMEOUT.
+def test_gap_is_the_passed_watchdog_deadline_and_a_long_one_times_out() -> None:
+    # The endpoint asks gap() before reading; after a gap it runs advance() first, so a gap
+    # of miss_limit periods latches COMM_TIMEOUT whatever waits in the input (PROTOCOL.md 6.4).
     s = enabled()
     assert s.setpoint(1, (0.0,) * 6, None, T) == []
+    assert not s.gap(T + 1.4 * T) and s.gap(T + 1.6 * T)
     now = 0.1  # 50 periods later, set-points 2.. waiting
-    assert s.setpoint(2, (0.0,) * 6, None, now) == []
-    assert s.advance(now) == []
-    assert s.state == ServoState.ENABLED
+    assert [r.code for r in s.advance(now)] == [FaultCode.COMM_TIMEOUT]
+    assert s.setpoint(2, (0.0,) * 6, None, now)[0].code == FaultCode.NOT_ENABLED
+    assert not s.gap(now + 1.0)  # a faulted servo has no watchdog
 
 
 def test_hold_expects_any_frame_and_times_out_without() -> None:

@@ -1,0 +1,84 @@
+"""Unit tests of sim-puma's safety rules (pure: time passed in): backlog plan, stale set-points.
+
+The same rules are tested through a real pty in tests/test_sim_puma_safety.py.
+"""
+
+from __future__ import annotations
+
+import math
+
+from protocol import PROTOCOL_VERSION, Enable, Estop, FaultCode, Heartbeat, Hold, Setpoint, Status
+from sim_puma.config import ServoConfig
+from sim_puma.servo import ServoController, ServoState, backlog_plan
+
+T = 0.002
+DEG = math.pi / 180.0
+
+
+def enabled(cfg: ServoConfig | None = None) -> ServoController:
+    s = ServoController(cfg or ServoConfig(), 0.0)
+    assert s.hello(PROTOCOL_VERSION, s.cfg.n_joints, 2000, 0.0).accepted
+    assert s.enable(0.0) == []
+    return s
+
+
+def sp(cycle: int) -> Setpoint:
+    return Setpoint(cycle=cycle, q=(0.0,) * 6)
+
+
+def test_backlog_plan_keeps_only_the_newest_setpoint() -> None:
+    msgs = [sp(1), Heartbeat(), sp(2), sp(3), Enable()]
+    assert backlog_plan(msgs) == [(True, False), (False, False), (True, False), (False, True), (False, False)]
+    assert backlog_plan([Heartbeat(), Heartbeat()]) == [(False, False)] * 2
+    assert backlog_plan([]) == []
+
+
+def test_backlog_plan_hold_or_estop_anywhere_supersedes_every_setpoint() -> None:
+    for stop in (Hold(), Estop()):
+        for msgs in ([sp(1), stop, sp(2)], [stop, sp(1)], [sp(1), sp(2), stop]):
+            plan = backlog_plan(msgs)
+            assert all(sup for m, (sup, _) in zip(msgs, plan) if isinstance(m, Setpoint))
+            assert not any(newest for _, newest in plan)
+
+
+def test_stale_setpoints_do_not_feed_the_watchdog() -> None:
+    s = enabled()
+    assert s.setpoint(5, (0.001,) + (0.0,) * 5, None, T) == []
+    t = T
+    reports = []
+    for _ in range(30):  # the same cycle, every period
+        t += T
+        reports += s.advance(t)
+        if s.state == ServoState.ENABLED:
+            assert s.setpoint(5, (0.001,) + (0.0,) * 5, None, t) == []
+    assert [r.code for r in reports] == [FaultCode.COMM_TIMEOUT] and s.missed_total == 10
+    assert s.stale_total >= 9 and s.applied_cycle == 5
+
+
+def test_stale_setpoint_while_holding_does_not_feed_the_watchdog_either() -> None:
+    s = enabled()
+    assert s.setpoint(5, (0.0,) * 6, None, T) == []
+    s.hold(2 * T)
+    t = 2 * T
+    reports = []
+    for _ in range(30):
+        t += T
+        reports += s.advance(t)
+        s.setpoint(4, (0.0,) * 6, None, t)  # older than the applied cycle
+    assert [r.code for r in reports] == [FaultCode.COMM_TIMEOUT]
+
+
+def test_newest_setpoint_after_a_gap_has_no_feed_forward() -> None:
+    s = enabled(ServoConfig(miss_limit=100))
+    assert s.setpoint(1, (0.0,) * 6, None, T) == []
+    now = 0.05  # 24 periods later
+    assert s.gap(now) and s.advance(now) == []
+    q = (5 * DEG,) + (0.0,) * 5  # 24 periods' reach at 180 deg/s is 8.6 deg: within the step rule
+    assert s.setpoint(30, q, None, now, after_gap=True) == []
+    top = 0.0
+    for k in range(1, 90):  # 0.18 s < the miss limit (0.2 s)
+        s.advance(now + k * T)
+        top = max(top, s.model.q[0])
+    assert s.status() & Status.ENABLED
+    assert abs(s.model.q[0] - q[0]) < 0.01 * DEG and s.model.at_rest()  # went there and stopped
+    assert top <= q[0] + 0.01 * DEG  # not beyond it

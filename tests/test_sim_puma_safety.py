@@ -1,0 +1,219 @@
+"""The servo's safety rules through the real path (PROTOCOL.md 6.4, 6.5; issue 12 items 3-6).
+
+A real sim-puma process on a kernel pty, this test as the controller over pyserial, and the
+servo's ``--record`` as the witness of what the arm did:
+
+- a gap (sim-puma SIGSTOPped 0.5 s and 2 s while the controller streams a moving trajectory):
+  the backlog is drained and only its newest set-point acts; a HOLD anywhere in it wins; at the
+  default miss limit the gap is a COMM_TIMEOUT and nothing in the backlog moves the arm;
+- stale set-points (one cycle repeated) do not feed the watchdog;
+- set-point acceleration is checked (ACCEL_LIMIT) against the limits sent in HELLO_ACK;
+- after a braking overshoot beyond a joint limit, set-points back toward the inside are accepted.
+
+Timing is never asserted tightly: the checks are on what the record shows the servo did.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import time
+from pathlib import Path
+
+import pytest
+
+from ptyutil import ProtoClient, SimPuma
+from protocol import (
+    Estop,
+    Fault,
+    FaultCode,
+    Feedback,
+    Heartbeat,
+    Hold,
+    Reset,
+    Setpoint,
+    Status,
+    encode_frame,
+)
+
+T = 0.002
+DEG = math.pi / 180.0
+ENC_DEG = 0.0058  # the coarsest PUMA encoder count (joint 1), deg
+# Bytes the test writes while sim-puma is stopped: below what a pty buffers unread (~19.8 KB
+# measured), so no write blocks or is cut; a 2 s stall's stream (44 KB) is cut short there.
+STALL_TX_BUDGET = 14000
+
+
+def cycloid(amp: float, dur: float, t: float) -> float:
+    """Cycloidal move of ``amp`` (rad) over ``dur`` (s), value at ``t``."""
+    t = min(max(t, 0.0), dur)
+    return amp * (t / dur - math.sin(2 * math.pi * t / dur) / (2 * math.pi))
+
+
+def read_record(path: Path) -> tuple[list[dict], list[dict]]:
+    lines = [json.loads(x) for x in path.read_text().splitlines()]
+    return [x for x in lines if x["dir"] == "rx"], [x for x in lines if x["dir"] == "tx"]
+
+
+def session(c: ProtoClient) -> None:
+    assert c.hello().accepted
+    assert c.enable().status & Status.ENABLED
+
+
+def stream_through_stall(c: ProtoClient, sim: SimPuma, stall_s: float, hold_after: int | None,
+                         after_s: float = 0.6) -> dict:
+    """Stream a slow cycloid on joint 1 (60 deg over 4 s); SIGSTOP sim-puma at 0.4 s for
+    ``stall_s``; after SIGCONT send only HEARTBEATs for ``after_s``.
+
+    ``hold_after``: like a controller that obeys PROTOCOL.md 6.4, send HOLD once this many
+    periods passed without a FEEDBACK, then HEARTBEATs; None: keep streaming through the stall.
+    Returns the cycle and angle of the newest set-point sent before SIGCONT.
+    """
+    pid = sim.proc.pid
+    fd = c.ser.fileno()
+    os.set_blocking(fd, False)
+    budget = [0]  # bytes written while sim-puma is stopped
+
+    def send(msg) -> bool:
+        """Write one whole frame unless the pty's buffer (~19 KB, not read while sim-puma is
+        stopped) would be full: a controller's full transmit queue drops frames."""
+        data = encode_frame(msg)
+        if stopped is not None and resumed is None:
+            if budget[0] + len(data) > STALL_TX_BUDGET:
+                return False
+            budget[0] += len(data)
+        assert os.write(fd, data) == len(data)
+        return True
+
+    t0 = time.monotonic()
+    k, last_fb_k, held, stopped, resumed = 0, 0, False, None, None
+    newest = (0, 0.0)
+    got: list = []
+    while True:
+        k += 1
+        now = time.monotonic()
+        if stopped is None and now - t0 >= 0.4:
+            os.kill(pid, signal.SIGSTOP)
+            stopped = now
+        if stopped is not None and resumed is None and now - stopped >= stall_s:
+            os.kill(pid, signal.SIGCONT)
+            resumed = now
+        if resumed is not None and now - resumed >= after_s:
+            break
+        if resumed is None and not held and hold_after is not None and k - last_fb_k > hold_after:
+            held = send(Hold(c.next_seq(), c.stamp()))
+        elif resumed is None and not held:
+            q1 = cycloid(60 * DEG, 4.0, k * T)
+            if send(Setpoint(c.next_seq(), c.stamp(), k, (q1,) + (0.0,) * 5)):
+                newest = (k, q1)
+        else:
+            send(Heartbeat(c.next_seq(), c.stamp()))
+        deadline = t0 + k * T
+        while (left := deadline - time.monotonic()) > 0:
+            ms = c.poll(left)
+            got += ms
+            if any(isinstance(m, Feedback) for m in ms):
+                last_fb_k = k
+    got += c.drain(0.1)
+    os.set_blocking(fd, True)
+    return {"cycle": newest[0], "q1": newest[1], "held": held, "faults": [m for m in got if isinstance(m, Fault)]}
+
+
+def split_at_gap(rx: list[dict], tx: list[dict], stall_s: float) -> tuple[float, float]:
+    """(t of the last frame read before the gap, t of the first read after it) in the record."""
+    ts = sorted({x["t"] for x in rx + tx})
+    gaps = [(b - a, a, b) for a, b in zip(ts, ts[1:])]
+    g, before, after = max(gaps)
+    assert g >= 0.8 * stall_s, f"no gap of ~{stall_s} s in the record (largest {g:.3f} s)"
+    return before, after
+
+
+# --------------------------------------------------------------------------- gap / backlog
+
+
+@pytest.mark.parametrize("stall_s", [0.5, 2.0])
+def test_gap_backlog_acts_only_on_the_newest_setpoint(tmp_path: Path, stall_s: float) -> None:
+    rec = tmp_path / "rec.jsonl"
+    with SimPuma(tmp_path, "--record", str(rec), "--miss-limit", "1500") as sim:  # 3 s > the stall
+        with ProtoClient(sim.link) as c:
+            session(c)
+            newest = stream_through_stall(c, sim, stall_s, hold_after=None)
+        assert sim.terminate() == 0
+    rx, tx = read_record(rec)
+    before, after = split_at_gap(rx, tx, stall_s)
+    drain = [x for x in rx if x["t"] == after]
+    assert len(drain) > 100  # the backlog: the set-points sent during the stall
+    applied = [x["cycle"] for x in drain if x["applied"]]
+    assert applied == [newest["cycle"]] == [drain[-1]["cycle"]]  # only the newest acted
+    assert not any(x["applied"] for x in rx if x["t"] > after)
+    # The backlog was answered once (its newest frame; HEARTBEATs may have joined it), and
+    # the arm never went beyond the newest set-point.
+    lo, hi = drain[0]["seq"], drain[-1]["seq"]
+    assert len([x for x in tx if lo <= x["reply_to"] <= hi]) <= 1
+    assert min(x["reply_to"] for x in tx if x["t"] >= after) >= hi
+    q_after = [math.degrees(x["q"][0]) for x in tx if x["t"] >= after]
+    assert max(q_after) <= math.degrees(newest["q1"]) + ENC_DEG + 0.01
+    assert q_after[-1] == pytest.approx(math.degrees(newest["q1"]), abs=0.05)  # and arrived
+
+
+@pytest.mark.parametrize("stall_s", [0.5, 2.0])
+def test_gap_with_hold_in_the_backlog_moves_nothing(tmp_path: Path, stall_s: float) -> None:
+    rec = tmp_path / "rec.jsonl"
+    with SimPuma(tmp_path, "--record", str(rec), "--miss-limit", "1500") as sim:
+        with ProtoClient(sim.link) as c:
+            session(c)
+            sent = stream_through_stall(c, sim, stall_s, hold_after=10)
+            fb = c.command(Heartbeat)
+        assert sim.terminate() == 0
+    assert sent["held"] and fb.status & Status.HOLDING and fb.fault == FaultCode.NONE
+    rx, tx = read_record(rec)
+    before, after = split_at_gap(rx, tx, stall_s)
+    drain = [x for x in rx if x["t"] == after]
+    assert drain and not any(x["applied"] for x in rx if x["t"] >= after)  # HOLD won
+    last_applied = [x for x in rx if x["applied"]][-1]
+    assert last_applied["t"] <= before
+    q_after = [math.degrees(x["q"][0]) for x in tx if x["t"] >= after]
+    assert max(q_after) - min(q_after) <= ENC_DEG  # no motion at all after the gap
+    assert q_after[0] == pytest.approx(math.degrees(last_applied["q"][0]), abs=0.02)  # at the held point
+
+
+@pytest.mark.parametrize("stall_s", [0.5, 2.0])
+def test_gap_beyond_the_miss_limit_is_a_timeout_and_moves_nothing(tmp_path: Path, stall_s: float) -> None:
+    rec = tmp_path / "rec.jsonl"
+    with SimPuma(tmp_path, "--record", str(rec)) as sim:  # the default miss limit, 10 periods
+        with ProtoClient(sim.link) as c:
+            session(c)
+            sent = stream_through_stall(c, sim, stall_s, hold_after=10)
+            fb = c.command(Heartbeat)
+            faults = sent["faults"]
+        assert sim.terminate() == 0
+    assert fb.fault == FaultCode.COMM_TIMEOUT and fb.status & Status.FAULTED
+    assert FaultCode.COMM_TIMEOUT in [f.code for f in faults]
+    rx, tx = read_record(rec)
+    before, after = split_at_gap(rx, tx, stall_s)
+    assert not any(x["applied"] for x in rx if x["t"] >= after)
+    q_after = [math.degrees(x["q"][0]) for x in tx if x["t"] >= after]
+    assert max(q_after) - min(q_after) <= ENC_DEG  # braked during the gap; still after it
+    assert all(x["fault"] == FaultCode.COMM_TIMEOUT for x in tx if x["t"] >= after)
+
+
+# --------------------------------------------------------------------------- stale set-points
+
+
+def test_repeated_stale_cycle_does_not_feed_the_watchdog(tmp_path: Path) -> None:
+    rec = tmp_path / "rec.jsonl"
+    with SimPuma(tmp_path, "--record", str(rec)) as sim, ProtoClient(sim.link) as c:
+        session(c)
+        assert c.setpoint(1, (0.001,) + (0.0,) * 5).applied_cycle == 1
+        t0 = time.monotonic()
+        for k in range(30):  # 30 periods of the same (old) cycle
+            c.send(Setpoint(c.next_seq(), c.stamp(), 1, (0.001,) + (0.0,) * 5))
+            while (left := t0 + (k + 1) * T - time.monotonic()) > 0:
+                c.poll(left)
+        f = c.recv(Fault, timeout=2.0)
+        fbs = [m for m in c.drain(0.1) if isinstance(m, Feedback)]
+    assert f.code == FaultCode.COMM_TIMEOUT and "10 consecutive periods" in f.detail
+    assert all(fb.applied_cycle == 1 for fb in fbs)
+    assert fbs and fbs[-1].fault == FaultCode.COMM_TIMEOUT and fbs[-1].missed >= 10
