@@ -20,7 +20,7 @@ import yaml
 from .controller import ControllerError, ControllerParams
 from .criteria import CRITERIA, Criterion
 from .posture import Posture
-from .robots import Robot, RobotError, load_robot
+from .robots import Robot, RobotError, describe_robot, load_robot
 from .tasks import DEFAULT_ORIENTATION, ORIENTATION_REPRESENTATIONS, TASK_TYPES, Task, TaskError, make_task
 from .trajectory import Cycloidal, Sampled, SpiralCircle, Trajectory, TrajectoryError
 
@@ -247,13 +247,18 @@ def _parse_doc(doc: Any, ctx: "_Ctx", text: str, source: str, base_dir: Path | N
     ctx.keys(doc, "", TOP_KEYS)
 
     # robot ------------------------------------------------------------------------------
-    robot_name = doc.get("robot", default_robot)
-    if not isinstance(robot_name, str):
-        raise ctx.err("robot", "missing: name a robot (puma562, puma562_extra_link, puma562_dh, iiwa14 or a DH .yaml)")
+    robot_spec = doc.get("robot", default_robot)
+    if not isinstance(robot_spec, (str, dict)):
+        raise ctx.err("robot", "missing: name a robot (puma562, puma562_extra_link, puma562_dh, iiwa14, a DH .yaml, "
+                      "a .urdf) or give {urdf: FILE, base: LINK, tip: LINK}")
     try:
-        robot = load_robot(robot_name, base_dir)
+        robot = load_robot(robot_spec, base_dir)
     except RobotError as exc:
+        field_, _, rest = str(exc).partition(": ")
+        if field_.startswith("robot.") and " " not in field_:     # "robot.tool.xyz_mm: ..." names its field
+            raise ctx.err(field_, rest) from None
         raise ctx.err("robot", str(exc)) from None
+    robot_name = describe_robot(robot_spec, base_dir)
 
     theta0 = None
     if doc.get("start_deg") is not None:
@@ -279,7 +284,7 @@ def _parse_doc(doc: Any, ctx: "_Ctx", text: str, source: str, base_dir: Path | N
         ctx.keys(t, path, TASK_KEYS[kind])
         spec = dict(t)
         if kind == "position" and "point" not in spec:
-            spec["point"] = "tip" if "tip" in robot.point_names else robot.point_names[-1]
+            spec["point"] = next((p for p in ("tool", "tip") if p in robot.point_names), robot.point_names[-1])
         if kind == "orientation":
             rep = spec.setdefault("representation", DEFAULT_ORIENTATION)
             if not isinstance(rep, str) or rep not in ORIENTATION_REPRESENTATIONS:

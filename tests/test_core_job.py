@@ -155,3 +155,35 @@ def test_orientation_representation_errors_name_the_field():
     assert "job.yaml:5: tasks[1].representation: unknown orientation representation 'euler'" in msg
     msg = err(ORI.replace("{type: orientation}", "{type: orientation, jacobian: exact}"))
     assert "tasks[1].jacobian" in msg and "equivalent_axis" in msg
+
+
+# -- robot mappings: tool frame, base frame (URDF robots: tests/test_core_urdf.py) ----------------
+FRAMED = """\
+name: framed
+robot:
+  name: iiwa14
+  tool: {xyz_mm: [0, 0, 150], rpy_deg: [0, 0, 90]}
+  base_frame: {xyz_mm: [1000, 0, 500], rpy_deg: [0, 0, 180]}
+start_deg: [0, 30, 0, -60, 0, 90, 0]
+tasks:
+  - {type: position}
+  - {type: orientation}
+"""
+
+
+def test_a_robot_mapping_gives_tool_and_base_frames():
+    job = parse_job(FRAMED, "job.yaml")
+    assert job.task_specs[0]["point"] == "tool" and job.row_names[:3] == ["x", "y", "z"]
+    assert job.robot_name == "iiwa14"
+    x = job.posture().x(job.theta0)
+    # iiwa14 flange at (610, 0, 597.7) mm pointing down; tool 150 mm further down; base turned 180 deg about z
+    np.testing.assert_allclose(x[:3] * 1e3, [1000 - 610, 0, 500 + 597.73 - 150], atol=0.01)
+
+
+def test_robot_mapping_errors_name_the_field_and_line():
+    msg = err(FRAMED.replace("xyz_mm: [0, 0, 150]", "xyz_mm: [0, 150]"))
+    assert msg.startswith("job.yaml:4: robot.tool.xyz_mm: must be a list of 3 finite numbers")
+    assert "robot.colour: unknown key" in err(FRAMED.replace("  name: iiwa14", "  name: iiwa14\n  colour: red"))
+    assert "exactly one of name" in err(FRAMED.replace("  name: iiwa14", "  name: iiwa14\n  urdf: arm.urdf"))
+    assert "robot.tip: applies to a urdf robot only" in err(FRAMED.replace("  name: iiwa14", "  name: iiwa14\n  tip: flange"))
+    assert "no such URDF file" in err(FRAMED.replace("  name: iiwa14", "  urdf: nowhere.urdf"))

@@ -72,6 +72,9 @@ class Robot:
         qd_max: joint speed limits (rad/s), shape (n,).
         joint_names: one name per model joint.
         point_names: names of the points tasks may track (e.g. "tip", "elbow").
+        qdd_max: joint acceleration limits (rad/s^2), shape (n,); inf where the model gives none.
+        tip_point: the named point at the origin of the end frame (the frame whose rotation
+            Kinematics.rotation is); a tool frame is attached there (:mod:`rakcd.robots.frames`).
     """
 
     name: str
@@ -82,13 +85,20 @@ class Robot:
     servo_joints: int = 0
     joint_names: list[str] = field(default_factory=list)
     point_names: tuple[str, ...] = ()
+    qdd_max: np.ndarray | None = None
+    tip_point: str = ""
 
     def __post_init__(self) -> None:
         if not self.servo_joints:
             self.servo_joints = self.n
+        if self.qdd_max is None:
+            self.qdd_max = np.full(self.n, np.inf)
+        if not self.tip_point and self.point_names:
+            self.tip_point = self.point_names[-1]
         if not self.joint_names:
             self.joint_names = [f"joint{j + 1}" for j in range(self.n)]
-        for label, arr in (("q_min", self.q_min), ("q_max", self.q_max), ("qd_max", self.qd_max)):
+        for label, arr in (("q_min", self.q_min), ("q_max", self.q_max), ("qd_max", self.qd_max),
+                           ("qdd_max", self.qdd_max)):
             if np.shape(arr) != (self.n,):
                 raise RobotError(f"{self.name}: {label} must have {self.n} entries, got {np.shape(arr)}")
         if np.any(self.q_min >= self.q_max):

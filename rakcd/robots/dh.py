@@ -1,7 +1,9 @@
 """Generic serial chain of revolute joints from standard Denavit-Hartenberg parameters (YAML).
 
 Frame i follows frame i-1 by T_i = Rz(theta_i + offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i).
-Joint i turns about z_{i-1} through o_{i-1}. File format (lengths in mm, angles in deg)::
+Joint i turns about z_{i-1} through o_{i-1}. The model is a :class:`~rakcd.robots.chain.SerialChain`
+(the same chain type a URDF loads into); :meth:`DHRobot.dh_params` gives the compiled fast path
+its DH form. File format (lengths in mm, angles in deg)::
 
     name: puma562_dh
     servo_joints: 6                 # optional, default = number of joints
@@ -22,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import Kinematics, Robot, RobotError
+from .base import RobotError
+from .chain import SerialChain
 
 _JOINT_KEYS = {"a", "alpha", "d", "offset", "min", "max", "speed", "name"}
 
@@ -33,52 +36,49 @@ def _num(value: object, where: str) -> float:
     return float(value)
 
 
-class DHRobot(Robot):
-    """A serial chain given by standard DH parameters (SI inside)."""
+def dh_transform(a: float, alpha: float, d: float) -> np.ndarray:
+    """The fixed part Tz(d) Tx(a) Rx(alpha) of a DH link transform (4 x 4, m)."""
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    return np.array([[1.0, 0.0, 0.0, a], [0.0, ca, -sa, 0.0], [0.0, sa, ca, d], [0.0, 0.0, 0.0, 1.0]])
+
+
+class DHRobot(SerialChain):
+    """A serial chain given by standard DH parameters (SI inside), as a :class:`SerialChain`.
+
+    DH frame k is link frame k of the chain times T_k = Tz(d_k) Tx(a_k) Rx(alpha_k): the joint
+    rotation Rz(theta_k + offset_k) comes first, so F_1 = I, F_k = T_{k-1} and the axes are z.
+    Points and the end frame given on DH frame k are moved onto link k through T_k.
+    """
 
     def __init__(self, name: str, a: np.ndarray, alpha: np.ndarray, d: np.ndarray, offset: np.ndarray,
                  q_min: np.ndarray, q_max: np.ndarray, qd_max: np.ndarray, points: dict[str, tuple[int, np.ndarray]],
                  end_frame: int | None = None, servo_joints: int = 0, joint_names: list[str] | None = None) -> None:
         n = len(a)
-        super().__init__(name=name, n=n, q_min=q_min, q_max=q_max, qd_max=qd_max, servo_joints=servo_joints,
-                         joint_names=joint_names or [], point_names=tuple(points) or ("flange",))
-        self.a, self.alpha, self.d, self.offset = a, alpha, d, offset
-        self.points = dict(points) or {"flange": (n, np.zeros(3))}
-        self.end_frame = n if end_frame is None else end_frame
-        for pname, (k, _) in self.points.items():
+        a, alpha, d, offset = (np.asarray(v, dtype=float) for v in (a, alpha, d, offset))
+        dh_points = dict(points) or {"flange": (n, np.zeros(3))}
+        end = n if end_frame is None else int(end_frame)
+        for pname, (k, _) in dh_points.items():
             if not 0 <= k <= n:
                 raise RobotError(f"{name}: point {pname!r} names frame {k}, but frames run 0..{n}")
-        if not 1 <= self.end_frame <= n:
+        if not 1 <= end <= n:
             raise RobotError(f"{name}: end_frame must be in 1..{n}")
-        self._ca, self._sa = np.cos(alpha), np.sin(alpha)
+        T = [dh_transform(a[k], alpha[k], d[k]) for k in range(n)]
+        fixed = np.array([np.eye(4)] + T[:-1])
 
-    def frames(self, q: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
-        """Rotations R_k and origins o_k of frames 0..n (world, m)."""
-        R = np.eye(3)
-        o = np.zeros(3)
-        rots, origins = [R], [o]
-        for i in range(self.n):
-            th = float(q[i]) + self.offset[i]
-            ct, st = math.cos(th), math.sin(th)
-            ca, sa = self._ca[i], self._sa[i]
-            Ri = np.array([[ct, -st * ca, st * sa], [st, ct * ca, -ct * sa], [0.0, sa, ca]])
-            pi = np.array([self.a[i] * ct, self.a[i] * st, self.d[i]])
-            o = o + R @ pi
-            R = R @ Ri
-            rots.append(R)
-            origins.append(o)
-        return rots, origins
+        def on_link(k: int, off: np.ndarray) -> tuple[int, np.ndarray]:
+            off = np.asarray(off, dtype=float)
+            return (k, off) if k == 0 else (k, T[k - 1][:3, 3] + T[k - 1][:3, :3] @ off)
+
+        chain_points = {pname: on_link(k, off) for pname, (k, off) in dh_points.items()}
+        super().__init__(name=name, fixed=fixed, axes=np.tile([0.0, 0.0, 1.0], (n, 1)), q_min=q_min, q_max=q_max,
+                         qd_max=qd_max, points=chain_points, end_link=end, end_rotation=T[end - 1][:3, :3],
+                         offsets=offset, servo_joints=servo_joints, joint_names=joint_names)
+        self.a, self.alpha, self.d, self.offset = a, alpha, d, offset
+        self.dh_points = dh_points
+        self.end_frame = end
 
     def dh_params(self):
-        return (self.a, self.alpha, self.d, self.offset, dict(self.points), self.end_frame)
-
-    def kinematics(self, q: np.ndarray) -> Kinematics:
-        rots, origins = self.frames(q)
-        axes = np.array([rots[i][:, 2] for i in range(self.n)])
-        orig = np.array(origins[: self.n])
-        pts = {name: (origins[k] + rots[k] @ off, k) for name, (k, off) in self.points.items()}
-        return Kinematics(q=np.asarray(q, dtype=float), axes=axes, origins=orig, points=pts,
-                          rotation=rots[self.end_frame], rotation_joints=self.end_frame)
+        return (self.a, self.alpha, self.d, self.offset, dict(self.dh_points), self.end_frame)
 
 
 def load_dh(path: str | Path) -> DHRobot:
