@@ -1,6 +1,15 @@
 #!/usr/bin/env python3
-"""Controller compute per cycle on Example 1 Case A for T_J = 2 ms, 100 ms and never (the paper's
-t2, t100, t_inf), and the offline real-time factor, with the baseline law measured in the same process.
+"""Controller compute per cycle on Example 1 Case A, both backends, update cycles shown separately.
+
+1. The real-time loop's cycle: ``AdaptiveController.step`` with X_d read from precomputed samples (as
+   the daemon's loop reads them, rakcd/daemon/plan.py), measured mode (X from the last set-point plus
+   a deviation), basic diagnostics, for T_J = 2 ms, 100 ms, never and the event trigger, on the numpy
+   and the compiled (numba) backend. "update" rows are the cycles that recompute G-hat (on the numpy
+   backend with eq 39's delay: the cycle it is due; its stages run in the next three cycles, which
+   count as the other cycles). A noise-floor row times a fixed pure-Python workload of about the same
+   median in the same loop: what this machine adds to any code of that length.
+2. Offline (``JobRun.step``, X_d evaluated in blocks of 512): the paper's t2 / t100 / t_inf ratios,
+   the baseline, and ``rakc sim``'s cost (full diagnostics, numpy backend) with its real-time factor.
 
 Prints median / p99 / p99.9 / max in microseconds. Usage: bench/bench_core.py [--repeat N]
 """
@@ -19,17 +28,77 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from rakcd.fastpath import HAVE_NUMBA  # noqa: E402
 from rakcd.job import load_job  # noqa: E402
 from rakcd.run import JobRun  # noqa: E402
+from rakcd.simulate import simulate  # noqa: E402
+
+SCHEDULES = (("T_J = 2 ms", dict(jacobian_period=0.002)), ("T_J = 100 ms", dict(jacobian_period=0.1)),
+             ("T_J = never", dict(jacobian_period=None)),
+             ("event trigger", dict(jacobian_period=None, jacobian_update="event")))
 
 
-def measure(job, diagnostics: str, repeat: int) -> tuple[np.ndarray, float, int]:
-    times = []
-    wall = 0.0
-    cycles = 0
+def stats(us: np.ndarray) -> str:
+    if us.size == 0:
+        return f"{'-':>8} {'-':>8} {'-':>8} {'-':>8}"
+    p = np.percentile(us, [50, 99, 99.9])
+    return f"{p[0]:>8.1f} {p[1]:>8.1f} {p[2]:>8.1f} {us.max():>8.1f}"
+
+
+def loop_cycles(job, repeat: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """(all cycle times, update cycle times) in us, and inversions per run, over ``repeat`` runs."""
+    n = int(round(job.duration / job.params.period))
+    probe = JobRun(job, diagnostics="basic")
+    xd, xdd = probe.trajectory.evaluate_many(np.arange(n) * job.params.period)
+    xd, xdd = np.ascontiguousarray(xd), np.ascontiguousarray(xdd)
+    times, upd = [], []
+    perf = time.perf_counter
+    inv = 0
+    for _ in range(repeat):
+        c = JobRun(job, diagnostics="basic").controller
+        q = c.theta.copy()
+        dev = np.full(q.shape, 1e-6)
+        for i in range(n):
+            qf = q + dev
+            t0 = perf()
+            q = c.step(xd[i], xdd[i], qf)
+            dt = (perf() - t0) * 1e6
+            times.append(dt)
+            if c.diag.updated:
+                upd.append(dt)
+        inv = c.inversions
+    return np.array(times), np.array(upd), inv
+
+
+def noise_floor(target_us: float, cycles: int) -> np.ndarray:
+    """The same timing loop around a fixed pure-Python workload of about ``target_us``."""
+    def work(k: int) -> float:
+        s = 0.0
+        for j in range(k):
+            s += j
+        return s
+    k = 100
+    for _ in range(3):                           # calibrate k to the target median
+        t = []
+        for _ in range(300):
+            t0 = time.perf_counter()
+            work(k)
+            t.append(time.perf_counter() - t0)
+        k = max(1, int(k * target_us / (np.median(t) * 1e6)))
+    perf = time.perf_counter
+    out = np.empty(cycles)
+    for i in range(cycles):
+        t0 = perf()
+        work(k)
+        out[i] = (perf() - t0) * 1e6
+    return out
+
+
+def offline(job, diagnostics: str, repeat: int) -> tuple[np.ndarray, float, int]:
+    times, wall, cycles = [], 0.0, 0
+    perf = time.perf_counter
     for _ in range(repeat):
         run = JobRun(job, diagnostics=diagnostics)
-        perf = time.perf_counter
         w0 = perf()
         while not run.done:
             t0 = perf()
@@ -40,38 +109,57 @@ def measure(job, diagnostics: str, repeat: int) -> tuple[np.ndarray, float, int]
     return np.array(times) * 1e6, wall, cycles
 
 
-def row(label: str, us: np.ndarray, wall: float, cycles: int, period: float) -> str:
-    p = np.percentile(us, [50, 99, 99.9])
-    rtf = cycles * period / wall
-    return f"{label:<34} {p[0]:>8.1f} {p[1]:>8.1f} {p[2]:>8.1f} {us.max():>8.1f} {rtf:>9.1f}x"
-
-
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--repeat", type=int, default=3, help="runs of 3 s per variant")
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeat", type=int, default=3, help="runs of 3 s (1500 cycles) per variant")
     args = ap.parse_args()
     base = load_job(ROOT / "examples" / "ex1_case_a_100ms.yaml")
+    period = base.params.period
     gc.collect()
     gc.freeze()
-    print(f"Example 1 Case A, {base.duration:g} s = {round(base.duration / base.params.period)} cycles per run, x{args.repeat}")
-    print(f"{'variant':<34} {'median':>8} {'p99':>8} {'p99.9':>8} {'max':>8} {'offline':>10}   (us per cycle)")
-    results = {}
+    gc.disable()                                 # as in the daemon's loop
+    backends = ["numpy"] + (["compiled"] if HAVE_NUMBA else [])
+    print(f"1. the loop's cycle: Example 1 Case A, measured mode, basic diagnostics, {args.repeat} x 1500 cycles per row (us)")
+    print(f"{'backend / schedule':<30} {'inv/run':>7} | {'all cycles: median':>18} {'p99':>8} {'p99.9':>8} {'max':>8} "
+          f"| {'update cycles: median':>21} {'p99':>8} {'p99.9':>8} {'max':>8}")
+    medians = {}
+    for backend in backends:
+        for label, kw in SCHEDULES:
+            job = replace(base, params=replace(base.params, backend=backend, **kw))
+            us, upd, inv = loop_cycles(job, args.repeat)
+            if kw.get("jacobian_period") == 0.1:
+                medians[backend] = float(np.median(us))
+            print(f"{backend + ', ' + label:<30} {inv:>7} | {stats(us):>45} | {stats(upd):>48}")
+    for backend, med in medians.items():
+        fl = noise_floor(med, 1500 * args.repeat)
+        print(f"{'noise floor ~ ' + backend + ' t100':<30} {'':>7} | {stats(fl):>45} |")
+    if not HAVE_NUMBA:
+        print("(compiled backend unavailable here: numba missing or JIT not allowed)")
+    gc.enable()
+
+    print()
+    print(f"2. offline (JobRun.step, X_d in blocks of 512, auto backend), {args.repeat} x 1500 cycles per row (us)")
+    print(f"{'variant':<42} {'median':>8} {'p99':>8} {'p99.9':>8} {'max':>8} {'offline':>10}")
+    med = {}
     for diag in ("off", "full"):
         for label, tj in (("T_J = 2 ms (t2)", 0.002), ("T_J = 100 ms (t100)", 0.1), ("T_J = never (t_inf)", None)):
             job = replace(base, params=replace(base.params, jacobian_period=tj))
-            us, wall, cyc = measure(job, diag, args.repeat)
-            results[(diag, tj)] = np.median(us)
-            print(row(f"{label}, diagnostics {diag}", us, wall, cyc, base.params.period))
+            us, wall, cyc = offline(job, diag, args.repeat)
+            med[(diag, tj)] = np.median(us)
+            print(f"{label + ', diagnostics ' + diag:<42} {stats(us)} {cyc * period / wall:>9.1f}x")
         job = replace(base, params=replace(base.params, baseline=True))
-        us, wall, cyc = measure(job, diag, args.repeat)
-        results[(diag, "baseline")] = np.median(us)
-        print(row(f"baseline (K = kI, pinv/cycle), {diag}", us, wall, cyc, base.params.period))
-    off = results
+        us, wall, cyc = offline(job, diag, args.repeat)
+        med[(diag, "baseline")] = np.median(us)
+        print(f"{'baseline (K = kI, pinv/cycle), ' + diag:<42} {stats(us)} {cyc * period / wall:>9.1f}x")
+    t0 = time.perf_counter()
+    simulate(base)
+    sim_wall = time.perf_counter() - t0
+    print(f"rakc sim's simulate() on Case A (full diagnostics): {sim_wall:.3f} s = {base.duration / sim_wall:.1f}x real time")
     print()
-    print(f"ratios (median, diagnostics off): t2/t100 = {off[('off', 0.002)] / off[('off', 0.1)]:.2f}, "
-          f"t_inf/t100 = {off[('off', None)] / off[('off', 0.1)]:.2f}, baseline/t100 = {off[('off', 'baseline')] / off[('off', 0.1)]:.2f}"
+    print(f"ratios (median, diagnostics off): t2/t100 = {med[('off', 0.002)] / med[('off', 0.1)]:.2f}, "
+          f"t_inf/t100 = {med[('off', None)] / med[('off', 0.1)]:.2f}, baseline/t100 = {med[('off', 'baseline')] / med[('off', 0.1)]:.2f}"
           f"  (paper, 1992 Sun: t2/t100 = 6.1, t_inf/t100 = 0.94)")
-    print(f"full diagnostics cost: {off[('full', 0.1)] / off[('off', 0.1)]:.2f}x the plain step at T_J = 100 ms")
+    print(f"full diagnostics cost: {med[('full', 0.1)] / med[('off', 0.1)]:.2f}x the plain step at T_J = 100 ms")
     return 0
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Iterator
 
 import numpy as np
 
@@ -223,13 +224,20 @@ class AdaptiveController:
                                   f"{': ' + JIT_UNAVAILABLE if JIT_UNAVAILABLE else ''}")
         self.inversions = 0
         self._last_update = 0
+        self._nu = params.nu
+        self._ee_prev = np.zeros((m, m))           # E_i-1 E_i-1^T of eq 32
         self._event = params.jacobian_update == "event" and not params.baseline
+        # numpy path, eq 39's delay: the update's work spread over the cycles after it is due
+        self._staged = (self._plan is None and not self._event and params.delay and not params.baseline
+                        and self._nu is not None and self._nu >= 4 and params.damping in ("manipulability", "none"))
+        self._stages: Iterator[None] | None = None
         if self._event:
-            from .trigger import compiled_mismatch_rate, mismatch_rate, row_inv_scale, update_due
+            from . import fastpath
+            from .trigger import mismatch_rate, row_inv_scale, update_due
             self._update_due = update_due
             self._inv_scale = row_inv_scale(posture.row_units, params.period, params.event_threshold_m_s,
                                             params.event_threshold_rad_s)
-            self._rate_fn = compiled_mismatch_rate if self._plan is not None and compiled_mismatch_rate else mismatch_rate
+            self._rate_fn = fastpath.mismatch_rate if self._plan is not None else mismatch_rate
             self._x_prev, self._q_prev = self.x0.copy(), theta0.copy()
             self._mismatch = 0.0
             self._own_error = not getattr(posture, "difference_error", True)
@@ -240,7 +248,6 @@ class AdaptiveController:
             self._x = np.zeros(m)
             self._kbuf = np.zeros((m, m))
             self._flip = 0
-            self._nu = params.nu
             from .fastpath import cycle
             self._cycle = cycle
 
@@ -260,9 +267,35 @@ class AdaptiveController:
             beta = beta_singular_value(s_min, p.beta0, p.sv0)
         else:
             beta = 0.0
-        if beta:                                      # J J^T + beta I, in place (eq 37)
+        return self._solve(jjt, jac, beta), w, beta
+
+    @staticmethod
+    def _solve(jjt: np.ndarray, jac: np.ndarray, beta: float) -> np.ndarray:
+        """G-hat = J^T (J J^T + beta I)^-1 (eq 37) from J J^T (overwritten)."""
+        if beta:
             jjt.flat[:: jjt.shape[0] + 1] += beta
-        return np.linalg.solve(jjt, jac).T, w, beta
+        return np.linalg.solve(jjt, jac).T
+
+    def _staged_update(self, theta: np.ndarray, kin) -> Iterator[None]:
+        """The numpy update of Theta_i in stages, one per cycle: kinematics, J, beta, G-hat.
+
+        With the delay of eq 39 the G-hat computed at l T_J is first used at (l+1) T_J, so its
+        work can be spread over the next cycles (same functions, same inputs: the same result,
+        bit for bit) instead of adding ~50 us to one cycle.
+        """
+        if kin is None:
+            kin = self.robot.kinematics(theta)
+            yield
+        jac = self._jacobian(kin)
+        yield
+        p = self.p
+        jjt = jac @ jac.T
+        d = float(np.linalg.det(jjt))
+        w = math.sqrt(d) if d > 0 else 0.0
+        beta = beta_manipulability(w, p.beta0, p.w0) if p.damping == "manipulability" else 0.0
+        yield
+        self._g_pending, self._j_pending = self._solve(jjt, jac, beta), jac
+        self.w, self.beta = w, beta
 
     def _inverse_compiled(self) -> tuple[np.ndarray, np.ndarray, float, float]:
         """J-hat, G-hat, w, beta at Theta_i in one compiled call (:func:`rakcd.fastpath.update`)."""
@@ -284,17 +317,29 @@ class AdaptiveController:
 
         ``kin``: the kinematics at Theta_i if the caller has them (None: computed here when due).
         """
+        if self._stages is not None:                  # the next stage of a staged update
+            if next(self._stages, StopIteration) is StopIteration:
+                self._stages = None
         if not self._due():
             return False
         i = self.i
         self.inversions += 1
         self._last_update = i
-        if self._plan is not None:
+        if self._staged and i > 0:
+            if self._stages is not None:              # not finished yet (cannot happen with nu >= 4)
+                for _ in self._stages:
+                    pass
+            self.g_hat, self.j_hat = self._g_pending, self._j_pending
+            self._stages = self._staged_update(self.theta.copy(), kin)
+            next(self._stages)
+        elif self._plan is not None:
             jac, g, self.w, self.beta = self._inverse_compiled()
         else:
             jac = self._jacobian(self.robot.kinematics(self.theta) if kin is None else kin)
             g, self.w, self.beta = self._inverse(jac)
-        if i == 0 or not self.p.delay or self.p.baseline or self._event:
+        if self._staged and i > 0:
+            pass
+        elif i == 0 or not self.p.delay or self.p.baseline or self._event:
             self.g_hat, self.j_hat = g, jac
             self._g_pending, self._j_pending = g, jac
         else:
@@ -309,7 +354,7 @@ class AdaptiveController:
         i = self.i
         if i == 0:
             return True
-        nu = self.p.nu
+        nu = self._nu
         if self._event:
             return self._update_due(i - self._last_update, self._mismatch, self.p.event_min_cycles, nu)
         return nu is not None and i % nu == 0
@@ -343,8 +388,12 @@ class AdaptiveController:
         if p.baseline:
             self.k = p.baseline_k * np.eye(self.m)
         elif self.i > 0:
-            self.k_i = self._c1 * self.k_i + self._c2 * (np.outer(e, e) + np.outer(self.e_prev, self.e_prev))
+            ee = e[:, None] * e                     # E_i E_i^T; E_i-1 E_i-1^T kept from the last cycle
+            self.k_i = self._c1 * self.k_i + self._c2 * (ee + self._ee_prev)
             self.k = self.kp + self.k_i
+            self._ee_prev = ee
+        else:
+            self._ee_prev = e[:, None] * e
         updated = self._update_inverse(kin if q_feedback is None else None)
         if self.criterion.every_cycle:
             self.criterion.gradient(self.theta, self.z)
@@ -399,7 +448,8 @@ class AdaptiveController:
         d.e, d.x, d.updated = e, x, updated
         d.w, d.beta, d.inversions = self.w, self.beta, self.inversions
         if self.p.diagnostics == "basic":
-            d.k_norm = float(np.linalg.norm(self.k))   # Frobenius: cheap upper bound of lambda_max
+            k = self.k.ravel()
+            d.k_norm = math.sqrt(float(k @ k))          # Frobenius: cheap upper bound of lambda_max
             return
         jac = self._jacobian(kin)
         h = np.eye(self.m) - jac @ self.g_hat

@@ -15,7 +15,8 @@ spacing. The controller evaluates the estimate at the end of a cycle and decides
 of the next one, the same on both backends; the new G-hat is used from the cycle it is computed
 in (no eq 39 delay: the update takes microseconds, not a T_J).
 
-Pure functions; ``mismatch_rate`` is compiled with numba when that is available (same code).
+Pure functions. :data:`rakcd.fastpath.mismatch_rate` is :func:`mismatch_rate` compiled (the same
+code), compiled with the cycle kernel before a run starts.
 """
 
 from __future__ import annotations
@@ -64,13 +65,3 @@ def row_inv_scale(row_units: list[str], period: float, threshold_m_s: float, thr
     """1 / (T_c * threshold) per posture row, for :func:`mismatch_rate` (rows in "m" or "rad")."""
     thr = np.array([threshold_m_s if u == "m" else threshold_rad_s for u in row_units], dtype=float)
     return 1.0 / (period * thr)
-
-
-#: :func:`mismatch_rate` compiled (numba), for the compiled backend; None where there is no JIT
-compiled_mismatch_rate = None
-try:
-    from .fastpath import HAVE_NUMBA, _jit
-    if HAVE_NUMBA:
-        compiled_mismatch_rate = _jit(mismatch_rate)
-except Exception:  # pragma: no cover - numba present but unusable: the plain function serves
-    compiled_mismatch_rate = None

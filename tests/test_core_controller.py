@@ -193,7 +193,8 @@ def test_posture_jacobian_equals_the_tasks_own_rows(robot_name):
 # -- the event trigger (rakcd.trigger), pure functions -----------------------------------------------
 
 def test_mismatch_rate_is_the_unpredicted_motion_in_thresholds():
-    from rakcd.trigger import compiled_mismatch_rate, mismatch_rate, row_inv_scale
+    from rakcd.fastpath import mismatch_rate as compiled_mismatch_rate
+    from rakcd.trigger import mismatch_rate, row_inv_scale
     rng = np.random.default_rng(4)
     j_hat = rng.normal(size=(4, 5))
     dq = rng.normal(scale=1e-3, size=5)
@@ -271,3 +272,22 @@ def test_event_update_is_used_at_once():
 def test_bad_event_and_backend_parameters_are_refused(field, value):
     with pytest.raises(ControllerError, match=field):
         ControllerParams(**{field: value}).validate()
+
+
+def test_staged_numpy_update_is_bit_for_bit_the_one_shot_update():
+    """The numpy backend spreads a delayed update over 3 cycles: the set-points do not change at all."""
+    from rakcd.job import load_job
+    from rakcd.run import JobRun
+    from dataclasses import replace
+    from pathlib import Path
+    job = load_job(Path(__file__).resolve().parents[1] / "examples" / "ex1_case_a_100ms.yaml")
+    job = replace(job, params=replace(job.params, backend="numpy"))
+    a, b = JobRun(job, diagnostics="basic"), JobRun(job, diagnostics="basic")
+    assert a.controller._staged
+    b.controller._staged = False
+    q = a.q.copy()
+    while not a.done:
+        qf = q + 1e-6                                   # measured mode: the stages include the kinematics
+        q = a.step(qf)
+        assert np.array_equal(q, b.step(qf))
+    assert a.controller.inversions == b.controller.inversions == 30
