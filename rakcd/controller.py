@@ -109,6 +109,8 @@ class ControllerParams:
             raise ControllerError(f"event_min_cycles must be a whole number >= 1, got {self.event_min_cycles!r}")
         if self.backend not in ("auto", "numpy", "compiled"):
             raise ControllerError(f"backend must be auto, numpy or compiled, got {self.backend!r}")
+        if self.backend == "compiled" and self.diagnostics == "full":
+            raise ControllerError("backend compiled does not compute full diagnostics: use basic or off, or backend numpy")
         if self.diagnostics not in ("full", "basic", "off"):
             raise ControllerError(f"diagnostics must be full, basic or off, got {self.diagnostics!r}")
         for name, v in (("kp", self.kp), ("k0", self.k0)):
@@ -215,8 +217,6 @@ class AdaptiveController:
         self._jacobian = PostureJacobian(posture)   # J (eq 5) in plain floats for the numpy path
         # compiled fast path of the per-cycle work (same equations), unless full diagnostics or numpy are asked for
         from .fastpath import JIT_UNAVAILABLE, make_plan
-        if params.backend == "compiled" and params.diagnostics == "full":
-            raise ControllerError("backend compiled does not compute full diagnostics: use basic or off, or backend numpy")
         use_plan = params.backend == "compiled" or (params.backend == "auto" and params.diagnostics != "full")
         self._plan = make_plan(posture, self.criterion) if use_plan else None
         if params.backend == "compiled" and self._plan is None:

@@ -34,7 +34,8 @@ MAX_DURATION_S = 3600.0
 TOP_KEYS = {"name", "description", "robot", "start_deg", "tasks", "criterion", "controller", "trajectory",
             "duration_s", "limits"}
 CONTROLLER_KEYS = {"period_ms", "jacobian_period_ms", "delay", "alpha", "sigma", "kp", "k0", "beta0", "w0",
-                   "damping", "sv0", "diagnostics", "baseline", "baseline_k"}
+                   "damping", "sv0", "diagnostics", "baseline", "baseline_k",
+                   "jacobian_update", "event_threshold_mm_s", "event_threshold_deg_s", "event_min_cycles"}
 LIMIT_KEYS = {"max_error_mm", "max_error_deg"}
 
 
@@ -348,6 +349,11 @@ def _parse_doc(doc: Any, ctx: "_Ctx", text: str, source: str, base_dir: Path | N
         diagnostics=cdoc.get("diagnostics", "basic"),
         baseline=cdoc.get("baseline", False),
         baseline_k=ctx.number(cdoc.get("baseline_k", 200.0), "controller.baseline_k", positive=True),
+        jacobian_update=cdoc.get("jacobian_update", "periodic"),
+        event_threshold_m_s=ctx.number(cdoc.get("event_threshold_mm_s", 35.0), "controller.event_threshold_mm_s", positive=True) / 1000.0,
+        event_threshold_rad_s=math.radians(ctx.number(cdoc.get("event_threshold_deg_s", math.degrees(0.05)),
+                                                      "controller.event_threshold_deg_s", positive=True)),
+        event_min_cycles=cdoc.get("event_min_cycles", 1),
     )
     try:
         params.validate()
