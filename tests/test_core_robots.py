@@ -95,3 +95,78 @@ def test_bad_dh_descriptions_are_refused_with_the_field(doc, words):
 def test_unknown_robot_names_the_choices():
     with pytest.raises(RobotError, match="puma562"):
         load_robot("puma999")
+
+
+# -- one chain type under DH and URDF; tool and base frames on any robot ---------------------------
+import pickle  # noqa: E402
+
+from rakcd.robots import FramedRobot, SerialChain  # noqa: E402
+from rakcd.robots.chain import rpy_matrix  # noqa: E402
+from rakcd.robots.frames import frame_from_spec  # noqa: E402
+
+
+def dh_product(robot, q):
+    """Frames 0..n by the textbook product of 4 x 4 DH matrices Rz(theta + offset) Tz(d) Tx(a) Rx(alpha)."""
+    T = np.eye(4)
+    frames = [T]
+    for i in range(robot.n):
+        th = q[i] + robot.offset[i]
+        ct, st, ca, sa = math.cos(th), math.sin(th), math.cos(robot.alpha[i]), math.sin(robot.alpha[i])
+        A = np.array([[ct, -st * ca, st * sa, robot.a[i] * ct], [st, ct * ca, -ct * sa, robot.a[i] * st],
+                      [0, sa, ca, robot.d[i]], [0, 0, 0, 1]])
+        T = T @ A
+        frames.append(T)
+    return frames
+
+
+@pytest.mark.parametrize("name", ["puma562_dh", "iiwa14"])
+def test_dh_robots_are_serial_chains_equal_to_the_dh_product(name):
+    robot = load_robot(name)
+    assert isinstance(robot, SerialChain) and robot.dh_params() is not None
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        q = rng.uniform(-3, 3, robot.n)
+        kin, frames = robot.kinematics(q), dh_product(robot, q)
+        for pname, (k, off) in robot.dh_points.items():
+            np.testing.assert_allclose(kin.point(pname), frames[k][:3, 3] + frames[k][:3, :3] @ off, atol=1e-12)
+        np.testing.assert_allclose(kin.rotation, frames[robot.end_frame][:3, :3], atol=1e-12)
+        for j in range(robot.n):      # joint j turns about z_{j-1} through o_{j-1}
+            np.testing.assert_allclose(kin.axes[j], frames[j][:3, 2], atol=1e-12)
+            np.testing.assert_allclose(kin.origins[j], frames[j][:3, 3], atol=1e-12)
+
+
+def test_rpy_is_urdfs_fixed_axis_convention():
+    r, p, y = 0.3, -0.7, 1.1
+    Rx = np.array([[1, 0, 0], [0, math.cos(r), -math.sin(r)], [0, math.sin(r), math.cos(r)]])
+    Ry = np.array([[math.cos(p), 0, math.sin(p)], [0, 1, 0], [-math.sin(p), 0, math.cos(p)]])
+    Rz = np.array([[math.cos(y), -math.sin(y), 0], [math.sin(y), math.cos(y), 0], [0, 0, 1]])
+    np.testing.assert_allclose(rpy_matrix(r, p, y), Rz @ Ry @ Rx, atol=1e-15)
+
+
+@pytest.mark.parametrize("name", ["puma562", "puma562_extra_link", "iiwa14"])
+def test_tool_and_base_frames_on_any_robot(name):
+    inner = load_robot(name)
+    base_spec, tool_spec = {"xyz_mm": [100, 200, 300], "rpy_deg": [10, -20, 30]}, {"xyz_mm": [5, -10, 120], "rpy_deg": [0, 90, 45]}
+    robot = load_robot({"name": name, "tool": tool_spec, "base_frame": base_spec})
+    assert isinstance(robot, FramedRobot) and robot.tip_point == "tool" and robot.n == inner.n
+    Tb, Tt = frame_from_spec(base_spec, "b"), frame_from_spec(tool_spec, "t")
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        q = rng.uniform(inner.q_min * 0.8, inner.q_max * 0.8)
+        ki, kf = inner.kinematics(q), robot.kinematics(q)
+        T_end = np.eye(4)
+        T_end[:3, :3], T_end[:3, 3] = ki.rotation, ki.point(inner.tip_point)
+        T_tool = Tb @ T_end @ Tt
+        np.testing.assert_allclose(kf.point("tool"), T_tool[:3, 3], atol=1e-12)
+        np.testing.assert_allclose(kf.rotation, T_tool[:3, :3], atol=1e-12)
+        np.testing.assert_allclose(kf.point(inner.point_names[0]), Tb[:3, :3] @ ki.point(inner.point_names[0]) + Tb[:3, 3], atol=1e-12)
+        for pname in robot.point_names:    # Whitney's columns still differentiate every point
+            num = np.array([(robot.kinematics(q + dq).point(pname) - robot.kinematics(q - dq).point(pname)) / 2e-6
+                            for dq in np.eye(inner.n) * 1e-6]).T
+            np.testing.assert_allclose(kf.point_jacobian(pname), num, atol=1e-6)
+    back = pickle.loads(pickle.dumps(robot))
+    np.testing.assert_array_equal(back.kinematics(q).point("tool"), robot.kinematics(q).point("tool"))
+
+
+def test_models_carry_acceleration_limits_inf_where_none_are_given():
+    assert np.all(np.isinf(load_robot("puma562").qdd_max)) and load_robot("iiwa14").qdd_max.shape == (7,)

@@ -23,7 +23,10 @@ from rakcd.robots.frames import frame_from_spec  # noqa: E402
 from rakcd.rotations import equivalent_axis, rotvec_to_matrix  # noqa: E402
 from rakcd.tasks import ElbowHeightTask, JointTask, OrientationTask, PositionTask, RotationVectorTask  # noqa: E402
 
-ERD = Path(importlib.metadata.distribution("example-robot-data").locate_file("cmeel.prefix/share/example-robot-data/robots"))
+try:
+    ERD = Path(importlib.metadata.distribution("example-robot-data").locate_file("cmeel.prefix/share/example-robot-data/robots"))
+except importlib.metadata.PackageNotFoundError:
+    pytest.skip("example-robot-data (test extra) is not installed", allow_module_level=True)
 PANDA = ERD / "panda_description/urdf/panda.urdf"
 UR5 = ERD / "ur_description/urdf/ur5_robot.urdf"
 IIWA = Path(rtbdata.__file__).parent / "xacro/kuka_description/kuka_lbr_iiwa/urdf/lbr_iiwa_14_r820.urdf"
