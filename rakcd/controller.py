@@ -227,10 +227,9 @@ class AdaptiveController:
         self._nu = params.nu
         self._ee_prev = np.zeros((m, m))           # E_i-1 E_i-1^T of eq 32
         self._event = params.jacobian_update == "event" and not params.baseline
-        # numpy path, eq 39's delay: the update's work spread over the cycles after it is due
-        self._staged = (self._plan is None and not self._event and params.delay and not params.baseline
-                        and self._nu is not None and self._nu >= 4 and params.damping in ("manipulability", "none"))
+        self._staged = self._can_stage()
         self._stages: Iterator[None] | None = None
+        self._plant: Posture | None = None
         if self._event:
             from . import fastpath
             from .trigger import mismatch_rate, row_inv_scale, update_due
@@ -250,6 +249,26 @@ class AdaptiveController:
             self._flip = 0
             from .fastpath import cycle
             self._cycle = cycle
+
+    def _can_stage(self) -> bool:
+        """Numpy path with eq 39's delay: the update's work can be spread over the cycles after it is due."""
+        p = self.p
+        return (self._plan is None and not self._event and p.delay and not p.baseline and self._nu is not None
+                and self._nu >= 4 and p.damping in ("manipulability", "none"))
+
+    def use_plant(self, plant: Posture) -> None:
+        """Offline robustness studies: X_i from ``plant`` (the same tasks on another model of the arm,
+        e.g. with perturbed link lengths) at the joints X is computed from, while J-hat and G-hat stay
+        those of this controller's model; full diagnostics then give ||H|| against the plant's
+        Jacobian. Runs on the numpy backend; call it before the first step."""
+        if self.i:
+            raise ControllerError("use_plant must be called before the first step")
+        self._plant = plant
+        self._plan = None
+        self._staged = self._can_stage()
+        if self._event:
+            from .trigger import mismatch_rate
+            self._rate_fn = mismatch_rate
 
     # -- pseudoinverse -------------------------------------------------------------------
     def _inverse(self, jac: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -382,7 +401,12 @@ class AdaptiveController:
         p = self.p
         q_x = self.theta if q_feedback is None else q_feedback
         kin = self.robot.kinematics(q_x)
-        x = self.posture.value(kin)
+        if self._plant is None:
+            kin_x = kin
+            x = self.posture.value(kin)
+        else:                                       # X from the plant's model (use_plant)
+            kin_x = self._plant.robot.kinematics(q_x)
+            x = self._plant.value(kin_x)
         e = self.posture.error(xd, x)               # X_d - X; log(R_d R^T) for rotation-vector rows
         xd_dot = self.posture.rate(xd, xd_dot)      # dX_d; omega_d for rotation-vector rows
         if p.baseline:
@@ -404,7 +428,7 @@ class AdaptiveController:
             omega += (p.gamma * null_scale) * (z - g @ (self.j_hat @ z))
         theta_next = self.theta + (0.5 * p.period) * (omega + self.omega_prev)
         if p.diagnostics != "off":
-            self._diagnose(kin, x, e, xd_dot, updated)
+            self._diagnose(kin_x, x, e, xd_dot, updated)
         if self._event:
             self._observe(x, q_x)
         self.omega_prev = omega

@@ -1,9 +1,17 @@
 """Offline simulation of a job: the controller against a perfect joint follower, as fast as possible.
 
 ``rakc sim JOB.yaml`` runs this and prints, per posture component (in X order, mm or deg), the
-maximum and mean |error|, the maximum joint speed, max ||H||, sign changes of det J, whether it
-diverged, cycles, compute time per cycle and the real-time factor. ``--baseline`` runs the
-comparison law (fixed K = k I, exact pseudoinverse every cycle) on the same job beside it.
+maximum and mean |error|, the maximum joint speed, max ||H||, sign changes of det J, the number of
+pseudoinverse updates, whether it diverged, cycles, compute time per cycle and the real-time
+factor. ``--baseline`` runs the comparison law (fixed K = k I, exact pseudoinverse every cycle) on
+the same job beside it; ``--jacobian-update event`` the event-triggered update (rakcd/trigger.py).
+
+Robustness to model error (issue 16 §3): ``--perturb-mm L --perturb-deg A --seed N`` gives the
+plant a model of its own (:func:`perturbed_robot`): every link length of the controller's DH
+description (each nonzero a_i, d_i and point offset component) off by L mm and every joint offset
+by A deg, each with a random sign. X then comes from the plant at the joints the controller
+commands, J-hat and G-hat from the controller's model, and X_d starts at the plant's X(Theta_0)
+(E(0) = 0: what is measured is how the model error disturbs tracking, not the static offset).
 """
 
 from __future__ import annotations
@@ -18,7 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .controller import ControllerError
 from .job import Job, JobError, load_job
+from .robots.base import Robot
 from .run import JobRun, RunError
 
 #: a component whose |error| exceeds this many times the job's error limit, or a non-finite value, is "diverged"
@@ -40,14 +50,48 @@ def _user_scale(units: list[str]) -> tuple[np.ndarray, list[str]]:
     return scale, ["mm" if u == "m" else "deg" for u in units]
 
 
+def perturbed_robot(robot: Robot, perturb_mm: float, perturb_deg: float, seed: int = 0) -> Robot:
+    """A plant model of ``robot``: its DH description with every link length (each nonzero a_i, d_i
+    and point offset component) off by ``perturb_mm`` mm and every joint offset by ``perturb_deg``
+    deg, each with a random sign (``numpy.random.default_rng(seed)``). Zero perturbation gives the
+    same kinematics as ``robot``. Raises RunError for a robot without a DH description."""
+    from .robots.dh import DHRobot
+
+    dh = robot.dh_params()
+    if dh is None:
+        raise RunError(f"robot {robot.name} has no DH description: it cannot be perturbed")
+    a, alpha, d, off, points, end_frame = dh
+    rng = np.random.default_rng(seed)
+    dl, dq = perturb_mm / 1000.0, math.radians(perturb_deg)
+
+    def shift(v: np.ndarray) -> np.ndarray:
+        v = np.asarray(v, dtype=float)
+        return v + dl * rng.choice([-1.0, 1.0], size=v.shape) * (v != 0)
+
+    a2, d2 = shift(a), shift(d)
+    off2 = np.asarray(off, dtype=float) + dq * rng.choice([-1.0, 1.0], size=len(a))
+    pts = {name: (frame, shift(o)) for name, (frame, o) in sorted(points.items())}
+    return DHRobot(name=f"{robot.name} (plant: {perturb_mm:g} mm, {perturb_deg:g} deg, seed {seed})", a=a2,
+                   alpha=np.asarray(alpha, dtype=float), d=d2, offset=off2, q_min=robot.q_min, q_max=robot.q_max,
+                   qd_max=robot.qd_max, points=pts, end_frame=end_frame, servo_joints=robot.servo_joints,
+                   joint_names=list(robot.joint_names))
+
+
 def simulate(job: Job, theta0: np.ndarray | None = None, baseline: bool = False,
-             diagnostics: str = "full", baseline_k: float | None = None) -> SimResult:
-    """Run ``job`` offline; every cycle is recorded."""
+             diagnostics: str = "full", baseline_k: float | None = None, plant: Robot | None = None) -> SimResult:
+    """Run ``job`` offline; every cycle is recorded. ``plant``: the arm's own model (see module docstring)."""
     if baseline:
         params = replace(job.params, baseline=True,
                          baseline_k=baseline_k if baseline_k is not None else job.params.baseline_k)
         job = replace(job, params=params)
+    if diagnostics == "full" and job.params.backend == "compiled":
+        job = replace(job, params=replace(job.params, backend="auto"))
     run = JobRun(job, theta0, diagnostics=diagnostics)
+    if plant is not None:
+        plant_posture = replace(job, robot=plant).posture()
+        run.controller.use_plant(plant_posture)
+        run.x0 = plant_posture.x(run.q)
+        run.trajectory.bind(run.x0)
     steps = int(math.ceil(job.duration / run.period - 1e-9))
     n, m = job.robot.n, run.posture.m
     tel = {
@@ -83,6 +127,11 @@ def simulate(job: Job, theta0: np.ndarray | None = None, baseline: bool = False,
     wall = perf() - wall0
     res = SimResult(job=job, label="baseline" if baseline else "adaptive", telemetry=tel)
     res.summary = summarize(job, tel, run, wall, diverged_at)
+    res.summary["inversions"] = ctrl.inversions
+    res.summary["jacobian_update"] = job.params.jacobian_update
+    if plant is not None:
+        res.summary["plant"] = plant.name
+        res.summary["plant_offset_at_start"] = [float(v) for v in (run.x0 - ctrl.x0) * _user_scale(job.row_units)[0]]
     return res
 
 
@@ -151,6 +200,11 @@ def format_table(results: list[SimResult]) -> str:
             out.append(f"  max ||H||              {s['max_h_norm']:.3f}")
         if s["det_j_sign_changes"] is not None:
             out.append(f"  det J sign changes     {s['det_j_sign_changes']}")
+        if "inversions" in s:
+            out.append(f"  pseudoinverse updates  {s['inversions']} ({s['jacobian_update']})")
+        if "plant" in s:
+            off = ", ".join(f"{v:.2f}" for v in s["plant_offset_at_start"])
+            out.append(f"  plant                  {s['plant']}; X(0) plant - model: {off} (mm / deg)")
         eb = s.get("error_bound") or {}
         if eb and eb.get("within_bound_pct") is None:
             out.append("  error bound q/k (eq 30) premise k > 0 held in no cycle (mismatch beyond the proof's limit)")
@@ -183,6 +237,22 @@ def write_telemetry(res: SimResult, path: Path) -> None:
     np.savetxt(path, data, delimiter=",", header=header, comments="", fmt="%.9g")
 
 
+def _with_overrides(job: Job, args: argparse.Namespace) -> Job:
+    """The job with the controller options given on the command line (user units -> SI)."""
+    kw: dict = {}
+    if args.jacobian_update:
+        kw["jacobian_update"] = args.jacobian_update
+    if args.event_threshold_mm_s is not None:
+        kw["event_threshold_m_s"] = args.event_threshold_mm_s / 1000.0
+    if args.event_threshold_deg_s is not None:
+        kw["event_threshold_rad_s"] = math.radians(args.event_threshold_deg_s)
+    if not kw:
+        return job
+    params = replace(job.params, **kw)
+    params.validate()
+    return replace(job, params=params)
+
+
 def sim_main(argv: list[str] | None = None) -> int:
     """``rakc sim JOB [--json F] [--telemetry F] [--plot DIR] [--baseline]``; returns an exit code."""
     ap = argparse.ArgumentParser(
@@ -197,14 +267,28 @@ def sim_main(argv: list[str] | None = None) -> int:
     ap.add_argument("--baseline-k", type=float, default=None, metavar="K", help="baseline gain k (1/s), default 200")
     ap.add_argument("--start-deg", type=float, nargs="+", metavar="DEG", help="start joints (deg), overriding start_deg")
     ap.add_argument("--robot", help="robot for a CSV job (default puma562_extra_link)")
+    ap.add_argument("--jacobian-update", choices=("periodic", "event"), help="override the job's controller.jacobian_update")
+    ap.add_argument("--event-threshold-mm-s", type=float, metavar="V", help="event trigger threshold, length rows (mm/s)")
+    ap.add_argument("--event-threshold-deg-s", type=float, metavar="V", help="event trigger threshold, angle rows (deg/s)")
+    ap.add_argument("--perturb-mm", type=float, default=0.0, metavar="L",
+                    help="plant model: every link length off by L mm (random sign)")
+    ap.add_argument("--perturb-deg", type=float, default=0.0, metavar="A",
+                    help="plant model: every joint offset off by A deg (random sign)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the perturbation's signs (default 0)")
     args = ap.parse_args(argv)
     try:
         job = load_job(args.job, default_robot=args.robot)
+        job = _with_overrides(job, args)
         theta0 = np.radians(args.start_deg) if args.start_deg else None
-        results = [simulate(job, theta0)]
+        plant = None
+        if args.perturb_mm or args.perturb_deg:
+            if args.perturb_mm < 0 or args.perturb_deg < 0:
+                raise RunError("--perturb-mm and --perturb-deg are tolerances: give them >= 0")
+            plant = perturbed_robot(job.robot, args.perturb_mm, args.perturb_deg, args.seed)
+        results = [simulate(job, theta0, plant=plant)]
         if args.baseline:
-            results.append(simulate(job, theta0, baseline=True, baseline_k=args.baseline_k))
-    except (JobError, RunError) as exc:
+            results.append(simulate(job, theta0, baseline=True, baseline_k=args.baseline_k, plant=plant))
+    except (JobError, RunError, ControllerError) as exc:
         print(f"rakc sim: {exc}", file=sys.stderr)
         return 4
     print(format_table(results))

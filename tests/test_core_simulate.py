@@ -215,3 +215,63 @@ def test_measured_mode_sees_a_stuck_joint_and_compensates():
             arm[3] = stuck                      # joint 4 does not move any more
     final_tip_error = np.abs(r.controller.e_prev[:3]).max()
     assert final_tip_error < 2e-3               # the redundant arm still reaches the goal
+
+
+# -- robustness to model error (issue 16 §3) -------------------------------------------------------
+
+def _max_err_mm(res):
+    return np.array([c["max_abs_error"] for c in res.summary["components"]])
+
+
+def test_unperturbed_plant_is_the_controllers_model():
+    """A plant with zero perturbation (the DH form of the closed-form PUMA) reproduces the nominal run."""
+    from rakcd.simulate import perturbed_robot
+    job = load_job(EX / "ex1_case_a_100ms.yaml")
+    plant = perturbed_robot(job.robot, 0.0, 0.0, seed=3)
+    rng = np.random.default_rng(0)
+    post, ppost = job.posture(), __import__("dataclasses").replace(job, robot=plant).posture()
+    for _ in range(10):
+        q = rng.uniform(job.robot.q_min, job.robot.q_max)
+        np.testing.assert_allclose(ppost.x(q), post.x(q), atol=1e-12)
+    a, b = simulate(job), simulate(job, plant=plant)
+    np.testing.assert_allclose(_max_err_mm(b), _max_err_mm(a), atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["ex1_case_a_100ms.yaml", "ex2_spiral_circle.yaml"])
+def test_perturbed_plant_differs_and_stays_bounded(name):
+    """1 mm on every link length and 0.5 deg on every joint offset: X comes from the plant, the
+    Jacobian from the controller's model. The run differs from the nominal one, does not diverge,
+    and its error stays within 2x the nominal maximum (and within the issue's bounds + 1 mm)."""
+    from rakcd.simulate import perturbed_robot
+    job = load_job(EX / name)
+    nominal = simulate(job)
+    plant = perturbed_robot(job.robot, 1.0, 0.5, seed=1)
+    p = simulate(job, plant=plant)
+    assert p.summary["plant_offset_at_start"] and max(abs(v) for v in p.summary["plant_offset_at_start"]) > 1.0
+    assert not p.summary["diverged"]
+    en, ep = _max_err_mm(nominal), _max_err_mm(p)
+    assert np.max(np.abs(ep - en)) > 0.01                      # the model error shows
+    assert np.all(ep <= 2.0 * en + 0.05)
+    bounds = dict(BOUNDS)[name]
+    comps = {c["name"]: c["max_abs_error"] for c in p.summary["components"]}
+    assert all(comps[k] <= v + 1.0 for k, v in bounds.items())
+    # the plant's X follows X_d: the final posture is the target, within the run's error
+    assert np.all(np.abs(p.telemetry["e"][-1]) * 1e3 < 2.0)
+
+
+def test_rakc_sim_perturb_and_event_options(tmp_path, capsys):
+    out = tmp_path / "s.json"
+    assert sim_main([str(EX / "ex1_case_a_100ms.yaml"), "--perturb-mm", "0.5", "--perturb-deg", "0.2", "--seed", "2",
+                     "--jacobian-update", "event", "--event-threshold-mm-s", "40", "--json", str(out)]) == 0
+    s = json.loads(out.read_text())
+    assert s["plant"].endswith("(plant: 0.5 mm, 0.2 deg, seed 2)") and s["jacobian_update"] == "event"
+    assert 0 < s["inversions"] < 100
+    assert "pseudoinverse updates" in capsys.readouterr().out
+    assert sim_main([str(EX / "ex1_case_a_100ms.yaml"), "--perturb-mm", "-1"]) == 4
+
+
+def test_inversions_in_the_summary():
+    s = simulate(load_job(EX / "ex1_case_a_100ms.yaml")).summary
+    assert s["inversions"] == 30 and s["jacobian_update"] == "periodic"
+    s = simulate(load_job(EX / "ex1_case_a_never.yaml")).summary
+    assert s["inversions"] == 1
