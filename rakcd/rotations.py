@@ -156,3 +156,55 @@ def left_jacobian(phi: np.ndarray) -> np.ndarray:
         a = (1.0 - math.cos(theta)) / theta**2
         b = (theta - math.sin(theta)) / theta**3
     return np.eye(3) + a * S + b * (S @ S)
+
+
+def rotvec_to_quaternion(phi: np.ndarray) -> tuple[float, float, float, float]:
+    """Unit quaternion (w, x, y, z) of the rotation vector ``phi`` (rad): (cos(theta/2), sin(theta/2) k)."""
+    x, y, z = float(phi[0]), float(phi[1]), float(phi[2])
+    theta = math.sqrt(x * x + y * y + z * z)
+    half = 0.5 * theta
+    f = math.sin(half) / theta if theta > 1e-8 else 0.5 - theta * theta / 48.0
+    return math.cos(half), f * x, f * y, f * z
+
+
+def quaternion_to_rotvec(w: float, x: float, y: float, z: float) -> np.ndarray:
+    """Rotation vector (rad, angle in [0, pi]) of a unit quaternion; q and -q give the same."""
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    sin_half = math.sqrt(x * x + y * y + z * z)
+    if sin_half < 1e-12:
+        return np.array([2.0 * x, 2.0 * y, 2.0 * z])
+    f = 2.0 * math.atan2(sin_half, w) / sin_half
+    return np.array([f * x, f * y, f * z])
+
+
+def rotvec_error(phi_d: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """log(exp(phi_d) exp(phi)^T) (rad): :func:`rotation_error` of two rotation vectors, via quaternions.
+
+    q_e = q_d conj(q); the same value as the matrix route to rounding, in plain floats (a few us).
+    """
+    w1, x1, y1, z1 = rotvec_to_quaternion(phi_d)
+    w2, x2, y2, z2 = rotvec_to_quaternion(phi)
+    # (w1, v1) (w2, -v2) = (w1 w2 + v1.v2, w2 v1 - w1 v2 - v1 x v2)
+    w = w1 * w2 + x1 * x2 + y1 * y2 + z1 * z2
+    x = w2 * x1 - w1 * x2 - (y1 * z2 - z1 * y2)
+    y = w2 * y1 - w1 * y2 - (z1 * x2 - x1 * z2)
+    z = w2 * z1 - w1 * z2 - (x1 * y2 - y1 * x2)
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return quaternion_to_rotvec(w / n, x / n, y / n, z / n)
+
+
+def left_jacobian_times(phi: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """J_l(phi) v (:func:`left_jacobian`) in plain floats: v + a phi x v + b phi x (phi x v)."""
+    px, py, pz = float(phi[0]), float(phi[1]), float(phi[2])
+    vx, vy, vz = float(v[0]), float(v[1]), float(v[2])
+    t2 = px * px + py * py + pz * pz
+    theta = math.sqrt(t2)
+    if theta < 1e-4:
+        a, b = 0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0
+    else:
+        a = (1.0 - math.cos(theta)) / t2
+        b = (theta - math.sin(theta)) / (t2 * theta)
+    cx, cy, cz = py * vz - pz * vy, pz * vx - px * vz, px * vy - py * vx
+    dx, dy, dz = py * cz - pz * cy, pz * cx - px * cz, px * cy - py * cx
+    return np.array([vx + a * cx + b * dx, vy + a * cy + b * dy, vz + a * cz + b * dz])

@@ -126,3 +126,17 @@ def test_left_jacobian_maps_rotation_vector_rates_to_angular_velocity():
         h = 1e-6
         W = (rotvec_to_matrix(phi + h * dphi) - rotvec_to_matrix(phi - h * dphi)) @ rotvec_to_matrix(phi).T / (2 * h)
         np.testing.assert_allclose([W[2, 1], W[0, 2], W[1, 0]], left_jacobian(phi) @ dphi, atol=1e-8)
+
+
+def test_quaternion_routes_equal_the_matrix_routes():
+    from rakcd.rotations import left_jacobian_times, rotvec_error, rotvec_to_quaternion, quaternion_to_rotvec
+    rng = np.random.default_rng(12)
+    for _ in range(300):
+        phi_d = random_axis(rng) * rng.uniform(0, 6.0)          # beyond pi too: the other branch
+        phi = random_axis(rng) * rng.choice([rng.uniform(0, math.pi), math.pi, 1e-10])
+        np.testing.assert_allclose(rotvec_error(phi_d, phi), rotation_error(rotvec_to_matrix(phi_d), rotvec_to_matrix(phi)),
+                                   atol=1e-9)
+        v = rng.normal(size=3)
+        np.testing.assert_allclose(left_jacobian_times(phi_d, v), left_jacobian(phi_d) @ v, atol=1e-12)
+        q = rotvec_to_quaternion(phi)
+        np.testing.assert_allclose(rotvec_to_matrix(quaternion_to_rotvec(*q)), rotvec_to_matrix(phi), atol=1e-12)

@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..robots.base import Kinematics
-from ..rotations import left_jacobian, rotation_error, rotation_vector, rotvec_to_matrix
+from ..rotations import left_jacobian_times, rotation_vector, rotvec_error
 from .base import Task
 
 
@@ -45,8 +45,8 @@ class RotationVectorTask(Task):
 
     def error(self, xd: np.ndarray, x: np.ndarray) -> np.ndarray:
         """log(exp(phi_d) exp(phi)^T) (rad): the orientation error, whatever the branch of phi or phi_d."""
-        return rotation_error(rotvec_to_matrix(xd), rotvec_to_matrix(x))
+        return rotvec_error(xd, x)
 
     def rate(self, xd: np.ndarray, xd_dot: np.ndarray) -> np.ndarray:
         """omega_d = J_l(phi_d) dphi_d/dt (rad/s), the desired angular velocity in the world frame."""
-        return left_jacobian(xd) @ xd_dot
+        return left_jacobian_times(xd, xd_dot)
