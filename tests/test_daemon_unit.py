@@ -19,7 +19,8 @@ from rakcd.daemon import config as C
 from rakcd.daemon.notify import Notifier
 from rakcd.daemon.rt import Histogram, wait_until
 from rakcd.daemon.store import Store, atomic_write
-from rakcd.daemon.telemetry import TelemetryWriter, read_telemetry
+from rakcd.daemon.shm import SharedBlock
+from rakcd.daemon.telemetry import RunFile, read_telemetry
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -187,31 +188,119 @@ def test_notifier_sends_datagrams_and_reads_watchdog(tmp_path: Path) -> None:
 # ----------------------------------------------------------------------------- telemetry
 
 
-def test_telemetry_chunks_then_torn_line_ignored(tmp_path: Path) -> None:
-    w = TelemetryWriter(chunk_rows=4)
-    w.start()
-    path = tmp_path / "run" / "telemetry.csv"
-    run = w.open_run(path, n_joints=2)
-    for i in range(10):
-        run.append((i * 0.002, i, i * 0.002, 1.0, (0.1 * i, 0.2), (0.1 * i, float("nan")),
-                    {"t": 0.0, "e": [i * 1e-3, 0.0], "beta": 0.5}, 12.5, 3.0, None))
-    assert w.wait_idle(3)
-    cols, rows, total = read_telemetry(path, 0, 100)
-    assert total == 8  # two full chunks written; 2 rows still in the loop's buffer
-    run.close()
-    assert w.wait_idle(3)
-    cols, rows, total = read_telemetry(path, 0, 100)
+def _ring_rows(shm: SharedBlock, serial: int, n: int, first: int, count: int,
+               diag: int) -> None:
+    """Fill ``count`` ring rows the way the loop does (serial, wall, cycle, t, rate, ...)."""
+    for i in range(first, first + count):
+        row = shm.ring_push()
+        assert row is not None
+        h = 5
+        row[:h] = (serial, i * 0.002, i, i * 0.002, 1.0)
+        row[h:h + n] = [0.1 * i] * n
+        row[h + n:h + 2 * n] = [float("nan")] * n
+        row[h + 2 * n:h + 2 * n + 3] = (12.5, 3.0, float("nan"))
+        row[h + 2 * n + 3:h + 2 * n + 3 + diag] = [i * 1e-3] * diag
+        shm.ring_commit()
+
+
+def test_telemetry_ring_to_indexed_file_then_torn_line_ignored(tmp_path: Path) -> None:
+    shm = SharedBlock.create(2)
+    _ring_rows(shm, 7, 2, 0, 10, 2)
+    f = RunFile(tmp_path / "telemetry.csv", 2, ["e_1", "e_2"])
+    rows = shm.ring_take()
+    assert rows.shape[0] == 10 and shm.ring_take().shape[0] == 0  # taken once
+    f.append(rows[rows[:, 0] == 7])
+    f.close()
+    cols, got, total = read_telemetry(tmp_path / "telemetry.csv", 0, 100)
     assert total == 10
     assert cols[:4] == ["wall_s", "cycle", "t", "rate"]
-    assert "e_1" in cols and "e_2" in cols and "beta" in cols and cols[-3:] == [
-        "compute_us", "lateness_us", "rtt_us"]
-    r = dict(zip(cols, rows[3]))
+    assert cols[4:8] == ["q_cmd_1", "q_cmd_2", "q_meas_1", "q_meas_2"]
+    assert cols[8:] == ["e_1", "e_2", "compute_us", "lateness_us", "rtt_us"]
+    r = dict(zip(cols, got[3]))
     assert r["cycle"] == 3 and r["e_1"] == pytest.approx(3e-3) and r["q_meas_2"] is None
-    with open(path, "a") as f:
-        f.write("0.5,99,0.1")  # a SIGKILL in the middle of a write
-    _, rows2, total2 = read_telemetry(path, 8, 100)
+    assert r["compute_us"] == 12.5 and r["rtt_us"] is None
+    _, page, _ = read_telemetry(tmp_path / "telemetry.csv", 7, 2)  # a page by seek
+    assert [p[1] for p in page] == [7, 8]
+    with open(tmp_path / "telemetry.csv", "a") as fh:
+        fh.write("0.5,99,0.1")  # a SIGKILL in the middle of a write
+    _, rows2, total2 = read_telemetry(tmp_path / "telemetry.csv", 8, 100)
     assert total2 == 10 and len(rows2) == 2
-    w.stop()
+    shm.close()
+
+
+def test_telemetry_index_counts_only_rows_on_disk(tmp_path: Path) -> None:
+    """The index is written after the rows; an index entry past the end is not a row."""
+    shm = SharedBlock.create(1)
+    _ring_rows(shm, 1, 1, 0, 5, 0)
+    f = RunFile(tmp_path / "telemetry.csv", 1, [])
+    f.append(shm.ring_take())
+    f.close()
+    data = (tmp_path / "telemetry.csv").read_bytes()
+    (tmp_path / "telemetry.csv").write_bytes(data[:-10])  # the last row torn
+    _, rows, total = read_telemetry(tmp_path / "telemetry.csv", 0, 100)
+    assert total == 4 and len(rows) == 4
+    shm.close()
+
+
+def test_ring_full_drops_instead_of_waiting() -> None:
+    from rakcd.daemon.shm import RING_ROWS
+
+    shm = SharedBlock.create(1)
+    for _ in range(RING_ROWS):
+        assert shm.ring_push() is not None
+        shm.ring_commit()
+    assert shm.ring_push() is None  # full: the loop counts a drop, never waits
+    assert shm.ring_take(most=10).shape[0] == 10
+    assert shm.ring_push() is not None  # room again
+    shm.close()
+
+
+def test_status_block_seqlock_snapshot() -> None:
+    from rakcd.daemon.shm import F
+
+    shm = SharedBlock.create(3)
+    shm.begin()
+    shm.fields[F["state"]] = 3
+    shm.q_meas[:] = (0.1, 0.2, 0.3)
+    # mid-write (odd sequence): a reader retries, then returns what is there
+    assert int(shm.seq[0]) % 2 == 1
+    shm.end()
+    snap = shm.snapshot()
+    assert snap[F["state"]] == 3 and list(snap[len(F):len(F) + 3]) == [0.1, 0.2, 0.3]
+    other = SharedBlock(shm.fd, 3)  # the other process maps the same memfd
+    assert other.snapshot()[F["state"]] == 3
+    other.close()
+    shm.close()
+
+
+def test_channel_messages_and_descriptors_never_block_the_loop_end() -> None:
+    from rakcd.daemon.channel import Channel, ChannelClosed, pair
+
+    a, b = pair()
+    svc, loop = Channel(a, blocking=True), Channel(b, blocking=False)
+    assert loop.poll() == []  # nothing waiting: returns at once
+    fd = os.memfd_create("t")
+    os.write(fd, b"samples")
+    svc.send({"op": "start_job", "id": 1}, [fd])
+    os.close(fd)
+    (msg, fds), = loop.poll()
+    assert msg == {"op": "start_job", "id": 1} and len(fds) == 1
+    assert os.pread(fds[0], 7, 0) == b"samples"
+    os.close(fds[0])
+    sent = 0
+    while loop.backlog == 0:  # fill the socket: further sends queue, they never block
+        assert loop.send({"op": "log", "msg": "x" * 1000})
+        sent += 1
+    assert loop.send({"op": "state"}) and loop.backlog == 2
+    for _ in range(sent + 2):
+        svc.recv()
+    loop.flush()
+    assert loop.backlog == 0
+    svc.close()
+    with pytest.raises(ChannelClosed):
+        for _ in range(3):
+            loop.poll()
+    loop.close()
 
 
 def test_store_atomic_jobs_and_interrupted_runs(tmp_path: Path) -> None:

@@ -166,20 +166,13 @@ SETTINGS: tuple[Setting, ...] = (
             "run the loop thread under SCHED_FIFO when permitted (a log line says when not)"),
     Setting("fifo_priority", int, 50, "SCHED_FIFO priority of the loop thread",
             check=_range(1, 99)),
-    Setting("helper_priority", int, 0,
-            "SCHED_FIFO priority of the client and telemetry threads when the loop runs "
-            "SCHED_FIFO (0 = SCHED_OTHER): they share the GIL with the loop, and one preempted "
-            "while holding it would stall the loop", check=_range(0, 98)),
-    Setting("mlockall", bool, True, "lock the process memory (mlockall) when permitted"),
+    Setting("mlockall", bool, True, "lock the real-time process's memory (mlockall, MCL_ONFAULT) when permitted"),
     Setting("cpu", int, None,
             "CPU the loop thread is pinned to (default: the last CPU the process may use; "
             "-1 disables pinning)", nullable=True, check=_range(-1, 4095)),
     Setting("spin_us", float, 200.0,
             "sleep until this long before each deadline, then spin", unit="us",
             check=_range(0, 2000)),
-    Setting("switch_interval_us", float, 50.0,
-            "Python GIL switch interval: the longest a client thread delays the loop's wake-up "
-            "(kept below spin_us)", unit="us", check=_range(5, 5000)),
     Setting("loop_backend", str, "numpy",
             "implementation of the controller cycle in the real-time process: numpy, or "
             "compiled (numba; ~150 MiB more locked memory, needs W+X memory)",
@@ -227,11 +220,9 @@ class Config:
     stop_time_s: float = 0.5
     sched_fifo: bool = True
     fifo_priority: int = 50
-    helper_priority: int = 0
     mlockall: bool = True
     cpu: int | None = None
     spin_us: float = 200.0
-    switch_interval_us: float = 50.0
     loop_backend: str = "numpy"
     with_velocity: bool = False
     telemetry_chunk_rows: int = 250
@@ -415,9 +406,6 @@ def validate_semantics(cfg: Config, sources: dict[str, str] | None = None) -> No
     problem = baud_problem(cfg.port, cfg.baud, n_servo, cfg.period_s, cfg.with_velocity)
     if problem:
         raise ConfigError("baud", problem, sources.get("baud", "default"))
-    if cfg.helper_priority >= cfg.fifo_priority:
-        raise ConfigError("helper_priority", f"must be below fifo_priority "
-                          f"({cfg.fifo_priority})", sources.get("helper_priority", "default"))
     if cfg.spin_us * 1e-6 >= cfg.period_s:
         raise ConfigError("spin_us", f"must be shorter than the period "
                           f"({cfg.period_s * 1e6:g} us)", sources.get("spin_us", "default"))

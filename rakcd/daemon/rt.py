@@ -27,6 +27,7 @@ log = logging.getLogger("rakcd.rt")
 
 MCL_CURRENT = 1
 MCL_FUTURE = 2
+MCL_ONFAULT = 4  # lock pages as they are touched, not every mapping whole
 
 
 @dataclass
@@ -45,13 +46,16 @@ class RtReport:
 
 
 def _mlockall() -> str | None:
-    """mlockall(MCL_CURRENT|MCL_FUTURE) via ctypes; returns an error text or None."""
+    """mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) via ctypes; an error text or None.
+
+    With MCL_ONFAULT only the pages the process has touched (and touches) are locked, not every
+    mapped library whole: the loop prefaults its working set before it calls this."""
     name = ctypes.util.find_library("c") or "libc.so.6"
     try:
         libc = ctypes.CDLL(name, use_errno=True)
     except OSError as exc:
         return f"cannot load libc: {exc}"
-    if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) != 0:
         err = ctypes.get_errno()
         return f"{os.strerror(err)} (errno {err})"
     return None
@@ -99,33 +103,6 @@ def setup_loop_thread(fifo: bool, priority: int, mlock: bool, cpu: int | None) -
     for m in msgs:
         log.info("%s", m)
     return rep
-
-
-_boosted = threading.local()
-_helper_priority = 0  # SCHED_FIFO priority for helper threads; 0 = leave them SCHED_OTHER
-
-
-def set_helper_priority(priority: int) -> None:
-    """Helper threads started after this (client, writer) call :func:`boost_helper`."""
-    global _helper_priority
-    _helper_priority = priority
-
-
-def boost_helper() -> None:
-    """Called at the start of a helper thread: run it SCHED_FIFO at the helper priority.
-
-    The loop shares the GIL with these threads; one of them preempted by an ordinary process
-    while it holds the GIL would stall the loop until the scheduler runs it again. At the
-    lowest real-time priority they are not preempted by ordinary processes (and still yield
-    to the loop, which runs at a higher priority).
-    """
-    if _helper_priority <= 0 or getattr(_boosted, "done", False):
-        return
-    _boosted.done = True
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(_helper_priority))
-    except OSError:
-        pass
 
 
 def wait_until(deadline_ns: int, spin_ns: int, fd: int | None = None,

@@ -189,9 +189,6 @@ class ControlServer:
     # ------------------------------------------------------------------ one client
 
     def _client(self, conn: socket.socket) -> None:
-        from .rt import boost_helper
-
-        boost_helper()
         buf = bytearray()
         scan = 0                       # bytes of buf already searched for a newline
         try:
