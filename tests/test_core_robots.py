@@ -170,3 +170,21 @@ def test_tool_and_base_frames_on_any_robot(name):
 
 def test_models_carry_acceleration_limits_inf_where_none_are_given():
     assert np.all(np.isinf(load_robot("puma562").qdd_max)) and load_robot("iiwa14").qdd_max.shape == (7,)
+
+
+def test_chain_params_reproduce_the_kinematics():
+    """The arrays offered to a compiled twin of the chain give the same frames by the documented recurrence."""
+    robot = load_robot("iiwa14")
+    c = robot.chain_params()
+    q = np.radians([10, -20, 30, -40, 50, -60, 70])
+    R, p = np.eye(3), np.zeros(3)
+    links = [(R, p)]
+    for k in range(robot.n):
+        th = q[k] + c["offsets"][k]
+        p = p + R @ c["t"][k]
+        R = R @ (c["A"][k] + math.sin(th) * c["B"][k] + (1 - math.cos(th)) * c["C"][k])
+        links.append((R, p))
+    kin = robot.kinematics(q)
+    for name, k, off in zip(robot.point_names, c["point_links"], c["point_offsets"]):
+        np.testing.assert_allclose(kin.point(name), links[k][1] + links[k][0] @ off, atol=1e-12)
+    np.testing.assert_allclose(kin.rotation, links[int(c["end_link"])][0] @ c["end_rotation"], atol=1e-12)

@@ -1,5 +1,5 @@
-"""URDF robots (issue 14 §1) on URDFs nobody here wrote: Panda and UR5 (example-robot-data), the
-KUKA iiwa 14 (rtb-data). Forward kinematics and every task Jacobian cross-checked against
+"""URDF robots (issue 14 §1) on URDFs nobody here wrote: Panda, UR5 and Kinova Jaco 2 (example-robot-data),
+the KUKA iiwa 14 (rtb-data). Forward kinematics and every task Jacobian cross-checked against
 Pinocchio to 1e-9 over random joints, and against central differences; limits, refusals, tool and
 base frames, pickling, the lean import, and Panda jobs run offline."""
 
@@ -29,6 +29,7 @@ except importlib.metadata.PackageNotFoundError:
     pytest.skip("example-robot-data (test extra) is not installed", allow_module_level=True)
 PANDA = ERD / "panda_description/urdf/panda.urdf"
 UR5 = ERD / "ur_description/urdf/ur5_robot.urdf"
+JACO = ERD / "kinova_description/robots/kinova.urdf"
 IIWA = Path(rtbdata.__file__).parent / "xacro/kuka_description/kuka_lbr_iiwa/urdf/lbr_iiwa_14_r820.urdf"
 
 #: (id, file, base link, tip link, a mid-chain link for the point and height tasks)
@@ -36,6 +37,7 @@ ARMS = [
     ("panda", PANDA, "panda_link0", "panda_link8", "panda_link4"),
     ("ur5", UR5, "base_link", "tool0", "forearm_link"),
     ("iiwa14", IIWA, "base_link", "tool0", "link_4"),
+    ("jaco2", JACO, "base", "j2s6s200_end_effector", "j2s6s200_link_3"),     # continuous joints 1, 4, 6
 ]
 ATOL = 1e-9
 
@@ -56,12 +58,17 @@ class Pin:
         self.m = pin.buildModelFromUrdf(str(path))
         self.d = self.m.createData()
         self.idx = [self.m.joints[self.m.getJointId(name)].idx_q for name in robot.joint_names]
+        self.unbounded = [self.m.joints[self.m.getJointId(name)].nq == 2 for name in robot.joint_names]  # (cos, sin)
         self.cols = [self.m.joints[self.m.getJointId(name)].idx_v for name in robot.joint_names]
         self.base = base
 
     def at(self, q: np.ndarray) -> None:
         qp = pin.neutral(self.m)
-        qp[self.idx] = q
+        for i, v, unbounded in zip(self.idx, q, self.unbounded):
+            if unbounded:
+                qp[i], qp[i + 1] = math.cos(v), math.sin(v)
+            else:
+                qp[i] = v
         pin.computeJointJacobians(self.m, self.d, qp)
         pin.updateFramePlacements(self.m, self.d)
         self._bMo = self.d.oMf[self.m.getFrameId(self.base)].inverse()
@@ -193,6 +200,13 @@ def test_limits_come_from_the_urdf_and_joint_limits_yaml_only_tightens(tmp_path)
     limited = load(PANDA, "panda_link0", "panda_link8", joint_limits=str(tmp_path / "joint_limits.yaml"))
     np.testing.assert_allclose(limited.qdd_max, [15, 7.5, 10, 12.5, 15, 20, 20])
     assert limited.qd_max[0] == 1.0 and limited.q_max[0] == 2.0 and limited.q_min[0] == pytest.approx(-2.8973)
+
+
+def test_continuous_joints_get_bounded_limits():
+    jaco = load(JACO, "base", "j2s6s200_end_effector")
+    np.testing.assert_allclose(np.degrees(jaco.q_min[[0, 3, 5]]), -360.0)
+    np.testing.assert_allclose(np.degrees(jaco.q_max[[0, 3, 5]]), 360.0)
+    assert jaco.q_min[1] == pytest.approx(0.820304748437)
 
 
 def test_what_cannot_be_a_chain_is_refused_by_name(tmp_path):

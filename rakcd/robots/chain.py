@@ -91,6 +91,20 @@ class SerialChain(Robot):
         self._t = np.ascontiguousarray(fixed[:, :3, 3])
         self._u = np.einsum("kij,kj->ki", self._A, self.axes_local)
 
+    def chain_params(self) -> dict[str, np.ndarray]:
+        """The constant arrays of :meth:`link_frames`, for a compiled twin of it (read-only).
+
+        ``A, B, C`` (n, 3, 3): R(F_k) Rot(u_k, t) = A_k + sin(t) B_k + (1 - cos t) C_k; ``t`` (n, 3): the
+        translation of F_k; ``u`` (n, 3): the joint axis in link frame k-1; ``offsets`` (n,);
+        ``point_links`` / ``point_offsets``: the named points in :attr:`point_names` order; ``end_link``
+        and ``end_rotation``. One cycle: p += R t_k; a_k = R u_k; o_k = p; R = R (A_k + s B_k + c C_k).
+        """
+        names = list(self.points)
+        return {"A": self._A, "B": self._B, "C": self._C, "t": self._t, "u": self._u, "offsets": self.offsets,
+                "point_links": np.array([self.points[p][0] for p in names], dtype=np.int64),
+                "point_offsets": np.array([self.points[p][1] for p in names]),
+                "end_link": np.int64(self.end_link), "end_rotation": self.end_rotation}
+
     def link_frames(self, q: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray, np.ndarray]:
         """Rotations and origins (world, m) of link frames 0..n, and joint axes a_k and origins o_k."""
         th = np.asarray(q, dtype=float) + self.offsets

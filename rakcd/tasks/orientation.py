@@ -2,6 +2,10 @@
 
 Jacobian: ``exact`` = d(phi)/dq = L(phi) J_w (L of :func:`rotvec_rate_matrix`), or ``geometric``
 = the angular-velocity Jacobian J_w itself (ERRATA: both track within 0.05 mm on Example 2).
+
+The paper's representation (job key ``representation: equivalent_axis``): the error phi_d - phi
+jumps by 2 pi where the rotation passes 180 deg and L(phi) is singular there, so a tool pointing
+down diverges. New jobs get :class:`~rakcd.tasks.rotation_vector.RotationVectorTask` instead.
 """
 
 from __future__ import annotations
