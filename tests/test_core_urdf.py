@@ -298,3 +298,17 @@ def test_a_panda_job_from_its_urdf_runs_offline(tmp_path):
     assert x0[2] > 0.75                                       # the base frame lifts the arm onto a 750 mm table
     z_tool = rotvec_to_matrix(x0[3:])[:, 2]
     assert math.degrees(math.acos(-z_tool[2])) < 1.0           # this start points the hand down
+
+
+def test_bad_joint_limits_files_are_refused_without_echoing_them(tmp_path):
+    bad = tmp_path / "limits.yaml"
+    bad.write_text("secret: [unclosed\n")
+    with pytest.raises(RobotError, match="not a joint_limits YAML file") as info:
+        load(PANDA, "panda_link0", "panda_link8", joint_limits=str(bad))
+    assert "secret" not in str(info.value)
+    bad.write_text("joint_limits: {panda_joint9: {max_acceleration: 3}}\n")
+    with pytest.raises(RobotError, match="not on the chain: panda_joint9"):
+        load(PANDA, "panda_link0", "panda_link8", joint_limits=str(bad))
+    bad.write_text("joint_limits: {panda_joint1: {has_acceleration_limits: true, max_acceleration: -3}}\n")
+    with pytest.raises(RobotError, match="must be positive"):
+        load(PANDA, "panda_link0", "panda_link8", joint_limits=str(bad))

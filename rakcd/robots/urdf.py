@@ -150,8 +150,12 @@ def _read_joint_limits(path: Path) -> dict[str, dict[str, float]]:
 
     try:
         doc = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise RobotError(f"{path}: cannot read joint limits: {exc}") from None
+    except OSError as exc:
+        raise RobotError(f"{path}: cannot read joint limits: {exc.strerror}") from None
+    except (yaml.YAMLError, UnicodeDecodeError, ValueError) as exc:   # the problem and line, not the file's text
+        mark = getattr(exc, "problem_mark", None)
+        where = f" (line {mark.line + 1})" if mark is not None else ""
+        raise RobotError(f"{path}: not a joint_limits YAML file: {getattr(exc, 'problem', None) or type(exc).__name__}{where}") from None
     table = doc.get("joint_limits") if isinstance(doc, dict) else None
     if not isinstance(table, dict):
         raise RobotError(f"{path}: expected a mapping joint_limits: {{JOINT: {{max_acceleration: ...}}}}")
