@@ -240,14 +240,8 @@ def parse_job(text: str, source: str = "<job>", base_dir: Path | None = None,
         raise JobError("", f"invalid job ({type(exc).__name__}: {exc})", source) from None
 
 
-def _parse_doc(doc: Any, ctx: "_Ctx", text: str, source: str, base_dir: Path | None,
-               default_robot: str | None) -> Job:
-    """The checks of :func:`parse_job` on the loaded document."""
-    if not isinstance(doc, dict):
-        raise ctx.err("", "a job file must be a YAML mapping (key: value lines)")
-    ctx.keys(doc, "", TOP_KEYS)
-
-    # robot ------------------------------------------------------------------------------
+def _parse_robot(doc: dict, ctx: "_Ctx", base_dir: Path | None, default_robot: str | None) -> tuple[Robot, str]:
+    """``robot:`` (a name, a file or a mapping, see docs/JOBS.md "Robots") -> (model, robot_name)."""
     robot_spec = doc.get("robot", default_robot)
     if not isinstance(robot_spec, (str, dict)):
         raise ctx.err("robot", "missing: name a robot (puma562, puma562_extra_link, puma562_dh, iiwa14, a DH .yaml, "
@@ -260,17 +254,11 @@ def _parse_doc(doc: Any, ctx: "_Ctx", text: str, source: str, base_dir: Path | N
             raise ctx.err(field_, rest) from None
         raise ctx.err("robot", str(exc)) from None
     robot_name = describe_robot(robot_spec, base_dir)
+    return robot, robot_name
 
-    theta0 = None
-    if doc.get("start_deg") is not None:
-        start = ctx.numbers(doc["start_deg"], "start_deg", robot.n)
-        theta0 = np.radians(start)
-        for j in range(robot.n):
-            if not robot.q_min[j] <= theta0[j] <= robot.q_max[j]:
-                raise ctx.err(f"start_deg[{j}]", f"joint {j + 1} at {start[j]:g} deg is outside its limits "
-                              f"[{math.degrees(robot.q_min[j]):g}, {math.degrees(robot.q_max[j]):g}] deg")
 
-    # tasks ------------------------------------------------------------------------------
+def _parse_tasks(doc: dict, ctx: "_Ctx", robot: Robot) -> tuple[list[dict], Posture]:
+    """``tasks:`` -> (validated specs with their defaults filled in, the posture they make)."""
     tasks_doc = doc.get("tasks")
     if not isinstance(tasks_doc, list) or not tasks_doc:
         raise ctx.err("tasks", "must be a non-empty list of posture tasks (position, orientation, elbow_height, joint)")
@@ -303,6 +291,28 @@ def _parse_doc(doc: Any, ctx: "_Ctx", text: str, source: str, base_dir: Path | N
         raise ctx.err("tasks", f"posture rows must have distinct names, got {posture.row_names} (give tasks a name)")
     if posture.m > robot.n:
         raise ctx.err("tasks", f"{posture.m} posture rows for {robot.n} joints: at most {robot.n} rows can be tracked")
+    return task_specs, posture
+
+
+def _parse_doc(doc: Any, ctx: "_Ctx", text: str, source: str, base_dir: Path | None,
+               default_robot: str | None) -> Job:
+    """The checks of :func:`parse_job` on the loaded document."""
+    if not isinstance(doc, dict):
+        raise ctx.err("", "a job file must be a YAML mapping (key: value lines)")
+    ctx.keys(doc, "", TOP_KEYS)
+
+    robot, robot_name = _parse_robot(doc, ctx, base_dir, default_robot)
+
+    theta0 = None
+    if doc.get("start_deg") is not None:
+        start = ctx.numbers(doc["start_deg"], "start_deg", robot.n)
+        theta0 = np.radians(start)
+        for j in range(robot.n):
+            if not robot.q_min[j] <= theta0[j] <= robot.q_max[j]:
+                raise ctx.err(f"start_deg[{j}]", f"joint {j + 1} at {start[j]:g} deg is outside its limits "
+                              f"[{math.degrees(robot.q_min[j]):g}, {math.degrees(robot.q_max[j]):g}] deg")
+
+    task_specs, posture = _parse_tasks(doc, ctx, robot)
     units = posture.row_units
     scale = _scale(units)
 
