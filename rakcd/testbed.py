@@ -157,13 +157,10 @@ class Testbed:
         keep: keep the directory on exit (its path is ``tb.dir``).
         timeout: seconds to wait for each process to come up.
         miss_limit: sim-puma's ``--miss-limit`` (consecutive missed 2 ms periods before the
-            servo faults COMM_TIMEOUT). Default 50 (100 ms): this shared VM's host stalls
-            (5-130 ms, docs in /work/shared/notes) would otherwise trip the emulator's own
-            clock; None keeps sim-puma's default (10). Ignored if sim_args sets it.
-        following_error_deg: rakcd's ``--following-error-deg`` for the bench. Default 5: when
-            the emulator process is descheduled for tens of ms on this VM its joints fall that
-            far behind and a 2 deg threshold (rakcd's default) faults spuriously. None keeps
-            rakcd's default. Ignored if rakcd_args sets it.
+            servo faults COMM_TIMEOUT). Default None: sim-puma's own default, the protocol's
+            (10 periods = 20 ms). A test that widens it must say why at that line.
+        following_error_deg: rakcd's ``--following-error-deg``. Default None: rakcd's default
+            (2 deg). Ignored if rakcd_args sets it.
     """
 
     __test__ = False  # not a pytest test class
@@ -173,8 +170,8 @@ class Testbed:
                  config: dict[str, Any] | None = None, wait_state: str | None = "IDLE",
                  base_dir: str | Path | None = None, keep: bool = False,
                  timeout: float = 30.0, start_sim: bool = True,
-                 miss_limit: int | None = 50,
-                 following_error_deg: float | None = 5.0) -> None:
+                 miss_limit: int | None = None,
+                 following_error_deg: float | None = None) -> None:
         self.sim_args = list(sim_args)
         if miss_limit is not None and not any(a.startswith("--miss-limit") for a in sim_args):
             self.sim_args += [f"--miss-limit={miss_limit}"]
