@@ -113,14 +113,30 @@ def matrix_to_quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
     if w < 0.0:
         w, x, y, z = -w, -x, -y, -z
     norm = math.sqrt(w * w + x * x + y * y + z * z)
-    return w / norm, x / norm, y / norm, z / norm
+    return _canonical(w / norm, x / norm, y / norm, z / norm)
+
+
+#: |w| below which a quaternion is taken as a rotation of exactly pi (angle within ~2e-12 rad of it)
+HALF_TURN_W = 1e-12
+
+
+def _canonical(w: float, x: float, y: float, z: float) -> tuple[float, float, float, float]:
+    """q or -q: w >= 0, and at a half turn (|w| < HALF_TURN_W, where rounding picks the sign) the axis
+    component largest in magnitude positive, so theta k at 180 deg does not depend on rounding."""
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    if w < HALF_TURN_W:
+        big = max((x, y, z), key=abs)
+        if big < 0.0:
+            w, x, y, z = -w, -x, -y, -z
+    return w, x, y, z
 
 
 def rotation_vector(R: np.ndarray) -> np.ndarray:
     """Rotation vector theta k (rad), 0 <= theta <= pi, of rotation matrix ``R`` (the SO(3) log).
 
     Equals :func:`equivalent_axis` (eqs 55-57) wherever that is well conditioned; at theta = pi
-    the sign of k is the one of the quaternion branch (either names the same rotation).
+    (either sign of k names the same rotation) the component of k largest in magnitude is positive.
     """
     w, x, y, z = matrix_to_quaternion(R)
     sin_half = math.sqrt(x * x + y * y + z * z)
@@ -169,8 +185,7 @@ def rotvec_to_quaternion(phi: np.ndarray) -> tuple[float, float, float, float]:
 
 def quaternion_to_rotvec(w: float, x: float, y: float, z: float) -> np.ndarray:
     """Rotation vector (rad, angle in [0, pi]) of a unit quaternion; q and -q give the same."""
-    if w < 0.0:
-        w, x, y, z = -w, -x, -y, -z
+    w, x, y, z = _canonical(w, x, y, z)
     sin_half = math.sqrt(x * x + y * y + z * z)
     if sin_half < 1e-12:
         return np.array([2.0 * x, 2.0 * y, 2.0 * z])

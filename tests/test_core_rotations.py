@@ -140,3 +140,17 @@ def test_quaternion_routes_equal_the_matrix_routes():
         np.testing.assert_allclose(left_jacobian_times(phi_d, v), left_jacobian(phi_d) @ v, atol=1e-12)
         q = rotvec_to_quaternion(phi)
         np.testing.assert_allclose(rotvec_to_matrix(quaternion_to_rotvec(*q)), rotvec_to_matrix(phi), atol=1e-12)
+
+
+def test_half_turns_get_one_rotation_vector_whatever_the_rounding():
+    """rot(pi, k) and rot(pi, -k) are one rotation; rounding leaves w = +-1e-16: the axis sign is fixed."""
+    rng = np.random.default_rng(13)
+    for _ in range(100):
+        k = random_axis(rng)
+        a, b = rotation_vector(rot(math.pi, k)), rotation_vector(rot(math.pi, -k))
+        np.testing.assert_allclose(a, b, atol=1e-12)
+        assert max(a, key=abs) > 0 and np.linalg.norm(a) == pytest.approx(math.pi, abs=1e-12)
+    np.testing.assert_allclose(rotation_vector(np.diag([-1.0, 1.0, -1.0])), [0, math.pi, 0], atol=1e-15)
+    # off the half turn nothing changes: 179.9 deg about -y stays about -y
+    np.testing.assert_allclose(rotation_vector(rot(math.radians(179.9), np.array([0, -1.0, 0]))),
+                               [0, -math.radians(179.9), 0], atol=1e-12)
