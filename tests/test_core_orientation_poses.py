@@ -99,3 +99,18 @@ def test_sweep_of_the_tool_axis_through_straight_down_tracks(axis_deg):
     np.testing.assert_allclose(rotvec_to_matrix(res.telemetry["x"][-1, 3:6]), rotvec_to_matrix(np.radians(goal)), atol=2e-3)
     paper = simulate(parse_job(job_text(start, traj, representation="equivalent_axis")))
     assert paper.summary["diverged"]
+
+
+def test_relative_sweeps_from_straight_down_cross_180_both_ways():
+    """From the tool-down start (X(0) = (0, 180, 0) deg), by: +10 deg then -20 deg about y: 180 -> 190 -> 170."""
+    traj = ("  - {type: cycloidal, rows: [rx, ry, rz], by: [0, 10, 0], duration_s: 1}\n"
+            "  - {type: cycloidal, rows: [rx, ry, rz], by: [0, -20, 0], duration_s: 2, start_s: 1}")
+    res = simulate(parse_job(job_text(TOOL_DOWN_DEG, traj, duration=3.5)))
+    np.testing.assert_allclose(np.degrees(res.telemetry["x"][0, 3:6]), [0, 180, 0], atol=1e-9)
+    assert not res.summary["diverged"]
+    pos, ori = tracking(res)
+    assert pos <= POS_MM and ori <= ORI_DEG, (pos, ori)
+    tilt = tool_tilt_deg(res)
+    i_end1 = int(round(1.0 / 0.002))
+    assert tilt[i_end1] == pytest.approx(10.0, abs=0.2) and tilt[-1] == pytest.approx(10.0, abs=ORI_DEG)
+    assert np.min(tilt[i_end1:]) < 0.1                               # back through straight down, and out again
