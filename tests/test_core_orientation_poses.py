@@ -60,6 +60,7 @@ def test_tool_down_hold_while_moving_tracks(criterion):
     np.testing.assert_allclose(x * 1e3, [100, 100, -100], atol=POS_MM)
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")         # the diverging run overflows, as it should
 @pytest.mark.parametrize("jacobian", ["exact", "geometric"])
 def test_the_papers_representation_diverges_on_the_same_job(jacobian):
     """The failure the new default fixes: eqs 55-57 wrap at 180 deg (issue 14 §2)."""
@@ -79,6 +80,7 @@ def settle(rotvec_deg, start_deg=TOOL_DOWN_DEG) -> list[float]:
     return [float(v) for v in np.degrees(run.q)]
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")         # the paper's run beside it diverges
 @pytest.mark.parametrize("axis_deg", [90, 45, 135, 120])
 def test_sweep_of_the_tool_axis_through_straight_down_tracks(axis_deg):
     """Orientation rot(theta, k), k horizontal, theta 170 -> 190 deg in 2 s: the tool axis sweeps 20 deg
