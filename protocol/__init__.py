@@ -39,14 +39,17 @@ from .framing import (
     encode_frame,
 )
 from .limits import (
+    ACCEL_WINDOW_S,
     QUANT_ALLOWANCE_RAD,
     STEP_MARGIN,
     check_setpoint,
     cycles_elapsed,
+    max_speed_change,
     max_step,
     step_cycles,
 )
 from .messages import (
+    ACCEL_LSB_RAD_S2,
     ANGLE_LSB_RAD,
     HEADER_SIZE,
     MAX_DETAIL_BYTES,
@@ -71,13 +74,16 @@ from .messages import (
     Reset,
     Setpoint,
     Status,
+    describe_refusal,
     encode_raw,
+    max_identity_bytes,
 )
 
 DEFAULT_MISS_LIMIT = 10  # consecutive missed periods before COMM_TIMEOUT (10 x 2 ms = 20 ms)
 DEFAULT_PERIOD_US = 2000
 
 __all__ = [
+    "ACCEL_WINDOW_S", "ACCEL_LSB_RAD_S2", "max_speed_change", "max_identity_bytes", "describe_refusal",
     "ANGLE_LSB_RAD", "CRC_INIT", "DEFAULT_BITS_PER_BYTE", "DEFAULT_MARGIN", "DEFAULT_MISS_LIMIT",
     "DEFAULT_PERIOD_US", "DELIMITER", "HEADER_SIZE", "MAX_DETAIL_BYTES", "MAX_ENCODED", "MAX_IDENTITY_BYTES",
     "MAX_JOINTS", "MAX_RAW_FRAME", "MAX_WIRE_FRAME", "MESSAGE_CLASSES", "PROTOCOL_VERSION", "QUANT_ALLOWANCE_RAD",

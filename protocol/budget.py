@@ -53,7 +53,7 @@ def raw_size(mtype: MsgType, n_joints: int = 0, with_velocity: bool = False, tex
     elif t is MsgType.HELLO:
         payload = HELLO_FIXED.size + text_bytes
     elif t is MsgType.HELLO_ACK:
-        payload = HELLO_ACK_FIXED.size + 12 * n_joints + 1 + text_bytes
+        payload = HELLO_ACK_FIXED.size + 12 * n_joints + 1 + text_bytes + 2 * n_joints  # + qdd_max (v2)
     elif t is MsgType.FAULT:
         payload = FAULT_FIXED.size + text_bytes
     else:

@@ -1,4 +1,4 @@
-"""Receiver-side plausibility rules for SETPOINT (PROTOCOL.md section 5.4), shared by both ends.
+"""Receiver-side plausibility rules for SETPOINT (PROTOCOL.md section 6.5), shared by both ends.
 
 The servo must refuse a set-point it cannot follow safely rather than follow it; the controller
 may run the same check before sending to report a bug of its own instead of a servo fault.
@@ -15,6 +15,11 @@ from .messages import FaultCode
 STEP_MARGIN = 0.25
 # Added to every limit: two fixed-point LSBs (rounding of both ends), in rad.
 QUANT_ALLOWANCE_RAD = 2e-6
+# The acceleration rule: a step's mean velocity may differ from the previous step's by what the
+# joint gains at qdd_max in this time (s), or in the time between the two steps if longer. A
+# velocity kink the joint absorbs within 20 ms costs at most qdd_max * (20 ms)^2 / 2 of
+# following error (0.2 deg at 1000 deg/s^2); the paper's own streams kink by up to 45 % of it.
+ACCEL_WINDOW_S = 0.02
 
 
 def cycles_elapsed(cycle: int, last_cycle: int) -> int:
@@ -43,6 +48,31 @@ def max_step(qd_max: float, period_s: float, cycles: int = 1) -> float:
     return qd_max * period_s * cycles * (1.0 + STEP_MARGIN) + QUANT_ALLOWANCE_RAD
 
 
+def max_speed_change(qdd_max: float, period_s: float, cycles: int = 1, last_cycles: int = 1) -> float:
+    """Largest accepted change (rad/s) of one joint's set-point velocity between two steps.
+
+    The velocities are each step's mean (step / (cycles x period)); their change is allowed
+    what the joint gains at ``qdd_max`` (rad/s^2) in ``max(ACCEL_WINDOW_S, time between the
+    two steps' midpoints)``, plus STEP_MARGIN, plus the rounding of the three set-points
+    involved (QUANT_ALLOWANCE_RAD per step).
+    """
+    dt = max(ACCEL_WINDOW_S, 0.5 * (cycles + last_cycles) * period_s)
+    quant = QUANT_ALLOWANCE_RAD / (cycles * period_s) + QUANT_ALLOWANCE_RAD / (last_cycles * period_s)
+    return qdd_max * dt * (1.0 + STEP_MARGIN) + quant
+
+
+def _outside_ok(qi: float, last: float, lo: float, hi: float) -> bool:
+    """Joint-limit rule with recovery: inside [lo, hi] (allowance included), or outside on the
+    side where the last set-point already was and no further out than it (back toward the
+    inside, or staying)."""
+    a = QUANT_ALLOWANCE_RAD
+    if lo - a <= qi <= hi + a:
+        return True
+    if qi > hi:
+        return last > hi and qi <= last + a
+    return last < lo and qi >= last - a
+
+
 def check_setpoint(
     q: Sequence[float],
     q_last: Sequence[float],
@@ -52,24 +82,44 @@ def check_setpoint(
     period_s: float,
     cycles: int = 1,
     qd: Sequence[float] | None = None,
+    qdd_max: Sequence[float] | None = None,
+    last_step: Sequence[float] | None = None,
+    last_cycles: int = 1,
 ) -> tuple[FaultCode, int]:
-    """Apply the SETPOINT plausibility rules; return (FaultCode.NONE, -1) or (code, joint).
+    """Apply the SETPOINT plausibility rules (PROTOCOL.md 6.5); return (NONE, -1) or (code, joint).
 
     For each joint in order 0..n-1 the first failing rule wins, checked in this order:
-    JOINT_LIMIT (q outside [q_min, q_max] by more than QUANT_ALLOWANCE_RAD),
-    STEP_TOO_LARGE (|q - q_last| > max_step(qd_max, period_s, cycles)),
-    VELOCITY_LIMIT (|qd| > qd_max * (1 + STEP_MARGIN) + QUANT_ALLOWANCE_RAD).
-    A count mismatch between ``q`` and the limits is JOINT_COUNT_MISMATCH with joint -1.
+
+    1. JOINT_LIMIT: q outside [q_min, q_max] by more than QUANT_ALLOWANCE_RAD, unless the last
+       set-point ``q_last`` was outside on the same side and q is no further out (recovery
+       after a braking overshoot: moving back toward the inside is allowed);
+    2. STEP_TOO_LARGE: |q - q_last| > max_step(qd_max, period_s, cycles);
+    3. VELOCITY_LIMIT: |qd| > qd_max * (1 + STEP_MARGIN) + QUANT_ALLOWANCE_RAD (with ``qd``);
+    4. ACCEL_LIMIT (only with ``qdd_max`` and ``last_step``): the step's mean velocity
+       (q - q_last) / (cycles period) differs from the previous step's,
+       last_step / (last_cycles period), by more than max_speed_change(qdd_max, ...).
+       ``last_step`` is q_last minus the set-point before it (rad), zeros when q_last was held
+       at rest (the first set-point after ENABLE or HOLD).
+
+    Units: rad, rad/s, rad/s^2, s. A count mismatch between ``q`` and the limits is
+    JOINT_COUNT_MISMATCH with joint -1.
     """
     n = len(q_min)
     if len(q) != n or len(q_last) != n or len(q_max) != n or len(qd_max) != n or (qd is not None and len(qd) != n):
         return FaultCode.JOINT_COUNT_MISMATCH, -1
+    accel = qdd_max is not None and last_step is not None
+    if accel and (len(qdd_max) != n or len(last_step) != n):  # type: ignore[arg-type]
+        return FaultCode.JOINT_COUNT_MISMATCH, -1
     for i in range(n):
         qi = q[i]
-        if not (q_min[i] - QUANT_ALLOWANCE_RAD <= qi <= q_max[i] + QUANT_ALLOWANCE_RAD):
+        if not _outside_ok(qi, q_last[i], q_min[i], q_max[i]):
             return FaultCode.JOINT_LIMIT, i
         if not abs(qi - q_last[i]) <= max_step(qd_max[i], period_s, cycles):
             return FaultCode.STEP_TOO_LARGE, i
         if qd is not None and not abs(qd[i]) <= qd_max[i] * (1.0 + STEP_MARGIN) + QUANT_ALLOWANCE_RAD:
             return FaultCode.VELOCITY_LIMIT, i
+        if accel:
+            dv = (qi - q_last[i]) / (cycles * period_s) - last_step[i] / (last_cycles * period_s)  # type: ignore[index]
+            if not abs(dv) <= max_speed_change(qdd_max[i], period_s, cycles, last_cycles):  # type: ignore[index]
+                return FaultCode.ACCEL_LIMIT, i
     return FaultCode.NONE, -1

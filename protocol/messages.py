@@ -20,7 +20,7 @@ from binascii import crc_hqx
 from dataclasses import dataclass
 from typing import ClassVar, Sequence, Union
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2  # 2: HELLO_ACK carries qdd_max; ACCEL_LIMIT; the rules of PROTOCOL.md 6.4-6.5
 
 # Fixed-point scale: 1 LSB = 1 microradian (angles) or 1 microradian per second (speeds).
 ANGLE_LSB_RAD = 1e-6
@@ -31,6 +31,9 @@ MAX_DETAIL_BYTES = 239  # makes the largest FAULT exactly MAX_RAW_FRAME bytes
 HEADER_SIZE = 10
 CRC_SIZE = 2
 MAX_RAW_FRAME = 254  # header + payload + crc; COBS then adds exactly one byte
+# Acceleration limits in HELLO_ACK (version 2): u16, 1 LSB = 0.01 rad/s^2 (0.57 deg/s^2).
+ACCEL_LSB_RAD_S2 = 0.01
+_ACCEL_SCALE = 100.0  # LSB per rad/s^2
 U32 = 0xFFFFFFFF
 _I32_MIN, _I32_MAX = -(2**31), 2**31 - 1
 
@@ -69,6 +72,7 @@ class FaultCode(enum.IntEnum):
     NO_HANDSHAKE = 13  # ENABLE or SETPOINT before an accepted HELLO
     LATCHED = 14  # ENABLE refused because a fault is latched (RESET first)
     NOT_AT_REST = 15  # ENABLE refused while the arm is still braking
+    ACCEL_LIMIT = 16  # set-point velocity change beyond the acceleration rule (version 2)
 
 
 class Status(enum.IntFlag):
@@ -147,8 +151,10 @@ class Hello(Message):
 class HelloAck(Message):
     """Servo -> controller: answer to HELLO, with the servo's joint count, limits and identity.
 
-    ``q_min``/``q_max`` in rad, ``qd_max`` in rad/s, one per servo joint (``n_joints`` each).
-    ``version`` is the servo's protocol version (header byte).
+    ``q_min``/``q_max`` in rad, ``qd_max`` in rad/s, ``qdd_max`` in rad/s^2 (version 2: sent
+    after the identity, 0.01 rad/s^2 resolution), one per servo joint (``n_joints`` each).
+    ``version`` is the servo's protocol version (header byte); a HELLO_ACK of another version
+    decodes with ``qdd_max = ()``.
     """
 
     TYPE: ClassVar[MsgType] = MsgType.HELLO_ACK
@@ -162,11 +168,13 @@ class HelloAck(Message):
     miss_limit: int = 10
     identity: str = ""
     version: int = PROTOCOL_VERSION
+    qdd_max: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         _as_float_tuple(self, 'q_min')
         _as_float_tuple(self, 'q_max')
         _as_float_tuple(self, 'qd_max')
+        _as_float_tuple(self, 'qdd_max')
 
 
 @dataclass(frozen=True, slots=True)
@@ -323,6 +331,28 @@ def _check_int(v: int, lo: int, hi: int, cls: str, name: str) -> int:
     return v
 
 
+def max_identity_bytes(n_joints: int) -> int:
+    """Longest HELLO_ACK identity (bytes of UTF-8) that fits a frame beside ``n_joints`` joints
+    in this version: min(32, 232 - 14 n), i.e. 32 up to 14 joints, 22 at 15, 8 at 16."""
+    return max(0, min(MAX_IDENTITY_BYTES, MAX_RAW_FRAME - 22 - 14 * n_joints))
+
+
+def _accels(values: Sequence[float], n: int) -> bytes:
+    """HELLO_ACK qdd_max (rad/s^2) as u16 in 0.01 rad/s^2, each 1..65535; EncodeError otherwise."""
+    if len(values) != n:
+        raise EncodeError(f"HelloAck.qdd_max: {len(values)} values for n_joints = {n}")
+    out = []
+    for i, v in enumerate(values):
+        try:
+            k = round(v * _ACCEL_SCALE)
+        except (TypeError, ValueError, OverflowError):
+            k = -1
+        if not 1 <= k <= 0xFFFF:
+            raise EncodeError(f"HelloAck.qdd_max[{i}] = {v!r}: expected 0.01 .. 655.35 rad/s^2")
+        out.append(k)
+    return struct.pack(f"<{n}H", *out)
+
+
 def _check_n(n: int, cls: str, name: str = "n_joints") -> int:
     return _check_int(n, 1, MAX_JOINTS, cls, name)
 
@@ -355,6 +385,9 @@ def encode_payload(msg: Message) -> tuple[int, bytes]:
         _check_int(msg.miss_limit, 0, 0xFFFF, name, "miss_limit")
         if not isinstance(msg.accepted, bool):
             raise EncodeError(f"HelloAck.accepted = {msg.accepted!r}: expected bool")
+        if msg.accepted and (msg.error != FaultCode.NONE or n == 0):
+            raise EncodeError(f"HelloAck.accepted = True with error = {msg.error} and n_joints = {n}: "
+                              "accepted needs error NONE and n_joints >= 1")
         for fname in ("q_min", "q_max", "qd_max"):
             if len(getattr(msg, fname)) != n:
                 raise EncodeError(f"HelloAck.{fname}: {len(getattr(msg, fname))} values for n_joints = {n}")
@@ -367,7 +400,13 @@ def encode_payload(msg: Message) -> tuple[int, bytes]:
             for fname in ("q_min", "q_max", "qd_max"):
                 _explain(getattr(msg, fname), name, fname)
             raise
-        return msg.version, head + limits + bytes((len(ident),)) + ident
+        tail = b""
+        if msg.version == PROTOCOL_VERSION:
+            if len(ident) > max_identity_bytes(n):
+                raise EncodeError(f"HelloAck.identity: {len(ident)} bytes do not fit beside {n} joints "
+                                  f"(at most {max_identity_bytes(n)})")
+            tail = _accels(msg.qdd_max, n)
+        return msg.version, head + limits + bytes((len(ident),)) + ident + tail
     if t is Fault:
         _check_int(msg.code, 0, 0xFF, name, "code")
         _check_int(msg.joint, -1, 127, name, "joint")
@@ -410,10 +449,10 @@ def _feedback_body(msg: Feedback) -> bytes:
     if not 1 <= n <= MAX_JOINTS:
         raise EncodeError(f"Feedback.len(q) = {n}: expected an integer in [1, {MAX_JOINTS}]")
     vals = _fixed(msg.q, "Feedback", "q")
-    if msg.fault_joint < -1 or type(msg.status) is bool or type(msg.fault) is bool:
+    if not -1 <= msg.fault_joint < n or type(msg.status) is bool or type(msg.fault) is bool:
         _check_int(msg.status, 0, 0xFFFF, "Feedback", "status")
         _check_int(msg.fault, 0, 0xFF, "Feedback", "fault")
-        raise EncodeError(f"Feedback.fault_joint = {msg.fault_joint!r}: expected an integer in [-1, 127]")
+        raise EncodeError(f"Feedback.fault_joint = {msg.fault_joint!r}: expected an integer in [-1, {n - 1}]")
     s = _FB_FRAME.get(n) or _cached_struct(_FB_FRAME, "BBIIIHBbBII", "i", n)
     try:
         return s.pack(PROTOCOL_VERSION, _T_FEEDBACK, msg.seq & U32, msg.stamp_us & U32, msg.applied_cycle & U32,
@@ -490,6 +529,8 @@ def decode_payload(mtype: int, version: int, seq: int, stamp: int, p: bytes) -> 
             raise PayloadError("bad_field", f"FEEDBACK n_joints={n}")
         if L != _FB_N + 4 * n:
             raise PayloadError("bad_length", f"FEEDBACK of {L} bytes for {n} joints")
+        if not -1 <= fj < n:
+            raise PayloadError("bad_field", f"FEEDBACK fault_joint={fj} for {n} joints")
         q = tuple([k / _SCALE for k in _i32s(n).unpack_from(p, _FB_N)])
         return Feedback(seq, stamp, applied, q, status, fault, bad, missed, fj)
     if mtype in _EMPTY:
@@ -500,35 +541,80 @@ def decode_payload(mtype: int, version: int, seq: int, stamp: int, p: bytes) -> 
         if L < 6:
             raise PayloadError("bad_length", "HELLO shorter than its fixed part")
         n, period, ilen = HELLO_FIXED.unpack_from(p)
+        if not 1 <= n <= MAX_JOINTS or ilen > MAX_IDENTITY_BYTES:
+            raise PayloadError("bad_field", f"HELLO n_joints={n} identity of {ilen} bytes")
         end = 6 + ilen
         if L < end or (L != end and version == PROTOCOL_VERSION):
             raise PayloadError("bad_length", f"HELLO of {L} bytes, identity of {ilen}")
+        if period == 0:
+            raise PayloadError("bad_field", "HELLO period_us=0")
         return Hello(seq, stamp, version, n, period, _utf8(p[6:end], "HELLO.identity"))
     if mtype == _T_HELLO_ACK:
-        if L < 9:
-            raise PayloadError("bad_length", "HELLO_ACK shorter than its fixed part")
-        acc, err, n, period, miss = HELLO_ACK_FIXED.unpack_from(p)
-        if acc > 1 or n > MAX_JOINTS:
-            raise PayloadError("bad_field", f"HELLO_ACK accepted={acc} n_joints={n}")
-        off = 9 + 12 * n
-        if L < off + 1:
-            raise PayloadError("bad_length", f"HELLO_ACK of {L} bytes for {n} joints")
-        vals = _i32s(3 * n).unpack_from(p, 9)
-        ilen = p[off]
-        end = off + 1 + ilen
-        if L < end or (L != end and version == PROTOCOL_VERSION):
-            raise PayloadError("bad_length", f"HELLO_ACK of {L} bytes, identity of {ilen}")
-        ident = _utf8(p[off + 1:end], "HELLO_ACK.identity")
-        return HelloAck(seq, stamp, bool(acc), err, n, period, _angles(vals[:n]), _angles(vals[n:2 * n]),
-                        _angles(vals[2 * n:]), miss, ident, version)
+        return _decode_hello_ack(version, seq, stamp, p)
     if mtype == _T_FAULT:
         if L < 3:
             raise PayloadError("bad_length", "FAULT shorter than its fixed part")
         code, joint, dlen = FAULT_FIXED.unpack_from(p)
+        if dlen > MAX_DETAIL_BYTES:
+            raise PayloadError("bad_field", f"FAULT detail of {dlen} bytes")
         if L != 3 + dlen:
             raise PayloadError("bad_length", f"FAULT of {L} bytes, detail of {dlen}")
+        if joint < -1:
+            raise PayloadError("bad_field", f"FAULT joint={joint}")
         return Fault(seq, stamp, code, joint, _utf8(p[3:], "FAULT.detail"))
     raise KeyError(mtype)
+
+
+def _decode_hello_ack(version: int, seq: int, stamp: int, p: bytes) -> HelloAck:
+    """HELLO_ACK payload: checks in the order of PROTOCOL.md 2, rule 6 (fixed part, count
+    fields, total length, other fields); ``qdd_max`` only in this version."""
+    L = len(p)
+    if L < 10:
+        raise PayloadError("bad_length", "HELLO_ACK shorter than its fixed part")
+    acc, err, n, period, miss = HELLO_ACK_FIXED.unpack_from(p)
+    off = 9 + 12 * n
+    if n > MAX_JOINTS:
+        raise PayloadError("bad_field", f"HELLO_ACK n_joints={n}")
+    if L < off + 1:
+        raise PayloadError("bad_length", f"HELLO_ACK of {L} bytes for {n} joints")
+    ilen = p[off]
+    if ilen > MAX_IDENTITY_BYTES:
+        raise PayloadError("bad_field", f"HELLO_ACK identity of {ilen} bytes")
+    end = off + 1 + ilen
+    same = version == PROTOCOL_VERSION
+    want = end + 2 * n if same else end
+    if L < want or (L != want and same):
+        raise PayloadError("bad_length", f"HELLO_ACK of {L} bytes for {n} joints, identity of {ilen}")
+    if acc > 1 or (acc == 1 and (err != FaultCode.NONE or n == 0)):
+        raise PayloadError("bad_field", f"HELLO_ACK accepted={acc} error={err} n_joints={n}")
+    vals = _i32s(3 * n).unpack_from(p, 9)
+    qdd: tuple[float, ...] = ()
+    if same:
+        raw = struct.unpack_from(f"<{n}H", p, end)
+        if 0 in raw:
+            raise PayloadError("bad_field", "HELLO_ACK qdd_max of 0")
+        qdd = tuple([k / _ACCEL_SCALE for k in raw])
+    ident = _utf8(p[off + 1:end], "HELLO_ACK.identity")
+    return HelloAck(seq, stamp, bool(acc), err, n, period, _angles(vals[:n]), _angles(vals[n:2 * n]),
+                    _angles(vals[2 * n:]), miss, ident, version, qdd)
+
+
+def describe_refusal(hello: Hello, ack: HelloAck) -> str:
+    """The controller's report of a refused HELLO, with both sides' values (PROTOCOL.md 6.2),
+    e.g. ``servo refused HELLO: PERIOD_MISMATCH (asked 1000 us, servo runs 2000 us)``."""
+    try:
+        name = FaultCode(ack.error).name
+    except ValueError:
+        name = f"code {ack.error}"
+    if ack.error == FaultCode.VERSION_MISMATCH:
+        why = f"controller speaks version {hello.version}, servo speaks {ack.version}"
+    elif ack.error == FaultCode.JOINT_COUNT_MISMATCH:
+        why = f"controller has {hello.n_joints} joints, servo has {ack.n_joints}"
+    elif ack.error == FaultCode.PERIOD_MISMATCH:
+        why = f"asked {hello.period_us} us, servo runs {ack.period_us} us"
+    else:
+        why = f"servo {ack.identity!r}"
+    return f"servo refused HELLO: {name} ({why})"
 
 
 _EMPTY: dict[int, type[Message]] = {

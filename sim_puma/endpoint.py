@@ -33,6 +33,8 @@ from typing import Callable
 
 from protocol import (
     MAX_DETAIL_BYTES,
+    PROTOCOL_VERSION,
+    max_identity_bytes,
     Decoder,
     Enable,
     Estop,
@@ -194,9 +196,10 @@ class Endpoint:
         s = self.servo
         res = s.hello(msg.version, msg.n_joints, msg.period_us, now)
         cfg = s.cfg
+        ident = cfg.identity.encode("utf-8")[:max_identity_bytes(cfg.n_joints)].decode("utf-8", "ignore")
         self._send(HelloAck(self._next_seq(), self._stamp(), res.accepted, res.error, cfg.n_joints,
                             cfg.period_us, cfg.q_min, cfg.q_max, cfg.qd_max, cfg.miss_limit,
-                            cfg.identity), now)
+                            ident, PROTOCOL_VERSION, s.qdd_declared), now)
         if res.accepted:
             self.log(f"sim-puma: session opened by {msg.identity!r}")
         else:

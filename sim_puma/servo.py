@@ -12,9 +12,11 @@ Implements protocol/PROTOCOL.md section 6 (session and timing). States (stable n
   is latched (LATCHED) or the arm is still braking (NOT_AT_REST); otherwise the drives switch
   on holding the measured angles, which the first set-point is checked against.
 - A SETPOINT is checked with the shared rules of :func:`protocol.check_setpoint` (joint count,
-  joint limits, the step from the last accepted set-point over ``protocol.step_cycles``
-  periods, the velocity feed-forward) before it is followed. A failing set-point is refused
-  with a latched fault (JOINT_COUNT_MISMATCH, JOINT_LIMIT, STEP_TOO_LARGE, VELOCITY_LIMIT), not
+  joint limits with recovery from outside them, the step from the last accepted set-point
+  over ``protocol.step_cycles`` periods, the velocity feed-forward, the change of set-point
+  velocity against the acceleration limits sent in HELLO_ACK) before it is followed. A failing set-point is refused
+  with a latched fault (JOINT_COUNT_MISMATCH, JOINT_LIMIT, STEP_TOO_LARGE, VELOCITY_LIMIT,
+  ACCEL_LIMIT), not
   followed even partially, and the arm brakes. A set-point whose cycle is not newer than the
   last applied one (duplicate, reordered) is ignored and does not feed the watchdog. After a
   gap (:meth:`ServoController.gap`) the shell acts on a backlog through :func:`backlog_plan`:
@@ -39,8 +41,8 @@ import math
 from dataclasses import dataclass
 from enum import IntEnum
 
-from protocol import (PROTOCOL_VERSION, Estop, FaultCode, Hold, Message, Setpoint, Status, check_setpoint,
-                      cycles_elapsed, step_cycles)
+from protocol import (ACCEL_WINDOW_S, PROTOCOL_VERSION, Estop, FaultCode, Hold, Message, Setpoint, Status,
+                      check_setpoint, cycles_elapsed, max_speed_change, step_cycles)
 from sim_puma.config import ServoConfig
 from sim_puma.model import DriveMode, ServoModel
 
@@ -105,6 +107,11 @@ class ServoController:
         self._next_tick = now + cfg.dt
         self._refused: set[int] = set()  # refusal codes already reported in this state
         self._zero_v = (0.0,) * cfg.n_joints
+        # The previous step (rad) and the periods it covered: the acceleration rule (6.5).
+        self._last_step: tuple[float, ...] = self._zero_v
+        self._last_cycles = 1
+        # Acceleration limits as sent in HELLO_ACK (0.01 rad/s^2 steps): both ends check these.
+        self.qdd_declared = declared_accels(cfg.qdd_max)
         self.last_applied = False  # whether the last SETPOINT was accepted
         self._stuck_pending: list[tuple[int, float]] = []
 
@@ -169,7 +176,8 @@ class ServoController:
         if not self.model.at_rest():
             return self._refuse(FaultCode.NOT_AT_REST, -1, "ENABLE refused: still braking, retry at rest")
         self.model.track_from_here()
-        self._last_sp = tuple(self.model.q)
+        self._last_sp = tuple(self.model.measured())  # what the controller sees: its first reference
+        self._last_step, self._last_cycles = self._zero_v, 1
         self._have_cycle = False
         self._set_state(ServoState.ENABLED)
         self._consecutive = 0
@@ -184,6 +192,7 @@ class ServoController:
             self._consecutive = 0
             self._t_alive = now
             self.model.hold_target()
+            self._last_step, self._last_cycles = self._zero_v, 1  # the next step starts from rest
 
     def estop(self, now: float) -> list[FaultReport]:
         """ESTOP: brake at once and latch ESTOP until RESET (honoured in every state)."""
@@ -245,7 +254,8 @@ class ServoController:
             self._t_alive = now
             self._consecutive = 0
         cycles = step_cycles(cycle, self.applied_cycle, missed_now) if self._have_cycle else 1
-        code, joint = check_setpoint(q, self._last_sp, cfg.q_min, cfg.q_max, cfg.qd_max, period, cycles, qd)
+        code, joint = check_setpoint(q, self._last_sp, cfg.q_min, cfg.q_max, cfg.qd_max, period, cycles, qd,
+                                     self.qdd_declared, self._last_step, self._last_cycles)
         if code != FaultCode.NONE:
             return self._latch(code, joint, self._refusal_text(code, joint, cycle, cycles, q, qd))
         resumed = self.state == ServoState.HOLDING
@@ -265,6 +275,9 @@ class ServoController:
             else:
                 v = self._zero_v  # first set-point after ENABLE, HOLD or a gap
             self.model.set_extrapolated(q, v, period, now)
+        last = self._last_sp
+        self._last_step = tuple([q[j] - last[j] for j in range(cfg.n_joints)])
+        self._last_cycles = cycles
         self._last_sp = tuple(q)
         self.applied_cycle = cycle % U32
         self._have_cycle = True
@@ -283,6 +296,14 @@ class ServoController:
             return head + (f"joint {j + 1} steps {math.degrees(step):.3f} deg over {cycles} cycle(s), "
                            f"reach is {math.degrees(cfg.qd_max[j] * cfg.period_s * cycles):.3f} deg "
                            f"at {math.degrees(cfg.qd_max[j]):.0f} deg/s")
+        if code == FaultCode.ACCEL_LIMIT:
+            v_new = (q[j] - self._last_sp[j]) / (cycles * cfg.period_s)
+            v_old = self._last_step[j] / (self._last_cycles * cfg.period_s)
+            lim = max_speed_change(self.qdd_declared[j], cfg.period_s, cycles, self._last_cycles)
+            return head + (f"joint {j + 1} speed changes {math.degrees(v_old):.1f} -> {math.degrees(v_new):.1f} "
+                           f"deg/s in one step, more than {math.degrees(lim):.1f} deg/s "
+                           f"({math.degrees(self.qdd_declared[j]):.0f} deg/s^2 over "
+                           f"{max(ACCEL_WINDOW_S, 0.5 * (cycles + self._last_cycles) * cfg.period_s) * 1e3:.0f} ms)")
         if code == FaultCode.VELOCITY_LIMIT and qd is not None:
             return head + (f"joint {j + 1} velocity {math.degrees(qd[j]):.1f} deg/s exceeds "
                            f"{math.degrees(cfg.qd_max[j]):.1f} deg/s")
@@ -386,6 +407,11 @@ class ServoController:
             if self.model.mode == DriveMode.BRAKE:
                 s |= _BRAKING
         return s
+
+
+def declared_accels(qdd_max: tuple[float, ...]) -> tuple[float, ...]:
+    """Acceleration limits (rad/s^2) as HELLO_ACK carries them: whole 0.01 rad/s^2, 0.01..655.35."""
+    return tuple(min(655.35, max(0.01, round(a * 100.0) / 100.0)) for a in qdd_max)
 
 
 def backlog_plan(msgs: list[Message]) -> list[tuple[bool, bool]]:

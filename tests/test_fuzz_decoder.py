@@ -19,6 +19,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from protocol import (
+    PROTOCOL_VERSION,
     Decoder,
     Enable,
     Fault,
@@ -40,10 +41,10 @@ FRAMES = [
                           bad_frames=0, missed=2, fault_joint=-1)),
     encode_frame(Heartbeat(seq=9, stamp_us=5)),
     encode_frame(Enable(seq=10, stamp_us=6)),
-    encode_frame(Hello(seq=1, stamp_us=0, version=1, n_joints=6, period_us=2000, identity="fuzz")),
+    encode_frame(Hello(seq=1, stamp_us=0, version=PROTOCOL_VERSION, n_joints=6, period_us=2000, identity="fuzz")),
     encode_frame(HelloAck(seq=2, stamp_us=1, accepted=True, error=0, n_joints=6, period_us=2000,
                           q_min=(-1.0,) * 6, q_max=(1.0,) * 6, qd_max=(3.0,) * 6, miss_limit=10,
-                          identity="sim")),
+                          identity="sim", qdd_max=(17.45,) * 6)),
     encode_frame(Fault(seq=4, stamp_us=2, code=9, joint=3, detail="stuck")),
 ]
 

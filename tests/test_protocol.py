@@ -43,7 +43,8 @@ from protocol import (
 
 SAMPLE = [
     Hello(1, 2, PROTOCOL_VERSION, 6, 2000, "rakcd 0.1"),
-    HelloAck(3, 4, True, FaultCode.NONE, 6, 2000, (-1.0,) * 6, (1.0,) * 6, (3.0,) * 6, 10, "sim-puma"),
+    HelloAck(3, 4, True, FaultCode.NONE, 6, 2000, (-1.0,) * 6, (1.0,) * 6, (3.0,) * 6, 10, "sim-puma",
+             qdd_max=(17.45,) * 6),
     Setpoint(5, 6, 7, (0.1, -0.2, 0.0, 1.5, -3.0, 2.0)),
     Setpoint(5, 6, 7, (0.1,) * 6, (0.5, -0.5, 0.0, 1.0, -1.0, 2.0)),
     Feedback(8, 9, 7, (0.0,) * 6, int(Status.ENABLED | Status.CONFIGURED), 0, 3, 4, -1),
@@ -107,7 +108,7 @@ def test_each_message_round_trips_and_matches_frame_size(msg: protocol.Message) 
 
 def test_header_layout_is_little_endian_with_big_endian_crc() -> None:
     raw = encode_raw(Setpoint(seq=0x01020304, stamp_us=0x0A0B0C0D, cycle=0x11223344, q=(1e-6, -1e-6)))
-    assert raw[:10] == bytes([1, MsgType.SETPOINT, 4, 3, 2, 1, 0x0D, 0x0C, 0x0B, 0x0A])
+    assert raw[:10] == bytes([PROTOCOL_VERSION, MsgType.SETPOINT, 4, 3, 2, 1, 0x0D, 0x0C, 0x0B, 0x0A])
     assert raw[10:16] == bytes([0x44, 0x33, 0x22, 0x11, 2, 0])
     assert struct.unpack("<2i", raw[16:24]) == (1, -1)
     assert int.from_bytes(raw[-2:], "big") == crc16(raw[:-2])
@@ -141,6 +142,14 @@ def test_counters_wrap_modulo_2_32() -> None:
         (Hello(version=256), "version"),
         (HelloAck(n_joints=2, q_min=(0.0,), q_max=(0.0, 0.0), qd_max=(0.0, 0.0)), "q_min"),
         (HelloAck(accepted=1), "accepted"),
+        (HelloAck(accepted=True, error=FaultCode.PERIOD_MISMATCH, n_joints=1, q_min=(0.0,), q_max=(1.0,),
+                  qd_max=(1.0,), qdd_max=(1.0,)), "accepted"),
+        (HelloAck(accepted=True, n_joints=0), "accepted"),
+        (HelloAck(error=9, n_joints=1, q_min=(0.0,), q_max=(1.0,), qd_max=(1.0,)), "qdd_max"),
+        (HelloAck(error=9, n_joints=1, q_min=(0.0,), q_max=(1.0,), qd_max=(1.0,), qdd_max=(0.001,)), "qdd_max"),
+        (HelloAck(error=9, n_joints=16, q_min=(0.0,) * 16, q_max=(0.0,) * 16, qd_max=(0.0,) * 16,
+                  qdd_max=(1.0,) * 16, identity="i" * 9), "identity"),
+        (Feedback(q=(0.0,), fault_joint=1), "fault_joint"),
         (Fault(detail="\u00e9" * 120), "detail"),
         (Fault(code=FaultCode.INTERNAL, joint=200), "joint"),
     ],
@@ -154,8 +163,10 @@ def test_encode_errors_name_the_field(msg: protocol.Message, field: str) -> None
 def test_largest_frame_is_the_stated_maximum() -> None:
     wire = encode_frame(Fault(code=1, joint=1, detail="x" * protocol.MAX_DETAIL_BYTES))
     assert len(wire) == MAX_WIRE_FRAME == 256
-    ack = HelloAck(n_joints=16, q_min=(0.0,) * 16, q_max=(0.0,) * 16, qd_max=(0.0,) * 16, identity="i" * 32)
-    assert len(encode_frame(ack)) <= MAX_WIRE_FRAME
+    ack = HelloAck(error=9, n_joints=16, q_min=(0.0,) * 16, q_max=(0.0,) * 16, qd_max=(0.0,) * 16,
+                   qdd_max=(655.35,) * 16, identity="i" * protocol.max_identity_bytes(16))
+    assert len(encode_frame(ack)) == MAX_WIRE_FRAME  # 16 joints leave 8 bytes of identity
+    assert protocol.max_identity_bytes(14) == protocol.MAX_IDENTITY_BYTES
 
 
 def test_enums_are_stable() -> None:
@@ -353,3 +364,63 @@ def test_budget_accepts_numpy_ints_and_refuses_zero_joints():
     assert min_baud(np.int64(6), 0.002) == min_baud(6, 0.002)
     with pytest.raises(BudgetError):
         frame_size(MsgType.SETPOINT, 0)
+
+
+# ----------------------------------------------------------------------------- acceleration and recovery (6.5)
+
+A_LIM = dict(LIM, qd_max=(3.0, 3.0), qdd_max=(17.45, 17.45))  # 172 deg/s, 1000 deg/s^2
+
+
+def test_accel_rule_allows_what_the_joint_gains_in_the_window() -> None:
+    T = LIM["period_s"]
+    dv = protocol.max_speed_change(17.45, T)
+    assert dv == pytest.approx(17.45 * protocol.ACCEL_WINDOW_S * 1.25 + 2 * 2e-6 / T)
+    rest = (0.0, 0.0)
+    ok = 0.99 * dv * T  # from rest: a step whose speed is just within the allowed change
+    assert check_setpoint((ok, 0.0), rest, last_step=rest, **A_LIM) == (FaultCode.NONE, -1)
+    assert check_setpoint((1.02 * dv * T, 0.0), rest, last_step=rest, **A_LIM) == (FaultCode.ACCEL_LIMIT, 0)
+    # Without the previous step (or the limits) the rule is not applied: backward compatible.
+    assert check_setpoint((1.02 * dv * T, 0.0), rest, **A_LIM) == (FaultCode.NONE, -1)
+    # Steady motion at any speed within the limits: no change of speed, accepted.
+    step = 0.004
+    assert check_setpoint((0.1 + step, 0.0), (0.1, 0.0), last_step=(step, 0.0), **A_LIM)[0] == FaultCode.NONE
+    # A reversal at that speed (the square wave of issue 12): refused.
+    assert check_setpoint((0.1 - step, 0.0), (0.1, 0.0), last_step=(step, 0.0), **A_LIM) == (FaultCode.ACCEL_LIMIT, 0)
+
+
+def test_accel_rule_window_grows_with_the_time_between_the_steps() -> None:
+    T = LIM["period_s"]
+    floor = 17.45 * protocol.ACCEL_WINDOW_S * 1.25  # up to 10 periods apart the 20 ms window rules
+    assert protocol.max_speed_change(17.45, T, 5, 5) == pytest.approx(floor + 2 * 2e-6 / (5 * T))
+    assert protocol.max_speed_change(17.45, T, 30, 10) > protocol.max_speed_change(17.45, T, 1, 1)
+    # A step that covers 40 periods (missed ones): 0.5 rad/s from rest is within reach; the
+    # same step in one period is a jump to 20 rad/s.
+    q = (0.5 * 40 * T, 0.0)
+    assert check_setpoint(q, (0.0, 0.0), cycles=40, last_step=(0.0, 0.0), **A_LIM)[0] == FaultCode.NONE
+    assert check_setpoint(q, (0.0, 0.0), cycles=1, last_step=(0.0, 0.0), **dict(A_LIM, qd_max=(100.0, 100.0))) \
+        == (FaultCode.ACCEL_LIMIT, 0)
+
+
+def test_joint_limit_recovery_allows_moving_back_inside_only() -> None:
+    hi = LIM["q_max"][1]  # 1.0 rad
+    out = hi + 0.01  # the last set-point: past the limit after a braking overshoot
+    assert check_setpoint((0.0, out), (0.0, out), **LIM) == (FaultCode.NONE, -1)  # stay
+    assert check_setpoint((0.0, out - 0.002), (0.0, out), **LIM) == (FaultCode.NONE, -1)  # back toward inside
+    assert check_setpoint((0.0, out + 0.001), (0.0, out), **LIM) == (FaultCode.JOINT_LIMIT, 1)  # further out
+    assert check_setpoint((0.0, hi + 0.001), (0.0, hi - 0.001), **LIM) == (FaultCode.JOINT_LIMIT, 1)  # from inside
+    lo = LIM["q_min"][0]
+    assert check_setpoint((lo - 0.004, 0.0), (lo - 0.005, 0.0), **LIM) == (FaultCode.NONE, -1)
+    assert check_setpoint((lo - 0.006, 0.0), (lo - 0.005, 0.0), **LIM) == (FaultCode.JOINT_LIMIT, 0)
+    assert check_setpoint((lo - 0.004, 0.0), (hi + 0.01, 0.0), **dict(LIM, qd_max=(1e6, 1e6)))[0] \
+        == FaultCode.JOINT_LIMIT  # outside on the other side
+    assert check_setpoint((float("nan"), 0.0), (lo - 0.005, 0.0), **LIM)[0] == FaultCode.JOINT_LIMIT
+
+
+def test_describe_refusal_states_both_sides() -> None:
+    hello = Hello(version=PROTOCOL_VERSION, n_joints=7, period_us=1000)
+    ack = HelloAck(error=FaultCode.PERIOD_MISMATCH, n_joints=6, period_us=2000, version=PROTOCOL_VERSION)
+    assert protocol.describe_refusal(hello, ack) == "servo refused HELLO: PERIOD_MISMATCH (asked 1000 us, servo runs 2000 us)"
+    ack = HelloAck(error=FaultCode.JOINT_COUNT_MISMATCH, n_joints=6)
+    assert "controller has 7 joints, servo has 6" in protocol.describe_refusal(hello, ack)
+    ack = HelloAck(error=FaultCode.VERSION_MISMATCH, version=PROTOCOL_VERSION + 1)
+    assert f"speaks version {PROTOCOL_VERSION}, servo speaks {PROTOCOL_VERSION + 1}" in protocol.describe_refusal(hello, ack)

@@ -19,6 +19,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from protocol import (
+    PROTOCOL_VERSION,
+    FaultCode,
+    max_identity_bytes,
     MAX_DETAIL_BYTES,
     MAX_IDENTITY_BYTES,
     MAX_JOINTS,
@@ -65,15 +68,20 @@ def setpoints(draw: st.DrawFn) -> Setpoint:
 def feedbacks(draw: st.DrawFn) -> Feedback:
     n = draw(st.integers(1, MAX_JOINTS))
     return Feedback(draw(U32), draw(U32), draw(U32), draw(_vec(n)), draw(st.integers(0, 0xFFFF)), draw(CODE),
-                    draw(U32), draw(U32), draw(JOINT))
+                    draw(U32), draw(U32), draw(st.integers(-1, n - 1)))
 
 
 @st.composite
 def hello_acks(draw: st.DrawFn) -> HelloAck:
     n = draw(st.integers(0, MAX_JOINTS))
-    return HelloAck(draw(U32), draw(U32), draw(st.booleans()), draw(CODE), n, draw(U32), draw(_vec(n)),
-                    draw(_vec(n)), draw(_vec(n)), draw(st.integers(0, 0xFFFF)), draw(_text(MAX_IDENTITY_BYTES)),
-                    draw(st.integers(0, 255)))
+    accepted = n > 0 and draw(st.booleans())
+    error = FaultCode.NONE if accepted else draw(CODE.filter(lambda c: c != FaultCode.NONE))
+    version = draw(st.integers(0, 255))
+    current = version == PROTOCOL_VERSION
+    ident = draw(_text(max_identity_bytes(n) if current else MAX_IDENTITY_BYTES))
+    qdd = tuple(draw(st.integers(1, 0xFFFF)) / 100 for _ in range(n)) if current else ()
+    return HelloAck(draw(U32), draw(U32), accepted, error, n, draw(U32), draw(_vec(n)),
+                    draw(_vec(n)), draw(_vec(n)), draw(st.integers(0, 0xFFFF)), ident, version, qdd)
 
 
 HELLOS = st.builds(Hello, U32, U32, st.integers(0, 255), st.integers(1, MAX_JOINTS), st.integers(1, 2**32 - 1),
@@ -84,7 +92,7 @@ MESSAGES = st.one_of(HELLOS, hello_acks(), setpoints(), feedbacks(), EMPTY, FAUL
 # Realistic stream content (6 joints, small angles) for the stream tests.
 STREAM_MSG = st.one_of(
     st.builds(Setpoint, U32, U32, U32, _vec(6, SMALL_ANGLE), st.none() | _vec(6, SMALL_ANGLE)),
-    st.builds(Feedback, U32, U32, U32, _vec(6, SMALL_ANGLE), st.integers(0, 127), CODE, U32, U32, JOINT),
+    st.builds(Feedback, U32, U32, U32, _vec(6, SMALL_ANGLE), st.integers(0, 127), CODE, U32, U32, st.integers(-1, 5)),
     EMPTY, FAULTS,
 )
 

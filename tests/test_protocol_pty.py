@@ -19,7 +19,7 @@ from protocol import Decoder, Estop, FaultCode, Feedback, Hello, HelloAck, Setpo
 # q, with its decoder's error count as bad_frames), ESTOP -> FEEDBACK then exit.
 PEER = r"""
 import os, sys
-from protocol import Decoder, Estop, Feedback, Hello, HelloAck, Setpoint, encode_frame, FaultCode
+from protocol import PROTOCOL_VERSION, Decoder, Estop, Feedback, Hello, HelloAck, Setpoint, encode_frame, FaultCode
 fd = os.open(sys.argv[1], os.O_RDWR | os.O_NOCTTY)
 d = Decoder()
 seq = 0
@@ -31,10 +31,10 @@ while True:
     for m in d.feed(chunk):
         seq += 1
         if isinstance(m, Hello):
-            ok = m.version == 1 and m.n_joints == 6
+            ok = m.version == PROTOCOL_VERSION and m.n_joints == 6
             err = FaultCode.NONE if ok else FaultCode.JOINT_COUNT_MISMATCH
             out = HelloAck(seq=seq, accepted=ok, error=err, n_joints=6, period_us=2000, q_min=(-3.0,) * 6,
-                           q_max=(3.0,) * 6, qd_max=(3.0,) * 6, identity="pty peer")
+                           q_max=(3.0,) * 6, qd_max=(3.0,) * 6, qdd_max=(20.0,) * 6, identity="pty peer")
         elif isinstance(m, Setpoint):
             out = Feedback(seq=seq, applied_cycle=m.cycle, q=m.q, bad_frames=d.errors)
         elif isinstance(m, Estop):

@@ -70,7 +70,8 @@ def text(t: str) -> bytes:
 
 def ref_raw(mtype: str, f: dict[str, Any]) -> bytes:
     """Raw frame of a vector, field by field from the tables of PROTOCOL.md section 5."""
-    version = f.get("version", 1) if mtype in ("HELLO", "HELLO_ACK") else 1
+    current = VECTORS["protocol_version"]
+    version = f.get("version", current) if mtype in ("HELLO", "HELLO_ACK") else current
     body = u(version, 1) + u(MsgType[mtype], 1) + u(f["seq"], 4) + u(f["stamp_us"], 4)
     if mtype == "HELLO":
         body += u(f["n_joints"], 1) + u(f["period_us"], 4) + text(f["identity"])
@@ -80,6 +81,8 @@ def ref_raw(mtype: str, f: dict[str, Any]) -> bytes:
         for k in ("q_min_urad", "q_max_urad", "qd_max_urad_s"):
             body += b"".join(s(v, 4) for v in f[k])
         body += text(f["identity"])
+        if version == current:  # version 2 appends qdd_max, u16 in 0.01 rad/s^2 (section 5.2)
+            body += b"".join(u(v, 2) for v in f["qdd_max_crad_s2"])
     elif mtype == "SETPOINT":
         qd = f["qd_urad_s"]
         body += u(f["cycle"], 4) + u(len(f["q_urad"]), 1) + u(0 if qd is None else 1, 1)
@@ -98,6 +101,8 @@ def message_from(v: dict[str, Any]) -> protocol.Message:
     for k, x in v["fields"].items():
         if k in FIXED:
             kw[FIXED[k]] = None if x is None else tuple(i / 1e6 for i in x)
+        elif k == "qdd_max_crad_s2":
+            kw["qdd_max"] = tuple(i / 100 for i in x)
         else:
             kw[k] = x
     return MESSAGE_CLASSES[MsgType[v["type"]]](**kw)
@@ -153,6 +158,21 @@ def test_invalid_vector_is_dropped_and_counted(v: dict[str, Any]) -> None:
     assert d.feed(bytes.fromhex(v["wire_hex"]) + good) == [protocol.Heartbeat(seq=99)]
     assert d.stats[v["expect"]] == 1
     assert sum(d.stats.values()) == 2  # the invalid frame's kind + the good frame
+
+
+@pytest.mark.parametrize("v", VECTORS["decode_only"], ids=[v["name"] for v in VECTORS["decode_only"]])
+def test_decode_only_vector_decodes_to_its_fields(v: dict[str, Any]) -> None:
+    (m,) = Decoder().feed(bytes.fromhex(v["wire_hex"]))
+    assert MsgType(m.TYPE).name == v["type"]
+    assert fields_of(m) == v["fields"] and m == message_from(v)
+    assert m.version != VECTORS["protocol_version"]  # only other versions' handshakes carry extra bytes
+
+
+def test_gap_vectors_of_issue_12_are_present() -> None:
+    names = {v["name"] for v in VECTORS["vectors"] + VECTORS["decode_only"] + VECTORS["invalid"]}
+    for needle in ("hello_future_version_appended_bytes", "hello_ack_bool_2", "hello_identity_invalid_utf8",
+                   "hello_identity_33_bytes", "hello_ack_refused_no_joints", "hello_ack_accepted_with_error_code"):
+        assert needle in names
 
 
 def test_edge_case_vectors_are_present() -> None:

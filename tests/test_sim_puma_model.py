@@ -21,6 +21,9 @@ from sim_puma.servo import ServoController, ServoState
 
 T = 0.002
 DEG = math.pi / 180.0
+# For tests of other rules that step from rest: acceleration limits high enough that the
+# acceleration rule (PROTOCOL.md 6.5) never decides.
+FAST = ServoConfig(qdd_max=(500.0,) * 6)
 
 
 def enabled(cfg: ServoConfig | None = None) -> ServoController:
@@ -67,12 +70,18 @@ def test_tracks_paper_speed_cycloid_within_a_fraction_of_a_degree() -> None:
 
 
 def test_abrupt_stop_settles_without_ringing() -> None:
-    # A set-point stream that stops dead at 1.25 rad/s: the accel-limited servo must overshoot
-    # by about v^2/(2a) and then settle, not ring.
+    # A set-point stream that stops dead at 1.25 rad/s (HOLD: a stream repeating its last
+    # set-point would be refused ACCEL_LIMIT): the accel-limited servo must overshoot by about
+    # v^2/(2a) and then settle, not ring.
     s = enabled()
-    targets = [(0.5 * min(1.0, k / 400) ** 2,) + (0.0,) * 5 for k in range(1, 500)]
+    targets = [(0.5 * min(1.0, k / 400) ** 2,) + (0.0,) * 5 for k in range(1, 401)]
     _, t = stream(s, targets)
-    s.advance(t + 0.5)
+    s.advance(t + T)
+    s.hold(t + T)
+    for k in range(2, 250):  # heartbeats: the expected frame while holding
+        s.advance(t + k * T)
+        s.heartbeat(t + k * T)
+    assert s.state == ServoState.HOLDING
     assert s.model.q[0] == pytest.approx(0.5, abs=1e-4)
     assert s.model.at_rest()
 
@@ -144,7 +153,7 @@ def test_velocity_feedforward_limit() -> None:
 
 
 def test_step_allowance_grows_with_missed_cycles_only() -> None:
-    s = enabled()
+    s = enabled(FAST)
     step = 180 * DEG * T  # one period at the speed limit
     assert s.setpoint(1, (step,) + (0.0,) * 5, None, T) == []
     # Cycle jumps by 3 but only ~1 period passed: the step is limited to one period's reach.
@@ -153,7 +162,7 @@ def test_step_allowance_grows_with_missed_cycles_only() -> None:
 
 
 def test_three_periods_late_setpoint_is_within_reach() -> None:
-    s = enabled()
+    s = enabled(FAST)
     step = 170 * DEG * T
     assert s.setpoint(1, (step,) + (0.0,) * 5, None, T) == []
     s.advance(4 * T)
@@ -162,7 +171,7 @@ def test_three_periods_late_setpoint_is_within_reach() -> None:
 
 
 def test_duplicate_and_stale_setpoints_are_ignored() -> None:
-    s = enabled()
+    s = enabled(FAST)
     assert s.setpoint(10, (0.001,) + (0.0,) * 5, None, T) == []
     assert s.setpoint(10, (0.002,) + (0.0,) * 5, None, 2 * T) == []
     assert s.setpoint(9, (0.002,) + (0.0,) * 5, None, 3 * T) == []
@@ -170,7 +179,7 @@ def test_duplicate_and_stale_setpoints_are_ignored() -> None:
 
 
 def test_cycle_counter_wraps() -> None:
-    s = enabled()
+    s = enabled(FAST)
     assert s.setpoint(0xFFFFFFFF, (0.0,) * 6, None, T) == []
     assert s.setpoint(0, (0.001,) + (0.0,) * 5, None, 2 * T) == []
     assert s.applied_cycle == 0 and s.state == ServoState.ENABLED
@@ -203,7 +212,7 @@ def test_gap_is_the_passed_watchdog_deadline_and_a_long_one_times_out() -> None:
 
 
 def test_hold_expects_any_frame_and_times_out_without() -> None:
-    s = enabled()
+    s = enabled(FAST)
     assert s.setpoint(1, (0.001,) + (0.0,) * 5, None, T) == []
     s.hold(2 * T)
     assert s.state == ServoState.HOLDING
@@ -220,7 +229,7 @@ def test_hold_expects_any_frame_and_times_out_without() -> None:
 
 
 def test_setpoint_resumes_after_hold() -> None:
-    s = enabled()
+    s = enabled(FAST)
     s.setpoint(1, (0.001,) + (0.0,) * 5, None, T)
     s.hold(2 * T)
     assert s.setpoint(2, (0.002,) + (0.0,) * 5, None, 3 * T) == []
@@ -255,7 +264,7 @@ def test_stuck_joint_stays_and_is_not_a_fault() -> None:
 
 
 def test_new_hello_disables_a_moving_arm() -> None:
-    s = enabled()
+    s = enabled(FAST)
     s.setpoint(1, (0.001,) + (0.0,) * 5, None, T)
     assert s.hello(PROTOCOL_VERSION, 6, 2000, 2 * T).accepted
     assert s.state == ServoState.DISABLED
@@ -376,7 +385,7 @@ def test_following_error_at_constant_speed_by_interpolation(interp: str, lo: flo
 def test_missing_setpoint_returns_to_the_last_one() -> None:
     # Extrapolation runs for one period only; at the watchdog's first miss the reference goes
     # back to the last set-point (PROTOCOL.md 6.4: hold it, no extrapolation).
-    s = enabled(ServoConfig(resolution=(0.0,) * 6))
+    s = enabled(ServoConfig(resolution=(0.0,) * 6, qdd_max=(500.0,) * 6))
     v = 100 * DEG
     targets = [(v * T * (k + 1),) + (0.0,) * 5 for k in range(400)]  # long enough to be in step
     _, t = stream(s, targets)

@@ -43,14 +43,14 @@ def test_backlog_plan_hold_or_estop_anywhere_supersedes_every_setpoint() -> None
 
 def test_stale_setpoints_do_not_feed_the_watchdog() -> None:
     s = enabled()
-    assert s.setpoint(5, (0.001,) + (0.0,) * 5, None, T) == []
+    assert s.setpoint(5, (0.0005,) + (0.0,) * 5, None, T) == []
     t = T
     reports = []
     for _ in range(30):  # the same cycle, every period
         t += T
         reports += s.advance(t)
         if s.state == ServoState.ENABLED:
-            assert s.setpoint(5, (0.001,) + (0.0,) * 5, None, t) == []
+            assert s.setpoint(5, (0.0005,) + (0.0,) * 5, None, t) == []
     assert [r.code for r in reports] == [FaultCode.COMM_TIMEOUT] and s.missed_total == 10
     assert s.stale_total >= 9 and s.applied_cycle == 5
 
@@ -73,7 +73,7 @@ def test_newest_setpoint_after_a_gap_has_no_feed_forward() -> None:
     assert s.setpoint(1, (0.0,) * 6, None, T) == []
     now = 0.05  # 24 periods later
     assert s.gap(now) and s.advance(now) == []
-    q = (5 * DEG,) + (0.0,) * 5  # 24 periods' reach at 180 deg/s is 8.6 deg: within the step rule
+    q = (0.5 * DEG,) + (0.0,) * 5  # 10 deg/s over the gap, from rest: within every rule
     assert s.setpoint(30, q, None, now, after_gap=True) == []
     top = 0.0
     for k in range(1, 90):  # 0.18 s < the miss limit (0.2 s)

@@ -26,17 +26,21 @@ import pytest
 
 from ptyutil import ProtoClient, SimPuma
 from protocol import (
+    PROTOCOL_VERSION,
     Estop,
     Fault,
     FaultCode,
     Feedback,
     Heartbeat,
+    Hello,
     Hold,
     Reset,
     Setpoint,
     Status,
+    describe_refusal,
     encode_frame,
 )
+from sim_puma.config import QDD_MAX_DEG
 
 T = 0.002
 DEG = math.pi / 180.0
@@ -206,10 +210,10 @@ def test_repeated_stale_cycle_does_not_feed_the_watchdog(tmp_path: Path) -> None
     rec = tmp_path / "rec.jsonl"
     with SimPuma(tmp_path, "--record", str(rec)) as sim, ProtoClient(sim.link) as c:
         session(c)
-        assert c.setpoint(1, (0.001,) + (0.0,) * 5).applied_cycle == 1
+        assert c.setpoint(1, (0.0004,) + (0.0,) * 5).applied_cycle == 1
         t0 = time.monotonic()
         for k in range(30):  # 30 periods of the same (old) cycle
-            c.send(Setpoint(c.next_seq(), c.stamp(), 1, (0.001,) + (0.0,) * 5))
+            c.send(Setpoint(c.next_seq(), c.stamp(), 1, (0.0004,) + (0.0,) * 5))
             while (left := t0 + (k + 1) * T - time.monotonic()) > 0:
                 c.poll(left)
         f = c.recv(Fault, timeout=2.0)
@@ -217,3 +221,97 @@ def test_repeated_stale_cycle_does_not_feed_the_watchdog(tmp_path: Path) -> None
     assert f.code == FaultCode.COMM_TIMEOUT and "10 consecutive periods" in f.detail
     assert all(fb.applied_cycle == 1 for fb in fbs)
     assert fbs and fbs[-1].fault == FaultCode.COMM_TIMEOUT and fbs[-1].missed >= 10
+
+
+# --------------------------------------------------------------------------- acceleration limits
+
+
+def test_hello_ack_sends_the_acceleration_limits_and_the_old_version_is_refused(tmp_path: Path) -> None:
+    with SimPuma(tmp_path) as sim, ProtoClient(sim.link) as c:
+        ack = c.hello(version=PROTOCOL_VERSION - 1)
+        f = c.recv(Fault)
+        assert not ack.accepted and ack.error == FaultCode.VERSION_MISMATCH and ack.version == PROTOCOL_VERSION
+        assert f"version {PROTOCOL_VERSION - 1}" in f.detail and f"speaks {PROTOCOL_VERSION}" in f.detail
+        assert "version 1, servo speaks 2" in describe_refusal(Hello(version=1), ack)
+        ack = c.hello()
+        assert ack.accepted and ack.version == PROTOCOL_VERSION
+    for j, a in enumerate(QDD_MAX_DEG):
+        assert ack.qdd_max[j] == pytest.approx(a * DEG, abs=0.005)  # 0.01 rad/s^2 on the wire
+
+
+def test_square_wave_beyond_the_acceleration_limit_is_refused_and_not_followed(tmp_path: Path) -> None:
+    # Issue 12 item 4: a 0.2 deg, 6 ms half-period square wave on joint 1 (+-124 deg/s
+    # reversals, ~64,000 deg/s^2 against 1000 deg/s^2). Each step is within the speed rule.
+    rec = tmp_path / "rec.jsonl"
+    with SimPuma(tmp_path, "--record", str(rec)) as sim, ProtoClient(sim.link) as c:
+        session(c)
+        wave = [(0.2 * DEG * ((k // 3) % 2),) + (0.0,) * 5 for k in range(1, 40)]
+        for k, q in enumerate(wave, start=1):
+            fb = c.setpoint(k, q)
+            if fb.fault:
+                break
+        f = c.recv(Fault)
+        time.sleep(0.1)
+        after = c.command(Heartbeat)
+        assert sim.terminate() == 0
+    assert (fb.fault, fb.fault_joint) == (FaultCode.ACCEL_LIMIT, 0) and fb.status & Status.FAULTED
+    assert f.code == FaultCode.ACCEL_LIMIT and "joint 1" in f.detail and "deg/s" in f.detail
+    rx, _ = read_record(rec)
+    refused = [x for x in rx if not x["applied"]]
+    assert refused and refused[0]["cycle"] == fb.applied_cycle + 1  # the first reversal (or step)
+    assert abs(after.q[0]) < 0.01 * DEG + ENC_DEG  # not followed
+
+
+def test_smooth_motion_at_the_acceleration_limit_is_accepted(tmp_path: Path) -> None:
+    a = 900 * DEG  # joint 1 limit 1000 deg/s^2: accelerate, then decelerate, 0.1 s each
+    qs = []
+    for k in range(1, 101):
+        t = k * T
+        qs.append(0.5 * a * t * t if t <= 0.1 else 0.5 * a * 0.01 + a * 0.1 * (t - 0.1) - 0.5 * a * (t - 0.1) ** 2)
+    with SimPuma(tmp_path, "--miss-limit", "250") as sim, ProtoClient(sim.link) as c:
+        session(c)
+        for k, q in enumerate(qs, start=1):
+            fb = c.setpoint(k, (q,) + (0.0,) * 5)
+            assert fb.fault == FaultCode.NONE, c.faults()
+
+
+# --------------------------------------------------------------------------- recovery outside a limit
+
+
+def test_after_a_braking_overshoot_setpoints_back_inside_are_accepted(tmp_path: Path) -> None:
+    # Joint 5 (limit +100 deg, 2000 deg/s^2) accelerates at 1500 deg/s^2 from 85 deg to
+    # 99.9 deg (211 deg/s), then ESTOP: braking takes ~11 deg, so the arm ends at the hard stop
+    # (+101 deg), outside the limit. RESET, ENABLE there; then (PROTOCOL.md 6.5) set-points
+    # that stay or move back toward the inside are accepted, one further out is refused.
+    start = 85.0
+    with SimPuma(tmp_path, "--start-deg", f"0,0,0,0,{start:g},0", "--miss-limit", "250") as sim, \
+            ProtoClient(sim.link) as c:
+        session(c)
+        k, t0 = 0, time.monotonic()
+        while (q5 := start + 750.0 * ((k + 1) * T) ** 2) <= 99.9:  # every 2 ms, absolute deadlines
+            k += 1
+            c.send(Setpoint(c.next_seq(), c.stamp(), k, (0.0, 0.0, 0.0, 0.0, q5 * DEG, 0.0)))
+            while (left := t0 + k * T - time.monotonic()) > 0:
+                c.poll(left)
+        c.send(Estop(c.next_seq(), c.stamp()))
+        assert not c.faults() or all(f.code == FaultCode.ESTOP for f in c.faults())
+        c.drain(0.05)
+        deadline = time.monotonic() + 5
+        while (fb := c.command(Heartbeat)).status & Status.IN_MOTION:
+            assert time.monotonic() < deadline
+            time.sleep(0.02)
+        assert math.degrees(fb.q[4]) > 100.5  # beyond the limit, at the hard stop
+        c.command(Reset)
+        fb = c.enable()
+        assert fb.status & Status.ENABLED
+        q = list(fb.q)
+        for i in range(25):  # stay, then creep back toward the inside (0.02 deg per period)
+            if i:
+                q[4] -= 0.02 * DEG
+            fb = c.setpoint(1000 + i, tuple(q))
+            assert fb.fault == FaultCode.NONE and fb.applied_cycle == 1000 + i, c.faults()
+        assert math.degrees(q[4]) > 100.0  # still outside, accepted all the way
+        q[4] += 0.01 * DEG  # further out again: refused
+        fb = c.setpoint(2000, tuple(q))
+        assert (fb.fault, fb.fault_joint) == (FaultCode.JOINT_LIMIT, 4)
+        assert "joint 5" in c.recv(Fault).detail
