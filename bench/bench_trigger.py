@@ -50,11 +50,12 @@ def main() -> int:
     ap.add_argument("--threshold-mm-s", type=float, default=35.0)
     ap.add_argument("--threshold-deg-s", type=float, default=math.degrees(0.05))
     ap.add_argument("--ceiling-ms", type=float, default=None, help="T_J as the longest interval (default: none)")
+    ap.add_argument("--sweep", action="store_true", help="also: Case A's errors against the number of inversions")
     args = ap.parse_args()
     print(f"event trigger: {args.threshold_mm_s:g} mm/s, {args.threshold_deg_s:.3g} deg/s, ceiling "
           f"{'none' if args.ceiling_ms is None else f'{args.ceiling_ms:g} ms'}\n")
     print("| run | rows (mm, deg) | paper | job's schedule: max \\|e\\| (inversions) | T_J = 100 ms, no delay "
-          "| event-triggered | event within paper? |")
+          "| event-triggered | event: errors within the paper's? / inversions vs T_J = 100 ms |")
     print("|---|---|---|---|---|---|---|")
     for name, paper in PAPER.items():
         job = load_job(ROOT / "examples" / f"{name}.yaml")
@@ -69,11 +70,27 @@ def main() -> int:
         budget = round(job.duration / 0.1)
         over = [r for r in rows if r in paper and ev[r] > paper[r] + 5e-4]
         verdict = ("yes" if not over else "no: " + ", ".join(f"{r} {ev[r]:.2f} > {paper[r]:g}" for r in over))
-        verdict += f"; {n_ev} <= {budget} inversions" if n_ev <= budget else f"; {n_ev} > {budget} inversions"
+        verdict += f" / {n_ev} {'<=' if n_ev <= budget else '>'} {budget}"
         pap = " / ".join(f"{paper[r]:g}" if r in paper else "-" for r in rows)
         print(f"| `{name}` ({sched}) | {' / '.join(rows)} | {pap} | {fmt(own, rows)} ({n_own}) | {fmt(nd, rows)} ({n_nd}) "
               f"| {fmt(ev, rows)} ({n_ev}) | {verdict} |")
+    if args.sweep:
+        sweep()
     return 0
+
+
+def sweep() -> None:
+    """Case A: max |e| against inversions, event thresholds and periodic T_J without the delay."""
+    job = load_job(ROOT / "examples" / "ex1_case_a_100ms.yaml")
+    rows = job.row_names
+    print(f"\n| Case A schedule | inversions | max \\|e\\| {' / '.join(rows)} (mm) |")
+    print("|---|---|---|")
+    variants = [(f"event, {v:g} mm/s", dict(jacobian_update="event", jacobian_period=None, event_threshold_m_s=v / 1e3))
+                for v in (2, 5, 10, 20, 35, 50)]
+    variants += [(f"periodic {tj:g} ms, no delay", dict(jacobian_period=tj / 1e3, delay=False)) for tj in (2, 20, 100)]
+    for label, kw in variants:
+        errs, n = run(replace(job, params=replace(job.params, **kw)))
+        print(f"| {label} | {n} | {fmt(errs, rows)} |")
 
 
 if __name__ == "__main__":
