@@ -10,6 +10,8 @@
    median in the same loop: what this machine adds to any code of that length.
 2. Offline (``JobRun.step``, X_d evaluated in blocks of 512): the paper's t2 / t100 / t_inf ratios,
    the baseline, and ``rakc sim``'s cost (full diagnostics, numpy backend) with its real-time factor.
+3. The update alone: the tasks' numpy Jacobian against rakcd/jacobian.py, numpy det + solve against
+   a hand Cholesky on Python floats (the candidate not taken), and the compiled update kernel.
 
 Prints median / p99 / p99.9 / max in microseconds. Usage: bench/bench_core.py [--repeat N]
 """
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import math
 import sys
 import time
 from dataclasses import replace
@@ -94,6 +97,73 @@ def noise_floor(target_us: float, cycles: int) -> np.ndarray:
     return out
 
 
+def chol_solve_floats(jac: list[list[float]], beta: float) -> list[list[float]]:
+    """The candidate the numpy backend did not take: (J J^T + beta I) X = J by a hand Cholesky on
+    Python floats (returns X = G-hat^T, m x n)."""
+    m, n = len(jac), len(jac[0])
+    A = [[sum(jac[r][k] * jac[c][k] for k in range(n)) for c in range(r + 1)] for r in range(m)]
+    L = [[0.0] * m for _ in range(m)]
+    for r in range(m):
+        Lr = L[r]
+        for c in range(r + 1):
+            Lc = L[c]
+            s = A[r][c] + (beta if r == c else 0.0)
+            for k in range(c):
+                s -= Lr[k] * Lc[k]
+            Lr[c] = math.sqrt(s) if r == c else s / Lc[c]
+    X = [row[:] for row in jac]
+    for r in range(m):
+        Xr = X[r]
+        for k in range(r):
+            Xk, lk = X[k], L[r][k]
+            for j in range(n):
+                Xr[j] -= lk * Xk[j]
+        d = 1.0 / L[r][r]
+        for j in range(n):
+            Xr[j] *= d
+    for r in range(m - 1, -1, -1):
+        Xr = X[r]
+        for k in range(r + 1, m):
+            Xk, lk = X[k], L[k][r]
+            for j in range(n):
+                Xr[j] -= lk * Xk[j]
+        d = 1.0 / L[r][r]
+        for j in range(n):
+            Xr[j] *= d
+    return X
+
+
+def update_variants() -> None:
+    """The update alone, hot loop, median of 2000 calls (us): what each backend does per T_J."""
+    print("3. the pseudoinverse update alone (hot loop, median us): Jacobian, then w, beta and G-hat")
+    print(f"{'posture (m x n)':<28} {'Posture.jacobian':>17} {'jacobian.py':>12} {'numpy det+solve':>16} "
+          f"{'floats Cholesky':>16} {'compiled update':>16}")
+    for name in ("ex1_case_a_100ms", "ex2_spiral_circle"):
+        job = replace(load_job(ROOT / "examples" / f"{name}.yaml"))
+        c = JobRun(job, diagnostics="full").controller
+        kin = c.robot.kinematics(c.theta)
+        jac = c._jacobian(kin)
+        g_ref = c._inverse(jac)[0]
+        g_fl = np.array(chol_solve_floats(jac.tolist(), c._inverse(jac)[2])).T
+        assert np.allclose(g_fl, g_ref, atol=1e-9)
+        cols = [timeit(lambda: c.posture.jacobian(kin)), timeit(lambda: c._jacobian(kin)),
+                timeit(lambda: c._inverse(jac)), timeit(lambda: np.array(chol_solve_floats(jac.tolist(), 0.0)).T)]
+        if HAVE_NUMBA:
+            fc = JobRun(replace(job, params=replace(job.params, backend="compiled")), diagnostics="basic").controller
+            cols.append(timeit(fc._inverse_compiled))
+        print(f"{name + ' (%d x %d)' % jac.shape:<28} " + " ".join(f"{v:>{w}.1f}" for v, w in zip(cols, (17, 12, 16, 16, 16))))
+
+
+def timeit(fn, n: int = 2000) -> float:
+    t = []
+    perf = time.perf_counter
+    for _ in range(n):
+        t0 = perf()
+        fn()
+        t.append(perf() - t0)
+    return float(np.median(t) * 1e6)
+
+
 def offline(job, diagnostics: str, repeat: int) -> tuple[np.ndarray, float, int]:
     times, wall, cycles = [], 0.0, 0
     perf = time.perf_counter
@@ -160,6 +230,8 @@ def main() -> int:
           f"t_inf/t100 = {med[('off', None)] / med[('off', 0.1)]:.2f}, baseline/t100 = {med[('off', 'baseline')] / med[('off', 0.1)]:.2f}"
           f"  (paper, 1992 Sun: t2/t100 = 6.1, t_inf/t100 = 0.94)")
     print(f"full diagnostics cost: {med[('full', 0.1)] / med[('off', 0.1)]:.2f}x the plain step at T_J = 100 ms")
+    print()
+    update_variants()
     return 0
 
 

@@ -12,11 +12,13 @@ for its own rows (:meth:`rakcd.tasks.base.Task.jacobian`), so a new task type ne
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .posture import Posture
 from .robots.base import Kinematics
-from .rotations import equivalent_axis, rotvec_rate_matrix
+from .rotations import equivalent_axis
 
 _POINT, _HEIGHT, _JOINT, _ORIENT, _OTHER = range(5)
 
@@ -70,10 +72,36 @@ class PostureJacobian:
                 row[arg] = 1.0
                 rows.append(row)
             elif kind == _ORIENT:
-                jw = kin.angular_jacobian()
-                if arg:
-                    jw = rotvec_rate_matrix(equivalent_axis(kin.rotation)) @ jw
-                rows += jw.tolist()
+                if axes is None:
+                    axes, origins = kin.axes.tolist(), kin.origins.tolist()
+                rows += _orientation_rows(kin, axes, n, arg)
             else:
                 rows += arg.jacobian(kin).tolist()
         return np.array(rows)
+
+
+def _orientation_rows(kin: Kinematics, axes: list[list[float]], n: int, exact: bool) -> list[list[float]]:
+    """The 3 rows of the equivalent-axis orientation: L(phi) J_w (exact) or J_w (geometric).
+
+    J_w's columns are the axes a_j of the joints that turn the end frame; L(phi) = I - S/2 +
+    c S^2 with c = 1/theta^2 - (1 + cos theta) / (2 theta sin theta) (1/12 + theta^2/720 below
+    1e-6 rad) and S^2 = phi phi^T - theta^2 I: :func:`rakcd.rotations.rotvec_rate_matrix`.
+    """
+    k = kin.rotation_joints
+    if not exact:
+        return [[axes[j][i] if j < k else 0.0 for j in range(n)] for i in range(3)]
+    px, py, pz = equivalent_axis(kin.rotation).tolist()
+    t2 = px * px + py * py + pz * pz
+    th = math.sqrt(t2)
+    c = 1.0 / 12.0 + t2 / 720.0 if th < 1e-6 else 1.0 / t2 - (1.0 + math.cos(th)) / (2.0 * th * math.sin(th))
+    p = (px, py, pz)
+    S = ((0.0, -pz, py), (pz, 0.0, -px), (-py, px, 0.0))
+    L = [[(1.0 if i == j else 0.0) - 0.5 * S[i][j] + c * (p[i] * p[j] - (t2 if i == j else 0.0)) for j in range(3)]
+         for i in range(3)]
+    rows = [[0.0] * n for _ in range(3)]
+    for j in range(min(k, n)):
+        ax, ay, az = axes[j]
+        for i in range(3):
+            Li = L[i]
+            rows[i][j] = Li[0] * ax + Li[1] * ay + Li[2] * az
+    return rows
