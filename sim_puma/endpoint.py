@@ -108,6 +108,8 @@ class Endpoint:
         self.frames_in = 0
         self.frames_out = 0
         self.backlogs = 0  # drains acted on as a backlog (after a gap)
+        self._refusal: str | None = None  # detail of the last HELLO refusal (logged once)
+        self._refusal_repeats = 0
 
     # --- sending --------------------------------------------------------------------------
     def _stamp(self) -> int:
@@ -201,10 +203,22 @@ class Endpoint:
                             cfg.period_us, cfg.q_min, cfg.q_max, cfg.qd_max, cfg.miss_limit,
                             ident, PROTOCOL_VERSION, s.qdd_declared), now)
         if res.accepted:
+            self._end_refusals()
             self.log(f"sim-puma: session opened by {msg.identity!r}")
+        elif res.detail == self._refusal:  # the same refusal again: counted, not repeated
+            self._refusal_repeats += 1
         else:
+            self._end_refusals()
+            self._refusal = res.detail
             self._send_faults([FaultReport(res.error, -1, "HELLO refused: " + res.detail)], now)
-            self.log(f"sim-puma: HELLO refused: {res.detail}")
+            self.log(f"sim-puma: HELLO refused: {res.detail} (repeats are counted, not logged)")
+
+    def _end_refusals(self) -> None:
+        """Log how often the last HELLO refusal repeated, and forget it (PROTOCOL.md 6.4)."""
+        if self._refusal_repeats:
+            self.log(f"sim-puma: the same HELLO refusal repeated {self._refusal_repeats} more time(s)")
+        self._refusal = None
+        self._refusal_repeats = 0
 
     def _act(self, msgs: list[Message], now: float, gap: bool) -> None:
         """Act on the frames of one drain of the input. After a gap a drain of more than one
@@ -392,6 +406,7 @@ class Endpoint:
 
     def close(self) -> None:
         """Flush the record and close the link."""
+        self._end_refusals()
         try:
             if self.recorder is not None:
                 self.recorder.close()

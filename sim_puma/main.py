@@ -27,13 +27,12 @@ from sim_puma.config import (
     DEFAULT_PERIOD_US,
     DEFAULT_SERVO_RATE_HZ,
     INTERPOLATIONS,
-    N_JOINTS,
     QD_MAX_DEG,
     QDD_MAX_DEG,
     ConfigError,
     ServoConfig,
-    encoder_resolution,
 )
+from sim_puma.arm import Arm, from_flags, from_robot, puma
 from sim_puma.endpoint import Endpoint
 from sim_puma.faults import FaultConfig, FaultConfigError, FaultInjector
 from sim_puma.link import LinkError, PortLink, PtyLink
@@ -98,11 +97,19 @@ def build_parser() -> argparse.ArgumentParser:
     where.add_argument("--port", metavar="PATH", help="serve an existing tty (a socat pty end or a real serial port)")
     p.add_argument("--baud", type=int, default=460800, help="line speed for --port (default 460800; ptys ignore it)")
     arm = p.add_argument_group("arm and servo")
-    arm.add_argument("--start-deg", metavar="A,B,C,D,E,F", help="initial joint angles in degrees (default all 0)")
-    arm.add_argument("--speed-limit-deg", metavar="V1,...", help="speed limits in deg/s (default "
-                     + ",".join(f"{v:g}" for v in QD_MAX_DEG) + ")")
-    arm.add_argument("--accel-limit-deg", metavar="A1,...", help="acceleration limits in deg/s^2 (default "
-                     + ",".join(f"{v:g}" for v in QDD_MAX_DEG) + ")")
+    which = arm.add_mutually_exclusive_group()
+    which.add_argument("--robot", metavar="NAME", help="emulate this robot model's joints and limits (a name "
+                       "rakcd.robots.load_robot accepts: iiwa14, puma562_dh, a DH .yaml); default the PUMA 560")
+    which.add_argument("--joints", type=int, metavar="N", help="emulate an arm of N joints; needs --limits-deg "
+                       "and --speed-limit-deg")
+    arm.add_argument("--limits-deg", metavar="LO:HI,...", help="joint limits in degrees, one LO:HI pair per joint "
+                     "(with --joints)")
+    arm.add_argument("--start-deg", metavar="A,B,C,...", help="initial joint angles in degrees (default all 0, or "
+                     "mid-range where 0 is outside the limits)")
+    arm.add_argument("--speed-limit-deg", metavar="V1,...", help="speed limits in deg/s, one per joint (PUMA "
+                     "default " + ",".join(f"{v:g}" for v in QD_MAX_DEG) + ")")
+    arm.add_argument("--accel-limit-deg", metavar="A1,...", help="acceleration limits in deg/s^2, one per joint "
+                     "(PUMA default " + ",".join(f"{v:g}" for v in QDD_MAX_DEG) + ")")
     arm.add_argument("--bandwidth-hz", type=float, default=DEFAULT_BANDWIDTH_HZ,
                      help=f"joint servo natural frequency in Hz (default {DEFAULT_BANDWIDTH_HZ:g})")
     arm.add_argument("--damping", type=float, default=DEFAULT_DAMPING,
@@ -151,10 +158,25 @@ def set_realtime(priority: int) -> None:
         print(f"sim-puma: warning: --rt-priority: mlockall failed: {os.strerror(err)}", file=sys.stderr)
 
 
-def make_configs(args: argparse.Namespace) -> tuple[ServoConfig, FaultConfig]:
-    """Validated servo and fault configurations from parsed arguments."""
-    n = N_JOINTS
-    kw: dict[str, object] = {}
+def choose_arm(args: argparse.Namespace) -> Arm:
+    """The arm from --robot, --joints (with its limit flags) or the PUMA default."""
+    if args.limits_deg is not None and args.joints is None:
+        raise UsageError("--limits-deg: only with --joints N (a --robot model has its own limits)")
+    if args.robot is not None:
+        return from_robot(args.robot)
+    if args.joints is not None:
+        if not 1 <= args.joints <= 16:
+            raise UsageError(f"--joints: {args.joints} is not in 1..16 (the protocol's joint counts)")
+        return from_flags(args.joints, args.limits_deg, _deg_list("--speed-limit-deg", args.speed_limit_deg, args.joints))
+    return puma()
+
+
+def make_configs(args: argparse.Namespace) -> tuple[ServoConfig, FaultConfig, Arm]:
+    """Validated servo and fault configurations, and the arm, from parsed arguments."""
+    arm = choose_arm(args)
+    n = arm.n
+    kw: dict[str, object] = {"q_min": arm.q_min, "q_max": arm.q_max, "qd_max": arm.qd_max, "qdd_max": arm.qdd_max,
+                             "identity": arm.identity, "start": arm.default_start()}
     start = _deg_list("--start-deg", args.start_deg, n)
     if start is not None:
         kw["start"] = start
@@ -164,10 +186,9 @@ def make_configs(args: argparse.Namespace) -> tuple[ServoConfig, FaultConfig]:
     qdd = _deg_list("--accel-limit-deg", args.accel_limit_deg, n)
     if qdd is not None:
         kw["qdd_max"] = qdd
-    if args.no_quantise:
-        kw["resolution"] = (0.0,) * n
-    else:
-        kw["resolution"] = encoder_resolution()
+        arm = Arm(arm.name, arm.q_min, arm.q_max, arm.qd_max, qdd, arm.resolution, arm.identity,
+                  tuple(a for a in arm.assumed if not a.startswith("acceleration")))
+    kw["resolution"] = (0.0,) * n if args.no_quantise else arm.resolution
     if not (math.isfinite(args.period_ms) and args.period_ms > 0):
         raise UsageError("--period-ms: must be a positive number")
     servo = ServoConfig(period_s=args.period_ms / 1000.0, miss_limit=args.miss_limit,
@@ -183,7 +204,7 @@ def make_configs(args: argparse.Namespace) -> tuple[ServoConfig, FaultConfig]:
     faults = FaultConfig(drop_rx=args.drop_rx, corrupt_rx=args.corrupt_rx, corrupt_tx=args.corrupt_tx,
                          latency_s=args.latency_ms / 1000.0, stall_at=args.stall_at, stall_for=args.stall_for,
                          exit_after=args.exit_after, stuck_joint=stuck, stuck_at=args.stuck_at, seed=args.seed)
-    return servo, faults
+    return servo, faults, arm
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -191,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        servo_cfg, fault_cfg = make_configs(args)
+        servo_cfg, fault_cfg, arm = make_configs(args)
     except (UsageError, ConfigError, FaultConfigError) as e:
         print(f"sim-puma: error: {e}", file=sys.stderr)
         return EXIT_USAGE
@@ -239,6 +260,10 @@ def main(argv: list[str] | None = None) -> int:
     gc.collect()
     gc.freeze()
     gc.disable()
+    if args.robot is not None or args.joints is not None:
+        print(f"sim-puma: arm {arm.name}, {arm.n} joints", file=sys.stderr, flush=True)
+        for note in arm.assumed:
+            print(f"sim-puma: assumed {note}", file=sys.stderr, flush=True)
     try:
         print(f"sim-puma: serving {link.path}", flush=True)
         print("sim-puma: ready", flush=True)
