@@ -74,9 +74,29 @@ def main() -> int:
         pap = " / ".join(f"{paper[r]:g}" if r in paper else "-" for r in rows)
         print(f"| `{name}` ({sched}) | {' / '.join(rows)} | {pap} | {fmt(own, rows)} ({n_own}) | {fmt(nd, rows)} ({n_nd}) "
               f"| {fmt(ev, rows)} ({n_ev}) | {verdict} |")
+    accelerations()
     if args.sweep:
         sweep()
     return 0
+
+
+def accelerations() -> None:
+    """Largest joint acceleration of the set-point stream (each G-hat update is a step in Omega)."""
+    import numpy as np
+    from rakcd.run import JobRun
+    print("\n| run | max set-point acceleration, periodic (deg/s^2) | event-triggered | largest speed step per cycle, periodic / event (deg/s) |")
+    print("|---|---|---|---|")
+    for name in ("ex1_case_a_100ms", "ex1_case_b_100ms", "ex2_spiral_circle"):
+        job = load_job(ROOT / "examples" / f"{name}.yaml")
+        out = []
+        for kw in ({}, dict(jacobian_update="event", jacobian_period=None)):
+            r = JobRun(replace(job, params=replace(job.params, **kw)), diagnostics="off")
+            qs = [r.q.copy()]
+            while not r.done:
+                qs.append(r.step().copy())
+            dv = np.diff(np.diff(np.array(qs), axis=0), axis=0) / job.params.period
+            out.append((np.degrees(np.abs(dv).max()) / job.params.period, np.degrees(np.abs(dv).max())))
+        print(f"| `{name}` | {out[0][0]:.0f} | {out[1][0]:.0f} | {out[0][1]:.1f} / {out[1][1]:.1f} |")
 
 
 def sweep() -> None:
