@@ -19,10 +19,9 @@ from rakcd.cli import render
 
 #: The job `rakc demo` runs by default (relative to the source tree, then the cwd).
 DEFAULT_JOB = Path("examples") / "ex1_case_a_100ms.yaml"
-#: Missed set-point periods the emulated servo tolerates before COMM_TIMEOUT. The protocol's
-#: default is 10 (20 ms); the demo runs on shared, noisy machines whose host stalls reach
-#: 5-130 ms (docs/INTERFACES.md, notes on real time), so it allows 50 (100 ms).
-DEMO_MISS_LIMIT = 50
+#: Missed set-point periods the emulated servo tolerates before COMM_TIMEOUT: the protocol's
+#: default (20 ms), as a user gets it.
+DEMO_MISS_LIMIT = 10
 
 
 def _find_job(arg: str | None) -> Path:

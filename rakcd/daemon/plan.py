@@ -116,27 +116,35 @@ class PlanRun:
 
     # ---------------------------------------------------------------- samples
 
-    def _row(self, k: int) -> np.ndarray:
-        """Sample row k (clamped to the last one), reading its block when needed."""
-        k = min(max(k, 0), self.plan.n_samples - 1)
-        if self._block >= 0 and 0 <= k - self._block * BLOCK < self._rows:
-            return self._buf[k - self._block * BLOCK]
-        b = k // BLOCK
+    def _holds(self, k0: int, k1: int) -> bool:
+        start = self._block * BLOCK
+        return self._block >= 0 and 0 <= k0 - start and k1 - start < self._rows
+
+    def _load(self, b: int) -> None:
+        """Read block b (rows b*BLOCK .. b*BLOCK + BLOCK, one row of overlap) into the buffer."""
         want = min(BLOCK + 1, self.plan.n_samples - b * BLOCK)
         view = memoryview(self._buf).cast("B")[:want * 2 * self.m * 8]
         got = os.preadv(self.fd, [view], b * BLOCK * 2 * self.m * 8)
         if got != len(view):
             raise OSError(f"trajectory samples: read {got} of {len(view)} bytes")
         self._block, self._rows = b, want
-        return self._buf[k - b * BLOCK]
+
+    def _row(self, k: int) -> np.ndarray:
+        """Sample row k (clamped to the last one), reading its block when needed."""
+        k = min(max(k, 0), self.plan.n_samples - 1)
+        if not self._holds(k, k):
+            self._load(k // BLOCK)
+        return self._buf[k - self._block * BLOCK]
 
     def _sample_at(self, t: float) -> None:
         """X_d, dX_d at an off-grid time: cubic Hermite between the neighbouring samples."""
         T, m = self.period, self.m
-        k = int(math.floor(t / T))
+        k = min(max(int(math.floor(t / T)), 0), self.plan.n_samples - 2)
         s = t / T - k
-        r0 = self._row(k)  # its block holds row k + 1 too (one row of overlap)
-        r1 = self._row(k + 1)
+        if not self._holds(k, k + 1):
+            self._load(k // BLOCK)  # holds k + 1 too (one row of overlap)
+        start = self._block * BLOCK
+        r0, r1 = self._buf[k - start], self._buf[k + 1 - start]
         s2, s3 = s * s, s * s * s
         h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
         d00, d10, d01, d11 = (6 * s2 - 6 * s) / T, 3 * s2 - 4 * s + 1, (6 * s - 6 * s2) / T, 3 * s2 - 2 * s
