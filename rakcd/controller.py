@@ -25,6 +25,7 @@ import numpy as np
 from .criteria.base import Criterion, NoCriterion
 from .criteria.manipulability import Manipulability, manipulability
 from .jacobian import PostureJacobian
+from .trigger import mismatch_rate_numpy
 from .posture import Posture
 
 
@@ -232,11 +233,11 @@ class AdaptiveController:
         self._plant: Posture | None = None
         if self._event:
             from . import fastpath
-            from .trigger import mismatch_rate, row_inv_scale, update_due
+            from .trigger import row_inv_scale, update_due
             self._update_due = update_due
             self._inv_scale = row_inv_scale(posture.row_units, params.period, params.event_threshold_m_s,
                                             params.event_threshold_rad_s)
-            self._rate_fn = fastpath.mismatch_rate if self._plan is not None else mismatch_rate
+            self._observe_compiled = fastpath.observe if self._plan is not None else None
             self._x_prev, self._q_prev = self.x0.copy(), theta0.copy()
             self._mismatch = 0.0
             self._own_error = not getattr(posture, "difference_error", True)
@@ -267,8 +268,7 @@ class AdaptiveController:
         self._plan = None
         self._staged = self._can_stage()
         if self._event:
-            from .trigger import mismatch_rate
-            self._rate_fn = mismatch_rate
+            self._observe_compiled = None
 
     # -- pseudoinverse -------------------------------------------------------------------
     def _inverse(self, jac: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -380,10 +380,13 @@ class AdaptiveController:
 
     def _observe(self, x: np.ndarray, q_x: np.ndarray) -> None:
         """After a cycle in event mode: the trigger's mismatch estimate from X_i - X_i-1 and q_i - q_i-1."""
-        dx = self.posture.error(x, self._x_prev) if self._own_error else x - self._x_prev
-        self._mismatch = self._rate_fn(dx, self.j_hat, q_x - self._q_prev, self._inv_scale)
-        self._x_prev[:] = x
-        self._q_prev[:] = q_x
+        if self._observe_compiled is not None:      # the paper's tasks on the compiled backend
+            self._mismatch = self._observe_compiled(x, self._x_prev, q_x, self._q_prev, self.j_hat, self._inv_scale)
+        else:
+            dx = self.posture.error(x, self._x_prev) if self._own_error else x - self._x_prev
+            self._mismatch = mismatch_rate_numpy(dx, self.j_hat, q_x - self._q_prev, self._inv_scale)
+            self._x_prev[:] = x
+            self._q_prev[:] = q_x
         self.diag.mismatch = self._mismatch
 
     # -- one cycle -----------------------------------------------------------------------

@@ -316,11 +316,11 @@ if HAVE_NUMBA:
         return w, beta, True
 
 
-    from .trigger import mismatch_rate as _mismatch_rate_py
-    #: :func:`rakcd.trigger.mismatch_rate` compiled, for the event trigger on the compiled backend
-    mismatch_rate = _jit(_mismatch_rate_py)
+    from .trigger import observe as _observe_py
+    #: :func:`rakcd.trigger.observe` compiled: the event trigger's estimate on the compiled backend
+    observe = _jit(_observe_py)
 else:
-    mismatch_rate = None
+    observe = None
 
 
 class Plan:
@@ -384,7 +384,7 @@ def _compile_once() -> bool:
                   z1.copy(), z1.copy())
             update(z1, z1, z1, z1, z1, z1, 1, np.zeros((2, 3, 3)), np.zeros((2, 3)), np.array([TASK_JOINT], np.int64),
                    i1, np.zeros((1, 3)), i1, i1, i1, 1, UPDATE_MANIPULABILITY, 0.0, 1.0, np.zeros((m, n)), np.zeros((n, m)))
-            mismatch_rate(zm, np.zeros((m, n)), z1, np.ones(m))
+            observe(zm, zm.copy(), z1, z1.copy(), np.zeros((m, n)), np.ones(m))
             _compiled = True
         except Exception as exc:  # PermissionError (no executable memory), LLVM or cache trouble
             _compiled = False

@@ -15,8 +15,9 @@ spacing. The controller evaluates the estimate at the end of a cycle and decides
 of the next one, the same on both backends; the new G-hat is used from the cycle it is computed
 in (no eq 39 delay: the update takes microseconds, not a T_J).
 
-Pure functions. :data:`rakcd.fastpath.mismatch_rate` is :func:`mismatch_rate` compiled (the same
-code), compiled with the cycle kernel before a run starts.
+Pure functions. :func:`mismatch_rate` is the definition; :func:`mismatch_rate_numpy` the numpy
+backend's form of it; :func:`observe` the same loop between two snapshots, which
+:data:`rakcd.fastpath.observe` compiles (with the cycle kernel, before a run starts).
 """
 
 from __future__ import annotations
@@ -44,6 +45,33 @@ def mismatch_rate(dx: np.ndarray, j_hat: np.ndarray, dq: np.ndarray, inv_scale: 
         v = abs(s) * inv_scale[r]
         if v > worst:
             worst = v
+    return worst
+
+
+def mismatch_rate_numpy(dx: np.ndarray, j_hat: np.ndarray, dq: np.ndarray, inv_scale: np.ndarray) -> float:
+    """:func:`mismatch_rate` in five numpy calls (the numpy backend's form; the loop is for numba)."""
+    return float(np.max(np.abs(dx - j_hat @ dq) * inv_scale))
+
+
+def observe(x: np.ndarray, x_prev: np.ndarray, q: np.ndarray, q_prev: np.ndarray, j_hat: np.ndarray,
+            inv_scale: np.ndarray) -> float:
+    """:func:`mismatch_rate` of the cycle from (x_prev, q_prev) to (x, q), then x_prev, q_prev <- x, q.
+
+    One call per cycle on the compiled backend (numba compiles this loop, :mod:`rakcd.fastpath`).
+    """
+    worst = 0.0
+    m, n = j_hat.shape
+    for r in range(m):
+        s = x[r] - x_prev[r]
+        for j in range(n):
+            s -= j_hat[r, j] * (q[j] - q_prev[j])
+        v = abs(s) * inv_scale[r]
+        if v > worst:
+            worst = v
+    for r in range(m):
+        x_prev[r] = x[r]
+    for j in range(n):
+        q_prev[j] = q[j]
     return worst
 
 

@@ -193,8 +193,8 @@ def test_posture_jacobian_equals_the_tasks_own_rows(robot_name):
 # -- the event trigger (rakcd.trigger), pure functions -----------------------------------------------
 
 def test_mismatch_rate_is_the_unpredicted_motion_in_thresholds():
-    from rakcd.fastpath import mismatch_rate as compiled_mismatch_rate
-    from rakcd.trigger import mismatch_rate, row_inv_scale
+    from rakcd.fastpath import observe as compiled_observe
+    from rakcd.trigger import mismatch_rate, mismatch_rate_numpy, observe, row_inv_scale
     rng = np.random.default_rng(4)
     j_hat = rng.normal(size=(4, 5))
     dq = rng.normal(scale=1e-3, size=5)
@@ -205,8 +205,13 @@ def test_mismatch_rate_is_the_unpredicted_motion_in_thresholds():
     assert mismatch_rate(dx, j_hat, dq, inv) == pytest.approx(2.0)
     dx = j_hat @ dq + np.array([0.0, 0.0, 0.0, 0.002 * 0.025])    # angle row at half its threshold
     assert mismatch_rate(dx, j_hat, dq, inv) == pytest.approx(0.5)
-    if compiled_mismatch_rate is not None:
-        assert compiled_mismatch_rate(dx, j_hat, dq, inv) == pytest.approx(0.5, rel=1e-12)
+    assert mismatch_rate_numpy(dx, j_hat, dq, inv) == pytest.approx(0.5, rel=1e-12)
+    # observe: the same estimate between two snapshots, and the snapshot moves on
+    for fn in [observe] + ([compiled_observe] if compiled_observe is not None else []):
+        x_prev, q_prev = np.zeros(4), np.zeros(5)
+        assert fn(dx, x_prev, dq, q_prev, j_hat, inv) == pytest.approx(0.5, rel=1e-12)
+        np.testing.assert_array_equal(x_prev, dx)
+        np.testing.assert_array_equal(q_prev, dq)
 
 
 def test_update_due_threshold_spacing_and_ceiling():
