@@ -424,3 +424,11 @@ def test_describe_refusal_states_both_sides() -> None:
     assert "controller has 7 joints, servo has 6" in protocol.describe_refusal(hello, ack)
     ack = HelloAck(error=FaultCode.VERSION_MISMATCH, version=PROTOCOL_VERSION + 1)
     assert f"speaks version {PROTOCOL_VERSION}, servo speaks {PROTOCOL_VERSION + 1}" in protocol.describe_refusal(hello, ack)
+
+
+def test_rounding_is_one_multiplication_ties_to_even() -> None:
+    # PROTOCOL.md 4: k = roundTiesToEven(v * 1e6), not v / 1e-6 (they differ by 1 LSB here).
+    v = 0.7706045
+    assert round(v / 1e-6) == 770605 and round(v * 1e6) == 770604
+    raw = encode_raw(Setpoint(cycle=1, q=(v, 2.5e-6, -2.5e-6)))
+    assert struct.unpack_from("<3i", raw, 16) == (770604, 2, -2)  # ties to even: 2.5 -> 2, -2.5 -> -2

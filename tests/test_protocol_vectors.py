@@ -212,3 +212,33 @@ def test_spec_states_the_normative_constants() -> None:
         assert f"| {int(code)} | {code.name} |" in SPEC, code.name
     for bit in protocol.Status:
         assert f"| {bit.name} |" in SPEC, bit.name
+
+
+def test_conformance_table_covers_every_requirement() -> None:
+    """protocol/CONFORMANCE.md has one row per requirement tag of PROTOCOL.md, every paragraph of
+    PROTOCOL.md with a MUST or SHOULD carries a tag, and every test the table names exists."""
+    table = (PKG / "CONFORMANCE.md").read_text(encoding="utf-8")
+    tags = re.findall(r"\*\*\[(R\d+)\]\*\*|\[(R\d+)\]", SPEC)
+    spec_tags = [a or b for a, b in tags]
+    assert len(spec_tags) == len(set(spec_tags)), "a tag is used twice in PROTOCOL.md"
+    rows = re.findall(r"^\| (R\d+) \|", table, re.M)
+    assert sorted(rows) == sorted(spec_tags) and len(rows) == len(set(rows))
+    body = SPEC.split("## 1. Transport", 1)[1]
+    for para in re.split(r"\n\s*\n|\n(?=\* |\d+\. |\| )", body):
+        if re.search(r"\b(MUST|SHOULD)\b", para):
+            assert re.search(r"\[R\d+\]", para), f"untagged requirement: {para.strip()[:120]!r}"
+    # Each cell names tests as file.py::func, and further functions of the same file after a comma.
+    tests_dir = Path(__file__).parent
+    named = 0
+    for cell in table.split("|"):
+        current = None
+        for part in cell.split(","):
+            m = re.search(r"(?:(test_\w+\.py)::)?(test_\w+)(?!\.py)\b", part)
+            if m is None:
+                continue
+            current = m.group(1) or current
+            if current:
+                assert f"def {m.group(2)}(" in (tests_dir / current).read_text(encoding="utf-8"), \
+                    f"{current}::{m.group(2)} named in CONFORMANCE.md does not exist"
+                named += 1
+    assert named > 60

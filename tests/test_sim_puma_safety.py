@@ -315,3 +315,46 @@ def test_after_a_braking_overshoot_setpoints_back_inside_are_accepted(tmp_path: 
         fb = c.setpoint(2000, tuple(q))
         assert (fb.fault, fb.fault_joint) == (FaultCode.JOINT_LIMIT, 4)
         assert "joint 5" in c.recv(Fault).detail
+
+
+# --------------------------------------------------------------------------- ESTOP, answer order
+
+
+def test_estop_over_a_fault_replaces_it_and_a_repeated_estop_changes_nothing(tmp_path: Path) -> None:
+    with SimPuma(tmp_path) as sim, ProtoClient(sim.link) as c:
+        session(c)
+        fb = c.setpoint(1, (0.0, 44 * DEG, 0.0, 0.0, 0.0, 0.0))  # joint 2 beyond +43 deg
+        assert fb.fault == FaultCode.JOINT_LIMIT and c.recv(Fault).code == FaultCode.JOINT_LIMIT
+        fb = c.command(Estop)  # over the latched fault
+        assert c.recv(Fault).code == FaultCode.ESTOP
+        assert fb.fault == FaultCode.ESTOP and fb.status & Status.ESTOPPED and fb.status & Status.FAULTED
+        fb = c.command(Estop)  # again: answered, nothing else
+        assert fb.fault == FaultCode.ESTOP and not c.faults()
+        fb = c.command(Reset)  # one RESET clears it
+        assert fb.fault == FaultCode.NONE and not fb.status & (Status.ESTOPPED | Status.FAULTED)
+        assert c.enable().status & Status.ENABLED
+
+
+def test_fault_frame_comes_before_the_feedback_it_explains(tmp_path: Path) -> None:
+    def answer(c: ProtoClient, msg) -> list[str]:
+        """Frames received, in arrival order, up to the FEEDBACK answering ``msg``."""
+        c.inbox.clear()
+        c.send(msg)
+        out: list[str] = []
+        deadline = time.monotonic() + 2.0
+        while "Feedback" not in out:
+            assert time.monotonic() < deadline, out
+            out += [type(m).__name__ for m in c.poll(0.05)]
+        return out
+
+    with SimPuma(tmp_path) as sim, ProtoClient(sim.link) as c:
+        assert c.hello().accepted
+        c.drain()
+        refused = Setpoint(c.next_seq(), c.stamp(), 1, (0.0,) * 6)  # not enabled: a refusal
+        assert answer(c, refused) == ["Fault", "Feedback"]
+        again = Setpoint(c.next_seq(), c.stamp(), 2, (0.0,) * 6)  # the same refusal: suppressed
+        assert answer(c, again) == ["Feedback"]
+        c.enable()
+        c.drain()
+        latch = Setpoint(c.next_seq(), c.stamp(), 3, (0.0, 44 * DEG, 0.0, 0.0, 0.0, 0.0))  # joint 2 > 43 deg
+        assert answer(c, latch) == ["Fault", "Feedback"]
