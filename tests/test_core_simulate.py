@@ -259,15 +259,21 @@ def test_perturbed_plant_differs_and_stays_bounded(name):
     assert np.all(np.abs(p.telemetry["e"][-1]) * 1e3 < 2.0)
 
 
-def test_rakc_sim_perturb_and_event_options(tmp_path, capsys):
+def test_rakc_sim_perturb_and_event_options(tmp_path):
+    """Through the console script: a perturbed plant, the event trigger, the figures in the JSON."""
+    exe = Path(sys.executable).with_name("rakc")
     out = tmp_path / "s.json"
-    assert sim_main([str(EX / "ex1_case_a_100ms.yaml"), "--perturb-mm", "0.5", "--perturb-deg", "0.2", "--seed", "2",
-                     "--jacobian-update", "event", "--event-threshold-mm-s", "40", "--json", str(out)]) == 0
+    p = subprocess.run([str(exe), "sim", str(EX / "ex1_case_a_100ms.yaml"), "--perturb-mm", "0.5", "--perturb-deg", "0.2",
+                        "--seed", "2", "--jacobian-update", "event", "--event-threshold-mm-s", "40", "--json", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "pseudoinverse updates" in p.stdout and "plant" in p.stdout
     s = json.loads(out.read_text())
     assert s["plant"].endswith("(plant: 0.5 mm, 0.2 deg, seed 2)") and s["jacobian_update"] == "event"
-    assert 0 < s["inversions"] < 100
-    assert "pseudoinverse updates" in capsys.readouterr().out
-    assert sim_main([str(EX / "ex1_case_a_100ms.yaml"), "--perturb-mm", "-1"]) == 4
+    assert 0 < s["inversions"] < 100 and not s["diverged"]
+    bad = subprocess.run([str(exe), "sim", str(EX / "ex1_case_a_100ms.yaml"), "--perturb-mm", "-1"],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 4 and "tolerances" in bad.stderr
 
 
 def test_inversions_in_the_summary():
