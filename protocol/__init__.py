@@ -74,10 +74,11 @@ from .messages import (
     Reset,
     Setpoint,
     Status,
-    describe_refusal,
     encode_raw,
     max_identity_bytes,
 )
+
+from .handshake import describe_refusal
 
 DEFAULT_MISS_LIMIT = 10  # consecutive missed periods before COMM_TIMEOUT (10 x 2 ms = 20 ms)
 DEFAULT_PERIOD_US = 2000

@@ -16,18 +16,16 @@ from binascii import crc_hqx
 
 from .messages import (
     CRC_SIZE,
-    HANDSHAKE_TYPES,
     HEADER_SIZE,
     MAX_RAW_FRAME,
     MESSAGE_CLASSES,
     PROTOCOL_VERSION,
     EncodeError,
     Message,
-    PayloadError,
     _HEADER,
-    decode_payload,
     encode_raw,
 )
+from .decoding import HANDSHAKE_TYPES, PayloadError, decode_payload
 
 DELIMITER = b"\x00"
 MAX_ENCODED = MAX_RAW_FRAME + 1  # COBS bytes between delimiters
