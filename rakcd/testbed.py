@@ -173,6 +173,10 @@ class Testbed:
                  miss_limit: int | None = None,
                  following_error_deg: float | None = None) -> None:
         self.sim_args = list(sim_args)
+        if os.geteuid() == 0 and not any(a.startswith("--rt-priority") for a in sim_args):
+            # A servo board keeps its own period whatever the PC does: run the emulator
+            # SCHED_FIFO (below rakcd's loop, 50) where permitted, as one would on a bench.
+            self.sim_args += ["--rt-priority=40"]
         if miss_limit is not None and not any(a.startswith("--miss-limit") for a in sim_args):
             self.sim_args += [f"--miss-limit={miss_limit}"]
         self.rakcd_args = list(rakcd_args)

@@ -279,24 +279,6 @@ def test_sigterm_mid_run_stops_smoothly_and_exits_zero(tb_case_a: Testbed) -> No
     assert "SHUTDOWN" in tb.rakcd_log() or "shutdown" in tb.rakcd_log()
 
 
-def test_sigkill_loses_at_most_one_telemetry_chunk(tb_case_a: Testbed) -> None:
-    tb = tb_case_a
-    job_id = tb.upload_file(CASE_A)["result"]["job_id"]
-    run_id = tb.call("start", job_id=job_id)["run_id"]
-    st = tb.wait_until(lambda s: s["run"] is not None and s["run"]["cycles"] > 700,
-                       what="700 cycles")
-    seen = st["run"]["cycles"]
-    tb.stop_rakcd(signal.SIGKILL)
-    path = Path(tb.state_dir) / "runs" / run_id / "telemetry.csv"
-    rows = path.read_text().count("\n") - 1
-    assert rows >= seen - 250  # telemetry_chunk_rows = 250
-    assert rows % 250 == 0  # whole chunks only
-    tb.start_rakcd(wait_state=None)  # the servo latched COMM_TIMEOUT meanwhile: cleared
-    meta = _run_meta(tb, run_id)
-    assert meta["outcome"] == "interrupted" and meta["cycles"] == rows
-    assert tb.wait_state("IDLE", timeout=15)["fault"] is None
-
-
 # ----------------------------------------------------------------------------- faults
 
 
@@ -360,10 +342,15 @@ def test_feedback_silence_faults(tmp_path: Path) -> None:
 
 
 def test_unreachable_url_port_never_stalls_the_loop(tmp_path: Path) -> None:
-    # A non-routable address: pyserial's connect blocks for seconds (or fails at once when
-    # there is no route); either way it happens off the loop, which keeps its period.
-    with Testbed(start_sim=False, wait_state="DISCONNECTED", base_dir=tmp_path,
-                 rakcd_args=["--port", "socket://10.255.255.1:9"]) as tb:
+    # A loopback TCP port whose listener never accepts nor answers: the URL port is opened
+    # off the loop (pyserial's connect may block), HELLO gets no answer, the loop keeps its
+    # period. (Loopback only: tests never send traffic to any other address.)
+    silent = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    silent.bind(("127.0.0.1", 0))
+    silent.listen(1)
+    port = silent.getsockname()[1]
+    with silent, Testbed(start_sim=False, wait_state=None, base_dir=tmp_path,
+                         rakcd_args=["--port", f"socket://127.0.0.1:{port}"]) as tb:
         c0 = tb.status()["cycle"]
         time.sleep(2.0)
         st = tb.status()

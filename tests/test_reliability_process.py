@@ -70,21 +70,36 @@ def _same(q: list[float], h: list[float], tol: float = TOL) -> bool:
 # ----------------------------------------------------------------------------- rakcd killed
 
 
+def _loop_exited(pid: int, timeout: float) -> bool:
+    """Whether process ``pid`` ended (gone or a zombie) within ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            if Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] == "Z":
+                return True
+        except (OSError, IndexError):
+            return True
+        time.sleep(0.02)
+    return False
+
+
 def test_rakcd_sigkill_mid_run_then_restart(tmp_path: Path) -> None:
+    """SIGKILL of rakcd's service process mid-run: the real-time loop stops the motion smoothly
+    (the stop ramp), holds, exits; a restart resumes service without a jump (issue 11)."""
     rec = tmp_path / "record.jsonl"
-    with Testbed(sim_args=[CASE_A_START, "--record", str(rec)], base_dir=tmp_path,
-                 rakcd_args=["--telemetry-chunk-rows", str(CHUNK)]) as tb:
+    with Testbed(sim_args=[CASE_A_START, "--record", str(rec)], base_dir=tmp_path) as tb:
         job_id = tb.upload_file(CASE_A)["result"]["job_id"]
         run_id = tb.call("start", job_id=job_id)["run_id"]
-        st = tb.wait_until(lambda s: s["run"] is not None and s["run"]["cycles"] > 3 * CHUNK + 30,
-                           what="a few chunks")
-        seen = st["run"]["cycles"]
+        st = tb.wait_until(lambda s: s["run"] is not None and s["run"]["cycles"] > 330,
+                           what="a few drains")
+        seen, loop_pid = st["run"]["cycles"], st["loop"]["loop_pid"]
         assert tb.stop_rakcd(sig=signal.SIGKILL) == -signal.SIGKILL
-        time.sleep(1.0)  # nobody streams: the servo's watchdog must stop and hold the arm
-        # telemetry on disk: whole chunks, every row complete, cycles consecutive
+        assert _loop_exited(loop_pid, 5.0), "the loop outlived its service by more than 5 s"
+        time.sleep(0.5)  # nobody streams: the servo's watchdog takes over (arm at rest)
+        # telemetry on disk: every row complete, cycles consecutive
         cols, rows, tail = _rows_on_disk(tb, run_id)
         assert tail == ""  # no torn line
-        assert len(rows) % CHUNK == 0 and len(rows) >= seen - 2 * CHUNK, (len(rows), seen)
+        assert len(rows) >= seen - 2 * CHUNK, (len(rows), seen)
         assert all(len(r) == len(cols) for r in rows)
         ci = cols.index("cycle")
         cyc = [int(r[ci]) for r in rows]
@@ -109,28 +124,39 @@ def test_rakcd_sigkill_mid_run_then_restart(tmp_path: Path) -> None:
         tb.kill_sim(signal.SIGTERM)
         rx, tx = read_record(rec)
     first, second = _split_lifetimes(rx)
-    # what the killed daemon sent and the servo applied, against its telemetry on disk
+    # what the first loop sent and the servo applied, against the telemetry on disk
     q_rows = [tuple(float(r[cols.index(f"q_cmd_{j}")]) for j in range(1, 7)) for r in rows]
     m = match_setpoints(first, [q_rows])
     assert m["offsets"][0] is not None
     sf = sequence_faults([r["cycle"] for r in first])
     assert sf == {"setpoints": len(first), "lost": 0, "duplicated": 0, "reordered": 0}
-    # set-points after the last row on disk are the (at most two) chunks lost with the process
-    assert len(m["unmatched"]) <= 2 * CHUNK
+    # set-points after the last row on disk: the loop's smooth stop after its service died
+    # (stop_time_s = 0.5 s = 250 periods) and what the ring held at the kill
+    assert len(m["unmatched"]) <= 250 + 2 * CHUNK
     assert all(c > m["offsets"][0] + len(rows) - 1 for c in m["unmatched"])
+    steps = [max(abs(a - b) for a, b in zip(r["q"], p["q"])) for p, r in zip(first, first[1:])]
+    k_kill = m["offsets"][0] + len(rows) - 1 - first[0]["cycle"]  # index of the last row on disk
+    # no jump: the change of step per period (joint acceleration x T^2) after the kill stays
+    # within twice the trajectory's own before it, and within PUMA 560 limits (1000 deg/s^2)
+    acc = [abs(b - a) for a, b in zip(steps, steps[1:])]
+    acc_before, acc_after = max(acc[:k_kill]), max(acc[k_kill:])
+    assert acc_after <= max(2 * acc_before, math.radians(1000) * 0.002 ** 2) + TOL, \
+        (acc_after, acc_before)
+    assert steps[-1] < 1e-5  # at rest when it stopped streaming
     # the servo's watchdog: the first FEEDBACK to the new daemon reports COMM_TIMEOUT, braked
-    t_kill = first[-1]["t"]
-    after = [t for t in tx if t["t"] > t_kill + 0.5]
+    t_end = first[-1]["t"]
+    after = [t for t in tx if t["t"] > t_end + 0.3]
     assert after and after[0]["fault"] == FaultCode.COMM_TIMEOUT
     assert not after[0]["status"] & Status.ENABLED
-    # the new daemon held the arm where the servo had stopped it until the movej
+    # the new daemon held the arm where the old loop had stopped it until the movej: no jump
     hold = after[0]["q"]
+    assert _same(first[-1]["q"], hold, 2e-4)
     moved = next(i for i, r in enumerate(second) if not _same(r["q"], hold, 2e-5))
     assert moved > 200  # ~1 s of set-points at the hold position came first
     assert all(_same(r["q"], hold, 2e-5) for r in second[:moved])
-    print(f"[reliability] SIGKILL: {seen} rows seen, {len(rows)} on disk (chunk {CHUNK}), "
-          f"{len(m['unmatched'])} set-points past the last chunk; servo COMM_TIMEOUT; "
-          f"{moved} set-points at the hold after restart before the movej")
+    print(f"[reliability] SIGKILL of the service: {seen} rows seen, {len(rows)} on disk; "
+          f"{len(m['unmatched'])} set-points of the loop's smooth stop after it; servo "
+          f"COMM_TIMEOUT at rest; {moved} set-points at the hold after restart before the movej")
 
 
 def test_rakcd_sigterm_mid_run_then_restart(tmp_path: Path) -> None:
