@@ -344,26 +344,25 @@ class AdaptiveController:
         i = self.i
         self.inversions += 1
         self._last_update = i
-        if self._staged and i > 0:
+        if self._staged and i > 0:                    # eq 39: use the pending one, stage the new one
             if self._stages is not None:              # not finished yet (cannot happen with nu >= 4)
                 for _ in self._stages:
                     pass
             self.g_hat, self.j_hat = self._g_pending, self._j_pending
             self._stages = self._staged_update(self.theta.copy(), kin)
             next(self._stages)
-        elif self._plan is not None:
-            jac, g, self.w, self.beta = self._inverse_compiled()
         else:
-            jac = self._jacobian(self.robot.kinematics(self.theta) if kin is None else kin)
-            g, self.w, self.beta = self._inverse(jac)
-        if self._staged and i > 0:
-            pass
-        elif i == 0 or not self.p.delay or self.p.baseline or self._event:
-            self.g_hat, self.j_hat = g, jac
-            self._g_pending, self._j_pending = g, jac
-        else:
-            self.g_hat, self.j_hat = self._g_pending, self._j_pending
-            self._g_pending, self._j_pending = g, jac
+            if self._plan is not None:
+                jac, g, self.w, self.beta = self._inverse_compiled()
+            else:
+                jac = self._jacobian(self.robot.kinematics(self.theta) if kin is None else kin)
+                g, self.w, self.beta = self._inverse(jac)
+            if i == 0 or not self.p.delay or self.p.baseline or self._event:
+                self.g_hat, self.j_hat = g, jac
+                self._g_pending, self._j_pending = g, jac
+            else:                                     # eq 39: the one computed a T_J ago
+                self.g_hat, self.j_hat = self._g_pending, self._j_pending
+                self._g_pending, self._j_pending = g, jac
         if not self.criterion.every_cycle:
             self.criterion.gradient(self.theta, self.z)
         return True
