@@ -23,7 +23,9 @@ from protocol import (
     Feedback,
     Heartbeat,
     Setpoint,
+    PROTOCOL_VERSION,
     Status,
+    check_setpoint,
     encode_frame,
     format_link_budget,
     min_baud,
@@ -31,6 +33,13 @@ from protocol import (
 
 Q6 = (0.1234, -0.785398, 3.141593, -1.570796, 0.000321, -2.5)
 QD6 = (0.5, -0.25, 0.0, 1.0, -1.0, 2.0)
+# The servo's per-set-point check (PROTOCOL.md 6.5) with the PUMA limits: a step of 1 mrad per
+# joint after a step of 0.9 mrad (within every rule).
+Q6b = tuple(q + 0.001 for q in Q6)
+STEP6 = (0.0009,) * 6
+QDD6 = (17.45, 17.45, 17.45, 34.91, 34.91, 34.91)
+LIMITS = ((-2.79, -3.89, -0.84, -1.92, -1.75, -4.64), (2.79, 0.75, 4.12, 2.97, 1.75, 4.64),
+          (3.14, 3.14, 3.14, 5.24, 5.24, 5.24), 0.002, 1)
 
 
 def timed(fn: Callable[[], object], n: int) -> np.ndarray:
@@ -70,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     ints = [round(x * 1e6) for x in Q6]
 
     def baseline() -> bytes:
-        b = pack(1, 3, 1001, 2_002_000, 1000, 6, 0, *ints)
+        b = pack(PROTOCOL_VERSION, 3, 1001, 2_002_000, 1000, 6, 0, *ints)
         return b + crc_hqx(b, 0xFFFF).to_bytes(2, "big")
 
     cases: list[tuple[str, Callable[[], object]]] = [
@@ -84,8 +93,11 @@ def main(argv: list[str] | None = None) -> int:
         ("decode     FEEDBACK 6 joints", lambda: dec.feed(frames[fb])),
         ("encode_frame HEARTBEAT", lambda: encode_frame(hb)),
         ("decode     HEARTBEAT", lambda: dec.feed(frames[hb])),
+        ("check_setpoint 6j: limits, step", lambda: check_setpoint(Q6b, Q6, *LIMITS)),
+        ("check_setpoint 6j: + acceleration rule", lambda: check_setpoint(Q6b, Q6, *LIMITS, None, QDD6, STEP6)),
     ]
     assert dec.feed(frames[sp]) == [sp] and dec.feed(frames[fb]) == [fb]
+    assert check_setpoint(Q6b, Q6, *LIMITS, None, QDD6, STEP6)[0] == 0  # the case is the accepting path
 
     gc.collect()
     gc.freeze()

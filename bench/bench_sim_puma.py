@@ -93,7 +93,7 @@ def controller_loop(c: ProtoClient, seconds: float, first_cycle: int = 1) -> lis
         dt = deadline - time.monotonic()
         if dt > 0:
             time.sleep(dt)
-        q = (0.2 * math.sin(2 * math.pi * 0.5 * k * T),) + (0.0,) * 5  # <= 36 deg/s
+        q = (0.2 * (1.0 - math.cos(math.pi * k * T)),) + (0.0,) * 5  # from rest (6.5), <= 36 deg/s
         frame = encode_frame(Setpoint(c.next_seq(), c.stamp(), first_cycle + k, q))
         ts = time.perf_counter()
         c.ser.write(frame)

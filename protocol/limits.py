@@ -108,8 +108,13 @@ def check_setpoint(
     if len(q) != n or len(q_last) != n or len(q_max) != n or len(qd_max) != n or (qd is not None and len(qd) != n):
         return FaultCode.JOINT_COUNT_MISMATCH, -1
     accel = qdd_max is not None and last_step is not None
-    if accel and (len(qdd_max) != n or len(last_step) != n):  # type: ignore[arg-type]
-        return FaultCode.JOINT_COUNT_MISMATCH, -1
+    if accel:
+        if len(qdd_max) != n or len(last_step) != n:  # type: ignore[arg-type]
+            return FaultCode.JOINT_COUNT_MISMATCH, -1
+        # max_speed_change, hoisted out of the joint loop (the servo's reply path).
+        inv_new, inv_old = 1.0 / (cycles * period_s), 1.0 / (last_cycles * period_s)
+        k_acc = max(ACCEL_WINDOW_S, 0.5 * (cycles + last_cycles) * period_s) * (1.0 + STEP_MARGIN)
+        quant = QUANT_ALLOWANCE_RAD * (inv_new + inv_old)
     for i in range(n):
         qi = q[i]
         if not _outside_ok(qi, q_last[i], q_min[i], q_max[i]):
@@ -119,7 +124,7 @@ def check_setpoint(
         if qd is not None and not abs(qd[i]) <= qd_max[i] * (1.0 + STEP_MARGIN) + QUANT_ALLOWANCE_RAD:
             return FaultCode.VELOCITY_LIMIT, i
         if accel:
-            dv = (qi - q_last[i]) / (cycles * period_s) - last_step[i] / (last_cycles * period_s)  # type: ignore[index]
-            if not abs(dv) <= max_speed_change(qdd_max[i], period_s, cycles, last_cycles):  # type: ignore[index]
+            dv = (qi - q_last[i]) * inv_new - last_step[i] * inv_old  # type: ignore[index]
+            if not abs(dv) <= qdd_max[i] * k_acc + quant:  # type: ignore[index]
                 return FaultCode.ACCEL_LIMIT, i
     return FaultCode.NONE, -1
