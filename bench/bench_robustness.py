@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -33,14 +34,15 @@ LEVELS = [("nominal", 0.0, 0.0),
 RUNS = ["ex1_case_a_100ms", "ex2_spiral_circle"]
 
 
-def one(job, mm: float, deg: float, seed: int) -> tuple[float, float, bool, float]:
-    """(max position error mm, max orientation error deg (nan if none), diverged, |X(0) offset| mm)."""
+def one(job, mm: float, deg: float, seed: int) -> tuple[float, float, bool, float, int]:
+    """(max position error mm, max orientation error deg (nan if none), diverged, |X(0) offset| mm,
+    inversions)."""
     plant = None if mm == 0 and deg == 0 else perturbed_robot(job.robot, mm, deg, seed)
     s = simulate(job, plant=plant, diagnostics="basic").summary
     pos = [c["max_abs_error"] for c in s["components"] if c["unit"] == "mm" and c["name"] in ("x", "y", "z")]
     ang = [c["max_abs_error"] for c in s["components"] if c["unit"] == "deg" and c["name"] in ("rx", "ry", "rz")]
     off = s.get("plant_offset_at_start", [0.0, 0.0, 0.0])[:3]
-    return max(pos), max(ang) if ang else float("nan"), s["diverged"], float(np.linalg.norm(off))
+    return max(pos), max(ang) if ang else float("nan"), s["diverged"], float(np.linalg.norm(off)), s["inversions"]
 
 
 def main() -> int:
@@ -67,7 +69,28 @@ def main() -> int:
                 cells.append(f"{np.median(ang):.2f} / {ang.max():.2f}")
             cells.append(f"{div} of {len(res)}")
         print(f"| {label} | {np.median(offs):.1f} | " + " | ".join(cells) + " |")
+    event_table(jobs, args.seeds)
     return 0
+
+
+def event_table(jobs: dict, seeds: int) -> None:
+    """The same plants with the event trigger (no ceiling): errors, divergences and inversions."""
+    print("\nwith the event-triggered update (defaults, no ceiling); median / worst over the seeds\n")
+    print("| plant model error | Case A: periodic 100 ms, mm | event, mm | event inversions (median) "
+          "| Ex 2: periodic 100 ms, mm | event, mm | event inversions (median) |")
+    print("|---|---|---|---|---|---|---|")
+    for label, mm, deg in [lv for lv in LEVELS if lv[0] in ("nominal", "1 mm + 0.5 deg", "offsets 2 deg", "5 mm + 2 deg")]:
+        cells = []
+        for name in RUNS:
+            job = jobs[name]
+            ev = replace(job, params=replace(job.params, jacobian_update="event", jacobian_period=None))
+            for j in (job, ev):
+                res = [one(j, mm, deg, s) for s in ([0] if mm == 0 and deg == 0 else range(seeds))]
+                pos = np.array([r[0] for r in res])
+                div = sum(r[2] for r in res)
+                cells.append(f"{np.median(pos):.2f} / {pos.max():.2f}" + (f" ({div} diverged)" if div else ""))
+            cells.append(f"{np.median([r[4] for r in res]):.0f}")
+        print(f"| {label} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":
