@@ -281,3 +281,21 @@ def test_inversions_in_the_summary():
     assert s["inversions"] == 30 and s["jacobian_update"] == "periodic"
     s = simulate(load_job(EX / "ex1_case_a_never.yaml")).summary
     assert s["inversions"] == 1
+
+
+def test_event_trigger_keeps_a_plant_bounded_that_periodic_updates_lose():
+    """Case A on a plant with 2 deg joint-offset errors (seed 3): with T_J = 100 ms ||H|| against the
+    plant passes 1 and the run diverges; the event trigger sees the unpredicted motion, updates far
+    more often (a model-error alarm) and the run stays within the issue's Case A bounds + 1 mm."""
+    from dataclasses import replace
+    from rakcd.simulate import perturbed_robot
+    job = load_job(EX / "ex1_case_a_100ms.yaml")
+    plant = perturbed_robot(job.robot, 0.0, 2.0, seed=3)
+    periodic = simulate(job, plant=plant).summary
+    assert periodic["diverged"] and periodic["max_h_norm"] > 1.0
+    ev = simulate(replace(job, params=replace(job.params, jacobian_update="event", jacobian_period=None)),
+                  plant=plant).summary
+    assert not ev["diverged"]
+    assert max(c["max_abs_error"] for c in ev["components"]) <= 1.3 + 1.0
+    assert ev["inversions"] > 5 * simulate(replace(job, params=replace(job.params, jacobian_update="event",
+                                                                        jacobian_period=None))).summary["inversions"]
