@@ -291,7 +291,8 @@ def test_event_trigger_keeps_a_plant_bounded_that_periodic_updates_lose():
     from rakcd.simulate import perturbed_robot
     job = load_job(EX / "ex1_case_a_100ms.yaml")
     plant = perturbed_robot(job.robot, 0.0, 2.0, seed=3)
-    periodic = simulate(job, plant=plant).summary
+    with np.errstate(all="ignore"):                  # it diverges: overflow on the way is expected
+        periodic = simulate(job, plant=plant).summary
     assert periodic["diverged"] and periodic["max_h_norm"] > 1.0
     ev = simulate(replace(job, params=replace(job.params, jacobian_update="event", jacobian_period=None)),
                   plant=plant).summary
