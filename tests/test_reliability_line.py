@@ -152,7 +152,11 @@ def test_corruption_injected_by_sim_puma_itself_is_never_acted_on(tmp_path: Path
 
 
 def test_dropped_frames_ride_through_and_the_gaps_are_exactly_the_drops(tmp_path: Path) -> None:
-    with _bench(tmp_path) as tb:
+    # Wider servo watchdog on purpose: the line gap here (a burst of 10 drops / a 50 ms
+    # stall) is longer than the protocol's default 20 ms, and this test is about riding it
+    # out with exact counters; at the default the servo faults COMM_TIMEOUT, as
+    # test_a_1s_stall_faults_safely_and_reset_recovers shows.
+    with _bench(tmp_path, miss_limit=50) as tb:
         c0 = _loop(tb)
         tb.proxy.set("both", drop=0.05)
         run_id = tb.call("movej", joints_deg=[-25, 10, 0, 15, 0, 0], duration_s=3.0)["run_id"]
@@ -187,7 +191,11 @@ def test_dropped_frames_ride_through_and_the_gaps_are_exactly_the_drops(tmp_path
 
 
 def test_a_50ms_stall_rides_through_with_the_counters_showing_it(tmp_path: Path) -> None:
-    with _bench(tmp_path) as tb:
+    # Wider servo watchdog on purpose: the line gap here (a burst of 10 drops / a 50 ms
+    # stall) is longer than the protocol's default 20 ms, and this test is about riding it
+    # out with exact counters; at the default the servo faults COMM_TIMEOUT, as
+    # test_a_1s_stall_faults_safely_and_reset_recovers shows.
+    with _bench(tmp_path, miss_limit=50) as tb:
         run_id = tb.call("movej", joints_deg=[0, 0, 0, 40, 0, 0], duration_s=2.5)["run_id"]
         tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.8, what="t > 0.8 s")
         c0 = _loop(tb)
@@ -211,7 +219,9 @@ def test_a_50ms_stall_rides_through_with_the_counters_showing_it(tmp_path: Path)
 
 def test_a_50ms_stall_of_the_servo_itself_rides_through(tmp_path: Path) -> None:
     """sim-puma's own --stall-at/--stall-for: the servo stops reading and answering."""
-    with _bench(tmp_path, "--stall-at", "6.0", "--stall-for", "0.05") as tb:
+    # Wider servo watchdog on purpose (a 50 ms stall of the servo is longer than the
+    # default 20 ms): see the test above.
+    with _bench(tmp_path, "--stall-at", "6.0", "--stall-for", "0.05", miss_limit=50) as tb:
         c0 = _loop(tb)
         run_id = tb.call("movej", joints_deg=[0, 0, -20, 0, 0, 0], duration_s=6.0)["run_id"]
         st = tb.wait_state("IDLE", "FAULT", timeout=30)
@@ -337,11 +347,14 @@ def test_servo_side_port_closed_and_reopened_faults_then_recovers(tmp_path: Path
 def test_the_checks_catch_a_forged_frame_end_to_end(tmp_path: Path) -> None:
     """Negative control through the real processes: the proxy re-encodes one SETPOINT and twenty
     FEEDBACKs with joint 1 moved 1 mrad and a valid CRC (what an undetected corruption would
-    be). Both sides act on them, and the record checks must name exactly those frames."""
+    be; 20 urad for the SETPOINT, 1 mrad for the FEEDBACKs). Both sides act on them, and the
+    record checks must name exactly those frames."""
     with _bench(tmp_path) as tb:
         run_id = tb.call("movej", joints_deg=[20, 0, 0, 0, 0, 0], duration_s=2.0)["run_id"]
         tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.8, what="t > 0.8 s")
-        tb.proxy.request("forge", dir="a2b", frames=1, delta=1e-3)
+        # 20 urad: within the servo's acceleration check (1 mrad in one period is 250 rad/s^2,
+        # which the protocol-2 servo refuses as ACCEL_LIMIT), far above the wire's 1 urad
+        tb.proxy.request("forge", dir="a2b", frames=1, delta=2e-5)
         # twenty FEEDBACKs in a row (40 ms): telemetry keeps the last FEEDBACK of each cycle,
         # and several may arrive in one cycle when this host stalls
         tb.proxy.request("forge", dir="b2a", frames=20, delta=1e-3)

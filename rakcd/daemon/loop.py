@@ -186,6 +186,7 @@ class Loop:
         self._commands(now)
         sup = self.sup
         if self.link is None:
+            sup.cycles += 1  # the loop's period count goes on while the port is down
             self._try_open(now)
             return 0.0
         try:
