@@ -20,10 +20,10 @@ REPO = Path(__file__).resolve().parents[1]
 UNITS = REPO / "systemd"
 BIN = Path(sys.executable).parent
 #: Exposure of rakcd@.service measured with systemd 252 (`systemd-analyze security --offline=true`);
-#: the issue's goal is <= 1.5. Quoted in docs/SERVICE.md.
-RAKCD_EXPOSURE_MAX = 0.8
+#: the goal is <= 1.0 for every unit shipped. Quoted in docs/SERVICE.md.
+RAKCD_EXPOSURE_MAX = 0.9  # NotifyAccess=all (the loop process pings the watchdog) costs 0.1
 #: With the network-servo.conf drop-in (pyserial socket:// URL) the unit may use AF_INET.
-RAKCD_NET_EXPOSURE_MAX = 1.6
+RAKCD_NET_EXPOSURE_MAX = 1.7  # AF_INET, IP access, NotifyAccess=all
 
 ANALYZE = shutil.which("systemd-analyze")
 pytestmark = pytest.mark.skipif(ANALYZE is None, reason="systemd-analyze is not installed")
@@ -102,9 +102,14 @@ def exposure(unit: Path) -> float:
     return float(m.group(1))
 
 
+@pytest.mark.parametrize("name", ["rakcd@.service", "sim-puma@.service", "rakcd-hil-pty@.service"])
+def test_every_shipped_unit_is_exposed_at_most_1_0(tmp_path: Path, name: str) -> None:
+    assert exposure(installed_copy(tmp_path, name)) <= 1.0
+
+
 def test_security_exposure(tmp_path: Path) -> None:
     score = exposure(installed_copy(tmp_path, "rakcd@.service"))
-    assert score <= RAKCD_EXPOSURE_MAX <= 1.5, score
+    assert score <= RAKCD_EXPOSURE_MAX <= 1.0, score
     # The network variant (unit + drop-in merged into one file) is still "OK".
     net = installed_copy(tmp_path, "rakcd@.service",
                          extra="\n" + (UNITS / "network-servo.conf").read_text(),
