@@ -292,10 +292,11 @@ def test_channel_messages_and_descriptors_never_block_the_loop_end() -> None:
         assert loop.send({"op": "log", "msg": "x" * 1000})
         sent += 1
     assert loop.send({"op": "state"}) and loop.backlog == 2
-    for _ in range(sent + 2):
+    for _ in range(sent - 1):  # what went straight into the socket
         svc.recv()
     loop.flush()
     assert loop.backlog == 0
+    assert svc.recv()[0]["msg"] == "x" * 1000 and svc.recv()[0] == {"op": "state"}  # in order
     svc.close()
     with pytest.raises(ChannelClosed):
         for _ in range(3):
