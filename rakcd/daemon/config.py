@@ -173,6 +173,10 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("spin_us", float, 200.0,
             "sleep until this long before each deadline, then spin", unit="us",
             check=_range(0, 2000)),
+    Setting("service_nice", int, 10,
+            "nice increment of the service process (socket, uploads, checks, telemetry files) "
+            "over the real-time process: its work yields the CPU to the kernel's serial and pty "
+            "work and to the servo", check=_range(0, 19)),
     Setting("loop_backend", str, "numpy",
             "implementation of the controller cycle in the real-time process: numpy, or "
             "compiled (numba; ~150 MiB more locked memory, needs W+X memory)",
@@ -223,6 +227,7 @@ class Config:
     mlockall: bool = True
     cpu: int | None = None
     spin_us: float = 200.0
+    service_nice: int = 10
     loop_backend: str = "numpy"
     with_velocity: bool = False
     telemetry_chunk_rows: int = 250

@@ -540,6 +540,11 @@ def main(argv: list[str] | None = None) -> int:
     root.addHandler(ChannelLogHandler(chan))
     root.setLevel(init.get("log_level", logging.INFO))
     cfg = _settings(init["cfg"])
+    if init.get("nice") is not None:  # the service runs niced (service_nice); the loop does not
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, init["nice"])
+        except OSError as exc:
+            log.warning("cannot restore the loop's nice value %d: %s", init["nice"], exc)
     shm = SharedBlock(ns.shm_fd, init["n_servo"])
     shm.prefault()
     path = preload(getattr(cfg, "loop_backend", "numpy"))

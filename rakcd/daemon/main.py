@@ -78,8 +78,15 @@ def _run(cfg, log: logging.Logger) -> int:
     from .store import StoreError
 
     notifier = Notifier()
+    # The service yields the CPU: every thread and process it starts from here on (the pump,
+    # client threads, the checker) inherits this nice value; the loop restores its own.
+    loop_nice = os.getpriority(os.PRIO_PROCESS, 0)
     try:
-        service = Service(cfg, notifier)
+        os.setpriority(os.PRIO_PROCESS, 0, min(19, loop_nice + cfg.service_nice))
+    except OSError as exc:
+        log.warning("cannot lower the service process's priority: %s", exc)
+    try:
+        service = Service(cfg, notifier, loop_nice=loop_nice)
     except StoreError as exc:
         log.error("%s", exc)
         return EXIT_CONFIG

@@ -61,10 +61,12 @@ class ActiveRun:
 class Service(Commands):
     """The daemon's service half (one arm)."""
 
-    def __init__(self, cfg: Config, notifier: Notifier | None = None) -> None:
+    def __init__(self, cfg: Config, notifier: Notifier | None = None,
+                 loop_nice: int | None = None) -> None:
         from rakcd.robots import load_robot
 
         self.cfg = cfg
+        self.loop_nice = loop_nice
         self.robot = load_robot(cfg.robot)
         self.n_servo = int(getattr(self.robot, "servo_joints", self.robot.n))
         self.store = Store(cfg.state_dir)
@@ -125,7 +127,7 @@ class Service(Commands):
         self._up.clear()
         self.chan.send({"op": "init", "cfg": self.cfg.as_dict(), "robot": self.robot,
                         "n_servo": self.n_servo, "notify_env": notify_env,
-                        "log_level": logging.getLogger().level})
+                        "log_level": logging.getLogger().level, "nice": self.loop_nice})
         self._pump = threading.Thread(target=self._pump_main, name="rakcd-pump", daemon=True)
         self._pump.start()
         if not self._up.wait(LOOP_START_TIMEOUT_S):
