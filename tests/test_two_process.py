@@ -53,7 +53,11 @@ def test_a_motion_under_full_client_load_completes_with_every_row_on_disk(tmp_pa
     """The bench's loaded phase, as a behaviour test: a pager of 20000-row telemetry pages, a
     50 Hz status poller, a per-cycle subscriber and a 1 MB CSV upload, all at once; the moves
     and the CSV job complete, and every cycle of every run is a row on disk."""
-    with Testbed(sim_args=[START_ARG], base_dir=tmp_path) as tb:
+    # Wider servo watchdog here only (50 periods): with this load on a 2-vCPU VM the kernel's
+    # pty worker now and then delivers a burst of set-points 15-20 ms late, which trips the
+    # default 20 ms watchdog in about one run in three; this test is about completion and rows
+    # on disk. bench/bench_isolation.py runs the same load at the defaults and counts faults.
+    with Testbed(sim_args=[START_ARG], base_dir=tmp_path, miss_limit=50) as tb:
         earlier = tb.call("movej", joints_deg=[START[0] + 10, *START[1:]], duration_s=2.0)
         tb.wait_state("IDLE", timeout=30)
         load = Load(tb, earlier["run_id"], csv_job(tmp_path / "circle.csv", seconds=3.0))

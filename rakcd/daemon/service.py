@@ -134,6 +134,30 @@ class Service(Commands):
             raise RuntimeError(f"the real-time loop did not start within "
                                f"{LOOP_START_TIMEOUT_S:g} s")
         log.info("real-time loop running as pid %d", self.proc.pid)
+        self._keep_off_loop_cpu()
+
+    def _keep_off_loop_cpu(self) -> None:
+        """Move every thread of this process (and the checker) off the loop's CPU."""
+        cpu = (self.loop_info.get("rt") or {}).get("cpu")
+        if cpu is None:
+            return
+        try:
+            others = set(os.sched_getaffinity(0)) - {cpu}
+        except OSError:
+            return
+        if not others:
+            return
+        ids = [int(t) for t in os.listdir("/proc/self/task")]
+        pool = self._pool
+        ids += [p.pid for p in getattr(pool, "_processes", {}).values()] if pool else []
+        moved = 0
+        for tid in ids:
+            try:
+                os.sched_setaffinity(tid, others)
+                moved += 1
+            except OSError:
+                pass
+        log.info("service threads and checker kept off the loop's CPU %d (%d moved)", cpu, moved)
 
     @property
     def loop_alive(self) -> bool:
