@@ -234,7 +234,8 @@ def main() -> int:
 
 
 def memory(tb: Testbed) -> dict:
-    """Locked memory and RSS (MiB) of the service process and the loop process."""
+    """Locked memory and RSS (MiB) of the service process and the loop process: resident locked
+    pages (smaps ``Locked``), the locked mappings' size (``VmLck``) and the RSS."""
     st = tb.status()
     out = {}
     for name, pid in (("service", tb.rakcd.pid if tb.rakcd else None),
@@ -247,7 +248,14 @@ def memory(tb: Testbed) -> dict:
             continue
         vals = {ln.split(":")[0]: int(ln.split()[1]) // 1024 for ln in text.splitlines()
                 if ln.startswith(("VmLck", "VmRSS"))}
-        out[name] = {"locked_mib": vals.get("VmLck"), "rss_mib": vals.get("VmRSS")}
+        try:  # resident pages that are locked (VmLck counts whole MCL_ONFAULT mappings)
+            roll = Path(f"/proc/{pid}/smaps_rollup").read_text()
+            locked = next(int(ln.split()[1]) // 1024 for ln in roll.splitlines()
+                          if ln.startswith("Locked:"))
+        except (OSError, StopIteration):
+            locked = None
+        out[name] = {"locked_mib": locked, "locked_vm_mib": vals.get("VmLck"),
+                     "rss_mib": vals.get("VmRSS")}
     return out
 
 
