@@ -221,6 +221,14 @@ def test_telemetry_ring_to_indexed_file_then_torn_line_ignored(tmp_path: Path) -
     assert r["compute_us"] == 12.5 and r["rtt_us"] is None
     _, page, _ = read_telemetry(tmp_path / "telemetry.csv", 7, 2)  # a page by seek
     assert [p[1] for p in page] == [7, 8]
+    from rakcd.daemon.telemetry import _read_whole
+
+    _, text_rows, _ = _read_whole(tmp_path / "telemetry.csv", 0, 100)
+    for a, b in zip(got, text_rows):  # the binary rows are the CSV's numbers (10 digits there)
+        assert [x is None for x in a] == [x is None for x in b]
+        assert [x for x in a if x is not None] == pytest.approx([x for x in b if x is not None],
+                                                                rel=1e-9)
+    assert all(type(r[1]) is int for r in got)
     with open(tmp_path / "telemetry.csv", "a") as fh:
         fh.write("0.5,99,0.1")  # a SIGKILL in the middle of a write
     _, rows2, total2 = read_telemetry(tmp_path / "telemetry.csv", 8, 100)

@@ -8,10 +8,12 @@ rad), then the motion's diagnostics (a job's ``xd_*``, ``x_*``, ``e_*``, ``k_nor
 ``w``, ``h_norm``, ``det_j``, ``bound``), then ``compute_us``, ``lateness_us``, ``rtt_us``.
 A missing value is ``nan``.
 
-Beside it, ``telemetry.idx`` holds little-endian uint64 byte offsets: entry 0 is the end of the
-header, entry i + 1 the end of row i. Rows are appended CSV first, index second, so after a
-SIGKILL every index entry that does not point past the end of the CSV is a complete row, and
-a page at any offset of a 1-hour run is one seek (:func:`read_telemetry`).
+Beside it, ``telemetry.f64`` holds the same rows as little-endian float64, fixed width (the
+CSV's columns in order), and ``telemetry.idx`` little-endian uint64 byte offsets: entry 0 is the
+end of the CSV header, entry i + 1 the end of row i. Rows are appended CSV first, then the
+binary rows, then the index, so after a SIGKILL every index entry that does not point past the
+end of the CSV is a complete row in both files, and a page at any offset of a 1-hour run is one
+seek into the binary file (:func:`read_telemetry`), not a parse of text.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from .shm import ROW_HEAD, ROW_TAIL
 log = logging.getLogger("rakcd.telemetry")
 
 INDEX_NAME = "telemetry.idx"
+BINARY_NAME = "telemetry.f64"
 
 
 def columns_for(n_joints: int, diag_names: Sequence[str]) -> tuple[list[str], np.ndarray]:
@@ -53,6 +56,7 @@ class RunFile:
         self.errors = 0
         self.last_error = ""
         self._f: Any = None
+        self._bin: Any = None
         self._idx: Any = None
         self._end = 0
 
@@ -61,6 +65,8 @@ class RunFile:
         flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
         fd = os.open(self.path, flags, 0o640)
         self._f = os.fdopen(fd, "wb", buffering=0)
+        bfd = os.open(self.path.with_name(BINARY_NAME), flags, 0o640)
+        self._bin = os.fdopen(bfd, "wb", buffering=0)
         ifd = os.open(self.path.with_name(INDEX_NAME), flags, 0o640)
         self._idx = os.fdopen(ifd, "wb", buffering=0)
         self._f.write(header)
@@ -79,6 +85,7 @@ class RunFile:
             lines = [(fmt % tuple(r) + "\n").encode() for r in vals.tolist()]
             ends = self._end + np.cumsum([len(x) for x in lines], dtype=np.int64)
             self._f.write(b"".join(lines))
+            self._bin.write(np.ascontiguousarray(vals, dtype="<f8").tobytes())
             self._idx.write(ends.astype("<u8").tobytes())
             self._end = int(ends[-1])
             self.rows += len(lines)
@@ -89,13 +96,13 @@ class RunFile:
                 log.error("telemetry write to %s failed: %s", self.path, exc)
 
     def close(self) -> None:
-        for f in (self._f, self._idx):
+        for f in (self._f, self._bin, self._idx):
             if f is not None:
                 try:
                     f.close()
                 except OSError:
                     pass
-        self._f = self._idx = None
+        self._f = self._bin = self._idx = None
 
 
 def _parse_lines(lines: list[str]) -> list[list[Any]]:
@@ -140,17 +147,34 @@ def _read_indexed(path: Path, idx_path: Path, size: int, offset: int,
         return [], [], 0
     idx = np.memmap(idx_path, dtype="<u8", mode="r", shape=(n_entries,))
     total = int(np.searchsorted(idx[1:], size, side="right"))  # rows ending within the file
+    header_end = int(idx[0])
+    lo, hi = offset, min(offset + limit, total)
+    start, end = (int(idx[lo]), int(idx[hi])) if lo < hi else (0, 0)
+    del idx
     with open(path, "rb") as f:
-        header = f.read(int(idx[0])).decode().rstrip("\n")
+        header = f.read(header_end).decode().rstrip("\n")
         columns = header.split(",") if header else []
-        lo, hi = offset, min(offset + limit, total)
         if lo >= hi:
             return columns, [], total
-        start, end = int(idx[lo]), int(idx[hi])
+        bin_path = path.with_name(BINARY_NAME)
+        width = len(columns)
+        if width and bin_path.exists() and os.path.getsize(bin_path) >= hi * width * 8:
+            return columns, _rows_from_binary(bin_path, width, lo, hi), total
         f.seek(start)
         text = f.read(end - start).decode()
-    del idx
     return columns, _parse_lines(text.split("\n")[:-1]), total
+
+
+def _rows_from_binary(path: Path, width: int, lo: int, hi: int) -> list[list[Any]]:
+    """Rows [lo, hi) of the float64 file as lists (NaN -> None, the cycle column an int)."""
+    with open(path, "rb") as f:
+        f.seek(lo * width * 8)
+        a = np.frombuffer(f.read((hi - lo) * width * 8), dtype="<f8").reshape(hi - lo, width)
+    o = a.astype(object)
+    o[~np.isfinite(a)] = None  # JSON has no NaN/inf
+    if width > 1:
+        o[:, 1] = [int(c) for c in a[:, 1]]
+    return o.tolist()
 
 
 def _read_whole(path: Path, offset: int, limit: int) -> tuple[list[str], list[list[Any]], int]:
