@@ -85,6 +85,7 @@ def check_setpoint(
     qdd_max: Sequence[float] | None = None,
     last_step: Sequence[float] | None = None,
     last_cycles: int = 1,
+    accel_cycles: int | None = None,
 ) -> tuple[FaultCode, int]:
     """Apply the SETPOINT plausibility rules (PROTOCOL.md 6.5); return (NONE, -1) or (code, joint).
 
@@ -96,10 +97,13 @@ def check_setpoint(
     2. STEP_TOO_LARGE: |q - q_last| > max_step(qd_max, period_s, cycles);
     3. VELOCITY_LIMIT: |qd| > qd_max * (1 + STEP_MARGIN) + QUANT_ALLOWANCE_RAD (with ``qd``);
     4. ACCEL_LIMIT (only with ``qdd_max`` and ``last_step``): the step's mean velocity
-       (q - q_last) / (cycles period) differs from the previous step's,
+       (q - q_last) / (accel_cycles period) differs from the previous step's,
        last_step / (last_cycles period), by more than max_speed_change(qdd_max, ...).
        ``last_step`` is q_last minus the set-point before it (rad), zeros when q_last was held
-       at rest (the first set-point after ENABLE or HOLD).
+       at rest (the first set-point after ENABLE or HOLD). ``accel_cycles`` is the number of
+       the controller's periods the step spans (its cycle difference, default ``cycles``):
+       the velocity is the controller's, while ``cycles`` (the periods the servo saw pass)
+       bounds the step itself.
 
     Units: rad, rad/s, rad/s^2, s. A count mismatch between ``q`` and the limits is
     JOINT_COUNT_MISMATCH with joint -1.
@@ -112,8 +116,9 @@ def check_setpoint(
         if len(qdd_max) != n or len(last_step) != n:  # type: ignore[arg-type]
             return FaultCode.JOINT_COUNT_MISMATCH, -1
         # max_speed_change, hoisted out of the joint loop (the servo's reply path).
-        inv_new, inv_old = 1.0 / (cycles * period_s), 1.0 / (last_cycles * period_s)
-        k_acc = max(ACCEL_WINDOW_S, 0.5 * (cycles + last_cycles) * period_s) * (1.0 + STEP_MARGIN)
+        d = cycles if accel_cycles is None else max(1, accel_cycles)
+        inv_new, inv_old = 1.0 / (d * period_s), 1.0 / (last_cycles * period_s)
+        k_acc = max(ACCEL_WINDOW_S, 0.5 * (d + last_cycles) * period_s) * (1.0 + STEP_MARGIN)
         quant = QUANT_ALLOWANCE_RAD * (inv_new + inv_old)
     for i in range(n):
         qi = q[i]

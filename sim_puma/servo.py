@@ -49,6 +49,8 @@ from sim_puma.model import DriveMode, ServoModel
 U32 = 1 << 32
 # Catch-up bound: after a longer gap in calls to advance() the tick grid is re-based.
 MAX_CATCHUP_TICKS = 2000
+# The acceleration rule's time base: at most this many of the controller's periods per step.
+MAX_SPAN = 1 << 20
 # The watchdog deadline: an expected frame keeps the servo alive for this many periods.
 GRACE_PERIODS = 1.5
 
@@ -254,8 +256,10 @@ class ServoController:
             self._t_alive = now
             self._consecutive = 0
         cycles = step_cycles(cycle, self.applied_cycle, missed_now) if self._have_cycle else 1
+        # The controller's periods between the two set-points: the time base of its velocity.
+        span = min(cycles_elapsed(cycle, self.applied_cycle), MAX_SPAN) if self._have_cycle else 1
         code, joint = check_setpoint(q, self._last_sp, cfg.q_min, cfg.q_max, cfg.qd_max, period, cycles, qd,
-                                     self.qdd_declared, self._last_step, self._last_cycles)
+                                     self.qdd_declared, self._last_step, self._last_cycles, span)
         if code != FaultCode.NONE:
             return self._latch(code, joint, self._refusal_text(code, joint, cycle, cycles, q, qd))
         resumed = self.state == ServoState.HOLDING
@@ -277,7 +281,7 @@ class ServoController:
             self.model.set_extrapolated(q, v, period, now)
         last = self._last_sp
         self._last_step = tuple([q[j] - last[j] for j in range(cfg.n_joints)])
-        self._last_cycles = cycles
+        self._last_cycles = span
         self._last_sp = tuple(q)
         self.applied_cycle = cycle % U32
         self._have_cycle = True
@@ -297,13 +301,14 @@ class ServoController:
                            f"reach is {math.degrees(cfg.qd_max[j] * cfg.period_s * cycles):.3f} deg "
                            f"at {math.degrees(cfg.qd_max[j]):.0f} deg/s")
         if code == FaultCode.ACCEL_LIMIT:
-            v_new = (q[j] - self._last_sp[j]) / (cycles * cfg.period_s)
+            span = min(cycles_elapsed(cycle, self.applied_cycle), MAX_SPAN) if self._have_cycle else 1
+            v_new = (q[j] - self._last_sp[j]) / (span * cfg.period_s)
             v_old = self._last_step[j] / (self._last_cycles * cfg.period_s)
-            lim = max_speed_change(self.qdd_declared[j], cfg.period_s, cycles, self._last_cycles)
+            lim = max_speed_change(self.qdd_declared[j], cfg.period_s, span, self._last_cycles)
             return head + (f"joint {j + 1} speed changes {math.degrees(v_old):.1f} -> {math.degrees(v_new):.1f} "
                            f"deg/s in one step, more than {math.degrees(lim):.1f} deg/s "
                            f"({math.degrees(self.qdd_declared[j]):.0f} deg/s^2 over "
-                           f"{max(ACCEL_WINDOW_S, 0.5 * (cycles + self._last_cycles) * cfg.period_s) * 1e3:.0f} ms)")
+                           f"{max(ACCEL_WINDOW_S, 0.5 * (span + self._last_cycles) * cfg.period_s) * 1e3:.0f} ms)")
         if code == FaultCode.VELOCITY_LIMIT and qd is not None:
             return head + (f"joint {j + 1} velocity {math.degrees(qd[j]):.1f} deg/s exceeds "
                            f"{math.degrees(cfg.qd_max[j]):.1f} deg/s")

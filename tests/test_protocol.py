@@ -432,3 +432,13 @@ def test_rounding_is_one_multiplication_ties_to_even() -> None:
     assert round(v / 1e-6) == 770605 and round(v * 1e6) == 770604
     raw = encode_raw(Setpoint(cycle=1, q=(v, 2.5e-6, -2.5e-6)))
     assert struct.unpack_from("<3i", raw, 16) == (770604, 2, -2)  # ties to even: 2.5 -> 2, -2.5 -> -2
+
+
+def test_accel_rule_uses_the_controllers_periods_for_the_velocity() -> None:
+    # A 3-period step at steady speed, of which the servo saw only 2 periods pass: the step
+    # rule allows 2 periods' reach (cycles=2); the velocity is over the 3 planned periods.
+    step = 0.004  # per period, 2 rad/s
+    q, last = (0.1 + 3 * step, 0.0), (0.1, 0.0)
+    lim = dict(A_LIM, qd_max=(2.5, 2.5))
+    assert check_setpoint(q, last, cycles=2, last_step=(step, 0.0), accel_cycles=3, **lim) == (FaultCode.NONE, -1)
+    assert check_setpoint(q, last, cycles=2, last_step=(step, 0.0), **lim) == (FaultCode.ACCEL_LIMIT, 0)

@@ -82,3 +82,23 @@ def test_newest_setpoint_after_a_gap_has_no_feed_forward() -> None:
     assert s.status() & Status.ENABLED
     assert abs(s.model.q[0] - q[0]) < 0.01 * DEG and s.model.at_rest()  # went there and stopped
     assert top <= q[0] + 0.01 * DEG  # not beyond it
+
+
+def test_setpoints_bunched_by_a_late_controller_are_judged_on_its_time_base() -> None:
+    # 135 deg/s on joint 1; the controller stalls ~1.6 periods and its next three set-points
+    # arrive together (a backlog): only the newest acts. Its step spans 3 of the controller's
+    # periods but only 2 of the servo's: the step rule allows 2 periods' reach, and the
+    # acceleration rule judges the velocity over the 3 periods it was planned for (no jump).
+    s = enabled(ServoConfig(miss_limit=100))
+    v = 135 * DEG
+    t = 0.0
+    for k in range(1, 101):  # accelerate smoothly to 135 deg/s over 0.2 s, then cruise
+        t = k * T
+        q = 0.5 * (v / 0.2) * t * t if t <= 0.2 else v * 0.1 + v * (t - 0.2)
+        s.advance(t)
+        assert s.setpoint(k, (q,) + (0.0,) * 5, None, t) == []
+    now = t + 2.4 * T  # cycles 101-103 arrive together: the deadline has passed, k = 2
+    assert s.gap(now) and s.advance(now) == []
+    q103 = v * 0.1 + v * (103 * T - 0.2)
+    assert s.setpoint(103, (q103,) + (0.0,) * 5, None, now, after_gap=True) == []
+    assert s.state == ServoState.ENABLED and s.applied_cycle == 103

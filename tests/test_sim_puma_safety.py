@@ -71,8 +71,9 @@ def stream_through_stall(c: ProtoClient, sim: SimPuma, stall_s: float, hold_afte
     """Stream a slow cycloid on joint 1 (60 deg over 4 s); SIGSTOP sim-puma at 0.4 s for
     ``stall_s``; after SIGCONT send only HEARTBEATs for ``after_s``.
 
-    ``hold_after``: like a controller that obeys PROTOCOL.md 6.4, send HOLD once this many
-    periods passed without a FEEDBACK, then HEARTBEATs; None: keep streaming through the stall.
+    ``hold_after``: like a controller that obeys PROTOCOL.md 6.4 (no FEEDBACK comes once
+    sim-puma is stopped), send HOLD this many periods after the stop, then HEARTBEATs; None:
+    keep streaming through the stall.
     Returns the cycle and angle of the newest set-point sent before SIGCONT.
     """
     pid = sim.proc.pid
@@ -92,7 +93,7 @@ def stream_through_stall(c: ProtoClient, sim: SimPuma, stall_s: float, hold_afte
         return True
 
     t0 = time.monotonic()
-    k, last_fb_k, held, stopped, resumed = 0, 0, False, None, None
+    k, k_stop, held, stopped, resumed = 0, 0, False, None, None
     newest = (0, 0.0)
     got: list = []
     while True:
@@ -100,13 +101,14 @@ def stream_through_stall(c: ProtoClient, sim: SimPuma, stall_s: float, hold_afte
         now = time.monotonic()
         if stopped is None and now - t0 >= 0.4:
             os.kill(pid, signal.SIGSTOP)
-            stopped = now
+            stopped, k_stop = now, k
         if stopped is not None and resumed is None and now - stopped >= stall_s:
             os.kill(pid, signal.SIGCONT)
             resumed = now
         if resumed is not None and now - resumed >= after_s:
             break
-        if resumed is None and not held and hold_after is not None and k - last_fb_k > hold_after:
+        if resumed is None and not held and hold_after is not None and stopped is not None \
+                and k - k_stop >= hold_after:
             held = send(Hold(c.next_seq(), c.stamp()))
         elif resumed is None and not held:
             q1 = cycloid(60 * DEG, 4.0, k * T)
@@ -116,10 +118,7 @@ def stream_through_stall(c: ProtoClient, sim: SimPuma, stall_s: float, hold_afte
             send(Heartbeat(c.next_seq(), c.stamp()))
         deadline = t0 + k * T
         while (left := deadline - time.monotonic()) > 0:
-            ms = c.poll(left)
-            got += ms
-            if any(isinstance(m, Feedback) for m in ms):
-                last_fb_k = k
+            got += c.poll(left)
     got += c.drain(0.1)
     os.set_blocking(fd, True)
     return {"cycle": newest[0], "q1": newest[1], "held": held, "faults": [m for m in got if isinstance(m, Fault)]}
@@ -175,7 +174,7 @@ def test_gap_with_hold_in_the_backlog_moves_nothing(tmp_path: Path, stall_s: flo
     rx, tx = read_record(rec)
     before, after = split_at_gap(rx, tx, stall_s)
     drain = [x for x in rx if x["t"] == after]
-    assert drain and not any(x["applied"] for x in rx if x["t"] >= after)  # HOLD won
+    assert len(drain) >= 5 and not any(x["applied"] for x in rx if x["t"] >= after)  # HOLD won
     last_applied = [x for x in rx if x["applied"]][-1]
     assert last_applied["t"] <= before
     q_after = [math.degrees(x["q"][0]) for x in tx if x["t"] >= after]
