@@ -125,8 +125,10 @@ def stream_through_stall(c: ProtoClient, sim: SimPuma, stall_s: float, hold_afte
 
 
 def split_at_gap(rx: list[dict], tx: list[dict], stall_s: float) -> tuple[float, float]:
-    """(t of the last frame read before the gap, t of the first read after it) in the record."""
-    ts = sorted({x["t"] for x in rx + tx})
+    """(t of the last set-point read before the gap, t of the first read after it, the drain)
+    in the record. Read times only: a FEEDBACK whose write the SIGSTOP interrupted is written
+    (and stamped) after the gap, but before the drain."""
+    ts = sorted({x["t"] for x in rx})
     gaps = [(b - a, a, b) for a, b in zip(ts, ts[1:])]
     g, before, after = max(gaps)
     assert g >= 0.8 * stall_s, f"no gap of ~{stall_s} s in the record (largest {g:.3f} s)"
