@@ -33,7 +33,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from rakcd.testbed import RequestFailed, Testbed  # noqa: E402
+from rakcd.testbed import JsonLinesClient, RequestFailed, Testbed  # noqa: E402
 
 START = [-45.0, -20.0, -5.0, 0.0, 50.0, 0.0]
 PERIOD_NS = 2_000_000
@@ -122,13 +122,31 @@ class Load:
                 break
 
     def _uploader(self) -> None:
-        c = self.tb.connect()
+        c = JsonLinesClient(self.tb.socket, timeout=300)  # checking 30k samples takes a while
         r = c.request("upload", name="circle_1mb.csv", format="csv", content=self.csv.read_text())
         if r.get("ok"):
             self.job_id = r["result"]["job_id"]
         else:
             self.errors.append(f"upload: {r.get('error')}")
         c.close()
+
+
+def recover(tb: Testbed, st: dict, faults: list[str]):
+    """After a FAULT: note it, reset; returns a function that moves the arm home (or no-op)."""
+    if st["state"] != "FAULT":
+        return lambda: None
+    faults.append(st["fault"]["message"])
+    tb.call("reset")
+    tb.wait_state("IDLE", timeout=30)
+
+    def home() -> None:
+        tb.call("movej", joints_deg=START, duration_s=3.0)
+        again = tb.wait_state("IDLE", "FAULT", timeout=30)
+        if again["state"] == "FAULT":
+            faults.append(again["fault"]["message"])
+            tb.call("reset")
+            tb.wait_state("IDLE", timeout=30)
+    return home
 
 
 def phase(tb: Testbed, moves: int, load: Load | None) -> dict:
@@ -147,7 +165,10 @@ def phase(tb: Testbed, moves: int, load: Load | None) -> dict:
                     time.sleep(0.05)
                 if load.job_id is None:
                     raise RuntimeError(f"the 1 MB CSV job was not uploaded: {load.errors}")
-                tb.call("start", job_id=load.job_id)
+                with JsonLinesClient(tb.socket, timeout=300) as c:  # re-checked from here: slow
+                    r = c.request("start", job_id=load.job_id)
+                if not r.get("ok"):
+                    raise RequestFailed("start", r.get("error") or {})
             else:
                 target = list(START)
                 target[0] += 20.0 if i % 2 == 0 else 0.0
@@ -158,12 +179,7 @@ def phase(tb: Testbed, moves: int, load: Load | None) -> dict:
             st = tb.status()
             if st["state"] != "FAULT":
                 raise RuntimeError(f"motion {i}: {exc}") from None
-        if st["state"] == "FAULT":
-            faults.append(st["fault"]["message"])
-            tb.call("reset")
-            tb.wait_state("IDLE", timeout=30)
-            tb.call("movej", joints_deg=START, duration_s=3.0)
-            tb.wait_state("IDLE", "FAULT", timeout=30)
+        recover(tb, st, faults)()
     seconds = time.monotonic() - t0
     st = tb.status()
     if load is not None:
@@ -200,11 +216,17 @@ def main() -> int:
         csv = csv_job(tb.dir / "circle_1mb.csv")
         print(f"bench_isolation: CSV job {csv.stat().st_size / 1e6:.2f} MB; an earlier 40 s run "
               "for the pager first", flush=True)
-        tb.call("movej", joints_deg=[START[0] + 30, *START[1:]], duration_s=40.0)
-        tb.wait_state("IDLE", "FAULT", timeout=90)
-        earlier = tb.call("runs")["runs"][-1]["run_id"]
+        prep_faults: list[str] = []
+        for _try in range(3):
+            earlier = tb.call("movej", joints_deg=[START[0] + 30, *START[1:]],
+                              duration_s=40.0)["run_id"]
+            st = tb.wait_state("IDLE", "FAULT", timeout=90)
+            home = recover(tb, st, prep_faults)
+            if st["state"] == "IDLE":
+                break
+            home()
         tb.call("movej", joints_deg=START, duration_s=3.0)
-        tb.wait_state("IDLE", timeout=30)
+        recover(tb, tb.wait_state("IDLE", "FAULT", timeout=30), prep_faults)
         quiet = phase(tb, args.moves, None)
         loaded = phase(tb, args.moves, Load(tb, earlier, csv))
         mem = memory(tb)
@@ -224,6 +246,7 @@ def main() -> int:
           f"max(2x {q['max'] / 1000:.1f} ms, 10 ms): {'met' if ok_m else 'MISSED'}")
     print(f"load served: {loaded.get('load')}; rows dropped {loaded['rows_dropped']}")
     print(f"memory: {mem}")
+    print(f"faults while preparing the earlier run (no client): {prep_faults}")
     for name, r in (("quiet", quiet), ("loaded", loaded)):
         if r["faults"]:
             print(f"{name} faults: {r['faults']}")

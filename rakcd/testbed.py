@@ -104,6 +104,8 @@ class JsonLinesClient:
             try:
                 self._sock.sendall(line)
                 resp = self.read()
+            except TimeoutError:
+                raise  # never send a request twice: the first may still be served
             except (OSError, TestbedError):
                 resp = None
             if resp is None or (resp.get("id") is None and "client_idle_timeout_s" in str(resp.get("error"))):
