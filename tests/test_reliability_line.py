@@ -213,7 +213,7 @@ def test_a_50ms_stall_rides_through_with_the_counters_showing_it(tmp_path: Path)
         rx, _ = _record(tb)
         res = _assert_acted_only_on_sent(rx, [rows])
         assert res["lost"] == 0  # held, then delivered late, in order
-        assert abs(d["frames_sent"] - d["feedback_received"]) <= 4, d  # every frame answered
+        assert abs(d["frames_sent"] - d["feedback_received"] - sum(not x["applied"] for x in rx)) <= 4, d  # a backlog is answered once (PROTOCOL.md 6.4)
         print(f"[reliability] 50 ms stall: counters {d}, lost {res['lost']}")
 
 
@@ -233,7 +233,7 @@ def test_a_50ms_stall_of_the_servo_itself_rides_through(tmp_path: Path) -> None:
         rx, _ = _record(tb)
         res = _assert_acted_only_on_sent(rx, [rows])
         assert res["lost"] == 0  # the set-points waited in the pty and were all applied
-        assert abs(d["frames_sent"] - d["feedback_received"]) <= 4, d  # every frame answered
+        assert abs(d["frames_sent"] - d["feedback_received"] - sum(not x["applied"] for x in rx)) <= 4, d  # a backlog is answered once (PROTOCOL.md 6.4)
         print(f"[reliability] 50 ms stall of sim-puma: counters {d}, lost {res['lost']}")
 
 
