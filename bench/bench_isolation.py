@@ -44,8 +44,12 @@ sys.path.insert(0, sys.argv[2])
 from rakcd.daemon.rt import Histogram, setup_loop_thread, wait_until
 cpu = int(sys.argv[3])
 setup_loop_thread(True, 50, False, cpu if cpu >= 0 else -1)
+import signal
+stop = []
+signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
 h = Histogram(); n = int(float(sys.argv[1]) * 500); d = time.monotonic_ns() + 2_000_000
 for _ in range(n):
+    if stop: break
     wait_until(d, 200_000); h.add((time.monotonic_ns() - d) / 1000.0); d += 2_000_000
     now = time.monotonic_ns()
     if now >= d: d += ((now - d) // 2_000_000 + 1) * 2_000_000
@@ -140,12 +144,16 @@ def recover(tb: Testbed, st: dict, faults: list[str]):
     tb.wait_state("IDLE", timeout=30)
 
     def home() -> None:
-        tb.call("movej", joints_deg=START, duration_s=3.0)
-        again = tb.wait_state("IDLE", "FAULT", timeout=30)
-        if again["state"] == "FAULT":
-            faults.append(again["fault"]["message"])
-            tb.call("reset")
-            tb.wait_state("IDLE", timeout=30)
+        for _ in range(5):
+            r = tb.request("movej", joints_deg=START, duration_s=3.0)
+            again = tb.wait_state("IDLE", "FAULT", timeout=30)
+            if r.get("ok") and again["state"] == "IDLE":
+                return
+            if again["state"] == "FAULT":
+                faults.append(again["fault"]["message"])
+                tb.call("reset")
+                tb.wait_state("IDLE", timeout=30)
+        raise RuntimeError(f"cannot bring the arm home: {faults[-3:]}")
     return home
 
 

@@ -17,6 +17,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from . import ranges as R
 from .states import ErrorCode, RequestError, State
 from .supervisor import deg
 
@@ -72,12 +73,9 @@ class Commands:
     # ------------------------------------------------------------------ jobs
 
     def cmd_upload(self, args: dict[str, Any]) -> dict[str, Any]:
-        name = args.get("name")
+        name = R.request_text(args, "name", R.MAX_NAME_CHARS, "upload")
         fmt = args.get("format", "yaml")
         content = args.get("content")
-        if not isinstance(name, str) or not name.strip() or len(name) > 200:
-            raise RequestError(ErrorCode.BAD_REQUEST, "upload needs 'name': a non-empty string "
-                               "of at most 200 characters")
         if fmt not in ("yaml", "csv"):
             raise RequestError(ErrorCode.BAD_REQUEST, f"upload 'format' must be yaml or csv, "
                                f"got {fmt!r}")
@@ -119,15 +117,11 @@ class Commands:
         from .telemetry import read_telemetry
 
         run_id = args.get("run_id")
-        offset = args.get("offset", 0)
-        limit = args.get("limit", 1000)
         if not isinstance(run_id, str):
             raise RequestError(ErrorCode.BAD_REQUEST, "telemetry needs 'run_id'")
-        for k, v in (("offset", offset), ("limit", limit)):
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise RequestError(ErrorCode.BAD_REQUEST, f"telemetry '{k}' must be an integer "
-                                   f">= 0, got {v!r}")
-        limit = min(limit, 20000)
+        offset = R.request_int(args, "offset", 0, R.MAX_TELEMETRY_OFFSET, "telemetry", 0)
+        limit = min(R.request_int(args, "limit", 0, R.MAX_TELEMETRY_OFFSET, "telemetry", 1000),
+                    20000)
         meta = self.store.read_run_meta(run_id)
         if meta is None:
             raise RequestError(ErrorCode.NOT_FOUND, f"no run {run_id!r} (see 'runs')")
@@ -224,17 +218,9 @@ class Commands:
     def cmd_movej(self, args: dict[str, Any]) -> dict[str, Any]:
         from rakcd.run import JointMove
 
-        target = args.get("joints_deg")
-        dur = args.get("duration_s")
-        if (not isinstance(target, list) or len(target) != self.n_servo
-                or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                           and math.isfinite(x) for x in target)):
-            raise RequestError(ErrorCode.BAD_REQUEST, f"movej needs 'joints_deg': a list of "
-                               f"{self.n_servo} finite numbers (deg)")
-        if isinstance(dur, bool) or not isinstance(dur, (int, float)) or not \
-                (math.isfinite(dur) and 0 < dur <= 3600):
-            raise RequestError(ErrorCode.BAD_REQUEST, "movej needs 'duration_s': a number of "
-                               "seconds in (0, 3600]")
+        target = R.request_numbers(args, "joints_deg", self.n_servo, -R.MAX_JOINT_DEG,
+                                   R.MAX_JOINT_DEG, "deg", "movej")
+        dur = R.request_number(args, "duration_s", *R.MOVEJ_DURATION_S, "s", "movej")
         self._require_idle("move")
         theta0 = self.need_ready("move")  # type: ignore[attr-defined]
         q_to = np.radians(np.asarray(target, dtype=float))
@@ -252,9 +238,9 @@ class Commands:
             if peak[j] > vmax[j]:
                 need = 2 * abs(q_to[j] - theta0[j]) / vmax[j]
                 raise RequestError(ErrorCode.REJECTED, f"rejected: joint {j + 1} would reach "
-                                   f"{math.degrees(peak[j]):.1f} deg/s > "
-                                   f"{math.degrees(vmax[j]):.1f} deg/s; use duration_s >= "
-                                   f"{need:.2f}")
+                                   f"{math.degrees(peak[j]):.4g} deg/s > "
+                                   f"{math.degrees(vmax[j]):.4g} deg/s; use duration_s >= "
+                                   f"{need:.3g}")
         run = self.new_run("movej", f"movej {', '.join(f'{x:g}' for x in target)} deg",  # type: ignore[attr-defined]
                            None, float(dur), [], {"target_deg": list(map(float, target))})
         try:
@@ -278,6 +264,10 @@ class Commands:
             log.info("reset: starting a new real-time loop")
             return self.restart_loop()  # type: ignore[attr-defined]
         return self.call("reset")  # type: ignore[attr-defined]
+
+    def cmd_estop(self, args: dict[str, Any]) -> dict[str, Any]:
+        """ESTOP to the servo at once (its brakes stop the arm), a fault latched until reset."""
+        return self.call("estop")  # type: ignore[attr-defined]
 
     def cmd_reset_stats(self, args: dict[str, Any]) -> dict[str, Any]:
         return self.call("reset_stats")  # type: ignore[attr-defined]

@@ -197,6 +197,12 @@ SETTINGS: tuple[Setting, ...] = (
             "so idle connections cannot hold every max_clients slot", unit="s", check=_positive),
     Setting("max_jobs", int, 1000, "uploaded jobs kept in the state directory",
             check=_positive),
+    Setting("jobs_dir", str, None,
+            "directory a job's `file:` and `robot:` references may be read from on the daemon's "
+            "host (regular files only); default none: only files sent with the upload are used",
+            nullable=True),
+    Setting("max_subscribers", int, 8,
+            "simultaneous `subscribe` streams, counted apart from max_clients", check=_positive),
     Setting("log_level", str, "info", "stderr log level", choices=LOG_LEVELS),
 )
 
@@ -236,6 +242,8 @@ class Config:
     client_send_timeout_s: float = 2.0
     client_idle_timeout_s: float = 120.0
     max_jobs: int = 1000
+    jobs_dir: str | None = None
+    max_subscribers: int = 8
     log_level: str = "info"
     config_file: str | None = field(default=None)
 

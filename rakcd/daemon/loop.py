@@ -202,7 +202,15 @@ class Loop:
             return comp_us
         if frame is not None:
             self._send(frame, now)
+        self._estop_if_asked(now)
         return comp_us
+
+    def _estop_if_asked(self, now: int) -> None:
+        """ESTOP goes out at once, besides the period's frame (PROTOCOL.md 6.1)."""
+        if self.sup.estop_pending:
+            self.sup.estop_pending = False
+            if self.link is not None:
+                self._send(P.Estop(), now)
 
     def _end(self) -> None:
         frame = self.sup.end_shutdown()
@@ -260,8 +268,11 @@ class Loop:
                           n_joints=msg.n_joints, period_us=msg.period_us, identity=msg.identity)
         else:
             msg = type(msg)(seq=self._seq, stamp_us=stamp)
+        data = P.encode_frame(msg)
+        if isinstance(msg, P.Hello):
+            data = b"\x00" + data  # end any noise the servo has buffered (PROTOCOL.md 6.2)
         try:
-            link.write(P.encode_frame(msg))
+            link.write(data)
         except LinkLost as exc:
             self._lost(str(exc))
             return
@@ -341,7 +352,10 @@ class Loop:
         link, self.link = self.link, None
         if link is not None:
             link.close()
-        self._next_open_ns = time.monotonic_ns() + int(self.cfg.reconnect_interval_s * 1e9)
+        wait = self.cfg.reconnect_interval_s
+        if self.sup.state == State.FAULT and self.sup.cause == Cause.HANDSHAKE_FAILED:
+            wait = max(wait, 1.0)  # a refusal will not change by itself: at most once a second
+        self._next_open_ns = time.monotonic_ns() + int(wait * 1e9)
 
     def _lost(self, text: str) -> None:
         was_up = self.sup.phase >= Phase.JOINTS
@@ -418,6 +432,10 @@ class Loop:
             return sup.resume()
         if op == "reset":
             return sup.reset(now)
+        if op == "estop":
+            result = sup.estop()
+            self._estop_if_asked(now)
+            return result
         if op == "reset_stats":
             for h in self.hist.values():
                 h.reset()

@@ -76,6 +76,7 @@ class ControlServer:
             "list": daemon.cmd_list,
             "start": daemon.cmd_start,
             "stop": daemon.cmd_stop,
+            "estop": daemon.cmd_estop,
             "hold": daemon.cmd_hold,
             "resume": daemon.cmd_resume,
             "reset": daemon.cmd_reset,

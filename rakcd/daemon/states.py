@@ -48,6 +48,8 @@ class Cause(IntEnum):
     BAUD_TOO_LOW = 21  # the opened port is a real UART too slow for the stream
     SERVO_DISABLED = 22  # the servo stopped reporting ENABLED without a fault
     LOOP_DIED = 23  # the real-time process ended unexpectedly (reset starts a new one)
+    FEEDBACK_STALE = 24  # FEEDBACK answers set-points too old, or ones never sent
+    ESTOP = 25  # an emergency stop was requested (rakc estop)
 
 
 class ErrorCode(IntEnum):

@@ -32,6 +32,8 @@ log = logging.getLogger("rakcd")
 SENT_RING = 1024  # remembered set-points (for round trip and following error), cycles
 RESET_TIMEOUT_S = 5.0  # the servo may brake to rest before a reset completes
 IDENTITY = "rakcd 0.1.0"
+HELLO_RETRY_NS = 100_000_000  # PROTOCOL.md 6.2
+STALE_FEEDBACKS = 3  # consecutive FEEDBACKs answering too old / foreign cycles before a fault
 
 
 class Phase(IntEnum):
@@ -118,9 +120,14 @@ class Supervisor:
         self._after_ramp: str | None = None  # "stop" | "hold" | None
         self._ever_enabled = False
         self.last_rtt_us: float | None = None
+        self._prev_cmd: tuple[float, ...] | None = None  # the set-point before q_cmd
+        self._stale_count = 0
+        self._fb_matched = False
+        self._hello_first_ns = 0
         self._qd_zero = (0.0,) * n_servo if cfg.with_velocity else None
         self._qd_out = self._qd_zero
         self.last_problem = ""
+        self.estop_pending = False  # the loop sends ESTOP at once, besides the period's frame
 
     # ================================================================== link
 
@@ -130,6 +137,7 @@ class Supervisor:
         if self.fault is None:
             self._set_state(State.CONNECTING, Cause.PORT_OPENED)
         self.phase = Phase.HELLO
+        self._hello_first_ns = now
         return self._hello(now)
 
     def link_down(self) -> None:
@@ -181,7 +189,7 @@ class Supervisor:
             return
         problem = None
         if not ack.accepted:
-            problem = f"the servo refused HELLO: {fault_name(ack.error)}"
+            problem = P.describe_refusal(self._hello(self._hello_sent_ns), ack)
         elif ack.n_joints != self.n_servo:
             problem = (f"joint count mismatch: robot {self.robot.name} has {self.n_servo} "
                        f"servo joints, the servo has {ack.n_joints}")
@@ -194,7 +202,8 @@ class Supervisor:
             self._drop(problem)
             return
         self.servo_limits = {"q_min": list(ack.q_min), "q_max": list(ack.q_max),
-                             "qd_max": list(ack.qd_max)}
+                             "qd_max": list(ack.qd_max),
+                             "qdd_max": list(ack.qdd_max) if ack.qdd_max else None}
         self.servo_miss_limit = ack.miss_limit
         log.info("handshake with %r: %d joints, period %d us, miss limit %d",
                  ack.identity, ack.n_joints, ack.period_us, ack.miss_limit)
@@ -241,11 +250,12 @@ class Supervisor:
         frame: P.Message | None = None
         comp_us = 0.0
         ph = self.phase
-        if ph == Phase.HELLO:
-            if now - self._hello_sent_ns > self.cfg.connect_timeout_s * 1e9:
-                self._problem(f"no HELLO_ACK from {self.cfg.port} within "
-                              f"{self.cfg.connect_timeout_s:g} s; retrying")
+        if ph == Phase.HELLO:  # HELLO every 100 ms until answered, nothing between (6.2)
+            if now - self._hello_sent_ns >= HELLO_RETRY_NS:
                 frame = self._hello(now)
+            if now - self._hello_first_ns > self.cfg.connect_timeout_s * 1e9:
+                self._problem(f"no HELLO_ACK from {self.cfg.port} within "
+                              f"{self.cfg.connect_timeout_s:g} s; retrying every 100 ms")
         elif ph in (Phase.JOINTS, Phase.RESETTING, Phase.ENABLING):
             frame = P.Heartbeat()
             if now > self._phase_deadline:
@@ -268,13 +278,21 @@ class Supervisor:
         return frame, comp_us
 
     def stamp(self, msg: P.Message, now: int) -> P.Message:
-        """Number a SETPOINT and remember it (round trip, following error); the loop sends it."""
+        """Number a SETPOINT and remember it (round trip, following error); the loop sends it.
+
+        The cycle number counts SETPOINTs, the motion's own time base: the trajectory advances
+        one period per set-point, also after an overrun (it is delayed, never skipped), so the
+        servo's velocity and acceleration rules (cycle difference x period) see the speeds the
+        controller commands. Numbering wall periods instead (PROTOCOL.md R14) would halve the
+        apparent speed of the set-point after a skipped deadline and trip ACCEL_LIMIT.
+        """
         if isinstance(msg, P.Setpoint):
             self._cycle = c = (self._cycle + 1) & 0xFFFFFFFF
             i = c % SENT_RING
             self._sent_cyc[i] = c
             self._sent_ns[i] = now
             self._sent_q[i] = msg.q
+            self._prev_cmd = self.q_cmd
             self.q_cmd = msg.q
             return P.Setpoint(cycle=c, q=msg.q, qd=msg.qd)
         return msg
@@ -326,7 +344,8 @@ class Supervisor:
                 self.streaming = True
                 self._ever_enabled = True
                 self._q_hold = list(fb.q)
-                self._fe_count = 0
+                self._fe_count = self._stale_count = 0
+                self._fb_matched = False
                 self._set_state(State.IDLE, Cause.CONNECTED if self.cause != Cause.RESET
                                 else Cause.RESET)
                 log.info("servo enabled; holding at %s deg", deg(fb.q))
@@ -336,8 +355,30 @@ class Supervisor:
             elif not st & P.Status.ENABLED:
                 self._fault(Cause.SERVO_DISABLED, "the servo stopped reporting ENABLED",
                             hold=False)
-            else:
+            elif self._feedback_fresh(fb):
                 self._following_error(fb)
+
+    def _feedback_fresh(self, fb: P.Feedback) -> bool:
+        """The FEEDBACK answers a set-point we sent, at most the servo's miss limit periods
+        before the newest one; STALE_FEEDBACKS in a row that do not fault FEEDBACK_STALE."""
+        c = fb.applied_cycle
+        sent = self._sent_cyc[c % SENT_RING] == c
+        age = P.cycles_elapsed(self._cycle, c)
+        limit = max(self.servo_miss_limit or 10, 10)
+        if self.q_cmd is None or (sent and 0 <= age <= limit):
+            self._stale_count = 0
+            self._fb_matched = self.q_cmd is not None
+            return True
+        if not self._fb_matched:  # the servo has not answered a set-point of this stream yet
+            return False
+        self._stale_count += 1
+        if self._stale_count >= STALE_FEEDBACKS:
+            why = (f"{age} periods behind the newest (limit {limit}): the link is too slow "
+                   f"or set-points are not applied" if sent and age > limit else
+                   "which this controller never sent (a forged or corrupted frame)")
+            self._fault(Cause.FEEDBACK_STALE, f"the servo reports applying set-point cycle {c}, "
+                        f"{why}")
+        return False
 
     def _no_feedback(self, now: int) -> None:
         self._cycles_since_fb += 1
@@ -346,14 +387,17 @@ class Supervisor:
         if self.phase == Phase.READY or self.phase >= Phase.RESETTING:
             self.missed_feedback += 1
         timeout_s = self.cfg.feedback_timeout_s
-        min_cycles = max(2, int(timeout_s / self.cfg.period_s))
+        if self.servo_miss_limit:  # PROTOCOL.md 6.4: stop commanding after miss_limit periods
+            timeout_s = min(timeout_s, self.servo_miss_limit * self.cfg.period_s)
+        min_cycles = max(2, int(round(timeout_s / self.cfg.period_s)))
         if (now - self._last_fb_ns > timeout_s * 1e9 and self._cycles_since_fb >= min_cycles
                 and self.phase == Phase.READY):
             gap = (now - self._last_fb_ns) / 1e9
             if self.fault is None or self.fault.get("cause") != Cause.FEEDBACK_TIMEOUT.name:
                 self._fault(Cause.FEEDBACK_TIMEOUT,
-                            f"no FEEDBACK from the servo for {gap:.3f} s "
-                            f"({self._cycles_since_fb} periods; limit {timeout_s:g} s)")
+                            f"no FEEDBACK from the servo for {gap * 1e3:.0f} ms "
+                            f"({self._cycles_since_fb} periods; limit {timeout_s * 1e3:g} ms, "
+                            f"the servo's miss limit)")
 
     def _first_feedback(self, fb: P.Feedback, faulted: bool, now: int) -> None:
         st = fb.status
@@ -492,8 +536,14 @@ class Supervisor:
         last = self.q_cmd if self.q_cmd is not None else self.q_meas
         if lim is None or last is None:
             return None
+        step = None
+        if lim.get("qdd_max") and self.q_cmd is not None:
+            prev = self._prev_cmd
+            step = [0.0] * len(q) if prev is None else [a - b for a, b in zip(self.q_cmd, prev)]
         code, j = P.check_setpoint(q, last, lim["q_min"], lim["q_max"], lim["qd_max"],
-                                   self.cfg.period_s, 1, qd)
+                                   self.cfg.period_s, 1, qd,
+                                   qdd_max=lim.get("qdd_max") if step is not None else None,
+                                   last_step=step)
         if code == P.FaultCode.NONE:
             return None
         if code == P.FaultCode.JOINT_LIMIT:
@@ -507,6 +557,9 @@ class Supervisor:
             return (f"set-point step of joint {j + 1} "
                     f"({math.degrees(abs(q[j] - last[j])):.3f} deg) exceeds what the joint can "
                     f"move in one period")
+        if code == P.FaultCode.ACCEL_LIMIT:
+            return (f"set-point of joint {j + 1} changes its speed faster than the servo's "
+                    f"acceleration limit {math.degrees(lim['qdd_max'][j]):.0f} deg/s^2")
         return f"set-point refused by the plausibility check: {code.name} on joint {j + 1}"
 
     # ------------------------------------------------------------------ ramps
@@ -652,12 +705,22 @@ class Supervisor:
         log.info("reset: clearing fault %s", self.fault["message"] if self.fault else "")
         self.fault = None
         self._q_hold = None
-        self.q_cmd = None
+        self.q_cmd = self._prev_cmd = None
         self.streaming = False
         self.phase = Phase.RESETTING
         self._phase_deadline = now + int(RESET_TIMEOUT_S * 1e9)
         self._set_state(State.CONNECTING, Cause.RESET)
         self._pending = P.Reset()
+        return {"state": self.state.name}
+
+    def estop(self) -> dict:
+        """ESTOP now (in addition to this period's frame, PROTOCOL.md 6.1) and latch a fault."""
+        if self.phase < Phase.JOINTS:
+            raise RequestError(ErrorCode.NOT_CONNECTED, f"cannot send ESTOP: no link to the "
+                               f"servo at {self.cfg.port} (the servo's watchdog holds the arm)")
+        self.estop_pending = True
+        self._fault(Cause.ESTOP, "emergency stop requested (rakc estop); reset to continue",
+                    hold=False)
         return {"state": self.state.name}
 
     # ------------------------------------------------------------------ shutdown
