@@ -233,9 +233,11 @@ class Supervisor:
     def _servo_fault(self, code: int, joint: int, detail: str = "") -> None:
         where = f" on joint {joint + 1}" if joint is not None and joint >= 0 else ""
         extra = f": {detail}" if detail else ""
+        # HOLD in the same period even so (PROTOCOL.md: a faulted servo ignores it; a servo
+        # that reported the fault but still follows set-points stops following ours)
         self._fault(Cause.SERVO_FAULT, f"servo fault {fault_name(code)}{where}{extra}",
                     joint=joint + 1 if joint is not None and joint >= 0 else None,
-                    servo_code=int(code), hold=False)
+                    servo_code=int(code))
 
     # ================================================================== one cycle
 
@@ -353,8 +355,7 @@ class Supervisor:
             if faulted:
                 self._servo_fault(fb.fault, fb.fault_joint)
             elif not st & P.Status.ENABLED:
-                self._fault(Cause.SERVO_DISABLED, "the servo stopped reporting ENABLED",
-                            hold=False)
+                self._fault(Cause.SERVO_DISABLED, "the servo stopped reporting ENABLED")
             elif self._feedback_fresh(fb):
                 self._following_error(fb)
 

@@ -1,0 +1,238 @@
+"""The supervisor as a pure object: a fake clock and a scripted servo (no process, no pty).
+
+Each test drives :class:`rakcd.daemon.supervisor.Supervisor` period by period: the frames it
+returns are what the loop would write, the FEEDBACKs fed back are what a servo would answer.
+Times are integers in ns on a fake clock; nothing sleeps.
+"""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import protocol as P
+from rakcd.daemon.config import Config
+from rakcd.daemon.states import Cause, RequestError, State
+from rakcd.daemon.supervisor import Phase, Run, Supervisor
+from rakcd.robots import load_robot
+from rakcd.run import JointMove
+
+T = 2_000_000  # ns
+N = 6
+Q0 = (0.1, -0.2, 0.3, 0.0, 0.5, 0.0)
+
+
+class Bench:
+    """A supervisor and a scripted servo on a fake clock."""
+
+    def __init__(self, **cfg_over) -> None:
+        cfg = SimpleNamespace(**{**Config().as_dict(), **cfg_over})
+        self.robot = load_robot("puma562")
+        self.sup = Supervisor(cfg, self.robot, N)
+        self.now = 0
+        self.q = list(Q0)  # the servo's joints
+        self.applied = 0
+        self.status = 0
+        self.sent: list[P.Message] = []
+        self.answer = True  # the servo answers each frame with FEEDBACK
+        self.forge_cycle: int | None = None
+        self.lag = 0  # answer the set-point this many periods old
+        self.hello_answered = True
+        self.stuck: int | None = None  # a joint that does not follow
+
+    def step(self) -> P.Message | None:
+        """One period: the servo's answers to the last frame arrive, then the supervisor's cycle."""
+        self.now += T
+        frame, _ = self.sup.cycle(self.now, 0.0)
+        if frame is not None:
+            frame = self.sup.stamp(frame, self.now)
+            self.sent.append(frame)
+            self._servo(frame)
+        if self.sup.estop_pending:
+            self.sup.estop_pending = False
+            self.sent.append(P.Estop())
+        return frame
+
+    def _servo(self, f: P.Message) -> None:
+        if isinstance(f, P.Hello):
+            if not self.hello_answered:
+                return
+            lim = dict(q_min=tuple(self.robot.q_min), q_max=tuple(self.robot.q_max),
+                       qd_max=tuple(self.robot.qd_max))
+            self.sup.on_message(P.HelloAck(accepted=True, n_joints=N, period_us=2000,
+                                           miss_limit=10, identity="script", **lim), self.now)
+            return
+        if isinstance(f, P.Enable):
+            self.status = int(P.Status.ENABLED)
+        if isinstance(f, P.Setpoint):
+            q = list(f.q)
+            if self.stuck is not None:
+                q[self.stuck] = self.q[self.stuck]
+            self.q, self.applied = q, f.cycle
+        if self.answer:
+            c = self.applied if self.forge_cycle is None else self.forge_cycle
+            if self.lag:
+                c = max(0, self.applied - self.lag)
+            self.sup.on_message(P.Feedback(applied_cycle=c, q=tuple(self.q),
+                                           status=self.status), self.now + T // 4)
+
+    def to_idle(self) -> None:
+        self.sup.link_opened(self.now)
+        self._servo(P.Hello())
+        for _ in range(10):
+            self.step()
+            if self.sup.state == State.IDLE:
+                return
+        raise AssertionError(f"not IDLE: {self.sup.state.name}")
+
+    def movej(self, dq: float = 0.2, duration: float = 1.0) -> None:
+        q_to = np.asarray(self.q) + np.array([dq, 0, 0, 0, 0, 0])
+        run = Run(serial=1, run_id="r1", kind="movej",
+                  motion=JointMove(np.asarray(self.q), q_to, duration), n_model=N)
+        self.sup.install_run(run, Cause.MOVEJ_STARTED, tuple(self.q), self.now)
+
+
+def test_handshake_enables_and_holds_with_one_frame_per_period() -> None:
+    b = Bench()
+    b.to_idle()
+    kinds = [type(f).__name__ for f in b.sent]
+    assert kinds[:2] == ["Heartbeat", "Enable"], kinds  # JOINTS, then ENABLE in place of a frame
+    for _ in range(5):
+        assert isinstance(b.step(), P.Setpoint)  # holding: the measured joints
+    assert b.sent[-1].q == pytest.approx(Q0)
+    assert len(b.sent) == 3 + 5  # exactly one frame per period
+    assert b.sup.events[-1]["op"] == "state" and b.sup.events[-1]["state"] == int(State.IDLE)
+
+
+def test_hello_is_repeated_every_100_ms_and_nothing_between() -> None:
+    b = Bench()
+    b.hello_answered = False
+    b.sup.link_opened(b.now)
+    frames = [b.step() for _ in range(120)]  # 240 ms
+    hellos = [i for i, f in enumerate(frames) if isinstance(f, P.Hello)]
+    assert [f for f in frames if f is not None and not isinstance(f, P.Hello)] == []
+    assert hellos == [49, 99]  # every 50 periods (100 ms)
+
+
+def test_silent_servo_holds_within_the_miss_limit_plus_one_periods() -> None:
+    b = Bench()
+    b.to_idle()
+    b.movej()
+    for _ in range(50):
+        b.step()
+    b.answer = False  # the link goes quiet
+    for k in range(1, 30):
+        f = b.step()
+        if isinstance(f, P.Hold):
+            break
+    assert isinstance(f, P.Hold) and k <= 10 + 1, k
+    assert b.sup.state == State.FAULT and b.sup.cause == Cause.FEEDBACK_TIMEOUT
+    assert "miss limit" in b.sup.fault["message"]
+    finished = [e for e in b.sup.events if e["op"] == "run_finished"]
+    assert finished and finished[0]["outcome"] == "fault"
+
+
+def test_a_forged_future_cycle_faults_and_holds_never_completes() -> None:
+    b = Bench()
+    b.to_idle()
+    b.movej()
+    for _ in range(20):
+        b.step()
+    b.forge_cycle = b.applied + 10_000_000  # the servo now reports a cycle we never sent
+    frames = [b.step() for _ in range(5)]
+    assert b.sup.cause == Cause.FEEDBACK_STALE, b.sup.fault
+    assert "never sent" in b.sup.fault["message"]
+    assert any(isinstance(f, P.Hold) for f in frames)
+    assert [e["outcome"] for e in b.sup.events if e["op"] == "run_finished"] == ["fault"]
+
+
+def test_a_lagging_servo_faults_naming_the_age() -> None:
+    b = Bench()
+    b.to_idle()
+    b.movej()
+    for _ in range(60):
+        b.step()
+    b.lag = 25  # FEEDBACK answers set-points 25 periods old (a throttled link)
+    for _ in range(5):
+        b.step()
+    assert b.sup.cause == Cause.FEEDBACK_STALE
+    assert "25 periods behind" in b.sup.fault["message"]
+
+
+def test_a_servo_fault_holds_in_the_same_period() -> None:
+    b = Bench()
+    b.to_idle()
+    b.movej()
+    for _ in range(10):
+        b.step()
+    b.sup.on_message(P.Fault(code=P.FaultCode.STEP_TOO_LARGE, joint=0, detail="x"), b.now)
+    assert isinstance(b.step(), P.Hold)
+    assert b.sup.cause == Cause.SERVO_FAULT and b.sup.fault["joint"] == 1
+
+
+def test_estop_goes_out_at_once_and_latches() -> None:
+    b = Bench()
+    b.to_idle()
+    b.movej()
+    b.step()
+    n = len(b.sent)
+    b.sup.estop()
+    assert b.sup.state == State.FAULT and b.sup.cause == Cause.ESTOP
+    b.step()
+    assert isinstance(b.sent[-1], P.Estop) and len(b.sent) == n + 2  # the period's frame + ESTOP
+    with pytest.raises(RequestError):
+        Bench().sup.estop()  # no link: refused, says why
+
+
+def test_stop_ramps_the_rate_to_rest_then_idle() -> None:
+    b = Bench()
+    b.to_idle()
+    b.movej(dq=0.5, duration=2.0)
+    for _ in range(100):
+        b.step()
+    b.sup.stop()
+    assert b.sup.state == State.STOPPING
+    rates, steps, last = [], [], list(b.q)
+    for _ in range(400):
+        f = b.step()
+        rates.append(b.sup.current_rate())
+        steps.append(abs(f.q[0] - last[0]))
+        last = list(f.q)
+        if b.sup.state == State.IDLE:
+            break
+    assert b.sup.state == State.IDLE and b.sup.cause == Cause.STOPPED
+    assert len(rates) == pytest.approx(250, abs=2)  # stop_time_s = 0.5 s
+    assert steps[-1] < 1e-6 and all(a >= b - 1e-9 for a, b in zip(steps[100:], steps[101:]))
+    assert [e["outcome"] for e in b.sup.events if e["op"] == "run_finished"] == ["stopped"]
+
+
+def test_following_error_names_the_joint() -> None:
+    b = Bench()
+    b.to_idle()
+    b.movej()
+    stuck = b.q[0]
+    b.stuck = 0  # joint 1 does not follow
+    for _ in range(400):
+        b.step()
+        if b.sup.state == State.FAULT:
+            break
+    assert b.sup.cause == Cause.FOLLOWING_ERROR and b.sup.fault["joint"] == 1
+    assert math.degrees(abs(b.sent[-2].q[0] - stuck)) > 2.0
+
+
+def test_the_link_lost_mid_run_latches_and_reconnect_keeps_it() -> None:
+    b = Bench()
+    b.to_idle()
+    b.movej()
+    b.step()
+    b.sup.link_lost("EIO")
+    assert b.sup.state == State.FAULT and b.sup.phase == Phase.DOWN
+    b.sup.link_opened(b.now)
+    b._servo(P.Hello())
+    for _ in range(5):
+        b.step()
+    assert b.sup.state == State.FAULT and b.sup.cause == Cause.RECONNECTED  # until reset
+    assert not any(isinstance(f, P.Setpoint) for f in b.sent[-5:])
