@@ -545,3 +545,21 @@ def test_testbed_client_survives_an_idle_disconnect(tmp_path: Path) -> None:
     with Testbed(rakcd_args=["--client-idle-timeout-s", "0.3"], base_dir=tmp_path) as tb:
         time.sleep(1.0)
         assert tb.call("status")["state"] == "IDLE"
+
+
+def test_estop_brakes_the_arm_and_latches_until_reset(tb: Testbed) -> None:
+    run_id = tb.call("movej", joints_deg=[30, 0, 0, 0, 0, 0], duration_s=3.0)["run_id"]
+    tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.5, what="t > 0.5 s")
+    tb.call("estop")
+    st = tb.wait_until(lambda s: "ESTOPPED" in s["link"]["servo_status_flags"], what="ESTOPPED")
+    assert st["state"] == "FAULT" and st["cause"] == "ESTOP", st
+    assert _wait_run_outcome(tb, run_id)["outcome"] == "fault"
+    time.sleep(0.5)  # braked to rest: the servo no longer moves
+    q1 = tb.status()["joints_deg"]
+    time.sleep(0.3)
+    assert tb.status()["joints_deg"] == pytest.approx(q1, abs=1e-3)
+    assert 0 < q1[0] < 30
+    assert tb.request("movej", joints_deg=[0] * 6, duration_s=3.0)["error"]["code"] == "BAD_STATE"
+    tb.call("reset")
+    st = tb.wait_state("IDLE", timeout=15)
+    assert st["joints_deg"][0] == pytest.approx(q1[0], abs=0.01)  # held where it stopped

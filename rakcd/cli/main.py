@@ -791,6 +791,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     add("stop", "end the running motion smoothly (the rate ramps to 0, then the run ends)",
         "  $ rakc stop", (js,), _simple("stop"))
+    add("estop", "emergency stop: ESTOP to the servo at once (its brakes stop the arm), a fault "
+        "latched until reset", "  $ rakc estop\n  $ rakc reset", (js,), _simple("estop"))
     add("hold", "pause the running motion smoothly (resume continues it)", "  $ rakc hold\n  $ rakc resume",
         (js,), _simple("hold"))
     add("resume", "continue a held motion", "  $ rakc resume", (js,), _simple("resume"))
