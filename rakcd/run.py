@@ -185,7 +185,7 @@ class CheckResult:
 
 def check_job(job, theta0: np.ndarray | None = None, q_min: np.ndarray | None = None,
               q_max: np.ndarray | None = None, qd_max: np.ndarray | None = None,
-              period: float | None = None) -> CheckResult:
+              period: float | None = None, qdd_max: np.ndarray | None = None) -> CheckResult:
     """Simulate ``job`` offline from ``theta0`` and refuse what the arm must not do.
 
     Fails, with the time and a sentence, on: a joint leaving [q_min, q_max] (the tighter of the
@@ -197,6 +197,10 @@ def check_job(job, theta0: np.ndarray | None = None, q_min: np.ndarray | None = 
     lo = robot.q_min if q_min is None else np.maximum(robot.q_min, np.asarray(q_min, float)[: robot.n])
     hi = robot.q_max if q_max is None else np.minimum(robot.q_max, np.asarray(q_max, float)[: robot.n])
     vmax = robot.qd_max if qd_max is None else np.minimum(robot.qd_max, np.asarray(qd_max, float)[: robot.n])
+    amax = np.asarray(getattr(robot, "qdd_max", None) if getattr(robot, "qdd_max", None) is not None
+                      else np.full(robot.n, np.inf), float)
+    if qdd_max is not None:
+        amax = np.minimum(amax, np.asarray(qdd_max, float)[: robot.n])
     try:
         run = JobRun(job, theta0, period=period, diagnostics="off")
     except RunError as exc:
@@ -205,6 +209,10 @@ def check_job(job, theta0: np.ndarray | None = None, q_min: np.ndarray | None = 
     limit = np.array([job.max_error_m if u == "m" else job.max_error_rad for u in units])
     names = job.row_names
     q_prev = run.q.copy()
+    v_prev = np.zeros(robot.n)  # the arm starts at rest
+    from protocol import max_speed_change  # the servo's own acceleration rule (PROTOCOL.md 6.5)
+
+    dv_max = np.array([max_speed_change(a, run.period) if np.isfinite(a) else np.inf for a in amax])
     max_err = np.zeros(len(units))
     max_speed = np.zeros(robot.n)
     steps = int(math.ceil(job.duration / run.period - 1e-9))
@@ -230,6 +238,12 @@ def check_job(job, theta0: np.ndarray | None = None, q_min: np.ndarray | None = 
         for j in np.nonzero(speed > vmax)[0]:
             return CheckResult(False, f"joint {j + 1} would move at {math.degrees(speed[j]):.1f} deg/s, above its limit "
                                f"{math.degrees(vmax[j]):g} deg/s, at t = {t:.3f} s", t)
+        v = (q - q_prev) / run.period
+        for j in np.nonzero(np.abs(v - v_prev) > dv_max)[0]:
+            return CheckResult(False, f"joint {j + 1} would change its speed from {math.degrees(v_prev[j]):.1f} to "
+                               f"{math.degrees(v[j]):.1f} deg/s in one period, beyond its acceleration limit "
+                               f"{math.degrees(amax[j]):g} deg/s^2, at t = {t:.3f} s", t)
+        v_prev = v
         q_prev = q.copy()
     summary = {"cycles": steps, "duration_s": job.duration,
                "max_abs_error": [float(v) for v in max_err], "rows": names, "units": units,

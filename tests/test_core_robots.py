@@ -169,7 +169,10 @@ def test_tool_and_base_frames_on_any_robot(name):
 
 
 def test_models_carry_acceleration_limits_inf_where_none_are_given():
-    assert np.all(np.isinf(load_robot("puma562").qdd_max)) and load_robot("iiwa14").qdd_max.shape == (7,)
+    assert np.all(np.isinf(load_robot("iiwa14").qdd_max)) and load_robot("iiwa14").qdd_max.shape == (7,)
+    # the PUMA 560's servo: 1000 deg/s^2 on joints 1-3, 2000 on the wrist (as sim-puma)
+    assert np.degrees(load_robot("puma562").qdd_max) == pytest.approx([1000] * 3 + [2000] * 3)
+    assert load_robot("puma562_extra_link").qdd_max.shape == (5,)
 
 
 def test_chain_params_reproduce_the_kinematics():

@@ -563,3 +563,19 @@ def test_estop_brakes_the_arm_and_latches_until_reset(tb: Testbed) -> None:
     tb.call("reset")
     st = tb.wait_state("IDLE", timeout=15)
     assert st["joints_deg"][0] == pytest.approx(q1[0], abs=0.01)  # held where it stopped
+
+
+def test_an_acceleration_the_servo_cannot_follow_is_refused_at_upload(tb_case_a: Testbed) -> None:
+    """A 0.2 deg, 6 ms half-period square wave on joint 1 (issue 12: it streamed 63,747
+    deg/s^2 against the servo's 1000): refused at upload, naming the joint and the time."""
+    segs = "\n".join(f"  - {{type: cycloidal, rows: [theta1], by: [{0.2 if k % 2 == 0 else -0.2}], "
+                     f"duration_s: 0.006}}" for k in range(20))
+    job = ("name: square wave\nrobot: puma562_extra_link\nstart_deg: [-45, -20, -5, 0, 50]\n"
+           f"tasks: [{{type: joint, joint: 1}}]\ntrajectory:\n{segs}\n")
+    r = tb_case_a.request("upload", name="square.yaml", format="yaml", content=job)
+    assert r["ok"] is False and r["error"]["code"] == "REJECTED", r
+    msg = r["error"]["message"]
+    assert "joint 1" in msg and "acceleration limit 1000 deg/s^2" in msg and "at t = " in msg, msg
+    # 2 deg in 0.1 s: 40 deg/s is fine, 1257 deg/s^2 is not
+    r = tb_case_a.request("movej", joints_deg=[-43, -20, -5, 0, 50, 0], duration_s=0.1)
+    assert r["error"]["code"] == "REJECTED" and "deg/s^2" in r["error"]["message"], r

@@ -104,6 +104,10 @@ def _puma_kinematics(q: np.ndarray, n: int, extra_link: bool) -> Kinematics:
                       rotation=R, rotation_joints=n)
 
 
+#: joint acceleration limits (deg/s^2): a PUMA 560's servo and brakes (sim-puma's model)
+ACCEL_DEG = (1000.0, 1000.0, 1000.0, 2000.0, 2000.0, 2000.0)
+
+
 def _limits(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     lo = np.radians([l for l, _ in LIMITS_DEG[:n]])
     hi = np.radians([h for _, h in LIMITS_DEG[:n]])
@@ -129,6 +133,7 @@ class Puma562(Robot):
     def __init__(self) -> None:
         lo, hi, vmax = _limits(6)
         super().__init__(name="puma562", n=6, q_min=lo, q_max=hi, qd_max=vmax, servo_joints=6,
+                         qdd_max=np.radians(ACCEL_DEG[:6]),
                          joint_names=["waist", "shoulder", "elbow", "wrist1", "wrist2", "wrist3"],
                          point_names=("shoulder", "elbow", "wrist", "plate"))
 
@@ -145,6 +150,7 @@ class Puma562ExtraLink(Robot):
     def __init__(self) -> None:
         lo, hi, vmax = _limits(5)
         super().__init__(name="puma562_extra_link", n=5, q_min=lo, q_max=hi, qd_max=vmax, servo_joints=6,
+                         qdd_max=np.radians(ACCEL_DEG[:5]),
                          joint_names=["waist", "shoulder", "elbow", "wrist1", "wrist2"],
                          point_names=("shoulder", "elbow", "wrist", "plate", "tip"))
 
