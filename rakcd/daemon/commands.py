@@ -241,6 +241,16 @@ class Commands:
                                    f"{math.degrees(peak[j]):.4g} deg/s > "
                                    f"{math.degrees(vmax[j]):.4g} deg/s; use duration_s >= "
                                    f"{need:.3g}")
+        amax = (lim or {}).get("qdd_max") or getattr(self.robot, "qdd_max", None)
+        if amax is not None:  # the cycloid's peak acceleration is 2 pi |dq| / duration^2
+            for j in range(self.n_servo):
+                acc = 2 * math.pi * abs(q_to[j] - theta0[j]) / float(dur) ** 2
+                if np.isfinite(amax[j]) and acc > amax[j]:
+                    need = math.sqrt(2 * math.pi * abs(q_to[j] - theta0[j]) / amax[j])
+                    raise RequestError(ErrorCode.REJECTED, f"rejected: joint {j + 1} would "
+                                       f"accelerate at {math.degrees(acc):.4g} deg/s^2 > "
+                                       f"{math.degrees(amax[j]):.4g} deg/s^2; use duration_s >= "
+                                       f"{need:.3g}")
         run = self.new_run("movej", f"movej {', '.join(f'{x:g}' for x in target)} deg",  # type: ignore[attr-defined]
                            None, float(dur), [], {"target_deg": list(map(float, target))})
         try:
