@@ -13,6 +13,7 @@ import concurrent.futures as cf
 import logging
 import math
 import os
+import threading
 from typing import Any, Callable
 
 import numpy as np
@@ -23,7 +24,14 @@ from .supervisor import deg
 
 log = logging.getLogger("rakcd")
 
+#: wall-clock time one check may take before its checker process is killed and replaced
 CHECK_TIMEOUT_S = 300.0
+
+
+def storage_error(exc: OSError, what: str) -> RequestError:
+    """The STORAGE refusal for a state directory that cannot be written."""
+    return RequestError(ErrorCode.STORAGE, f"cannot {what}: the state directory cannot be "
+                        f"written ({exc.strerror or exc}); free space there, then retry")
 
 
 class Commands:
@@ -39,29 +47,94 @@ class Commands:
 
     # ------------------------------------------------------------------ the checker
 
-    def _pool_submit(self, fn: Callable, *args: Any) -> Any:
+    def _pool_submit(self, fn: Callable, *args: Any, **kwargs: Any) -> Any:
+        """Run ``fn`` in the checker; a check that dies or outlasts CHECK_TIMEOUT_S is refused
+        and its checker killed and replaced, so the next upload finds a fresh one."""
         with self._pool_lock:
             if self._pool is None:
-                self._pool = self._new_pool()  # type: ignore[attr-defined]
+                self._pool = self._spawn_pool()
             pool = self._pool
         try:
-            return pool.submit(fn, *args).result(timeout=CHECK_TIMEOUT_S)
+            return pool.submit(fn, *args, **kwargs).result(timeout=self.check_timeout_s)
         except cf.process.BrokenProcessPool:
-            with self._pool_lock:
-                self._pool = None
-            raise RequestError(ErrorCode.INTERNAL, "the job checker process died; try again") \
+            self._drop_pool(pool)
+            raise RequestError(ErrorCode.TOO_LARGE, "the job check was stopped: the checker "
+                               "ran out of its memory or CPU time limit; try a smaller job") \
                 from None
         except cf.TimeoutError:
-            raise RequestError(ErrorCode.INTERNAL, f"the job check took longer than "
-                               f"{CHECK_TIMEOUT_S:g} s") from None
+            self._drop_pool(pool)
+            raise RequestError(ErrorCode.TOO_LARGE, f"the job check took longer than "
+                               f"{self.check_timeout_s:g} s and was stopped") from None
 
-    def check(self, name: str, fmt: str, content: str, theta0: tuple[float, ...]) -> dict:
+    def _spawn_pool(self) -> Any:
+        """A new checker pool whose process is started by a thread that lives as long as the
+        service: PR_SET_PDEATHSIG fires when the *thread* that forked a process ends, so a
+        client thread must not be the parent of the checker."""
+        import queue
+
+        spawner = self.__dict__.get("_spawner")
+        if spawner is None or not spawner[0].is_alive():
+            jobs: queue.SimpleQueue = queue.SimpleQueue()
+
+            def serve() -> None:
+                while True:
+                    fn, fut = jobs.get()
+                    try:
+                        fut.set_result(fn())
+                    except BaseException as exc:  # handed to the caller
+                        fut.set_exception(exc)
+
+            t = threading.Thread(target=serve, name="rakcd-checker-spawner", daemon=True)
+            t.start()
+            spawner = self.__dict__["_spawner"] = (t, jobs)
+        from .checker import warm_up
+
+        def make() -> Any:
+            pool = self._new_pool()  # type: ignore[attr-defined]
+            pool.submit(warm_up)     # starts the worker process from this thread
+            return pool
+
+        fut: cf.Future = cf.Future()
+        spawner[1].put((make, fut))
+        return fut.result(60.0)
+
+    @property
+    def check_timeout_s(self) -> float:
+        return float(getattr(self, "_check_timeout_s", CHECK_TIMEOUT_S))
+
+    def _drop_pool(self, pool: Any) -> None:
+        """Kill a checker pool's processes and forget it (the next check starts a new one)."""
+        with self._pool_lock:
+            if self._pool is pool:
+                self._pool = None
+        procs = list(getattr(pool, "_processes", {}).values())
+        for proc in procs:
+            try:
+                proc.kill()
+            except (OSError, AttributeError, ValueError):
+                pass
+        try:
+            pool.shutdown(wait=False, cancel_futures=True)
+        except Exception:  # a broken pool may raise anything from its own threads
+            pass
+        for proc in procs:
+            try:
+                proc.join(2.0)
+            except (OSError, AttributeError, ValueError, AssertionError):
+                pass
+        log.warning("job checker process replaced")
+
+    def check(self, name: str, fmt: str, content: str, theta0: tuple[float, ...],
+              files: dict[str, str] | None = None, stored: bool = False) -> dict:
+        """The offline check in the checker process (see checker.check_upload)."""
         from .checker import check_upload
 
         lim = self.servo_limits or {}
         return self._pool_submit(check_upload, name, fmt, content, self.cfg.robot, self.n_servo,
                                  list(theta0), lim.get("q_min"), lim.get("q_max"),
-                                 lim.get("qd_max"), self.cfg.controller, self.cfg.period_s)
+                                 lim.get("qd_max"), self.cfg.controller, self.cfg.period_s,
+                                 files=files, jobs_dir=getattr(self.cfg, "jobs_dir", None),
+                                 stored=stored)
 
     def _require_idle(self, what: str) -> None:
         st = self.state  # type: ignore[attr-defined]
@@ -78,21 +151,28 @@ class Commands:
         content = args.get("content")
         if fmt not in ("yaml", "csv"):
             raise RequestError(ErrorCode.BAD_REQUEST, f"upload 'format' must be yaml or csv, "
-                               f"got {fmt!r}")
+                               f"got {R.fmt_num(fmt)}")
         if not isinstance(content, str) or not content.strip():
             raise RequestError(ErrorCode.BAD_REQUEST, "upload needs 'content': the file's text")
+        from .jobfiles import check_files_arg
+
+        try:
+            files = check_files_arg(args.get("files"))
+        except ValueError as exc:
+            raise RequestError(ErrorCode.BAD_REQUEST, f"upload {exc}") from None
         theta0 = self.need_ready("check the job")  # type: ignore[attr-defined]
         if self.store.count_jobs() >= self.cfg.max_jobs:
             raise RequestError(ErrorCode.TOO_LARGE, f"the state directory already holds "
                                f"{self.cfg.max_jobs} jobs (max_jobs)")
-        res = self.check(name, fmt, content, theta0)
+        res = self.check(name, fmt, content, theta0, files)
         if not res["ok"]:
-            if res["kind"] == "invalid":
-                raise RequestError(ErrorCode.INVALID_JOB, res["message"])
-            raise RequestError(ErrorCode.REJECTED, f"rejected: {res['message']}")
-        meta = self.store.save_job(name, fmt, content, {
-            "duration": res["duration"], "robot": res["robot"], "summary": res["summary"],
-            "checked_from_deg": deg(theta0)})
+            _refuse(res, "")
+        try:   # the job is stored self-contained: its text and every file it referred to
+            meta = self.store.save_job(name, fmt, content, {
+                "duration": res["duration"], "robot": res["robot"], "summary": res["summary"],
+                "checked_from_deg": deg(theta0)}, files=res.get("files"))
+        except OSError as exc:
+            raise storage_error(exc, "store the job") from None
         log.info("job %s (%s) accepted: %.3f s", meta["job_id"], name, res["duration"])
         return {"job_id": meta["job_id"], "name": name, "duration": res["duration"],
                 "summary": res["summary"]}
@@ -103,15 +183,27 @@ class Commands:
         return {"jobs": jobs}
 
     def cmd_runs(self, args: dict[str, Any]) -> dict[str, Any]:
-        out = [{k: m.get(k) for k in ("run_id", "job_id", "name", "kind", "started", "ended",
-                                      "cycles", "outcome", "error_mm_max", "duration")}
-               for m in self.store.list_runs()]
+        keys = ("run_id", "job_id", "name", "kind", "started", "ended", "cycles", "outcome",
+                "error_mm_max", "duration", "rows_lost", "telemetry_error")
+        out = [{k: m.get(k) for k in keys} for m in self.store.list_runs()]
         st = self.status(with_loop=False)  # type: ignore[attr-defined]
         run = st.get("run")
         for r in out:
             if run is not None and r["run_id"] == run["run_id"]:
                 r["cycles"] = run["cycles"]
+            if isinstance(r["run_id"], str) and self.store.telemetry_missing(r["run_id"]) \
+                    and r["outcome"] != "not_started":
+                r["telemetry_error"] = r["telemetry_error"] or "telemetry file deleted"
+                self._note_telemetry_gone(r["run_id"])
         return {"runs": out}
+
+    def _note_telemetry_gone(self, run_id: str) -> None:
+        """Log (once per run) that a run's telemetry file is gone."""
+        seen = self.__dict__.setdefault("_telemetry_gone", set())
+        if run_id not in seen:
+            seen.add(run_id)
+            log.error("run %s: its telemetry file was deleted; rows written since are lost",
+                      run_id)
 
     def cmd_telemetry(self, args: dict[str, Any]) -> dict[str, Any]:
         from .telemetry import read_telemetry
@@ -144,33 +236,41 @@ class Commands:
         job_id = args.get("job_id")
         if not isinstance(job_id, str):
             raise RequestError(ErrorCode.BAD_REQUEST, "start needs 'job_id' (see 'list')")
-        found = self.store.load_job(job_id)
+        from .jobfiles import StoredFiles
+        from .store import StoreError
+
+        try:
+            found = self.store.load_job(job_id)
+        except StoreError as exc:
+            raise RequestError(ErrorCode.REJECTED, f"rejected: {exc}") from None
         if found is None:
-            raise RequestError(ErrorCode.NOT_FOUND, f"no job {job_id!r} (see 'list')")
-        meta, content = found
+            raise RequestError(ErrorCode.NOT_FOUND, f"no job {R.fmt_num(job_id)} (see 'list')")
+        meta, content, files = found      # exactly the bytes checked at upload (digest verified)
         self._require_idle("start")
         theta0 = self.need_ready("start")  # type: ignore[attr-defined]
         checked = meta.get("checked_from_deg")
         if checked is None or max(abs(a - b) for a, b in zip(deg(theta0), checked)) > 0.1:
             # The arm is elsewhere than where the upload was checked: check again from here.
-            res = self.check(meta["name"], meta.get("format", "yaml"), content, theta0)
+            res = self.check(meta["name"], meta.get("format", "yaml"), content, theta0, files,
+                             stored=True)
             if not res["ok"]:
-                code = ErrorCode.INVALID_JOB if res["kind"] == "invalid" else ErrorCode.REJECTED
-                raise RequestError(code, f"rejected from the arm's current joints: "
-                                   f"{res['message']}")
+                _refuse(res, "from the arm's current joints: ")
         from rakcd.job import JobError
 
         try:
             job = parse(meta["name"], meta.get("format", "yaml"), content, self.cfg.robot,
-                        self.cfg.controller)
+                        self.cfg.controller, StoredFiles(files))
         except JobError as exc:
             raise RequestError(ErrorCode.INVALID_JOB, str(exc)) from None
         plan, fd = self._compile(job, theta0)
         try:
-            run = self.new_run("job", meta["name"], job_id, float(job.duration),  # type: ignore[attr-defined]
-                               diag_names(plan.m), {"robot": job.robot_name,
-                                                     "row_names": list(job.row_names),
-                                                     "row_units": list(job.row_units)})
+            try:
+                run = self.new_run("job", meta["name"], job_id, float(job.duration),  # type: ignore[attr-defined]
+                                   diag_names(plan.m), {"robot": job.robot_name,
+                                                         "row_names": list(job.row_names),
+                                                         "row_units": list(job.row_units)})
+            except OSError as exc:
+                raise storage_error(exc, "start a run (its record and telemetry)") from None
             try:
                 return self.call("start_job", fds=[fd], plan=plan, serial=run.serial,  # type: ignore[attr-defined]
                                  run_id=run.run_id, theta0=list(theta0))
@@ -251,8 +351,11 @@ class Commands:
                                        f"accelerate at {math.degrees(acc):.4g} deg/s^2 > "
                                        f"{math.degrees(amax[j]):.4g} deg/s^2; use duration_s >= "
                                        f"{need:.3g}")
-        run = self.new_run("movej", f"movej {', '.join(f'{x:g}' for x in target)} deg",  # type: ignore[attr-defined]
-                           None, float(dur), [], {"target_deg": list(map(float, target))})
+        try:
+            run = self.new_run("movej", f"movej {', '.join(f'{x:g}' for x in target)} deg",  # type: ignore[attr-defined]
+                               None, float(dur), [], {"target_deg": list(map(float, target))})
+        except OSError as exc:
+            raise storage_error(exc, "start a run (its record and telemetry)") from None
         try:
             return self.call("movej", serial=run.serial, run_id=run.run_id,  # type: ignore[attr-defined]
                              theta0=list(theta0), q_to=q_to.tolist(), duration=float(dur))
@@ -276,11 +379,32 @@ class Commands:
         return self.call("reset")  # type: ignore[attr-defined]
 
     def cmd_estop(self, args: dict[str, Any]) -> dict[str, Any]:
-        """ESTOP to the servo at once (its brakes stop the arm), a fault latched until reset."""
-        return self.call("estop")  # type: ignore[attr-defined]
+        """ESTOP to the servo at once (its brakes stop the arm), a fault latched until reset.
+
+        A loop without the ``estop`` command (UNKNOWN_COMMAND) gets ``stop`` instead, and the
+        result says so (``"estop": "sent as stop"``)."""
+        try:
+            return self.call("estop")  # type: ignore[attr-defined]
+        except RequestError as exc:
+            if exc.code != ErrorCode.UNKNOWN_COMMAND:
+                raise
+        log.warning("estop: the real-time loop has no estop command; sent stop instead")
+        res = self.call("stop")  # type: ignore[attr-defined]
+        return dict(res or {}, estop="sent as stop")
 
     def cmd_reset_stats(self, args: dict[str, Any]) -> dict[str, Any]:
         return self.call("reset_stats")  # type: ignore[attr-defined]
+
+
+def _refuse(res: dict[str, Any], where: str) -> None:
+    """Raise the RequestError of a failed check result."""
+    kind = res.get("kind")
+    if kind == "invalid":
+        raise RequestError(ErrorCode.INVALID_JOB, res["message"])
+    if kind == "too_large":
+        raise RequestError(ErrorCode.TOO_LARGE, res["message"])
+    raise RequestError(ErrorCode.REJECTED, f"rejected {where}{res['message']}"
+                       if where else f"rejected: {res['message']}")
 
 
 def _capacity(n_joints: int) -> int:

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import stat
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Callable

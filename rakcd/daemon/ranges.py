@@ -14,7 +14,6 @@ integer, ``1e-300`` or ``1e308`` is refused with a readable sentence (numbers pr
 
 from __future__ import annotations
 
-import fnmatch
 import math
 from typing import Any
 
@@ -147,8 +146,13 @@ def request_text(args: dict[str, Any], key: str, max_chars: int, what: str) -> s
 def _walk(node: Any, path: str):
     """(dotted path, value) of every scalar of a parsed YAML document."""
     stack = [(node, path)]
+    seen: set[int] = set()
     while stack:
         n, p = stack.pop()
+        if isinstance(n, (dict, list)):
+            if id(n) in seen:        # a YAML alias: its values were checked where it was defined
+                continue
+            seen.add(id(n))
         if isinstance(n, dict):
             for k, v in n.items():
                 stack.append((v, f"{p}.{k}" if p else str(k)))
@@ -223,7 +227,3 @@ def check_sample_ranges(times: Any, values: Any, source: str) -> str | None:
                     f"{-MAX_COORD:g} and {MAX_COORD:g} mm or deg, got {v[i, j]:g}")
     return None
 
-
-def matches(path: str, pattern: str) -> bool:
-    """fnmatch of a dotted field path (for tests and docs)."""
-    return fnmatch.fnmatchcase(_pattern_of(path), pattern)

@@ -16,7 +16,6 @@ import ctypes.util
 import logging
 import os
 import select
-import threading
 import time
 from dataclasses import dataclass
 from typing import Callable

@@ -64,6 +64,7 @@ class ErrorCode(IntEnum):
     TOO_LARGE = 7
     NOT_CONNECTED = 8
     INTERNAL = 9
+    STORAGE = 10  # the state directory cannot be written (disk full, read-only, I/O error)
 
 
 class RequestError(Exception):

@@ -1,0 +1,54 @@
+"""Shared pieces of the arm's supervisor: handshake phases, the run record, constants."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import Any
+
+import protocol as P
+
+SENT_RING = 1024  # remembered set-points (for round trip and following error), cycles
+RESET_TIMEOUT_S = 5.0  # the servo may brake to rest before a reset completes
+IDENTITY = "rakcd 0.1.0"
+HELLO_RETRY_NS = 100_000_000  # PROTOCOL.md 6.2
+STALE_FEEDBACKS = 3  # consecutive FEEDBACKs answering too old / foreign cycles before a fault
+
+
+class Phase(IntEnum):
+    """Where the link handshake is (internal; the published state is :class:`State`)."""
+
+    DOWN = 0
+    HELLO = 1  # HELLO sent, waiting for HELLO_ACK
+    JOINTS = 2  # waiting for the first FEEDBACK (the arm's actual joints)
+    RESETTING = 3  # RESET sent, waiting for the servo to clear and come to rest
+    ENABLING = 4  # ENABLE sent, waiting for Status.ENABLED
+    READY = 5  # handshake done; streaming SETPOINT if streaming else HEARTBEAT
+
+
+@dataclass
+class Run:
+    """A motion being streamed."""
+
+    serial: int
+    run_id: str
+    kind: str  # "job" | "movej"
+    motion: Any  # PlanRun | JointMove
+    n_model: int
+    t0_ns: int = 0
+    cycles: int = 0
+    err_max_m: float = 0.0
+    err_rows: tuple[int, ...] = ()
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+def deg(v: Any) -> list[float] | None:
+    return None if v is None else [round(math.degrees(x), 4) for x in v]
+
+
+def fault_name(code: int) -> str:
+    try:
+        return P.FaultCode(code).name
+    except ValueError:
+        return f"code {code}"
