@@ -236,3 +236,31 @@ def test_the_link_lost_mid_run_latches_and_reconnect_keeps_it() -> None:
         b.step()
     assert b.sup.state == State.FAULT and b.sup.cause == Cause.RECONNECTED  # until reset
     assert not any(isinstance(f, P.Setpoint) for f in b.sent[-5:])
+
+
+def test_completed_only_once_the_arm_has_arrived() -> None:
+    b = Bench()
+    b.to_idle()
+    b.stuck = 0  # joint 1 lags 0.57 deg behind (below the following-error limit)
+    b.movej(dq=0.01, duration=0.1)
+    for _ in range(60):  # the motion's 50 set-points and 20 ms more
+        b.step()
+    assert b.sup.state == State.MOVING and b.sup.run is not None  # not completed: not there
+    b.stuck = None  # it arrives
+    for _ in range(3):
+        b.step()
+    assert b.sup.state == State.IDLE and b.sup.cause == Cause.MOTION_DONE
+    ends = [e for e in b.sup.events if e["op"] == "run_finished"]
+    assert ends[0]["outcome"] == "completed" and ends[0]["cycles"] == 50  # rows: the motion's
+
+
+def test_an_arm_that_never_arrives_faults_naming_the_joint() -> None:
+    b = Bench()
+    b.to_idle()
+    b.stuck = 0
+    b.movej(dq=0.01, duration=0.1)
+    for _ in range(50 + 520):  # the motion, then more than the 1 s settling time
+        b.step()
+    assert b.sup.state == State.FAULT and b.sup.cause == Cause.NOT_ARRIVED
+    assert b.sup.fault["joint"] == 1 and "0.57 deg" in b.sup.fault["message"]
+    assert [e["outcome"] for e in b.sup.events if e["op"] == "run_finished"] == ["fault"]

@@ -50,6 +50,7 @@ class Cause(IntEnum):
     LOOP_DIED = 23  # the real-time process ended unexpectedly (reset starts a new one)
     FEEDBACK_STALE = 24  # FEEDBACK answers set-points too old, or ones never sent
     ESTOP = 25  # an emergency stop was requested (rakc estop)
+    NOT_ARRIVED = 26  # the motion ended but the arm did not reach its last set-point in time
 
 
 class ErrorCode(IntEnum):

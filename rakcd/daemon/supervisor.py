@@ -27,7 +27,7 @@ import numpy as np
 
 import protocol as P
 
-from .arm import (HELLO_RETRY_NS, SENT_RING,  # noqa: F401 (Phase, Run, deg re-exported)
+from .arm import (ARRIVE_TOLERANCE_RAD, HELLO_RETRY_NS, SENT_RING, SETTLE_TIMEOUT_NS,  # noqa: F401 (Phase, Run, deg re-exported)
                   Phase, Run, deg, fault_name)
 from .checks import Checks
 from .handshake import Handshake
@@ -264,8 +264,10 @@ class Supervisor(Handshake, Checks, Requests):
             hold = self._q_hold = list(self.q_meas) if self.q_meas is not None else None
         if hold is None:
             return None, 0.0
-        if run is None:
+        if run is None or run.settle_since:
             self._qd_out = self._qd_zero
+            if run is not None:
+                self._settle(run, now)
             return tuple(hold), 0.0
         rate = self.current_rate()
         n = run.n_model
@@ -307,13 +309,28 @@ class Supervisor(Handshake, Checks, Requests):
         self._advance_ramp()
         if run.motion.done:
             self._q_hold = q
-            self._finish_run("completed", Cause.MOTION_DONE)
+            run.settle_since = now  # completed once the arm has arrived (_settle)
         elif self._ramp is None and self._after_ramp:
             self._q_hold = q
             what, self._after_ramp = self._after_ramp, None
             if what == "stop":
                 self._finish_run("stopped", Cause.STOPPED)
         return q_t, comp_us
+
+    def _settle(self, run: Run, now: int) -> None:
+        """After the last set-point: ``completed`` when every joint has arrived within
+        ARRIVE_TOLERANCE_RAD, a NOT_ARRIVED fault when it has not within SETTLE_TIMEOUT_NS."""
+        hold, q = self._q_hold, self.q_meas
+        if hold is None or q is None:
+            return
+        worst_j, worst = max(enumerate(abs(a - b) for a, b in zip(q, hold)), key=lambda x: x[1])
+        if worst <= ARRIVE_TOLERANCE_RAD:
+            self._finish_run("completed", Cause.MOTION_DONE)
+        elif now - run.settle_since > SETTLE_TIMEOUT_NS:
+            self._fault(Cause.NOT_ARRIVED, f"joint {worst_j + 1} is {math.degrees(worst):.2f} deg "
+                        f"from its last set-point {SETTLE_TIMEOUT_NS / 1e9:g} s after the motion "
+                        f"ended (tolerance {math.degrees(ARRIVE_TOLERANCE_RAD):g} deg)",
+                        joint=worst_j + 1)
 
     def _track_error(self, run: Run) -> None:
         rows = run.err_rows
