@@ -12,7 +12,7 @@ import io
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import yaml
@@ -215,8 +215,13 @@ def _scale(units: list[str]) -> np.ndarray:
 
 
 def parse_job(text: str, source: str = "<job>", base_dir: Path | None = None,
-              default_robot: str | None = None) -> Job:
-    """Parse and validate a YAML job. Raises JobError naming the line and field."""
+              default_robot: str | None = None, files: Callable[[str], str] | None = None) -> Job:
+    """Parse and validate a YAML job. Raises JobError naming the line and field.
+
+    ``files``: when given, every file the job refers to (``samples: file:``, a ``robot:`` DH
+    ``.yaml``, ``.urdf`` or ``joint_limits``) is read through it (reference as written in the job
+    -> text; raises OSError) instead of from disk: the daemon's uploads (rakcd/daemon/jobfiles.py).
+    """
     if len(text.encode("utf-8", "replace")) > MAX_JOB_BYTES:
         raise JobError("", f"file too large ({len(text)} bytes > {MAX_JOB_BYTES})", source)
     ctx = _Ctx(source, text)        # refuses over-deep or alias-bomb documents first
@@ -232,7 +237,7 @@ def parse_job(text: str, source: str = "<job>", base_dir: Path | None = None,
         # PyYAML's constructors raise these on some malformed scalars (e.g. an empty tagged float)
         raise JobError("", f"not valid YAML: {exc}", source) from None
     try:
-        return _parse_doc(doc, ctx, text, source, base_dir, default_robot)
+        return _parse_doc(doc, ctx, text, source, base_dir, default_robot, files)
     except JobError:
         raise
     except (TypeError, ValueError, KeyError, AttributeError, IndexError, OverflowError, RecursionError) as exc:
@@ -240,14 +245,18 @@ def parse_job(text: str, source: str = "<job>", base_dir: Path | None = None,
         raise JobError("", f"invalid job ({type(exc).__name__}: {exc})", source) from None
 
 
-def _parse_robot(doc: dict, ctx: "_Ctx", base_dir: Path | None, default_robot: str | None) -> tuple[Robot, str]:
+def _parse_robot(doc: dict, ctx: "_Ctx", base_dir: Path | None, default_robot: str | None,
+                 files: Callable[[str], str] | None = None) -> tuple[Robot, str]:
     """``robot:`` (a name, a file or a mapping, see docs/JOBS.md "Robots") -> (model, robot_name)."""
     robot_spec = doc.get("robot", default_robot)
     if not isinstance(robot_spec, (str, dict)):
         raise ctx.err("robot", "missing: name a robot (puma562, puma562_extra_link, puma562_dh, iiwa14, a DH .yaml, "
                       "a .urdf) or give {urdf: FILE, base: LINK, tip: LINK}")
     try:
-        robot = load_robot(robot_spec, base_dir)
+        robot = (load_robot(robot_spec, base_dir) if files is None or "robot" not in doc
+                 else _robot_from_files(robot_spec, files))
+    except OSError as exc:
+        raise ctx.err("robot", f"cannot read the robot's file: {exc.strerror or exc}") from None
     except RobotError as exc:
         field_, _, rest = str(exc).partition(": ")
         if field_.startswith("robot.") and " " not in field_:     # "robot.tool.xyz_mm: ..." names its field
@@ -255,6 +264,47 @@ def _parse_robot(doc: dict, ctx: "_Ctx", base_dir: Path | None, default_robot: s
         raise ctx.err("robot", str(exc)) from None
     robot_name = describe_robot(robot_spec, base_dir)
     return robot, robot_name
+
+
+def _robot_from_files(spec: str | dict, files: Callable[[str], str]) -> Robot:
+    """A job's robot with every file it names read through ``files`` (see parse_job)."""
+    import tempfile
+
+    from .robots import BUILTIN, DATA
+    from .robots.dh import dh_from_dict
+
+    if isinstance(spec, str) and (spec in BUILTIN or (DATA / f"{spec}.yaml").exists()):
+        return load_robot(spec)
+    if isinstance(spec, dict) and isinstance(spec.get("name"), str) and Path(spec["name"]).suffix in (".yaml", ".yml"):
+        from .robots import FramedRobot, frame_from_spec
+        load_robot({**spec, "name": "puma562"})                  # the mapping's own checks (keys, frames)
+        inner = _robot_from_files(spec["name"], files)
+        base = frame_from_spec(spec["base_frame"], "robot.base_frame") if "base_frame" in spec else None
+        tool = frame_from_spec(spec["tool"], "robot.tool") if "tool" in spec else None
+        return inner if base is None and tool is None else FramedRobot(inner, base=base, tool=tool)
+    if isinstance(spec, str) and Path(spec).suffix in (".yaml", ".yml"):
+        try:
+            doc = yaml.safe_load(files(spec))
+        except yaml.YAMLError as exc:
+            raise RobotError(f"{spec}: not a robot description: {getattr(exc, 'problem', None) or 'YAML error'}") from None
+        return dh_from_dict(doc, spec)
+    with tempfile.TemporaryDirectory(prefix="rakcd-robot-") as tmp:   # URDF: the parser reads a path
+        def local(ref: str, suffix: str) -> str:
+            p = Path(tmp) / f"f{len(list(Path(tmp).iterdir()))}{suffix}"
+            p.write_text(files(ref))
+            return str(p)
+        if isinstance(spec, str):
+            urdf, sep, links = spec.partition(".urdf:")
+            ref = urdf + ".urdf" if sep else spec
+            if Path(ref).suffix != ".urdf":
+                return load_robot(spec)                  # its error names the unknown robot
+            return load_robot(local(ref, ".urdf") + (":" + links if sep else ""))
+        spec = dict(spec)
+        if isinstance(spec.get("urdf"), str):
+            spec["urdf"] = local(spec["urdf"], ".urdf")
+        if isinstance(spec.get("joint_limits"), str):
+            spec["joint_limits"] = local(spec["joint_limits"], ".yaml")
+        return load_robot(spec)
 
 
 def _parse_tasks(doc: dict, ctx: "_Ctx", robot: Robot) -> tuple[list[dict], Posture]:
@@ -295,13 +345,13 @@ def _parse_tasks(doc: dict, ctx: "_Ctx", robot: Robot) -> tuple[list[dict], Post
 
 
 def _parse_doc(doc: Any, ctx: "_Ctx", text: str, source: str, base_dir: Path | None,
-               default_robot: str | None) -> Job:
+               default_robot: str | None, files: Callable[[str], str] | None = None) -> Job:
     """The checks of :func:`parse_job` on the loaded document."""
     if not isinstance(doc, dict):
         raise ctx.err("", "a job file must be a YAML mapping (key: value lines)")
     ctx.keys(doc, "", TOP_KEYS)
 
-    robot, robot_name = _parse_robot(doc, ctx, base_dir, default_robot)
+    robot, robot_name = _parse_robot(doc, ctx, base_dir, default_robot, files)
 
     theta0 = None
     if doc.get("start_deg") is not None:
@@ -452,10 +502,10 @@ def _parse_doc(doc: Any, ctx: "_Ctx", text: str, source: str, base_dir: Path | N
                 if base_dir is not None and not fpath.is_absolute():
                     fpath = base_dir / fpath
                 try:
-                    ftext = fpath.read_text()
+                    ftext = fpath.read_text() if files is None else files(str(s["file"]))
                 except OSError as exc:
-                    raise ctx.err(f"{path}.file", f"cannot read {fpath}: {exc.strerror}") from None
-                times, vals = _read_samples_csv(ftext, str(fpath), len(rows))
+                    raise ctx.err(f"{path}.file", f"cannot read {str(s['file'])[:200]}: {exc.strerror or exc}") from None
+                times, vals = _read_samples_csv(ftext, str(fpath)[:200], len(rows))
             else:
                 data = s["samples"]
                 if not isinstance(data, list) or len(data) < 2:
@@ -506,11 +556,12 @@ def _read_samples_csv(text: str, source: str, ncols: int | None = None) -> tuple
         except ValueError:
             if not times:
                 continue  # header
-            raise JobError("", f"not a number in {row!r}", source, lineno) from None
+            col = next(k for k, x in enumerate(row, 1) if not _is_float(x))   # the text is not quoted back
+            raise JobError("", f"not a number in column {col}", source, lineno) from None
         if ncols is not None and len(nums) != 1 + ncols:
             raise JobError("", f"expected {1 + ncols} columns (t_s and {ncols} values), got {len(nums)}", source, lineno)
         if not all(math.isfinite(v) for v in nums):
-            raise JobError("", f"values must be finite, got {row!r}", source, lineno)
+            raise JobError("", "values must be finite numbers", source, lineno)
         times.append(nums[0])
         vals.append(nums[1:])
         if len(times) > MAX_SAMPLES:
@@ -518,6 +569,14 @@ def _read_samples_csv(text: str, source: str, ncols: int | None = None) -> tuple
     if len(times) < 2:
         raise JobError("", "needs at least 2 samples", source)
     return np.array(times), np.array(vals)
+
+
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+        return True
+    except ValueError:
+        return False
 
 
 #: CSV column name -> (task spec, row name); values mm or deg as the suffix says

@@ -3,8 +3,14 @@
 An acceptor thread hands each connection to its own thread (at most ``max_clients``). A
 client thread reads request lines (capped at ``max_request_bytes``), dispatches them to the
 daemon and writes one response line each; ``subscribe`` turns the connection into an event
-stream. Sends have a timeout: a client that stops reading is dropped, and nothing else ever
-waits for it. Nothing here runs on the loop thread.
+stream, which then counts against ``max_subscribers`` instead of ``max_clients``. Sends have a
+timeout: a client that stops reading is dropped, and nothing else ever waits for it. Nothing
+here runs on the loop thread.
+
+Slots cannot lock the operator out: a connection over ``max_clients`` goes to
+:class:`.overflow.Overflow`, which still serves ``stop``, ``hold`` and ``estop`` on it. The
+idle timeout (``client_idle_timeout_s``) bounds the time to a *complete* request, counted from
+the previous response: a client sending a byte a second is closed like a silent one.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
+from .overflow import Overflow
 from .states import ErrorCode, RequestError
 
 log = logging.getLogger("rakcd.server")
@@ -67,9 +74,14 @@ class ControlServer:
         self._thread: threading.Thread | None = None
         self._closing = threading.Event()
         self._clients: set[socket.socket] = set()
+        self._streams: set[socket.socket] = set()
         self._lock = threading.Lock()
         self.heartbeat_ns = time.monotonic_ns()
         self.requests = 0
+        cfg = getattr(daemon, "cfg", None)
+        self.max_subscribers = int(getattr(cfg, "max_subscribers", 8) or 8)
+        self._subscribers = 0
+        self._overflow: Overflow | None = None
         self.commands: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
             "status": lambda a: daemon.status(),
             "upload": daemon.cmd_upload,
@@ -125,6 +137,7 @@ class ControlServer:
         self._sock = s
 
     def start(self) -> None:
+        self._overflow = Overflow(self._handle_line, self._send, self._too_many)
         self._thread = threading.Thread(target=self._accept_loop, name="rakcd-server",
                                         daemon=True)
         self._thread.start()
@@ -141,13 +154,15 @@ class ControlServer:
             except OSError:
                 pass
         with self._lock:
-            for c in list(self._clients):
+            for c in list(self._clients) + list(self._streams):
                 try:
                     c.shutdown(socket.SHUT_RDWR)
                 except OSError:
                     pass
         if self._thread is not None:
             self._thread.join(2.0)
+        if self._overflow is not None:
+            self._overflow.close()
         try:
             if stat.S_ISSOCK(os.lstat(self.path).st_mode):
                 os.unlink(self.path)
@@ -175,25 +190,28 @@ class ControlServer:
                 if not full:
                     self._clients.add(conn)
             if full:
-                try:
-                    conn.settimeout(0.2)
-                    conn.sendall(_dumps({"id": None, "ok": False, "error": {
-                        "code": ErrorCode.TOO_LARGE.name,
-                        "message": f"too many clients (max_clients = {self.max_clients})"}}))
-                except OSError:
-                    pass
-                conn.close()
+                if self._overflow is not None:
+                    self._overflow.add(conn)     # stop / hold / estop still get through
+                else:
+                    conn.close()
                 continue
             threading.Thread(target=self._client, args=(conn,), name="rakcd-client",
                              daemon=True).start()
+
+    def _too_many(self) -> dict[str, Any]:
+        return {"id": None, "ok": False, "error": {
+            "code": ErrorCode.TOO_LARGE.name,
+            "message": f"too many clients (max_clients = {self.max_clients}); over the limit "
+                       f"only stop, hold and estop are served; connection closed"}}
 
     # ------------------------------------------------------------------ one client
 
     def _client(self, conn: socket.socket) -> None:
         buf = bytearray()
         scan = 0                       # bytes of buf already searched for a newline
+        subscribed = False
+        deadline = time.monotonic() + self.idle_timeout   # for the next complete request
         try:
-            conn.settimeout(self.idle_timeout)
             while not self._closing.is_set():
                 nl = buf.find(b"\n", scan)
                 if nl < 0:
@@ -206,12 +224,15 @@ class ControlServer:
                         self._drain(conn)
                         return
                     try:
-                        conn.settimeout(self.idle_timeout)
+                        left = deadline - time.monotonic()
+                        if left <= 0:
+                            raise socket.timeout
+                        conn.settimeout(left)
                         chunk = conn.recv(65536)
                     except socket.timeout:
                         self._send(conn, {"id": None, "ok": False, "error": {
                             "code": ErrorCode.BAD_REQUEST.name,
-                            "message": f"no request for {self.idle_timeout:g} s "
+                            "message": f"no complete request within {self.idle_timeout:g} s "
                                        "(client_idle_timeout_s); connection closed"}})
                         return
                     except OSError:
@@ -232,18 +253,39 @@ class ControlServer:
                 if not line.strip():
                     continue
                 resp, stream_every = self._handle_line(line)
+                if stream_every:
+                    subscribed = self._become_subscriber(conn)
+                    if not subscribed:
+                        resp = {"id": resp.get("id"), "ok": False, "error": {
+                            "code": ErrorCode.TOO_LARGE.name,
+                            "message": f"too many subscribers (max_subscribers = "
+                                       f"{self.max_subscribers})"}}
                 if not self._send(conn, resp):
                     return
-                if stream_every:
+                if subscribed:
                     self._stream(conn, stream_every, resp.get("id"))
                     return
+                deadline = time.monotonic() + self.idle_timeout
         finally:
             with self._lock:
                 self._clients.discard(conn)
+                if subscribed:
+                    self._subscribers -= 1
+                    self._streams.discard(conn)
             try:
                 conn.close()
             except OSError:
                 pass
+
+    def _become_subscriber(self, conn: socket.socket) -> bool:
+        """Move a connection from the client slots to the subscriber slots (False: full)."""
+        with self._lock:
+            if self._subscribers >= self.max_subscribers:
+                return False
+            self._subscribers += 1
+            self._clients.discard(conn)   # its client slot is free for others
+            self._streams.add(conn)
+            return True
 
     @staticmethod
     def _drain(conn: socket.socket, limit: int = 64 << 20, quiet_s: float = 0.5) -> None:
