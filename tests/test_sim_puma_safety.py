@@ -359,3 +359,11 @@ def test_fault_frame_comes_before_the_feedback_it_explains(tmp_path: Path) -> No
         c.drain()
         latch = Setpoint(c.next_seq(), c.stamp(), 3, (0.0, 44 * DEG, 0.0, 0.0, 0.0, 0.0))  # joint 2 > 43 deg
         assert answer(c, latch) == ["Fault", "Feedback"]
+        # A refused HELLO: its HELLO_ACK (with the error code) first, then the FAULT's text.
+        c.inbox.clear()
+        c.send(Hello(c.next_seq(), c.stamp(), PROTOCOL_VERSION, 5, 2000, "5 joints"))
+        got: list[str] = []
+        deadline = time.monotonic() + 2.0
+        while len(got) < 2 and time.monotonic() < deadline:
+            got += [type(m).__name__ for m in c.poll(0.05)]
+        assert got == ["HelloAck", "Fault"]
