@@ -167,13 +167,13 @@ class Endpoint:
         t = type(msg)
         if t is Setpoint:
             if superseded:
-                s.last_applied = False
+                s.last_applied, s.last_outcome = False, "superseded"
                 s.superseded_total += 1
                 reports = []
             else:
                 reports = s.setpoint(msg.cycle, msg.q, msg.qd, now, after_gap)
             if self.recorder is not None:
-                self.recorder.rx(msg.seq, msg.cycle, now, msg.q, s.last_applied)
+                self.recorder.rx(msg.seq, msg.cycle, now, msg.q, s.last_applied, s.last_outcome)
             self._send_faults(reports, now)
         elif t is Heartbeat:
             s.heartbeat(now)

@@ -14,7 +14,8 @@ for rx when the read that delivered the frame returned, for tx when the frame wa
 the link (queued, with ``--latency-ms``), so ``tx.t - rx.t`` of a reply is the servo's reply
 latency. ``q`` joint angles in rad (commanded for rx, measured for tx). rx lines add
 ``applied``: whether the servo accepted and followed the set-point (false when it was
-refused, stale, or arrived while not enabled). tx
+refused, stale, superseded in a backlog, or arrived while not enabled; then ``why`` says
+which: ``refused``, ``stale``, ``superseded``, ``not_enabled``, ``no_session``). tx
 lines add ``reply_to`` (seq of the frame answered), ``status`` and ``fault``. Frames dropped
 by ``--drop-rx`` never arrived and are not recorded.
 
@@ -51,9 +52,10 @@ class Recorder:
         except OSError as e:
             raise RecordError(f"--record {self.path}: cannot open: {e.strerror}") from e
 
-    def rx(self, seq: int, cycle: int, t: float, q: tuple[float, ...], applied: bool) -> None:
-        """Note a SETPOINT received at time ``t`` (s, monotonic); ``applied``: accepted."""
-        self._buf.append(("rx", seq, cycle, t, q, applied))
+    def rx(self, seq: int, cycle: int, t: float, q: tuple[float, ...], applied: bool, why: str = "") -> None:
+        """Note a SETPOINT received at time ``t`` (s, monotonic); ``applied``: accepted; ``why``:
+        when not, one of superseded, stale, refused, not_enabled, no_session."""
+        self._buf.append(("rx", seq, cycle, t, q, applied, why))
 
     def tx(self, seq: int, cycle: int, t: float, q: tuple[float, ...], reply_to: int,
            status: int, fault: int) -> None:
@@ -80,6 +82,8 @@ class Recorder:
         if item[0] == "rx":
             obj = {"dir": "rx", "type": "SETPOINT", "seq": item[1], "cycle": item[2], "t": t,
                    "q": list(item[4]), "applied": item[5]}
+            if not item[5] and item[6]:
+                obj["why"] = item[6]
         else:
             obj = {"dir": "tx", "type": "FEEDBACK", "seq": item[1], "cycle": item[2], "t": t,
                    "q": list(item[4]), "reply_to": item[5], "status": item[6], "fault": item[7]}

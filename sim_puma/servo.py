@@ -115,6 +115,7 @@ class ServoController:
         # Acceleration limits as sent in HELLO_ACK (0.01 rad/s^2 steps): both ends check these.
         self.qdd_declared = declared_accels(cfg.qdd_max)
         self.last_applied = False  # whether the last SETPOINT was accepted
+        self.last_outcome = ""  # why not: no_session, not_enabled, stale, refused (superseded: the shell)
         self._stuck_pending: list[tuple[int, float]] = []
 
     # --- helpers --------------------------------------------------------------------------
@@ -237,14 +238,17 @@ class ServoController:
         """
         cfg = self.cfg
         self.last_applied = False
+        self.last_outcome = "no_session"
         if not self.session:
             return self._refuse(FaultCode.NO_HANDSHAKE, -1,
                                 f"SETPOINT cycle {cycle} ignored: no session, send HELLO first")
+        self.last_outcome = "not_enabled"
         if self.state not in (ServoState.ENABLED, ServoState.HOLDING):
             return self._refuse(FaultCode.NOT_ENABLED, -1,
                                 f"SETPOINT cycle {cycle} ignored: servo is {self.state.name}")
         if self._have_cycle and cycles_elapsed(cycle, self.applied_cycle) <= 0:
             self.stale_total += 1
+            self.last_outcome = "stale"
             return []  # stale or duplicate: ignored, and not the expected frame (watchdog)
         period = cfg.period_s
         if self.state == ServoState.HOLDING:
@@ -261,6 +265,7 @@ class ServoController:
         code, joint = check_setpoint(q, self._last_sp, cfg.q_min, cfg.q_max, cfg.qd_max, period, cycles, qd,
                                      self.qdd_declared, self._last_step, self._last_cycles, span)
         if code != FaultCode.NONE:
+            self.last_outcome = "refused"
             return self._latch(code, joint, self._refusal_text(code, joint, cycle, cycles, q, qd))
         resumed = self.state == ServoState.HOLDING
         if resumed:
@@ -286,6 +291,7 @@ class ServoController:
         self.applied_cycle = cycle % U32
         self._have_cycle = True
         self.last_applied = True
+        self.last_outcome = ""
         return []
 
     def _refusal_text(self, code: int, j: int, cycle: int, cycles: int, q: tuple[float, ...],

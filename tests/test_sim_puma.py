@@ -252,6 +252,7 @@ def test_setpoint_before_enable_and_before_hello(tmp_path: Path) -> None:
         assert sim.terminate() == 0
     rx = [json.loads(x) for x in rec.read_text().splitlines() if '"rx"' in x]
     assert [(x["cycle"], x["applied"]) for x in rx] == [(1, False), (2, False), (3, True), (3, False), (4, False)]
+    assert [x.get("why") for x in rx] == ["no_session", "not_enabled", None, "stale", "refused"]
 
 
 # --------------------------------------------------------------------------- watchdog

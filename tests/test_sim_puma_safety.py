@@ -152,6 +152,7 @@ def test_gap_backlog_acts_only_on_the_newest_setpoint(tmp_path: Path, stall_s: f
     assert len(drain) > 100  # the backlog: the set-points sent during the stall
     applied = [x["cycle"] for x in drain if x["applied"]]
     assert applied == [newest["cycle"]] == [drain[-1]["cycle"]]  # only the newest acted
+    assert all(x["why"] == "superseded" for x in drain[:-1])
     assert not any(x["applied"] for x in rx if x["t"] > after)
     # The backlog was answered once (its newest frame; HEARTBEATs may have joined it), and
     # the arm never went beyond the newest set-point.
