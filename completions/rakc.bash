@@ -23,7 +23,7 @@ _rakc() {
         words=("${COMP_WORDS[@]}"); cword=$COMP_CWORD
     fi
 
-    local commands="upload list start stop hold resume reset movej status watch runs telemetry report sim demo"
+    local commands="upload list start stop estop hold resume reset movej status watch runs telemetry report sim demo"
     local common="--socket --instance -i --timeout --no-color --help -h"
 
     case "$prev" in
@@ -56,7 +56,7 @@ _rakc() {
         upload)    opts="--name --format --start --follow -f --interval --json" ;;
         list|runs) opts="--json -q --quiet" ;;
         start)     opts="--follow -f --interval --json" ;;
-        stop|hold|resume|reset|status) opts="--json" ;;
+        stop|estop|hold|resume|reset|status) opts="--json" ;;
         movej)     opts="--duration -d --follow -f --interval --json" ;;
         watch)     opts="--until-done --interval --json" ;;
         telemetry) opts="--csv --json" ;;
