@@ -179,7 +179,7 @@ def test_dropped_frames_ride_through_and_the_gaps_are_exactly_the_drops(tmp_path
         assert d["bad_frames"] == 0 and d["servo_bad_frames"] == 0  # drops are not corruption
         rows = _run_rows(tb, run_id)
         rx, _ = _record(tb)
-        superseded = sum(not x["applied"] for x in rx)  # a backlog after a gap is answered once (6.4)
+        superseded = sum(x.get("why") == "superseded" for x in rx)  # a backlog after a gap is answered once (6.4)
         assert -4 <= d["frames_sent"] - lost_both - d["feedback_received"] <= superseded + 4, (d, lost_both, superseded)
         res = _assert_acted_only_on_sent(rx, [rows])
         # every frame the proxy dropped towards the servo while streaming was a SETPOINT
@@ -214,7 +214,7 @@ def test_a_50ms_stall_rides_through_with_the_counters_showing_it(tmp_path: Path)
         rx, _ = _record(tb)
         res = _assert_acted_only_on_sent(rx, [rows])
         assert res["lost"] == 0  # held, then delivered late, in order
-        assert -4 <= d["frames_sent"] - d["feedback_received"] <= sum(not x["applied"] for x in rx) + 4, d  # a backlog is answered once (PROTOCOL.md 6.4)
+        assert -4 <= d["frames_sent"] - d["feedback_received"] <= sum(x.get("why") == "superseded" for x in rx) + 4, d  # a backlog is answered once (PROTOCOL.md 6.4)
         print(f"[reliability] 50 ms stall: counters {d}, lost {res['lost']}")
 
 
@@ -234,7 +234,7 @@ def test_a_50ms_stall_of_the_servo_itself_rides_through(tmp_path: Path) -> None:
         rx, _ = _record(tb)
         res = _assert_acted_only_on_sent(rx, [rows])
         assert res["lost"] == 0  # the set-points waited in the pty and were all applied
-        assert -4 <= d["frames_sent"] - d["feedback_received"] <= sum(not x["applied"] for x in rx) + 4, d  # a backlog is answered once (PROTOCOL.md 6.4)
+        assert -4 <= d["frames_sent"] - d["feedback_received"] <= sum(x.get("why") == "superseded" for x in rx) + 4, d  # a backlog is answered once (PROTOCOL.md 6.4)
         print(f"[reliability] 50 ms stall of sim-puma: counters {d}, lost {res['lost']}")
 
 
