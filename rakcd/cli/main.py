@@ -557,6 +557,8 @@ def cmd_telemetry(args: argparse.Namespace) -> int:
     if args.json:
         _print_json({"run_id": run_id, "columns": columns, "rows": rows})
         return ExitCode.OK
+    if getattr(args, "mcap", None):
+        return _export_mcap(args, run_id, columns, rows, info)
     if args.csv:
         head, flat = _flat(columns, rows)
         buf = io.StringIO()
@@ -582,6 +584,30 @@ def cmd_telemetry(args: argparse.Namespace) -> int:
     for line in tracking_summary(arrays, names, units):
         print(line)
     print(f"(write every row with: rakc telemetry {run_id} --csv FILE)")
+    return ExitCode.OK
+
+
+def _export_mcap(args: argparse.Namespace, run_id: str, columns: list[str],
+                 rows: list[list[Any]], info: dict[str, Any]) -> int:
+    """`rakc telemetry RUN --mcap FILE`: the run's rows (from its CSV, via the daemon) as MCAP."""
+    try:
+        from rakcd.daemon import mcapfile
+    except ImportError as exc:
+        raise LocalError(f"--mcap needs the mcap package (pip install 'rakcd[mcap]'): {exc}") \
+            from None
+    meta = next((r for r in _request(args, "runs").get("runs") or []
+                 if r.get("run_id") == run_id), {})
+    meta = {**meta, **{k: info[k] for k in ("robot", "row_names", "row_units") if k in info}}
+    if not columns:
+        raise LocalError(f"run {run_id} has no telemetry to export")
+    try:
+        n = mcapfile.export(Path(args.mcap), columns, rows, meta)
+    except ImportError as exc:
+        raise LocalError(f"--mcap needs the mcap package (pip install 'rakcd[mcap]'): {exc}") \
+            from None
+    except OSError as exc:
+        raise LocalError(f"cannot write {args.mcap}: {exc.strerror or exc}") from None
+    print(f"{args.mcap}: {n} rows of run {run_id} as MCAP (open it in Foxglove or PlotJuggler)")
     return ExitCode.OK
 
 
@@ -837,6 +863,8 @@ def build_parser() -> argparse.ArgumentParser:
              (js,), cmd_telemetry)
     sp.add_argument("run_id", metavar="RUN", help="run id from 'rakc runs', or 'last'")
     sp.add_argument("--csv", metavar="FILE", help="write every row as CSV to FILE ('-' for stdout)")
+    sp.add_argument("--mcap", metavar="FILE", help="write every row as MCAP to FILE (channels "
+                    "for Foxglove and PlotJuggler; needs the mcap extra)")
     sp.add_argument("--job", metavar="FILE", help="the run's job file: names the posture rows "
                     "and gives their units (mm, deg) in the summary")
 

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from . import mcapfile
 from .channel import Channel, ChannelClosed, pair
 from .commands import Commands
 from .status import StatusView
@@ -326,7 +327,6 @@ class Service(Commands, StatusView):
                     r.file.append(rows[serials == s])
 
     def _end_run(self, r: ActiveRun, msg: dict[str, Any]) -> None:
-        r.file.close()
         meta = dict(r.meta)
         meta.update(outcome=msg.get("outcome"), cycles=r.file.rows, ended=utc_now(),
                     t_reached=msg.get("t_reached"), error_mm_max=msg.get("error_mm_max"))
@@ -338,6 +338,7 @@ class Service(Commands, StatusView):
             meta["detail"] = msg["detail"]
         if r.file.errors:   # disk full or I/O error: the motion went on, the loss is counted
             meta["telemetry_error"] = r.file.last_error
+        r.file.close(meta)
         try:
             self.store.write_run_meta(r.run_id, meta)
         except OSError as exc:
@@ -349,12 +350,14 @@ class Service(Commands, StatusView):
                 diag_names: list[str], extra: dict[str, Any]) -> ActiveRun:
         run_id = self.store.new_run_id()
         meta = {"run_id": run_id, "job_id": job_id, "name": name, "kind": kind,
-                "started": utc_now(), "ended": None, "duration": duration, "cycles": 0,
+                "started": utc_now(), "started_unix_ns": time.time_ns(), "ended": None,
+                "duration": duration, "cycles": 0,
                 "outcome": "running", "feedback_mode": self.cfg.feedback_mode,
                 "period_s": self.cfg.period_s, "robot": extra.pop("robot", self.robot.name),
                 "columns_doc": "docs/SOCKET.md#telemetry-file", **extra}
         self.store.write_run_meta(run_id, meta)
         f = RunFile(self.store.run_dir(run_id) / "telemetry.csv", self.n_servo, diag_names)
+        f.mcap = mcapfile.for_run(f.path.with_name(mcapfile.MCAP_NAME), f.columns, meta)
         r = ActiveRun(next(self._serials), run_id, kind, name, job_id, duration, meta, f)
         with self._rlock:
             self._runs[r.serial] = r

@@ -59,6 +59,7 @@ class RunFile:
         self._bin: Any = None
         self._idx: Any = None
         self._end = 0
+        self.mcap: Any = None  # a .mcapfile.McapRun fed the same rows, or None
 
     def _open(self) -> None:
         header = (",".join(self.columns) + "\n").encode()
@@ -89,13 +90,18 @@ class RunFile:
             self._idx.write(ends.astype("<u8").tobytes())
             self._end = int(ends[-1])
             self.rows += len(lines)
+            if self.mcap is not None:
+                self.mcap.append(vals)
         except (OSError, ValueError, TypeError) as exc:
             self.errors += len(rows)
             if str(exc) != self.last_error:
                 self.last_error = str(exc)
                 log.error("telemetry write to %s failed: %s", self.path, exc)
 
-    def close(self) -> None:
+    def close(self, meta: dict[str, Any] | None = None) -> None:
+        """Close the files; ``meta`` (the run's final record) ends the MCAP file's events."""
+        if self.mcap is not None:
+            self.mcap.close(meta)
         for f in (self._f, self._bin, self._idx):
             if f is not None:
                 try:

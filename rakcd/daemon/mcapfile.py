@@ -1,0 +1,344 @@
+"""A run's telemetry as MCAP (``runs/RUN/telemetry.mcap``), the file robotics tools open as is.
+
+MCAP (https://mcap.dev) is the container Foxglove and PlotJuggler read. Every channel here is
+``json`` messages with a ``jsonschema`` schema, so neither tool needs a plugin or a message
+definition. One channel per kind of data, one message per control cycle on each:
+
+========================  ==================  ===================================================
+topic                     schema              fields (SI units, named in the field and schema)
+========================  ==================  ===================================================
+``/rakcd/setpoint``       ``rakcd.SetPoint``  ``cycle``, ``t_s`` (trajectory time), ``rate``,
+                                              ``q_cmd_rad`` {``j1``..``jN``}
+``/rakcd/feedback``       ``rakcd.Feedback``  ``cycle``, ``q_meas_rad`` {``j1``..``jN``} (null:
+                                              no FEEDBACK that cycle)
+``/rakcd/posture``        ``rakcd.Posture``   ``cycle``, ``xd``, ``x``, ``e``: {``<row>_<unit>``}
+                                              from the run record's ``row_names``/``row_units``
+``/rakcd/diagnostics``    ``rakcd.Diagnostics`` ``cycle``, ``k_norm``, ``beta``, ``w``, ``h_norm``,
+                                              ``det_j``, ``bound`` (null when not computed)
+``/rakcd/timing``         ``rakcd.LoopTiming``  ``cycle``, ``compute_us``, ``lateness_us``,
+                                              ``rtt_us``
+``/rakcd/events``         ``foxglove.Log``    the run's start, end, outcome and fault (from the
+                                              run record when the run ends)
+========================  ==================  ===================================================
+
+(``/rakcd/posture`` and ``/rakcd/diagnostics`` only for job runs: a ``movej`` has neither.)
+
+Time: every message's ``log_time`` and ``publish_time`` are nanoseconds since the Unix epoch,
+the run's start (``started_unix_ns`` of the run record, taken by the service as it hands the
+run to the loop, so within a period or two of the loop's own start instant) plus the row's
+``wall_s`` (the loop's monotonic clock since that start). A file written by ``rakc telemetry
+RUN --mcap`` for an older run without ``started_unix_ns`` starts at its record's ``started``
+(whole seconds).
+
+The writer keeps zstd chunks of at most :data:`CHUNK_BYTES`; a SIGKILLed service leaves a file
+without its summary whose complete chunks a streaming reader still reads. Errors are logged
+once and counted, never raised: the CSV stays the record of the run.
+"""
+
+from __future__ import annotations
+
+import calendar
+import json
+import logging
+import math
+import os
+import re
+import time
+from pathlib import Path
+from typing import Any, BinaryIO, Sequence
+
+import numpy as np
+
+log = logging.getLogger("rakcd.telemetry")
+
+MCAP_NAME = "telemetry.mcap"
+CHUNK_BYTES = 256 * 1024  # ~1 s of a 6-joint job run at 2 ms
+PROFILE = ""              # no ROS profile: plain JSON channels
+DIAG_UNITS = {"k_norm": "||K||, 1/s (the adaptive gain, eqs 31-32)",
+              "beta": "damping factor of the pseudoinverse (eqs 37-38)",
+              "w": "manipulability sqrt(det J J^T) (eq 38)",
+              "h_norm": "||H|| (eq 10), dimensionless",
+              "det_j": "det J (square J only)",
+              "bound": "error bound q/k of eqs 20/30, units of E (m, rad)"}
+TIMING_UNITS = {"compute_us": "controller step, us", "lateness_us": "wake-up after the deadline, us",
+                "rtt_us": "SETPOINT sent to its FEEDBACK received, us"}
+LOG_SCHEMA = {  # Foxglove's foxglove.Log, so its Log panel shows the events
+    "title": "foxglove.Log", "type": "object",
+    "properties": {
+        "timestamp": {"type": "object", "properties": {"sec": {"type": "integer", "minimum": 0},
+                                                       "nsec": {"type": "integer", "minimum": 0}}},
+        "level": {"type": "integer", "description": "1 DEBUG, 2 INFO, 3 WARNING, 4 ERROR, 5 FATAL"},
+        "message": {"type": "string"}, "name": {"type": "string"},
+        "file": {"type": "string"}, "line": {"type": "integer", "minimum": 0}}}
+LEVEL_INFO, LEVEL_WARNING, LEVEL_ERROR = 2, 3, 4
+
+_missing_logged = False
+
+
+def _key(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_]", "_", name) or "_"
+
+
+class Channel:
+    """One topic: its schema and how a CSV-ordered row becomes its JSON message text."""
+
+    def __init__(self, topic: str, schema_name: str, schema: dict[str, Any], template: str,
+                 cols: list[int]) -> None:
+        self.topic, self.schema_name, self.schema = topic, schema_name, schema
+        self.template, self.cols = template, cols
+        self.id = 0
+
+    def message(self, text: Sequence[str]) -> bytes:
+        return (self.template % tuple(text[i] for i in self.cols)).encode()
+
+
+def _num(desc: str) -> dict[str, Any]:
+    return {"type": ["number", "null"], "description": desc}
+
+
+def _object(title: str, fields: list[tuple[str, Any]], desc: str = "") -> dict[str, Any]:
+    s: dict[str, Any] = {"type": "object", "properties": dict(fields)}
+    if title:
+        s["title"] = title
+    if desc:
+        s["description"] = desc
+    return s
+
+
+def _builder(title: str, desc: str, parts: list[tuple[str, Any]]
+             ) -> tuple[dict[str, Any], str, list[int]]:
+    """parts: (key, column) for a number or (key, [(subkey, column, description)]) for an object."""
+    props: list[tuple[str, Any]] = []
+    tmpl: list[str] = []
+    cols: list[int] = []
+    for key, what in parts:
+        if isinstance(what, list):
+            props.append((key, _object("", [(k, _num(d)) for k, _, d in what])))
+            tmpl.append(f'"{key}":{{' + ",".join(f'"{k}":%s' for k, _, _ in what) + "}")
+            cols += [c for _, c, _ in what]
+        else:
+            c, d = what
+            props.append((key, {"type": "integer", "description": d} if key == "cycle"
+                          else _num(d)))
+            tmpl.append(f'"{key}":%s')
+            cols.append(c)
+    return _object(title, props, desc), "{" + ",".join(tmpl) + "}", cols
+
+
+def channels_for(columns: Sequence[str], row_names: Sequence[str] | None = None,
+                 row_units: Sequence[str] | None = None) -> list[Channel]:
+    """The channels of a run from its telemetry columns (:func:`.telemetry.columns_for`)."""
+    ix = {c: i for i, c in enumerate(columns)}
+    cyc = ("cycle", (ix["cycle"], "control cycle of the loop"))
+    joints = sorted((int(c[6:]), i) for c, i in ix.items() if re.fullmatch(r"q_cmd_\d+", c))
+    out = []
+    sch, tm, cols = _builder("rakcd.SetPoint", "joint set-point sent to the servo this cycle", [
+        cyc, ("t_s", (ix["t"], "trajectory time reached, s")),
+        ("rate", (ix["rate"], "trajectory rate (1 running, 0 held)")),
+        ("q_cmd_rad", [(f"j{j}", i, f"joint {j}, rad") for j, i in joints])])
+    out.append(Channel("/rakcd/setpoint", "rakcd.SetPoint", sch, tm, cols))
+    meas = [(f"j{j}", ix[f"q_meas_{j}"], f"joint {j}, rad") for j, _ in joints
+            if f"q_meas_{j}" in ix]
+    sch, tm, cols = _builder("rakcd.Feedback", "joints the servo measured (the latest FEEDBACK; "
+                             "null when none arrived)", [cyc, ("q_meas_rad", meas)])
+    out.append(Channel("/rakcd/feedback", "rakcd.Feedback", sch, tm, cols))
+    m = sum(1 for c in columns if re.fullmatch(r"xd_\d+", c))
+    if m:
+        names = list(row_names or [])
+        units = list(row_units or [])
+        keys: list[str] = []
+        for r in range(m):
+            base = _key(names[r]) if r < len(names) else f"row{r + 1}"
+            unit = units[r] if r < len(units) else ""
+            k = f"{base}_{_key(unit)}" if unit else base
+            keys.append(k if k not in keys else f"{k}_{r + 1}")
+        desc = [f"{names[r] if r < len(names) else f'row {r + 1}'}, "
+                f"{units[r] if r < len(units) else 'SI'}" for r in range(m)]
+        parts: list[tuple[str, Any]] = [cyc]
+        for what in ("xd", "x", "e"):
+            parts.append((what, [(keys[r], ix[f"{what}_{r + 1}"], desc[r]) for r in range(m)]))
+        sch, tm, cols = _builder("rakcd.Posture", "posture rows: desired xd, actual x = f(theta), "
+                                 "error e = xd - x (eq 33)", parts)
+        out.append(Channel("/rakcd/posture", "rakcd.Posture", sch, tm, cols))
+    diag = [(k, (ix[k], d)) for k, d in DIAG_UNITS.items() if k in ix]
+    if diag:
+        sch, tm, cols = _builder("rakcd.Diagnostics", "controller diagnostics (null when not "
+                                 "computed at this run's diagnostics level)", [cyc] + diag)
+        out.append(Channel("/rakcd/diagnostics", "rakcd.Diagnostics", sch, tm, cols))
+    timing = [(k, (ix[k], d)) for k, d in TIMING_UNITS.items() if k in ix]
+    sch, tm, cols = _builder("rakcd.LoopTiming", "the real-time loop's timing this cycle",
+                             [cyc] + timing)
+    out.append(Channel("/rakcd/timing", "rakcd.LoopTiming", sch, tm, cols))
+    return out
+
+
+def _text(v: float) -> str:
+    return repr(v) if math.isfinite(v) else "null"
+
+
+def run_events(meta: dict[str, Any], start_ns: int, end_ns: int) -> list[tuple[int, int, str]]:
+    """(time ns, foxglove level, message) of a run record: its start, its end and any fault."""
+    rid = meta.get("run_id", "?")
+    what = f"job {meta.get('name')} ({meta.get('job_id')})" if meta.get("kind") == "job" \
+        else str(meta.get("name") or meta.get("kind") or "")
+    ev = [(start_ns, LEVEL_INFO, f"run {rid} started: {what}, robot {meta.get('robot')}, "
+                                 f"period {meta.get('period_s')} s")]
+    outcome = meta.get("outcome")
+    if outcome is None or outcome == "running":
+        return ev
+    level = {"completed": LEVEL_INFO, "stopped": LEVEL_WARNING}.get(str(outcome), LEVEL_ERROR)
+    text = f"run {rid} ended: {outcome}, {meta.get('cycles')} cycles"
+    if meta.get("error_mm_max") is not None:
+        text += f", max position error {meta['error_mm_max']} mm"
+    if meta.get("detail"):
+        text += f"; {meta['detail']}"
+    ev.append((end_ns, level, text))
+    if meta.get("rows_lost"):
+        ev.append((end_ns, LEVEL_ERROR, f"{meta['rows_lost']} telemetry rows lost"))
+    if meta.get("telemetry_error"):
+        ev.append((end_ns, LEVEL_ERROR, f"telemetry write error: {meta['telemetry_error']}"))
+    return ev
+
+
+def start_ns_of(meta: dict[str, Any]) -> int:
+    """The run's start, ns since the epoch: ``started_unix_ns`` or else ``started`` (seconds)."""
+    ns = meta.get("started_unix_ns")
+    if isinstance(ns, int) and ns > 0:
+        return ns
+    try:
+        return calendar.timegm(time.strptime(str(meta.get("started")),
+                                             "%Y-%m-%dT%H:%M:%SZ")) * 1_000_000_000
+    except ValueError:
+        return 0
+
+
+class McapRun:
+    """One run's MCAP file. Rows arrive in CSV column order (:meth:`append`); the run record
+    closes it (:meth:`close`). Never raises: errors are logged once and counted."""
+
+    def __init__(self, path: Path, columns: Sequence[str], meta: dict[str, Any]) -> None:
+        self.path = Path(path)
+        self.columns = list(columns)
+        self.meta = dict(meta)
+        self.start_ns = start_ns_of(meta)
+        self.channels = channels_for(columns, meta.get("row_names"), meta.get("row_units"))
+        self._wall = self.columns.index("wall_s")
+        self._cycle = self.columns.index("cycle")
+        self._writer: Any = None
+        self._f: BinaryIO | None = None
+        self._log_ch = 0
+        self.rows = 0
+        self.errors = 0
+        self.last_ns = self.start_ns
+        self._seq = 0
+
+    def _open(self) -> None:
+        from mcap.writer import CompressionType, Writer
+
+        flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
+        self._f = os.fdopen(os.open(self.path, flags, 0o640), "wb")
+        w = Writer(self._f, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
+        w.start(profile=PROFILE, library="rakcd")
+        for ch in self.channels:
+            sid = w.register_schema(ch.schema_name, "jsonschema", json.dumps(ch.schema).encode())
+            ch.id = w.register_channel(ch.topic, "json", sid)
+        sid = w.register_schema("foxglove.Log", "jsonschema", json.dumps(LOG_SCHEMA).encode())
+        self._log_ch = w.register_channel("/rakcd/events", "json", sid)
+        w.add_metadata("rakcd.run", {k: json.dumps(v) if not isinstance(v, str) else v
+                                     for k, v in self.meta.items()})
+        self._writer = w
+
+    def ensure_open(self) -> None:
+        """Create the file (channels, schemas, the run's metadata and start event) if not yet."""
+        if self._writer is None:
+            self._open()
+            self._log(self.start_ns, *run_events(self.meta, self.start_ns, 0)[0][1:])
+
+    def _failed(self, exc: BaseException, n: int) -> None:
+        self.errors += n
+        if self.errors == n:
+            log.error("MCAP telemetry %s failed: %s (the CSV goes on)", self.path, exc)
+
+    def append(self, vals: np.ndarray) -> None:
+        """Rows (CSV column order, SI) -> one message per channel per row."""
+        if not len(vals) or self.errors:
+            return
+        try:
+            self.ensure_open()
+            w = self._writer
+            wall, cyc = self._wall, self._cycle
+            for r in vals.tolist():
+                t = max(self.start_ns + int(round(r[wall] * 1e9)), self.last_ns)
+                self.last_ns = t
+                text = [_text(v) for v in r]
+                text[cyc] = str(int(r[cyc]))
+                self._seq += 1
+                for ch in self.channels:
+                    w.add_message(ch.id, t, ch.message(text), t, self._seq)
+            self.rows += len(vals)
+        except Exception as exc:  # noqa: BLE001 - telemetry must never stop the run
+            self._failed(exc, len(vals))
+
+    def _log(self, t_ns: int, level: int, text: str) -> None:
+        msg = {"timestamp": {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000},
+               "level": level, "message": text, "name": "rakcd", "file": "", "line": 0}
+        self._writer.add_message(self._log_ch, t_ns, json.dumps(msg).encode(), t_ns)
+
+    def close(self, meta: dict[str, Any] | None = None) -> None:
+        """Write the end of the run (from its final record ``meta``), the summary; close."""
+        if self._writer is None:
+            return
+        try:
+            if meta is not None and not self.errors:
+                for t, level, text in run_events(dict(self.meta, **meta), self.start_ns,
+                                                 self.last_ns)[1:]:
+                    self._log(max(t, self.last_ns), level, text)
+            self._writer.finish()
+        except Exception as exc:  # noqa: BLE001
+            self._failed(exc, 1)
+        finally:
+            self._writer = None
+            if self._f is not None:
+                try:
+                    self._f.close()
+                except OSError:
+                    pass
+                self._f = None
+
+
+def for_run(path: Path, columns: Sequence[str], meta: dict[str, Any]) -> McapRun | None:
+    """An :class:`McapRun` beside a run's CSV, or None (logged once) without the mcap package."""
+    global _missing_logged
+    try:
+        import mcap.writer  # noqa: F401
+    except ImportError as exc:
+        if not _missing_logged:
+            _missing_logged = True
+            log.warning("runs are recorded as CSV only, no telemetry.mcap: the mcap package is "
+                        "not installed (%s; pip install 'rakcd[mcap]')", exc)
+        return None
+    return McapRun(path, columns, meta)
+
+
+def export(path: Path, columns: Sequence[str], rows: Sequence[Sequence[Any]],
+           meta: dict[str, Any]) -> int:
+    """Write rows (CSV column order; None for a missing value) of a recorded run as MCAP at
+    ``path`` (replaced). Returns the number of rows written; raises OSError or ImportError."""
+    import mcap.writer  # noqa: F401  (ImportError names the missing extra to the caller)
+
+    path = Path(path)
+    tmp = path.with_name(path.name + ".part")
+    tmp.unlink(missing_ok=True)
+    out = McapRun(tmp, columns, meta)
+    out.ensure_open()
+    page = 4096
+    for k in range(0, len(rows), page):
+        a = np.asarray([[np.nan if v is None else v for v in r] for r in rows[k:k + page]],
+                       dtype=float)
+        out.append(a)
+    out.close(meta)
+    if out.errors:
+        tmp.unlink(missing_ok=True)
+        raise OSError(f"cannot write {path}: see the log")
+    os.replace(tmp, path)
+    return out.rows

@@ -1,0 +1,205 @@
+"""MCAP telemetry (issue 15): every run's ``runs/RUN/telemetry.mcap`` and ``rakc telemetry RUN
+--mcap FILE``, read back with the ``mcap`` package's own reader.
+
+The real path: rakcd + sim-puma on a pty (rakcd.testbed) run the paper's Example 1 Case A; the
+file the service wrote holds one channel per kind with a JSON schema, one message per cycle on
+each (= the run record's cycles and the CSV's rows), absolute nanosecond timestamps within the
+wall-clock window of the run and never decreasing, the posture rows named with their units, and
+the run's start and end on the events channel. Unit tests: the channel layout, the events of
+a run record, a file without the mcap package.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mcap")
+from mcap.reader import make_reader  # noqa: E402
+
+from rakcd.daemon import mcapfile  # noqa: E402
+from rakcd.daemon.telemetry import columns_for  # noqa: E402
+from rakcd.testbed import Testbed  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+CASE_A = REPO / "examples" / "ex1_case_a_100ms.yaml"
+CASE_A_START = "--start-deg=-45,-20,-5,0,50,0"
+DATA_TOPICS = {"/rakcd/setpoint", "/rakcd/feedback", "/rakcd/posture", "/rakcd/diagnostics",
+               "/rakcd/timing"}
+
+
+def _read(path: Path) -> tuple[dict[str, list[tuple[int, dict]]], dict[str, dict], dict]:
+    """{topic: [(log_time, message)]}, {topic: schema as a dict}, and the summary's counts."""
+    msgs: dict[str, list[tuple[int, dict]]] = {}
+    schemas: dict[str, dict] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        counts = {summary.channels[c].topic: n
+                  for c, n in summary.statistics.channel_message_counts.items()}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
+            schemas[channel.topic] = json.loads(schema.data)
+            assert message.publish_time == message.log_time
+            msgs.setdefault(channel.topic, []).append((message.log_time, json.loads(message.data)))
+    return msgs, schemas, counts
+
+
+# ----------------------------------------------------------------------------- unit
+
+def _rows(cols: list[str], n: int, t0: float = -4.7e-5) -> np.ndarray:
+    a = np.zeros((n, len(cols)))
+    a[:, cols.index("wall_s")] = t0 + 0.002 * np.arange(n)
+    a[:, cols.index("cycle")] = 100 + np.arange(n)
+    a[:, cols.index("q_meas_1")] = np.nan         # no FEEDBACK that cycle -> null
+    a[:, cols.index("xd_1")] = 0.5
+    return a
+
+
+def test_channels_name_the_posture_rows_with_their_units() -> None:
+    cols, _ = columns_for(6, [f"{w}_{i}" for w in ("xd", "x", "e") for i in (1, 2, 3, 4, 5)]
+                          + ["k_norm", "beta", "w", "h_norm", "det_j", "bound"])
+    chans = {c.topic: c for c in mcapfile.channels_for(
+        cols, ["x", "y", "z", "h", "elbow.rx"], ["m", "m", "m", "m", "rad"])}
+    assert set(chans) == DATA_TOPICS
+    post = chans["/rakcd/posture"].schema["properties"]
+    assert list(post["e"]["properties"]) == ["x_m", "y_m", "z_m", "h_m", "elbow_rx_rad"]
+    assert post["xd"]["properties"]["elbow_rx_rad"]["description"] == "elbow.rx, rad"
+    sp = chans["/rakcd/setpoint"].schema["properties"]
+    assert list(sp["q_cmd_rad"]["properties"]) == [f"j{j}" for j in range(1, 7)]
+    text = [str(float(i)) for i in range(len(cols))]
+    msg = json.loads(chans["/rakcd/posture"].message(text))
+    assert msg["e"]["h_m"] == float(cols.index("e_4"))
+    # a movej run has no posture and no diagnostics
+    movej = {c.topic for c in mcapfile.channels_for(columns_for(6, [])[0])}
+    assert movej == {"/rakcd/setpoint", "/rakcd/feedback", "/rakcd/timing"}
+
+
+def test_run_events_follow_the_outcome() -> None:
+    meta = {"run_id": "r1", "kind": "job", "name": "A", "job_id": "j1", "robot": "puma"}
+    assert len(mcapfile.run_events(meta, 1, 2)) == 1            # still running: the start only
+    ev = mcapfile.run_events(dict(meta, outcome="fault", cycles=10, detail="FOLLOWING_ERROR "
+                                  "joint 4", rows_lost=3), 1, 2)
+    assert [(t, lv) for t, lv, _ in ev] == [(1, 2), (2, 4), (2, 4)]
+    assert "FOLLOWING_ERROR joint 4" in ev[1][2] and "3 telemetry rows lost" in ev[2][2]
+    assert mcapfile.run_events(dict(meta, outcome="completed"), 1, 2)[1][1] == 2
+
+
+def test_export_writes_absolute_monotonic_times_and_nulls(tmp_path: Path) -> None:
+    cols, _ = columns_for(6, [f"{w}_{i}" for w in ("xd", "x", "e") for i in (1, 2)]
+                          + ["k_norm", "beta", "w", "h_norm", "det_j", "bound"])
+    rows = _rows(cols, 50)
+    meta = {"run_id": "r1", "kind": "job", "name": "A", "started": "2026-12-15T20:00:00Z",
+            "outcome": "completed", "cycles": 50, "row_names": ["x", "y"], "row_units": ["m", "m"]}
+    out = tmp_path / "a.mcap"
+    cells = [[None if not np.isfinite(v) else v for v in r] for r in rows.tolist()]
+    assert mcapfile.export(out, cols, cells, meta) == 50
+    msgs, _, counts = _read(out)
+    start = 1_797_364_800_000_000_000               # 2026-12-15T20:00:00Z in ns
+    assert counts == {**{t: 50 for t in DATA_TOPICS}, "/rakcd/events": 2}
+    times = [t for t, _ in msgs["/rakcd/setpoint"]]
+    assert times[0] == start  # the first row's wall_s (-47 us) clamped to the run's start
+    assert times[1] == start + 1_953_000 and times == sorted(times)
+    fb = msgs["/rakcd/feedback"][0][1]
+    assert fb["q_meas_rad"]["j1"] is None and fb["q_meas_rad"]["j2"] == 0.0
+    assert msgs["/rakcd/posture"][3][1] == {"cycle": 103, "xd": {"x_m": 0.5, "y_m": 0.0},
+                                           "x": {"x_m": 0.0, "y_m": 0.0},
+                                           "e": {"x_m": 0.0, "y_m": 0.0}}
+
+
+def test_messages_validate_against_their_schemas(tmp_path: Path) -> None:
+    jsonschema = pytest.importorskip("jsonschema")
+    cols, _ = columns_for(6, [f"{w}_1" for w in ("xd", "x", "e")]
+                          + ["k_norm", "beta", "w", "h_norm", "det_j", "bound"])
+    out = tmp_path / "a.mcap"
+    mcapfile.export(out, cols, _rows(cols, 5).tolist(), {"run_id": "r", "started_unix_ns": 10**18,
+                                                         "outcome": "stopped"})
+    msgs, schemas, _ = _read(out)
+    for topic, ms in msgs.items():
+        for _, m in ms:
+            jsonschema.validate(m, schemas[topic])
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate({"cycle": 1.5}, schemas["/rakcd/timing"])
+
+
+def test_without_the_mcap_package_runs_are_csv_only_and_the_log_says_so_once(
+        monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture) -> None:
+    monkeypatch.setitem(sys.modules, "mcap", None)      # import mcap raises ImportError
+    monkeypatch.setitem(sys.modules, "mcap.writer", None)
+    monkeypatch.setattr(mcapfile, "_missing_logged", False)
+    cols, _ = columns_for(6, [])
+    with caplog.at_level(logging.WARNING, logger="rakcd.telemetry"):
+        assert mcapfile.for_run(Path("/nonexistent/x.mcap"), cols, {}) is None
+        assert mcapfile.for_run(Path("/nonexistent/y.mcap"), cols, {}) is None
+    lines = [r.getMessage() for r in caplog.records if "mcap" in r.getMessage()]
+    assert len(lines) == 1 and "not installed" in lines[0], lines
+
+
+# ----------------------------------------------------------------------------- real path
+
+def test_a_daemon_run_is_an_mcap_file_the_mcap_reader_opens(tmp_path: Path) -> None:
+    with Testbed(sim_args=[CASE_A_START], base_dir=tmp_path) as tb:
+        job_id = tb.upload_file(CASE_A)["result"]["job_id"]
+        before = time.time_ns()
+        run_id = tb.call("start", job_id=job_id)["run_id"]
+        st = tb.wait_state("IDLE", "FAULT", timeout=60)
+        after = time.time_ns()
+        deadline = time.monotonic() + 10
+        while True:
+            meta = json.loads((Path(tb.state_dir) / "runs" / run_id / "meta.json").read_text())
+            if meta["outcome"] != "running" or time.monotonic() > deadline:
+                break
+            time.sleep(0.05)
+        assert meta["outcome"] == "completed", (st, meta)
+        path = Path(tb.state_dir) / "runs" / run_id / "telemetry.mcap"
+        msgs, schemas, counts = _read(path)
+        csv_rows = (Path(tb.state_dir) / "runs" / run_id / "telemetry.csv").read_text() \
+            .splitlines()
+        cycles = meta["cycles"]
+        assert cycles == 1500 == len(csv_rows) - 1
+        assert set(msgs) == DATA_TOPICS | {"/rakcd/events"}
+        for topic in DATA_TOPICS:
+            assert counts[topic] == len(msgs[topic]) == cycles, topic
+            times = [t for t, _ in msgs[topic]]
+            assert all(b >= a for a, b in zip(times, times[1:])), topic
+            assert before <= times[0] and times[-1] <= after, (topic, before, times[0], after)
+            assert [m["cycle"] for _, m in msgs[topic]] == \
+                [int(r.split(",")[1]) for r in csv_rows[1:]]
+        span = (msgs["/rakcd/setpoint"][-1][0] - msgs["/rakcd/setpoint"][0][0]) / 1e9
+        assert span == pytest.approx(float(csv_rows[-1].split(",")[0])
+                                     - float(csv_rows[1].split(",")[0]), abs=1e-6)
+        # the set-points are the CSV's, the posture rows named with units
+        head = csv_rows[0].split(",")
+        q1 = head.index("q_cmd_1")
+        assert [m["q_cmd_rad"]["j1"] for _, m in msgs["/rakcd/setpoint"]] == \
+            pytest.approx([float(r.split(",")[q1]) for r in csv_rows[1:]], rel=1e-9)
+        assert list(schemas["/rakcd/posture"]["properties"]["e"]["properties"]) == \
+            ["x_m", "y_m", "z_m", "h_m"]
+        e_max = max(abs(m["e"]["x_m"]) for _, m in msgs["/rakcd/posture"])
+        assert 0 < e_max <= 1.5e-3
+        events = [m for _, m in msgs["/rakcd/events"]]
+        assert [e["level"] for e in events] == [2, 2], events
+        assert "started" in events[0]["message"] and "completed" in events[1]["message"]
+        # rakc telemetry RUN --mcap FILE: the same rows exported from the CSV
+        out = tmp_path / "export.mcap"
+        env = {k: v for k, v in os.environ.items() if k != "RAKCD_SOCKET"}
+        r = subprocess.run([str(Path(sys.executable).parent / "rakc"), "--socket", tb.socket,
+                            "telemetry", run_id, "--mcap", str(out)], capture_output=True,
+                           text=True, timeout=120, env=env)
+        assert r.returncode == 0, r.stderr
+        assert f"{cycles} rows" in r.stdout
+        xmsgs, _, xcounts = _read(out)
+        assert {t: xcounts[t] for t in DATA_TOPICS} == {t: cycles for t in DATA_TOPICS}
+        assert [m for _, m in xmsgs["/rakcd/setpoint"]] == [m for _, m in msgs["/rakcd/setpoint"]]
+        # whole seconds from the record's 'started' for an export
+        shift = msgs["/rakcd/timing"][0][0] - xmsgs["/rakcd/timing"][0][0]
+        assert 0 <= shift < 1_000_000_000
