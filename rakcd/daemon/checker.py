@@ -88,10 +88,19 @@ def limits() -> dict[str, Any]:
 
 
 def warm_up() -> bool:
-    """Import the core in the checker process so the first upload is quick."""
+    """Import the core in the checker process and check a tiny job once (its first check pays
+    for imports and compiled code), so the first upload is quick and no check's time limit
+    includes them."""
     import rakcd.job  # noqa: F401
     import rakcd.run  # noqa: F401
 
+    job = ("name: warm-up\nrobot: puma562\ntasks: [{type: position}]\n"
+           "trajectory: [{type: cycloidal, rows: [x], by: [1], duration_s: 0.05}]\n")
+    try:
+        check_upload("warm-up", "yaml", job, "puma562", 6,
+                     [math.radians(x) for x in (-45, -20, -5, 0, 50, 0)], None, None, None)
+    except Exception:  # noqa: BLE001 - a warm-up only; a real check reports its own errors
+        pass
     return True
 
 

@@ -91,16 +91,20 @@ class Commands:
 
         def make() -> Any:
             pool = self._new_pool()  # type: ignore[attr-defined]
-            pool.submit(warm_up)     # starts the worker process from this thread
-            return pool
+            pool.submit(warm_up).result(60.0)   # the worker starts from this thread, and its
+            return pool                          # imports do not count against a check's time
 
         fut: cf.Future = cf.Future()
         spawner[1].put((make, fut))
-        return fut.result(60.0)
+        return fut.result(90.0)
 
     @property
     def check_timeout_s(self) -> float:
-        return float(getattr(self, "_check_timeout_s", CHECK_TIMEOUT_S))
+        """CHECK_TIMEOUT_S, or $RAKCD_CHECK_TIMEOUT_S (tests shorten it)."""
+        try:
+            return float(os.environ.get("RAKCD_CHECK_TIMEOUT_S", CHECK_TIMEOUT_S))
+        except ValueError:
+            return CHECK_TIMEOUT_S
 
     def _drop_pool(self, pool: Any) -> None:
         """Kill a checker pool's processes and forget it (the next check starts a new one)."""
