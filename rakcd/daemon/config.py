@@ -111,6 +111,12 @@ def _mode(v: int) -> str | None:
     return None
 
 
+def _prom_file(v: str | None) -> str | None:
+    if v is not None and not v.endswith(".prom"):
+        return "must end in .prom (node-exporter's textfile collector reads only *.prom files)"
+    return None
+
+
 def _int_arg(text: str) -> int:
     """An integer flag: decimal, 0x.., 0o.., or a file mode written the Unix way (0660)."""
     t = text.strip()
@@ -200,6 +206,10 @@ SETTINGS: tuple[Setting, ...] = (
             "directory a job's `file:` and `robot:` references may be read from on the daemon's "
             "host (regular files only); default none: only files sent with the upload are used",
             nullable=True),
+    Setting("metrics_file", str, None,
+            "Prometheus textfile (`*.prom`, for node-exporter's textfile collector) the service "
+            "rewrites every second (atomic rename); default none: metrics only through the "
+            "`metrics` socket command", nullable=True, check=_prom_file),
     Setting("max_subscribers", int, 8,
             "simultaneous `subscribe` streams, counted apart from max_clients", check=_positive),
     Setting("log_level", str, "info", "stderr log level", choices=LOG_LEVELS),
@@ -242,6 +252,7 @@ class Config:
     client_idle_timeout_s: float = 120.0
     max_jobs: int = 1000
     jobs_dir: str | None = None
+    metrics_file: str | None = None
     max_subscribers: int = 8
     log_level: str = "info"
     config_file: str | None = field(default=None)

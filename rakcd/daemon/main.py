@@ -117,6 +117,12 @@ def _run(cfg, log: logging.Logger) -> int:
         service.shutdown(timeout=2.0)
         return EXIT_RUNTIME
     server.start()
+    metrics = None
+    if cfg.metrics_file:
+        from .metrics import TextfileWriter
+
+        metrics = TextfileWriter(service, cfg.metrics_file)
+        metrics = metrics if metrics.start() else None
     log.info("rakcd serving %s; servo port %s, robot %s, period %g ms, state dir %s",
              cfg.socket, cfg.port, cfg.robot, cfg.period_s * 1000, cfg.state_dir)
     notifier.ready(f"{service.state.name}: listening on {cfg.socket}")
@@ -128,6 +134,8 @@ def _run(cfg, log: logging.Logger) -> int:
     t0 = time.monotonic()
     notifier.stopping(f"stopping ({service.state.name})")
     server.close()
+    if metrics is not None:
+        metrics.stop()
     service.shutdown()
     notifier.stopping("stopped")
     notifier.close()

@@ -38,6 +38,7 @@ once and counted, never raised: the CSV stays the record of the run.
 from __future__ import annotations
 
 import calendar
+import importlib
 import json
 import logging
 import math
@@ -310,7 +311,7 @@ def for_run(path: Path, columns: Sequence[str], meta: dict[str, Any]) -> McapRun
     """An :class:`McapRun` beside a run's CSV, or None (logged once) without the mcap package."""
     global _missing_logged
     try:
-        import mcap.writer  # noqa: F401
+        importlib.import_module("mcap.writer")
     except ImportError as exc:
         if not _missing_logged:
             _missing_logged = True
@@ -324,7 +325,7 @@ def export(path: Path, columns: Sequence[str], rows: Sequence[Sequence[Any]],
            meta: dict[str, Any]) -> int:
     """Write rows (CSV column order; None for a missing value) of a recorded run as MCAP at
     ``path`` (replaced). Returns the number of rows written; raises OSError or ImportError."""
-    import mcap.writer  # noqa: F401  (ImportError names the missing extra to the caller)
+    importlib.import_module("mcap.writer")  # an ImportError names the missing extra
 
     path = Path(path)
     tmp = path.with_name(path.name + ".part")

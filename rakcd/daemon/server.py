@@ -96,6 +96,7 @@ class ControlServer:
             "runs": daemon.cmd_runs,
             "telemetry": daemon.cmd_telemetry,
             "reset_stats": daemon.cmd_reset_stats,
+            "metrics": daemon.cmd_metrics,
         }
 
     # ------------------------------------------------------------------ socket

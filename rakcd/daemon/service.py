@@ -33,6 +33,7 @@ import numpy as np
 from . import mcapfile
 from .channel import Channel, ChannelClosed, pair
 from .commands import Commands
+from .metrics import MetricsView
 from .status import StatusView
 from .config import Config
 from .notify import Notifier
@@ -57,7 +58,7 @@ class ActiveRun:
         self.job_id, self.duration, self.meta, self.file = job_id, duration, meta, file
 
 
-class Service(Commands, StatusView):
+class Service(Commands, StatusView, MetricsView):
     """The daemon's service half (one arm)."""
 
     def __init__(self, cfg: Config, notifier: Notifier | None = None,
@@ -94,6 +95,7 @@ class Service(Commands, StatusView):
         self.servo_limits: dict[str, list[float]] | None = None
         self.servo_miss_limit = 0
         self._status_text = ""
+        self.faults_by_cause: dict[str, int] = {}  # entries into FAULT (metrics)
         self._pool: cf.ProcessPoolExecutor | None = None
         self._pool_lock = threading.Lock()
 
@@ -300,6 +302,8 @@ class Service(Commands, StatusView):
             self._up.set()
 
     def _set_view(self, state: State, cause: Cause, since: float | None) -> None:
+        if state == State.FAULT and (self.state, self.cause) != (state, cause):
+            self.faults_by_cause[cause.name] = self.faults_by_cause.get(cause.name, 0) + 1
         self.state, self.cause = state, cause
         self.state_since = since or time.time()
         text = f"{state.name} ({cause.name})"
