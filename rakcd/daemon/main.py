@@ -3,7 +3,10 @@
 Reads the configuration (``--config FILE`` + flags) and runs the service process
 (:mod:`.service`), which starts the real-time process (:mod:`.loop`); tells systemd READY=1 once
 the loop runs and the socket listens; on SIGTERM/SIGINT stops any motion smoothly, writes the
-telemetry and exits 0. Logs go to stderr through a queue (the loop's arrive over its channel).
+telemetry and exits 0. Logs go to stderr through a queue (the loop's arrive over its channel),
+one line per event: with an ``<N>`` syslog priority prefix when stderr is the journal
+(``$JOURNAL_STREAM``; journald keeps the priority for ``journalctl -p``), else after a UTC
+timestamp.
 
 Exit codes: 0 clean stop, 1 runtime failure (loop died), 2 bad configuration or cannot
 start (socket in use, state directory not writable).
@@ -32,11 +35,47 @@ EXIT_RUNTIME = 1
 EXIT_CONFIG = 2
 
 
+#: syslog priorities (sd-daemon(3) prefixes) of the logging levels
+SYSLOG_PRIORITY = ((logging.CRITICAL, 2), (logging.ERROR, 3), (logging.WARNING, 4),
+                   (logging.INFO, 6))
+
+
+def stderr_is_journal(environ: dict[str, str] | None = None, fd: int = 2) -> bool:
+    """True when ``fd`` is the journal's stream: ``$JOURNAL_STREAM`` (``DEV:INODE``, set by
+    systemd) names it (systemd.exec(5): compare, since a child may inherit the variable)."""
+    value = (os.environ if environ is None else environ).get("JOURNAL_STREAM", "")
+    try:
+        dev, ino = (int(x) for x in value.split(":"))
+        st = os.fstat(fd)
+    except (ValueError, OSError):
+        return False
+    return (st.st_dev, st.st_ino) == (dev, ino)
+
+
+class LineFormatter(logging.Formatter):
+    """One line per event: ``<N>`` syslog priority prefixes for journald (which stamps the
+    time itself and maps them for ``journalctl -p``), else a UTC timestamp with milliseconds.
+    Newlines inside a message or traceback become `` | ``."""
+
+    def __init__(self, journal: bool) -> None:
+        super().__init__("rakcd: %(levelname)s %(name)s: %(message)s")
+        self.journal = journal
+
+    def format(self, record: logging.LogRecord) -> str:
+        text = " | ".join(x for x in super().format(record).splitlines() if x.strip())
+        if self.journal:
+            prio = next((p for lv, p in SYSLOG_PRIORITY if record.levelno >= lv), 7)
+            return f"<{prio}>{text}"
+        t = time.gmtime(record.created)
+        ms = int(record.created * 1000) % 1000
+        return f"{time.strftime('%Y-%m-%dT%H:%M:%S', t)}.{ms:03d}Z {text}"
+
+
 def _setup_logging(level: str) -> logging.handlers.QueueListener:
     """stderr logging through a QueueHandler (the emitting thread only enqueues)."""
     q: queue.SimpleQueue = queue.SimpleQueue()
     handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(logging.Formatter("rakcd: %(levelname)s %(name)s: %(message)s"))
+    handler.setFormatter(LineFormatter(journal=stderr_is_journal()))
     listener = logging.handlers.QueueListener(q, handler, respect_handler_level=False)
     root = logging.getLogger()
     for h in list(root.handlers):
