@@ -342,6 +342,10 @@ class Service(Commands, StatusView, MetricsView):
             meta["detail"] = msg["detail"]
         if r.file.errors:   # disk full or I/O error: the motion went on, the loss is counted
             meta["telemetry_error"] = r.file.last_error
+        if r.file.rows and not os.path.lexists(r.file.path):
+            meta["telemetry_error"] = "telemetry file deleted"
+            log.error("run %s: its telemetry file %s was deleted during the run; its rows "
+                      "are lost", r.run_id, r.file.path)
         r.file.close(meta)
         try:
             self.store.write_run_meta(r.run_id, meta)

@@ -53,18 +53,20 @@ class StoreError(Exception):
     """The state directory cannot be used (names the path and the reason)."""
 
 
-def real_dir(path: Path, create: bool = True) -> None:
-    """Make sure ``path`` is a directory and not a symlink (create it 0750 if missing)."""
+def real_dir(path: Path, heal: bool = True) -> None:
+    """Make sure ``path`` is a directory and not a symlink (create it 0750 if missing). Another
+    thing there is replaced (``heal``) or refused with OSError."""
     try:
         st = os.lstat(path)
     except FileNotFoundError:
-        if not create:
-            raise
         os.mkdir(path, DIR_MODE)
         return
-    if not stat.S_ISDIR(st.st_mode):
-        raise OSError(errno.ENOTDIR, f"{path} is not a directory (a symlink or a file): "
-                      f"refusing to write through it")
+    if not stat.S_ISDIR(st.st_mode) and not heal:
+        raise OSError(errno.ENOTDIR, f"{path} is not a directory (a symlink or a file)")
+    if not stat.S_ISDIR(st.st_mode):      # a planted symlink or file: replaced, not followed
+        log.warning("%s is not a directory (a symlink or a file): replaced by one", path)
+        os.unlink(path)
+        os.mkdir(path, DIR_MODE)
 
 
 def utc_now() -> str:
@@ -116,8 +118,8 @@ class Store:
         try:
             self.root.mkdir(parents=True, exist_ok=True, mode=DIR_MODE)
             self._take_lock()
-            real_dir(self.jobs_dir)
-            real_dir(self.runs_dir)
+            real_dir(self.jobs_dir, heal=False)
+            real_dir(self.runs_dir, heal=False)
             probe = self.root / ".rakcd-write-test"
             try:
                 os.unlink(probe)

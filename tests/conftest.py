@@ -1,0 +1,66 @@
+"""Session-wide checks of the test suite.
+
+``no_process_left_behind`` (autouse, session scope): every process the tests start (rakcd's
+service and loop, its checker and multiprocessing's resource tracker, sim-puma, socat...)
+inherits the environment variable :data:`MARK` with this session's id. When the session ends,
+any process still carrying the mark is given :data:`GRACE_S` to exit; one still alive after
+that fails the session, listed with its pid and command line, and is then killed (by pid), so
+one leak is reported, not left running. Processes of other sessions (other checkouts, other
+engineers' runs on this machine) carry another id and are not touched.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+MARK = "RAKCD_TEST_SESSION"
+GRACE_S = 10.0
+
+os.environ[MARK] = f"{os.getpid()}-{uuid.uuid4().hex[:12]}"   # inherited by every child
+
+
+def marked_processes(mark: str | None = None) -> dict[int, str]:
+    """pid -> command line of the live processes started with this session's mark."""
+    token = f"{MARK}={mark or os.environ[MARK]}".encode()
+    me = os.getpid()
+    out = {}
+    for d in os.listdir("/proc"):
+        if not d.isdigit() or int(d) == me:
+            continue
+        try:
+            env = Path(f"/proc/{d}/environ").read_bytes()
+            if token not in env.split(b"\0"):
+                continue
+            stat = Path(f"/proc/{d}/stat").read_text()
+            if stat.rsplit(")", 1)[1].split()[0] == "Z":   # a zombie: exited, not reaped yet
+                continue
+            cmd = Path(f"/proc/{d}/cmdline").read_bytes().replace(b"\0", b" ").decode(
+                errors="replace").strip()
+        except OSError:
+            continue
+        out[int(d)] = cmd[:200]
+    return out
+
+
+@pytest.fixture(scope="session", autouse=True)
+def no_process_left_behind():
+    yield
+    deadline = time.monotonic() + GRACE_S
+    left = marked_processes()
+    while left and time.monotonic() < deadline:
+        time.sleep(0.2)
+        left = marked_processes()
+    for pid in left:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
+    if left:
+        pytest.fail("the test session left processes behind:\n" + "\n".join(
+            f"  pid {pid}: {cmd}" for pid, cmd in sorted(left.items())), pytrace=False)
