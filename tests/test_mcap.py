@@ -76,9 +76,12 @@ def test_channels_name_the_posture_rows_with_their_units() -> None:
     assert post["xd"]["properties"]["elbow_rx_rad"]["description"] == "elbow.rx, rad"
     sp = chans["/rakcd/setpoint"].schema["properties"]
     assert list(sp["q_cmd_rad"]["properties"]) == [f"j{j}" for j in range(1, 7)]
-    text = [str(float(i)) for i in range(len(cols))]
-    msg = json.loads(chans["/rakcd/posture"].message(text))
-    assert msg["e"]["h_m"] == float(cols.index("e_4"))
+    row = [float(i) for i in range(len(cols))]
+    msg = json.loads(chans["/rakcd/posture"].message(row))
+    assert msg["e"]["h_m"] == float(cols.index("e_4")) and msg["cycle"] == 1
+    row[cols.index("e_4")], row[cols.index("x_1")] = float("nan"), float("-inf")
+    msg = json.loads(chans["/rakcd/posture"].message(row, finite=False))
+    assert msg["e"]["h_m"] is None and msg["x"]["x_m"] is None and msg["e"]["z_m"] is not None
     # a movej run has no posture and no diagnostics
     movej = {c.topic for c in mcapfile.channels_for(columns_for(6, [])[0])}
     assert movej == {"/rakcd/setpoint", "/rakcd/feedback", "/rakcd/timing"}

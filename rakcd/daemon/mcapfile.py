@@ -41,7 +41,7 @@ import calendar
 import importlib
 import json
 import logging
-import math
+import operator
 import os
 import re
 import time
@@ -76,6 +76,9 @@ LEVEL_INFO, LEVEL_WARNING, LEVEL_ERROR = 2, 3, 4
 _missing_logged = False
 
 
+_NONFINITE = re.compile(r":-?(?:nan|inf)\b")
+
+
 def _key(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_]", "_", name) or "_"
 
@@ -87,10 +90,16 @@ class Channel:
                  cols: list[int]) -> None:
         self.topic, self.schema_name, self.schema = topic, schema_name, schema
         self.template, self.cols = template, cols
+        self._pick = operator.itemgetter(*cols)
         self.id = 0
 
-    def message(self, text: Sequence[str]) -> bytes:
-        return (self.template % tuple(text[i] for i in self.cols)).encode()
+    def message(self, row: Sequence[float], finite: bool = True) -> bytes:
+        """The JSON text of one row (floats; ``finite`` False when some are NaN or inf)."""
+        vals = self._pick(row)
+        text = self.template % (vals if isinstance(vals, tuple) else (vals,))
+        if not finite:  # %g gives nan/inf: JSON's null (every value follows a ':')
+            text = _NONFINITE.sub(":null", text)
+        return text.encode()
 
 
 def _num(desc: str) -> dict[str, Any]:
@@ -115,13 +124,13 @@ def _builder(title: str, desc: str, parts: list[tuple[str, Any]]
     for key, what in parts:
         if isinstance(what, list):
             props.append((key, _object("", [(k, _num(d)) for k, _, d in what])))
-            tmpl.append(f'"{key}":{{' + ",".join(f'"{k}":%s' for k, _, _ in what) + "}")
+            tmpl.append(f'"{key}":{{' + ",".join(f'"{k}":%.10g' for k, _, _ in what) + "}")
             cols += [c for _, c, _ in what]
         else:
             c, d = what
             props.append((key, {"type": "integer", "description": d} if key == "cycle"
                           else _num(d)))
-            tmpl.append(f'"{key}":%s')
+            tmpl.append(f'"{key}":%d' if key == "cycle" else f'"{key}":%.10g')
             cols.append(c)
     return _object(title, props, desc), "{" + ",".join(tmpl) + "}", cols
 
@@ -173,17 +182,15 @@ def channels_for(columns: Sequence[str], row_names: Sequence[str] | None = None,
     return out
 
 
-def _text(v: float) -> str:
-    return repr(v) if math.isfinite(v) else "null"
-
-
 def run_events(meta: dict[str, Any], start_ns: int, end_ns: int) -> list[tuple[int, int, str]]:
     """(time ns, foxglove level, message) of a run record: its start, its end and any fault."""
     rid = meta.get("run_id", "?")
     what = f"job {meta.get('name')} ({meta.get('job_id')})" if meta.get("kind") == "job" \
         else str(meta.get("name") or meta.get("kind") or "")
-    ev = [(start_ns, LEVEL_INFO, f"run {rid} started: {what}, robot {meta.get('robot')}, "
-                                 f"period {meta.get('period_s')} s")]
+    text = f"run {rid} started: {what}, robot {meta.get('robot')}"
+    if meta.get("period_s"):
+        text += f", period {float(meta['period_s']) * 1000:g} ms"
+    ev = [(start_ns, LEVEL_INFO, text)]
     outcome = meta.get("outcome")
     if outcome is None or outcome == "running":
         return ev
@@ -267,15 +274,14 @@ class McapRun:
         try:
             self.ensure_open()
             w = self._writer
-            wall, cyc = self._wall, self._cycle
-            for r in vals.tolist():
+            wall = self._wall
+            finite = np.isfinite(vals).all(axis=1).tolist()
+            for r, ok in zip(vals.tolist(), finite):
                 t = max(self.start_ns + int(round(r[wall] * 1e9)), self.last_ns)
                 self.last_ns = t
-                text = [_text(v) for v in r]
-                text[cyc] = str(int(r[cyc]))
                 self._seq += 1
                 for ch in self.channels:
-                    w.add_message(ch.id, t, ch.message(text), t, self._seq)
+                    w.add_message(ch.id, t, ch.message(r, ok), t, self._seq)
             self.rows += len(vals)
         except Exception as exc:  # noqa: BLE001 - telemetry must never stop the run
             self._failed(exc, len(vals))

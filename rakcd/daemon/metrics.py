@@ -183,12 +183,11 @@ class TextfileWriter:
     def start(self) -> bool:
         """Start writing; False (logged once) when prometheus_client is missing."""
         try:
-            import prometheus_client  # noqa: F401
+            self._registry = registry_for(self.service)
         except ImportError as exc:
             log.warning("metrics_file %s is not written: the prometheus_client package is not "
                         "installed (%s; pip install 'rakcd[metrics]')", self.path, exc)
             return False
-        self._registry = registry_for(self.service)
         self._thread = threading.Thread(target=self._main, name="rakcd-metrics", daemon=True)
         self._thread.start()
         log.info("metrics written to %s every %g s", self.path, self.interval_s)
