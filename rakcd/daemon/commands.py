@@ -192,11 +192,15 @@ class Commands:
         out = [{k: m.get(k) for k in keys} for m in self.store.list_runs()]
         st = self.status(with_loop=False)  # type: ignore[attr-defined]
         run = st.get("run")
+        with self._rlock:  # type: ignore[attr-defined]
+            written = {a.run_id: a.file.rows for a in self._runs.values()}  # type: ignore[attr-defined]
         for r in out:
             if run is not None and r["run_id"] == run["run_id"]:
                 r["cycles"] = run["cycles"]
-            if isinstance(r["run_id"], str) and self.store.telemetry_missing(r["run_id"]) \
-                    and r["outcome"] != "not_started":
+            rows = written.get(r["run_id"], r["cycles"]) if r["outcome"] == "running" \
+                else r["cycles"]
+            if isinstance(r["run_id"], str) and rows and r["outcome"] != "not_started" \
+                    and self.store.telemetry_missing(r["run_id"]):
                 r["telemetry_error"] = r["telemetry_error"] or "telemetry file deleted"
                 self._note_telemetry_gone(r["run_id"])
         return {"runs": out}
