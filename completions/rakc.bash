@@ -23,7 +23,7 @@ _rakc() {
         words=("${COMP_WORDS[@]}"); cword=$COMP_CWORD
     fi
 
-    local commands="upload list start stop estop hold resume reset movej status watch runs telemetry report sim demo"
+    local commands="upload list jobs start stop estop hold resume reset movej status watch runs telemetry report sim demo"
     local common="--socket --instance -i --timeout --no-color --help -h"
 
     case "$prev" in
@@ -33,7 +33,7 @@ _rakc() {
         --timeout|--interval|--duration|-d|--name) return ;;
         --format) COMPREPLY=($(compgen -W "yaml csv" -- "$cur")); return ;;
         --out|-o|--keep) COMPREPLY=($(compgen -d -- "$cur")); return ;;
-        --csv|--job) COMPREPLY=($(compgen -f -- "$cur")); return ;;
+        --csv|--mcap|--job) COMPREPLY=($(compgen -f -- "$cur")); return ;;
     esac
 
     # The sub-command is the first word that is not an option or an option's value.
@@ -59,7 +59,8 @@ _rakc() {
         stop|estop|hold|resume|reset|status) opts="--json" ;;
         movej)     opts="--duration -d --follow -f --interval --json" ;;
         watch)     opts="--until-done --interval --json" ;;
-        telemetry) opts="--csv --json" ;;
+        telemetry) opts="--csv --mcap --job --json" ;;
+        jobs)      opts="--json" ;;
         report)    opts="--out -o" ;;
         demo)      opts="--job --keep --json" ;;
         sim)       COMPREPLY=($(compgen -f -- "$cur")); return ;;
@@ -77,6 +78,9 @@ _rakc() {
             COMPREPLY=($(compgen -f -X '!*.@(yaml|yml|csv)' -- "$cur") $(compgen -d -- "$cur")) ;;
         start)
             COMPREPLY=($(compgen -W "$(rakc "${sel[@]}" --timeout 2 list -q 2>/dev/null)" -- "$cur")) ;;
+        jobs)
+            if [[ "$prev" == jobs ]]; then COMPREPLY=($(compgen -W "rm delete" -- "$cur"))
+            else COMPREPLY=($(compgen -W "$(rakc "${sel[@]}" --timeout 2 list -q 2>/dev/null)" -- "$cur")); fi ;;
         telemetry|report)
             COMPREPLY=($(compgen -W "$(rakc "${sel[@]}" --timeout 2 runs -q 2>/dev/null)" -- "$cur")) ;;
     esac

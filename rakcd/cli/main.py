@@ -359,6 +359,21 @@ def cmd_list(args: argparse.Namespace) -> int:
         "no jobs uploaded yet: send one with rakc upload FILE")
 
 
+def cmd_jobs(args: argparse.Namespace) -> int:
+    """`rakc jobs rm ID...` (or `delete`): remove uploaded jobs; their runs keep their records."""
+    out = []
+    with _client(args) as c:
+        for job_id in args.job_ids:
+            res = c.request("delete_job", job_id=job_id)
+            out.append(res)
+            if not args.json:
+                name = f" ({res['name']})" if res.get("name") else ""
+                print(f"deleted {res.get('job_id')}{name}")
+    if args.json:
+        _print_json(out)
+    return ExitCode.OK
+
+
 def _job_id_arg(v: str) -> str:
     """A job id as typed (ids are strings such as 'j3f9a0c1d2e4b')."""
     return v
@@ -809,6 +824,12 @@ def build_parser() -> argparse.ArgumentParser:
              "  1    ex1_case_a_100ms  2026-12-14 19:02:11  4.00 s    puma562\n  $ rakc list -q   # ids only",
              (js,), cmd_list)
     sp.add_argument("-q", "--quiet", action="store_true", help="print only the job ids")
+
+    sp = add("jobs", "manage uploaded jobs: 'rakc jobs rm ID...' deletes them (runs keep their "
+             "records)", "  $ rakc jobs rm jc38b1ff1b9c\n  deleted jc38b1ff1b9c (ex1_case_a_100ms.yaml)",
+             (js,), cmd_jobs)
+    sp.add_argument("action", choices=("rm", "delete"), help="rm (or delete): remove the jobs")
+    sp.add_argument("job_ids", metavar="JOB", nargs="+", help="job id from 'rakc list'")
 
     sp = add("start", "start an uploaded job (the arm moves)",
              "  $ rakc start 1\n  1\n  $ rakc start 1 --follow    # and watch it to the end",

@@ -97,6 +97,7 @@ class ControlServer:
             "telemetry": daemon.cmd_telemetry,
             "reset_stats": daemon.cmd_reset_stats,
             "metrics": daemon.cmd_metrics,
+            "delete_job": daemon.cmd_delete_job,
         }
 
     # ------------------------------------------------------------------ socket

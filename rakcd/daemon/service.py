@@ -33,6 +33,7 @@ import numpy as np
 from . import mcapfile
 from .channel import Channel, ChannelClosed, pair
 from .commands import Commands
+from .jobremove import JobRemoval
 from .metrics import MetricsView
 from .status import StatusView
 from .config import Config
@@ -58,7 +59,7 @@ class ActiveRun:
         self.job_id, self.duration, self.meta, self.file = job_id, duration, meta, file
 
 
-class Service(Commands, StatusView, MetricsView):
+class Service(Commands, StatusView, MetricsView, JobRemoval):
     """The daemon's service half (one arm)."""
 
     def __init__(self, cfg: Config, notifier: Notifier | None = None,
