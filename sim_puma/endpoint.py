@@ -156,11 +156,11 @@ class Endpoint:
 
     # --- receiving ------------------------------------------------------------------------
     def handle(self, msg: Message, now: float, superseded: bool = False, after_gap: bool = False,
-               answer: bool = True) -> None:
+               answer: bool = True, backlog: int = 1) -> None:
         """Act on one decoded frame and answer it.
 
         ``superseded``: a SETPOINT of a backlog that is not acted on (recorded, not applied);
-        ``after_gap``: the newest SETPOINT of a backlog; ``answer``: send this frame's FEEDBACK
+        ``after_gap``: the newest SETPOINT of a backlog of ``backlog`` SETPOINTs; ``answer``: send this frame's FEEDBACK
         (False inside a backlog, which is answered once, see :meth:`_act`).
         """
         s = self.servo
@@ -171,7 +171,7 @@ class Endpoint:
                 s.superseded_total += 1
                 reports = []
             else:
-                reports = s.setpoint(msg.cycle, msg.q, msg.qd, now, after_gap)
+                reports = s.setpoint(msg.cycle, msg.q, msg.qd, now, after_gap, backlog)
             if self.recorder is not None:
                 self.recorder.rx(msg.seq, msg.cycle, now, msg.q, s.last_applied, s.last_outcome)
             self._send_faults(reports, now)
@@ -231,14 +231,15 @@ class Endpoint:
             return
         self.backlogs += 1
         reply_to = None
+        n_sp = sum(type(m) is Setpoint for m in msgs)
         for msg, (superseded, newest) in zip(msgs, backlog_plan(msgs)):
-            self._guarded(msg, now, superseded=superseded, after_gap=newest, answer=False)
+            self._guarded(msg, now, superseded=superseded, after_gap=newest, answer=False, backlog=n_sp)
             if type(msg) in _ANSWERED:
                 reply_to = msg.seq
         if reply_to is not None:
             self._feedback(now, reply_to)
 
-    def _guarded(self, msg: Message, now: float, **kw: bool) -> None:
+    def _guarded(self, msg: Message, now: float, **kw: bool | int) -> None:
         try:
             self.handle(msg, now, **kw)
         except Exception as e:  # a servo bug must not kill the servo: latch INTERNAL, go on

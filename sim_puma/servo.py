@@ -228,13 +228,14 @@ class ServoController:
                 and now - self._t_alive > GRACE_PERIODS * self.cfg.period_s)
 
     def setpoint(self, cycle: int, q: tuple[float, ...], qd: tuple[float, ...] | None,
-                 now: float, after_gap: bool = False) -> list[FaultReport]:
+                 now: float, after_gap: bool = False, backlog: int = 1) -> list[FaultReport]:
         """Check and follow one SETPOINT (angles rad, velocities rad/s).
 
         A stale SETPOINT (cycle not newer than the applied one) is ignored entirely: not
         applied, not a fault, and it does not feed the watchdog. ``after_gap``: this is the
-        newest set-point of a backlog (PROTOCOL.md 6.4); it is followed without velocity
-        feed-forward. Sets :attr:`last_applied` to whether it was accepted and is followed.
+        newest set-point of a backlog (PROTOCOL.md 6.4) of ``backlog`` SETPOINTs; it is followed
+        without velocity feed-forward, and its step may cover at least ``backlog`` periods (each
+        SETPOINT of the backlog stands for one of the controller's periods, 6.1). Sets :attr:`last_applied` to whether it was accepted and is followed.
         """
         cfg = self.cfg
         self.last_applied = False
@@ -259,6 +260,8 @@ class ServoController:
             self.missed_total += missed_now - self._consecutive
             self._t_alive = now
             self._consecutive = 0
+        if after_gap:
+            missed_now = max(missed_now, backlog - 1)
         cycles = step_cycles(cycle, self.applied_cycle, missed_now) if self._have_cycle else 1
         # The controller's periods between the two set-points: the time base of its velocity.
         span = min(cycles_elapsed(cycle, self.applied_cycle), MAX_SPAN) if self._have_cycle else 1

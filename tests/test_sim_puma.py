@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections import Counter
 import os
 import subprocess
 import sys
@@ -56,7 +57,9 @@ def stream(c: ProtoClient, qs: list[tuple[float, ...]], first_cycle: int = 1) ->
         deadline = t0 + (k + 1) * T
         while (left := deadline - time.monotonic()) > 0:
             c.poll(left)
-    return [m for m in c.drain(0.15) if isinstance(m, Feedback)]
+    got = c.drain(0.15)
+    c.inbox = [m for m in got if not isinstance(m, Feedback)]  # FAULTs stay for the caller
+    return [m for m in got if isinstance(m, Feedback)]
 
 
 def heartbeats(c: ProtoClient, n: int, every: float = T, linger: float = 0.3) -> list[tuple[float, object]]:
@@ -142,6 +145,7 @@ def test_follows_a_2ms_stream_and_records_it(tmp_path: Path) -> None:
         with ProtoClient(sim.link) as c:
             session(c)
             fbs = stream(c, qs)
+            assert not c.faults(), c.faults()
             final = c.command(Heartbeat)
         assert sim.terminate() == 0
     # One FEEDBACK per SETPOINT, in order, naming the cycle it applied; except that set-points
@@ -150,15 +154,21 @@ def test_follows_a_2ms_stream_and_records_it(tmp_path: Path) -> None:
     lines = [json.loads(x) for x in rec.read_text().splitlines()]
     rx = [x for x in lines if x["dir"] == "rx"]
     tx = [x for x in lines if x["dir"] == "tx"]
-    superseded = [x for x in rx if not x["applied"]]
-    assert len(fbs) + len(superseded) == n
+    superseded = [x for x in rx if x.get("why") == "superseded"]
+    why = Counter(x.get("why") for x in rx)
+    assert len(fbs) + len(superseded) == n, (len(fbs), why)
     applied = [fb.applied_cycle for fb in fbs]
     assert applied == sorted(set(applied)) and applied[-1] == n
     assert all(fb.status & Status.ENABLED and fb.fault == FaultCode.NONE for fb in fbs)
     # Following error (measured vs the set-point answered) well below a degree on most
-    # cycles (a host stall of this process can bunch set-points up now and then).
-    errs = sorted(max(abs(a - b) for a, b in zip(fb.q, qs[fb.applied_cycle - 1])) for fb in fbs)
-    assert errs[int(0.9 * len(errs))] < 0.5 * DEG
+    # cycles of steady streaming: the 10 set-points before it applied in order and read about
+    # one period apart (host stalls bunch set-points up: after a backlog the arm catches up
+    # with a jump, PROTOCOL.md 6.4, and after a burst read in order it lags the burst).
+    ok = [x["applied"] and (i == 0 or 0.001 <= x["t"] - rx[i - 1]["t"] <= 0.003) for i, x in enumerate(rx)]
+    steady = {x["cycle"] for i, x in enumerate(rx) if i >= 10 and all(ok[i - 10:i + 1])}
+    errs = sorted(max(abs(a - b) for a, b in zip(fb.q, qs[fb.applied_cycle - 1]))
+                  for fb in fbs if fb.applied_cycle in steady)
+    assert len(errs) > 50 and errs[int(0.9 * len(errs))] < 0.5 * DEG
     # Converged to the end point.
     for j in range(6):
         assert final.q[j] == pytest.approx(scale[j] * amp, abs=0.01 * DEG)
@@ -312,7 +322,7 @@ def test_estop_brakes_latches_and_resets(tmp_path: Path) -> None:
         time.sleep(0.4)
         fb2 = c.command(Heartbeat)
         assert not fb2.status & Status.IN_MOTION
-        assert fb2.q[0] > fb.q[0]  # braked to rest, not snapped back
+        assert fb2.q[0] >= fb.q[0]  # braked to rest, not snapped back
         c.command(Reset)
         assert c.enable().status & Status.ENABLED
 

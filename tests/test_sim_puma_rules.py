@@ -102,3 +102,28 @@ def test_setpoints_bunched_by_a_late_controller_are_judged_on_its_time_base() ->
     q103 = v * 0.1 + v * (103 * T - 0.2)
     assert s.setpoint(103, (q103,) + (0.0,) * 5, None, now, after_gap=True) == []
     assert s.state == ServoState.ENABLED and s.applied_cycle == 103
+
+
+def test_a_backlog_behind_a_late_setpoint_may_cover_its_own_periods() -> None:
+    # Set-point 100 was read late; 10 more (cycles 101-110, sent on time by the controller)
+    # come 3 ms after it as one backlog. The servo saw only 1 period pass since reading 100,
+    # but the backlog's 10 SETPOINTs are 10 of the controller's periods: the newest (10
+    # periods of motion at 108 deg/s, 2.2 deg) is within reach of them, not refused.
+    s = enabled(ServoConfig(miss_limit=100))
+    v = 108 * DEG
+    t = 0.0
+    for k in range(1, 101):  # accelerate to 108 deg/s over 0.2 s
+        t = k * T
+        s.advance(t)
+        assert s.setpoint(k, (0.5 * (v / 0.2) * t * t,) + (0.0,) * 5, None, t) == []
+    now = t + 3e-3
+    q110 = 0.5 * (v / 0.2) * 0.04 + v * (110 * T - 0.2)
+    assert s.gap(now) and s.advance(now) == []
+    assert s.setpoint(110, (q110,) + (0.0,) * 5, None, now, after_gap=True, backlog=10) == []
+    # Without the backlog's evidence, the same step would be refused.
+    s2 = enabled(ServoConfig(miss_limit=100))
+    for k in range(1, 101):
+        s2.advance(k * T)
+        s2.setpoint(k, (0.5 * (v / 0.2) * (k * T) ** 2,) + (0.0,) * 5, None, k * T)
+    s2.advance(now)
+    assert s2.setpoint(110, (q110,) + (0.0,) * 5, None, now, after_gap=True)[0].code == FaultCode.STEP_TOO_LARGE
