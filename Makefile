@@ -23,8 +23,9 @@ socat:
 	  (apt-get update -qq || true) && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; \
 	fi
 
+# A failure during a 20 ms watchdog fault of this VM's host stalls runs once more (tests/conftest.py).
 test: $(STAMP) socat
-	$(PY) -m pytest -q -p no:cacheprovider
+	$(PY) -m pytest -q -p no:cacheprovider --reruns 1 --only-rerun HostStallFault
 
 demo: $(STAMP)
 	$(VENV)/bin/rakc demo

@@ -26,6 +26,7 @@ import sys
 import tempfile
 import threading
 import time
+import weakref
 from pathlib import Path
 from typing import Any, Iterator, Sequence
 
@@ -144,6 +145,14 @@ class JsonLinesClient:
         self.close()
 
 
+#: words of a watchdog fault in rakcd's log (see Testbed.watchdog_faults)
+WATCHDOG_FAULT_WORDS = ("COMM_TIMEOUT", "no FEEDBACK from the servo")
+#: the watchdog fault lines of every Testbed closed in this process (tests' conftest reads it)
+WATCHDOG_FAULT_LINES: list[str] = []
+#: the Testbeds open now
+LIVE: "weakref.WeakSet[Testbed]" = weakref.WeakSet()
+
+
 class Testbed:
     """sim-puma on a pty + rakcd on that link, in a temporary directory.
 
@@ -206,6 +215,7 @@ class Testbed:
     # ------------------------------------------------------------------ lifecycle
 
     def __enter__(self) -> "Testbed":
+        LIVE.add(self)
         self.dir = Path(tempfile.mkdtemp(prefix="rakcd-tb-", dir=self.base_dir))
         self.link = str(self.dir / "servo")
         self.socket = str(self.dir / "rakcd.sock")
@@ -222,8 +232,22 @@ class Testbed:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    def watchdog_faults(self) -> list[str]:
+        """rakcd's log lines that latched a 20 ms watchdog fault (COMM_TIMEOUT at the servo,
+        FEEDBACK_TIMEOUT here): what this VM's host stalls cause now and then."""
+        try:
+            text = self.rakcd_log()
+        except OSError:
+            return []
+        return [ln for ln in text.splitlines() if "FAULT:" in ln and any(
+            w in ln for w in WATCHDOG_FAULT_WORDS)]
+
     def close(self) -> None:
         """Kill both processes and remove the directory (unless keep)."""
+        try:
+            WATCHDOG_FAULT_LINES.extend(self.watchdog_faults())
+        except Exception:  # never let the record keeping break a test's cleanup
+            pass
         if self._client is not None:
             try:
                 self._client.close()

@@ -1,5 +1,13 @@
 """Session-wide checks of the test suite.
 
+``HostStallFault`` (a report hook): a test that fails while rakcd's log shows a 20 ms watchdog
+fault (the servo's COMM_TIMEOUT, or our FEEDBACK_TIMEOUT at the servo's miss limit) gets that
+log line attached as the failure's cause. `make test` runs pytest with
+``--reruns 1 --only-rerun HostStallFault``: such a test runs once more; any other failure, or a
+second watchdog fault, fails. This VM's hypervisor stalls a process now and then for 20-60 ms,
+as long as the protocol's default watchdog; tests keep that default (bench/bench_isolation.py
+counts these faults per phase).
+
 ``no_process_left_behind`` (autouse, session scope): every process the tests start (rakcd's
 service and loop, its checker and multiprocessing's resource tracker, sim-puma, socat...)
 inherits the environment variable :data:`MARK` with this session's id. When the session ends,
@@ -18,6 +26,8 @@ import uuid
 from pathlib import Path
 
 import pytest
+
+from rakcd import testbed as _testbed
 
 MARK = "RAKCD_TEST_SESSION"
 GRACE_S = 10.0
@@ -64,3 +74,30 @@ def no_process_left_behind():
     if left:
         pytest.fail("the test session left processes behind:\n" + "\n".join(
             f"  pid {pid}: {cmd}" for pid, cmd in sorted(left.items())), pytrace=False)
+
+
+class HostStallFault(Exception):
+    """A test failure that coincided with a 20 ms watchdog fault in rakcd's log."""
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    item._watchdog_mark = len(_testbed.WATCHDOG_FAULT_LINES)
+    item._watchdog_live = {id(tb): len(tb.watchdog_faults()) for tb in list(_testbed.LIVE)}
+
+
+@pytest.hookimpl(hookwrapper=True, tryfirst=True)
+def pytest_runtest_makereport(item, call):
+    if call.when == "call" and call.excinfo is not None and not call.excinfo.errisinstance(
+            pytest.skip.Exception):
+        lines = _testbed.WATCHDOG_FAULT_LINES[getattr(item, "_watchdog_mark", 0):]
+        seen = getattr(item, "_watchdog_live", {})
+        for tb in list(_testbed.LIVE):  # open ones (fixtures): the lines since this test began
+            lines = lines + tb.watchdog_faults()[seen.get(id(tb), 0):]
+        if lines:
+            exc = call.excinfo.value
+            root = exc
+            while root.__cause__ is not None:
+                root = root.__cause__
+            root.__cause__ = HostStallFault("; ".join(dict.fromkeys(lines))[:500])
+    yield
