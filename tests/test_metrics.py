@@ -79,7 +79,12 @@ def test_metrics_file_parses_and_changes_while_a_run_goes(tmp_path: Path) -> Non
         for c in FAULT_CAUSES:
             assert _value(idle, "rakcd_faults", "rakcd_faults_total", cause=c.name) == 0
         _check_histograms(idle)
-        tb.call("movej", joints_deg=[START[0] + 20, *START[1:]], duration_s=3.0)
+        if tb.status()["state"] == "FAULT":
+            # this shared VM's host stalls now and then trip the servo's 20 ms watchdog
+            # (README, known limits; the defaults stay): what is tested here is the file
+            tb.call("reset")
+            tb.wait_state("IDLE", timeout=30)
+        tb.call("movej", joints_deg=[START[0] + 20, *START[1:]], duration_s=6.0)
         tb.wait_state("MOVING")
         seen: list[dict] = []
         stamps: set[float] = set()

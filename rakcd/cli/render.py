@@ -62,35 +62,42 @@ def fmt_deg(values: Any) -> str:
     return " ".join(f"{_num(v, '8.2f')}" for v in values) + "  deg"
 
 
-def run_line(run: dict[str, Any] | None, width: int = 30) -> str:
-    """One line about the running trajectory: id, name, time, progress bar, error, rate."""
+def run_lines(run: dict[str, Any] | None, width: int = 28) -> list[str]:
+    """The running trajectory in lines of at most 68 characters (80 with the 12-column label):
+    id and name; time, progress bar and rate; the position error now and its maximum so far."""
     if not run:
-        return "no run"
+        return ["no run"]
     prog = run.get("progress")
     if not isinstance(prog, (int, float)):
         t, d = run.get("t"), run.get("duration")
         prog = (t / d) if isinstance(t, (int, float)) and isinstance(d, (int, float)) and d > 0 else None
     pct = _num(100 * prog, ".0f", "%") if isinstance(prog, (int, float)) else "-"
-    return (f"run {run.get('run_id', '?')} {run.get('name', '')}  "
+    return [f"{run.get('run_id', '?')}  {run.get('name', '')}"[:68],
             f"t {_num(run.get('t'), '.2f')}/{_num(run.get('duration'), '.2f')} s  "
-            f"{progress_bar(prog, width)} {pct:>4}  "
-            f"err max {_num(run.get('error_mm_max'), '.3f', ' mm')}  "
-            f"rate {_num(run.get('rate'), '.2f')}")
+            f"{progress_bar(prog, width)} {pct:>4}  rate {_num(run.get('rate'), '.2f')}",
+            f"now {_num(run.get('error_mm'), '.3f', ' mm')}  "
+            f"max so far {_num(run.get('error_mm_max'), '.3f', ' mm')}  (position, max |e|)"]
+
+
+def run_line(run: dict[str, Any] | None, width: int = 28) -> str:
+    """:func:`run_lines` on one line."""
+    return "  ".join(run_lines(run, width))
 
 
 def loop_lines(loop: dict[str, Any] | None) -> list[str]:
-    """Two lines of loop statistics: wake-up lateness and overruns; compute, round trip, link."""
+    """Loop statistics, one kind per line (each under 68 characters): cycles and overruns,
+    wake-up lateness, compute, round trip, link counters."""
     if not loop:
         return ["-"]
     late = loop.get("lateness_us") or {}
     comp = loop.get("compute_us") or {}
     rtt = loop.get("rtt_us") or {}
-    return [f"cycles {loop.get('cycles', '-')}  lateness median {fmt_us(late.get('median'))} "
-            f"p99 {fmt_us(late.get('p99'))} p99.9 {fmt_us(late.get('p999'))} "
-            f"max {fmt_us(late.get('max'))}  overruns >0.5 ms {loop.get('overruns_over_0_5ms', '-')}"
-            f" >1 ms {loop.get('overruns_over_1ms', '-')}",
-            f"compute median {fmt_us(comp.get('median'))} p99 {fmt_us(comp.get('p99'))}  "
-            f"round trip median {fmt_us(rtt.get('median'))} p99 {fmt_us(rtt.get('p99'))}  "
+    return [f"cycles {loop.get('cycles', '-')}  overruns >0.5 ms "
+            f"{loop.get('overruns_over_0_5ms', '-')} >1 ms {loop.get('overruns_over_1ms', '-')}",
+            f"lateness median {fmt_us(late.get('median'))} p99 {fmt_us(late.get('p99'))} "
+            f"p99.9 {fmt_us(late.get('p999'))} max {fmt_us(late.get('max'))}",
+            f"compute median {fmt_us(comp.get('median'))} p99 {fmt_us(comp.get('p99'))}",
+            f"round trip median {fmt_us(rtt.get('median'))} p99 {fmt_us(rtt.get('p99'))}",
             f"frames sent {loop.get('frames_sent', '-')}  bad frames {loop.get('bad_frames', '-')}  "
             f"missed feedback {loop.get('missed_feedback', '-')}"]
 
@@ -124,7 +131,9 @@ def status_lines(st: dict[str, Any], tty: bool = False) -> list[str]:
                      + (f"  servo: {ident}" if ident else ""))
     lines.append(f"joints:     {fmt_deg(st.get('joints_deg'))}")
     lines.append(f"commanded:  {fmt_deg(st.get('commanded_deg'))}")
-    lines.append(f"run:        {run_line(st.get('run'))}")
+    rl = run_lines(st.get("run"))
+    lines.append(f"run:        {rl[0]}")
+    lines += [f"{'error:' if x.startswith('now ') else '':<12}{x}" for x in rl[1:]]
     ll = loop_lines(st.get("loop"))
     lines.append(f"loop:       {ll[0]}")
     lines += [f"            {x}" for x in ll[1:]]
@@ -151,6 +160,7 @@ def watch_plain(ev: dict[str, Any]) -> str:
         prog = run.get("progress")
         parts += [f"run={run.get('run_id', '?')}", f"t_s={_num(run.get('t'), '.3f')}",
                   f"progress_pct={_num(100 * prog, '.1f') if isinstance(prog, (int, float)) else '-'}",
+                  f"err_mm={_num(run.get('error_mm'), '.3f')}",
                   f"err_max_mm={_num(run.get('error_mm_max'), '.3f')}",
                   f"rate={_num(run.get('rate'), '.2f')}"]
     parts += [f"cycles={loop.get('cycles', '-')}",

@@ -57,6 +57,11 @@ class ActiveRun:
                  duration: float, meta: dict[str, Any], file: RunFile) -> None:
         self.serial, self.run_id, self.kind, self.name = serial, run_id, kind, name
         self.job_id, self.duration, self.meta, self.file = job_id, duration, meta, file
+        units = meta.get("row_units") or []  # ring columns of the position rows' error (m)
+        self.err_cols = [int(file._order[file.columns.index(f"e_{i + 1}")])
+                         for i, u in enumerate(units) if u in ("m", "mm")
+                         and f"e_{i + 1}" in file.columns]
+        self.err_now_m: float | None = None  # max |e| of the position rows, last drained row
 
 
 class Service(Commands, StatusView, MetricsView, JobRemoval):
@@ -329,7 +334,10 @@ class Service(Commands, StatusView, MetricsView, JobRemoval):
             for s in np.unique(serials):
                 r = runs.get(int(s))
                 if r is not None:
-                    r.file.append(rows[serials == s])
+                    mine = rows[serials == s]
+                    r.file.append(mine)
+                    if r.err_cols:
+                        r.err_now_m = float(np.abs(mine[-1, r.err_cols]).max())
 
     def _end_run(self, r: ActiveRun, msg: dict[str, Any]) -> None:
         meta = dict(r.meta)

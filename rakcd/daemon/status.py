@@ -66,6 +66,8 @@ class StatusView:
                        "t": round(t, 4), "duration": r.duration,
                        "progress": round(min(1.0, t / r.duration), 4) if r.duration else 1.0,
                        "error_mm_max": round(float(f[F["run_err_max_m"]]) * 1000.0, 4),
+                       "error_mm": (round(r.err_now_m * 1000.0, 4) if r.err_now_m is not None
+                                    and r.err_now_m == r.err_now_m else None),  # latest row
                        "rate": round(float(f[F["run_rate"]]), 4),
                        "cycles": int(f[F["run_cycles"]])}
         out = {
