@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from rakcd.testbed import Testbed
+from rakcd.testbed import JsonLinesClient, Testbed
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "bench"))
@@ -73,7 +73,10 @@ def test_a_motion_under_full_client_load_completes_with_every_row_on_disk(tmp_pa
             while load.job_id is None and not load.errors and time.monotonic() < deadline:
                 time.sleep(0.05)
             assert load.job_id is not None, load.errors
-            runs.append(tb.call("start", job_id=load.job_id)["run_id"])
+            with JsonLinesClient(tb.socket, timeout=300) as c:  # checked again from here: slow
+                r = c.request("start", job_id=load.job_id)
+            assert r["ok"], r
+            runs.append(r["result"]["run_id"])
             st = tb.wait_state("IDLE", "FAULT", timeout=60)
             assert st["state"] == "IDLE", st
         finally:
