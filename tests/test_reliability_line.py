@@ -100,10 +100,17 @@ def test_corruption_rides_through_and_corrupt_frames_are_never_acted_on(tmp_path
         time.sleep(0.1)
         c1 = _loop(tb)
         p1 = tb.proxy.stats()["dirs"]
-        assert st["state"] == "IDLE" and st["cause"] == "MOTION_DONE", st
-        assert st["fault"] is None
-        for got, want in zip(st["joints_deg"], [30, -10, 20, 0, 0, 0]):
-            assert got == pytest.approx(want, abs=0.05)
+        # At 1e-2 per byte ~40 % of the frames are spoilt: ten in a row (20 ms) happen, and the
+        # protocol's watchdogs must then stop the motion (FEEDBACK_TIMEOUT here at the servo's
+        # miss limit, or the servo's COMM_TIMEOUT). Either way no corrupt frame is acted on.
+        watchdog = (st["state"] == "FAULT" and rate >= 1e-2 and (
+            st["cause"] in ("FEEDBACK_TIMEOUT", "FEEDBACK_STALE")
+            or "COMM_TIMEOUT" in (st["fault"] or {}).get("message", "")))
+        if not watchdog:
+            assert st["state"] == "IDLE" and st["cause"] == "MOTION_DONE", st
+            assert st["fault"] is None
+            for got, want in zip(st["joints_deg"], [30, -10, 20, 0, 0, 0]):
+                assert got == pytest.approx(want, abs=0.05)
         flips_a2b = p1["a2b"]["bytes_corrupted"] - p0["a2b"]["bytes_corrupted"]
         flips_b2a = p1["b2a"]["bytes_corrupted"] - p0["b2a"]["bytes_corrupted"]
         d = _delta(c0, c1)
