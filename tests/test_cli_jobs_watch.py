@@ -1,5 +1,7 @@
-"""`rakc jobs rm ID` (the `delete_job` socket command) and `rakc watch`'s error line (issue 15),
-through the real path: rakcd + sim-puma on a pty (rakcd.testbed), `rakc` as a subprocess.
+"""`rakc jobs rm ID` (the `delete_job` socket command), `rakc watch`'s error line within 80
+columns and `watch --until-done` with no run going (issue 15), through the real path: rakcd +
+sim-puma on a pty (rakcd.testbed), `rakc` as a subprocess; the 80-column frame also as a unit
+test of the renderer with the widest values.
 """
 
 from __future__ import annotations
@@ -151,3 +153,20 @@ def test_watch_on_an_80_column_terminal_shows_the_current_and_max_error(tmp_path
         assert maxes == sorted(maxes) and maxes[-1] > 0.1          # a running maximum
         assert len({now for now, _ in errs}) > 2                   # the current error moves
         assert any(now < mx - 0.05 for now, mx in errs)            # and is not the maximum
+
+
+def test_watch_until_done_returns_at_once_when_no_run_is_going(tmp_path: Path) -> None:
+    with Testbed(sim_args=["--start-deg=10,-20,30,5,-5,15"], base_dir=tmp_path) as tb:
+        r = rakc(tb, "watch", "--until-done", "--interval", "0.2")
+        assert r.returncode == 0 and "none has run yet" in r.stderr, r.stderr
+        assert "state=IDLE" in r.stdout
+        _idle(tb)
+        run_id = tb.call("movej", joints_deg=[12, -20, 30, 5, -5, 15], duration_s=1.0)["run_id"]
+        r = rakc(tb, "watch", "--until-done", "--interval", "0.2")   # follows the move
+        assert r.stdout.count("state=") >= 1
+        st = tb.wait_state("IDLE", "FAULT", timeout=30)
+        time.sleep(0.5)
+        r = rakc(tb, "watch", "--until-done", "--interval", "0.2")   # after it: at once
+        outcome = next(x for x in tb.call("runs")["runs"] if x["run_id"] == run_id)["outcome"]
+        assert f"the latest, {run_id}, ended: {outcome}" in r.stderr, (r.stderr, st)
+        assert r.returncode == (5 if outcome == "fault" else 0)

@@ -222,10 +222,25 @@ def _outcome_running(outcome: Any) -> bool:
     return outcome in (None, "", "running", "RUNNING", "moving", "MOVING", "held", "HELD")
 
 
+def _no_run_going(args: argparse.Namespace) -> int:
+    """`watch --until-done` with no run going: say so and exit with the latest run's outcome
+    (5 if it faulted: `rakc start J; rakc watch --until-done` then tells a run that faulted at
+    once from one that completed)."""
+    runs = [r for r in _request(args, "runs").get("runs") or [] if isinstance(r, dict)]
+    latest = runs[-1] if runs else None
+    if latest is None:
+        _err("no run is going, and none has run yet: nothing to wait for")
+        return ExitCode.OK
+    outcome = latest.get("outcome")
+    _err(f"no run is going; the latest, {latest.get('run_id')}, ended: {outcome or 'unknown'}")
+    return ExitCode.FAULT if _outcome_failed(outcome) else ExitCode.OK
+
+
 def _follow(args: argparse.Namespace, run_id: Any, screen: _Screen | None = None) -> int:
     """Show the live view until run `run_id` ends; return the exit code (0 done, 5 fault).
 
-    `run_id` None follows the next run seen (the current one, or the next to start).
+    `run_id` None (`watch --until-done`) follows the run going now; when none is, it returns
+    at once with the latest run's outcome (:func:`_no_run_going`).
     """
     screen = screen or _Screen(args)
     interval = getattr(args, "interval", None) or (0.2 if screen.tty else 1.0)
@@ -238,15 +253,19 @@ def _follow(args: argparse.Namespace, run_id: Any, screen: _Screen | None = None
                 screen.show(ev)
                 run = ev.get("run") or None
                 rid = run.get("run_id") if isinstance(run, dict) else None
-                if run_id is None:          # watch --until-done: wait for a run to follow
+                if run_id is None:          # watch --until-done: the run going now, if any
                     if rid is None:
-                        continue
+                        if render.state_name(ev) in ("MOVING", "STOPPING", "HELD"):
+                            continue        # a run being installed: its id comes next
+                        break               # no run is going: nothing to wait for
                     run_id = rid
                 if rid == run_id and render.state_name(ev) != "FAULT":
                     continue                # still running (or held)
                 break                       # it ended: completed, stopped or faulted
     finally:
         screen.close()
+    if run_id is None:
+        return _no_run_going(args)
     fault = render.state_name(last) == "FAULT"
     entry = _run_outcome(args, run_id) if run_id is not None else None
     # The daemon writes the run's record just after the state changes: give it a moment.
@@ -863,11 +882,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = add("watch", "live view: state, progress bar, tracking error and loop statistics",
              "  $ rakc watch                  # redraws in place; Ctrl-C to quit\n"
-             "  $ rakc watch --until-done     # quit when the current (or next) run ends\n"
+             "  $ rakc watch --until-done     # quit when the current run ends (at once: none)\n"
              "  $ rakc watch | tee log.txt    # plain key=value lines when piped",
              (), cmd_watch)
     sp.add_argument("--until-done", action="store_true",
-                    help="exit when the current run (or the next one to start) ends; 5 if it faults")
+                    help="exit when the current run ends, 5 if it faults; with no run going, "
+                    "at once with the latest run's outcome")
     sp.add_argument("--interval", metavar="S", type=_positive_float, default=None,
                     help="seconds between updates (default 0.2 on a terminal, 1 when piped)")
     sp.add_argument("--json", action="store_true", help="one JSON object per update")
