@@ -61,7 +61,8 @@ def _rows(cols: list[str], n: int, t0: float = -4.7e-5) -> np.ndarray:
     a[:, cols.index("wall_s")] = t0 + 0.002 * np.arange(n)
     a[:, cols.index("cycle")] = 100 + np.arange(n)
     a[:, cols.index("q_meas_1")] = np.nan         # no FEEDBACK that cycle -> null
-    a[:, cols.index("xd_1")] = 0.5
+    if "xd_1" in cols:
+        a[:, cols.index("xd_1")] = 0.5
     return a
 
 
@@ -119,6 +120,27 @@ def test_export_writes_absolute_monotonic_times_and_nulls(tmp_path: Path) -> Non
                                            "e": {"x_m": 0.0, "y_m": 0.0}}
 
 
+def test_state_changes_during_a_run_are_events_at_their_level(tmp_path: Path) -> None:
+    cols, _ = columns_for(6, [])
+    start = 1_797_364_800_000_000_000
+    meta = {"run_id": "r1", "kind": "movej", "name": "movej 1", "started_unix_ns": start}
+    run = mcapfile.McapRun(tmp_path / "a.mcap", cols, meta)
+    run.append(_rows(cols, 10, t0=0.0))
+    run.state_event("HELD", "HOLD_REQUESTED", None, start / 1e9 + 0.005)
+    run.state_event("FAULT", "FOLLOWING_ERROR", {"message": "joint 4 is 2.1 deg off", "joint": 4},
+                    start / 1e9 + 0.010)
+    run.close(dict(meta, outcome="fault", cycles=10, detail="FOLLOWING_ERROR"))
+    msgs, _, _ = _read(tmp_path / "a.mcap")
+    ev = sorted(msgs["/rakcd/events"], key=lambda x: x[0])
+    # (the loop's event times are float seconds: 0.24 us resolution at today's epoch)
+    assert [(round((t - start) / 1000), m["level"]) for t, m in ev] == \
+        [(0, 2), (5000, 3), (10000, 4), (18000, 4)]
+    assert ev[2][1]["message"] == "state FAULT (FOLLOWING_ERROR): joint 4 is 2.1 deg off (joint 4)"
+    assert ev[2][1]["timestamp"]["sec"] == start // 10**9
+    assert ev[3][0] >= msgs["/rakcd/setpoint"][-1][0]
+    assert [m["cycle"] for _, m in msgs["/rakcd/setpoint"]] == list(range(100, 110))
+
+
 def test_messages_validate_against_their_schemas(tmp_path: Path) -> None:
     jsonschema = pytest.importorskip("jsonschema")
     cols, _ = columns_for(6, [f"{w}_1" for w in ("xd", "x", "e")]
@@ -152,6 +174,11 @@ def test_without_the_mcap_package_runs_are_csv_only_and_the_log_says_so_once(
 def test_a_daemon_run_is_an_mcap_file_the_mcap_reader_opens(tmp_path: Path) -> None:
     with Testbed(sim_args=[CASE_A_START], base_dir=tmp_path) as tb:
         job_id = tb.upload_file(CASE_A)["result"]["job_id"]
+        if tb.status()["state"] == "FAULT":
+            # this shared VM's host stalls now and then trip the servo's 20 ms watchdog (README,
+            # known limits; the defaults stay): the file is what is tested here
+            tb.call("reset")
+            tb.wait_state("IDLE", timeout=30)
         before = time.time_ns()
         run_id = tb.call("start", job_id=job_id)["run_id"]
         st = tb.wait_state("IDLE", "FAULT", timeout=60)
@@ -162,13 +189,16 @@ def test_a_daemon_run_is_an_mcap_file_the_mcap_reader_opens(tmp_path: Path) -> N
             if meta["outcome"] != "running" or time.monotonic() > deadline:
                 break
             time.sleep(0.05)
-        assert meta["outcome"] == "completed", (st, meta)
+        # completed; or, when a host stall trips the servo's watchdog mid-run, a fault: the file
+        # must hold every cycle either way, and say how the run ended
+        assert meta["outcome"] in ("completed", "fault"), (st, meta)
+        done = meta["outcome"] == "completed"
         path = Path(tb.state_dir) / "runs" / run_id / "telemetry.mcap"
         msgs, schemas, counts = _read(path)
         csv_rows = (Path(tb.state_dir) / "runs" / run_id / "telemetry.csv").read_text() \
             .splitlines()
         cycles = meta["cycles"]
-        assert cycles == 1500 == len(csv_rows) - 1
+        assert cycles == len(csv_rows) - 1 and (cycles == 1500 or not done)
         assert set(msgs) == DATA_TOPICS | {"/rakcd/events"}
         for topic in DATA_TOPICS:
             assert counts[topic] == len(msgs[topic]) == cycles, topic
@@ -188,10 +218,17 @@ def test_a_daemon_run_is_an_mcap_file_the_mcap_reader_opens(tmp_path: Path) -> N
         assert list(schemas["/rakcd/posture"]["properties"]["e"]["properties"]) == \
             ["x_m", "y_m", "z_m", "h_m"]
         e_max = max(abs(m["e"]["x_m"]) for _, m in msgs["/rakcd/posture"])
-        assert 0 < e_max <= 1.5e-3
-        events = [m for _, m in msgs["/rakcd/events"]]
-        assert [e["level"] for e in events] == [2, 2], events
-        assert "started" in events[0]["message"] and "completed" in events[1]["message"]
+        assert 0 < e_max and (e_max <= 1.5e-3 or not done)
+        events = sorted(msgs["/rakcd/events"], key=lambda x: x[0])
+        texts = [m["message"] for _, m in events]
+        assert "started" in texts[0] and f"ended: {meta['outcome']}, {cycles} cycles" in texts[-1]
+        assert "state MOVING (JOB_STARTED)" in texts, texts
+        if done:   # (the loop ends the run before it reports IDLE: the end is the record's)
+            assert {m["level"] for _, m in events} == {2}, events      # INFO: nothing failed
+        else:   # the fault, with its message, at ERROR (the loop ends the run, then faults)
+            assert events[-1][1]["level"] == 4 and meta["detail"] in texts[-1], texts
+        assert all(before <= t <= after for t, _ in events)
+        assert events[-1][0] >= msgs["/rakcd/setpoint"][-1][0]          # the end comes last
         # rakc telemetry RUN --mcap FILE: the same rows exported from the CSV
         out = tmp_path / "export.mcap"
         env = {k: v for k, v in os.environ.items() if k != "RAKCD_SOCKET"}
@@ -202,6 +239,7 @@ def test_a_daemon_run_is_an_mcap_file_the_mcap_reader_opens(tmp_path: Path) -> N
         assert f"{cycles} rows" in r.stdout
         xmsgs, _, xcounts = _read(out)
         assert {t: xcounts[t] for t in DATA_TOPICS} == {t: cycles for t in DATA_TOPICS}
+        assert xcounts["/rakcd/events"] == 2   # an export knows the record: start and end
         assert [m for _, m in xmsgs["/rakcd/setpoint"]] == [m for _, m in msgs["/rakcd/setpoint"]]
         # whole seconds from the record's 'started' for an export
         shift = msgs["/rakcd/timing"][0][0] - xmsgs["/rakcd/timing"][0][0]

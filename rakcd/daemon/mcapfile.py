@@ -17,8 +17,10 @@ topic                     schema              fields (SI units, named in the fie
                                               ``det_j``, ``bound`` (null when not computed)
 ``/rakcd/timing``         ``rakcd.LoopTiming``  ``cycle``, ``compute_us``, ``lateness_us``,
                                               ``rtt_us``
-``/rakcd/events``         ``foxglove.Log``    the run's start, end, outcome and fault (from the
-                                              run record when the run ends)
+``/rakcd/events``         ``foxglove.Log``    the run's start; the daemon's state changes while it
+                                              streams (HELD, STOPPING, a FAULT with its message);
+                                              its end: outcome, fault detail, rows lost (from the
+                                              run record)
 ========================  ==================  ===================================================
 
 (``/rakcd/posture`` and ``/rakcd/diagnostics`` only for job runs: a ``movej`` has neither.)
@@ -44,6 +46,7 @@ import logging
 import operator
 import os
 import re
+import threading
 import time
 from pathlib import Path
 from typing import Any, BinaryIO, Sequence
@@ -239,6 +242,9 @@ class McapRun:
         self.errors = 0
         self.last_ns = self.start_ns
         self._seq = 0
+        self._event_ns = self.start_ns  # the latest event (the end is logged after it)
+        self._lock = threading.Lock()  # rows come from the pump, state events from the pump
+        # and from the service's other threads (a loop that died)
 
     def _open(self) -> None:
         from mcap.writer import CompressionType, Writer
@@ -271,6 +277,10 @@ class McapRun:
         """Rows (CSV column order, SI) -> one message per channel per row."""
         if not len(vals) or self.errors:
             return
+        with self._lock:
+            self._append(vals)
+
+    def _append(self, vals: np.ndarray) -> None:
         try:
             self.ensure_open()
             w = self._writer
@@ -286,6 +296,27 @@ class McapRun:
         except Exception as exc:  # noqa: BLE001 - telemetry must never stop the run
             self._failed(exc, len(vals))
 
+    def state_event(self, state: str, cause: str, fault: dict[str, Any] | None,
+                    since_s: float | None) -> None:
+        """A state change of the daemon during the run (its time ``since_s``, s since the
+        epoch, from the loop's event) on the events channel: ERROR for FAULT, with its message."""
+        if self.errors:
+            return
+        text = f"state {state} ({cause})"
+        if state == "FAULT" and fault:
+            joint = fault.get("joint")
+            text += f": {fault.get('message', '')}" + (f" (joint {joint})" if joint else "")
+        level = LEVEL_ERROR if state == "FAULT" else (
+            LEVEL_WARNING if state in ("HELD", "STOPPING") else LEVEL_INFO)
+        t = max(int((since_s or 0.0) * 1e9), self.start_ns)
+        with self._lock:
+            try:
+                self.ensure_open()
+                self._log(t, level, text)
+                self._event_ns = max(self._event_ns, t)
+            except Exception as exc:  # noqa: BLE001
+                self._failed(exc, 1)
+
     def _log(self, t_ns: int, level: int, text: str) -> None:
         msg = {"timestamp": {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000},
                "level": level, "message": text, "name": "rakcd", "file": "", "line": 0}
@@ -293,13 +324,17 @@ class McapRun:
 
     def close(self, meta: dict[str, Any] | None = None) -> None:
         """Write the end of the run (from its final record ``meta``), the summary; close."""
+        with self._lock:
+            self._close(meta)
+
+    def _close(self, meta: dict[str, Any] | None) -> None:
         if self._writer is None:
             return
         try:
             if meta is not None and not self.errors:
                 for t, level, text in run_events(dict(self.meta, **meta), self.start_ns,
                                                  self.last_ns)[1:]:
-                    self._log(max(t, self.last_ns), level, text)
+                    self._log(max(t, self.last_ns, self._event_ns), level, text)
             self._writer.finish()
         except Exception as exc:  # noqa: BLE001
             self._failed(exc, 1)

@@ -310,6 +310,10 @@ class Service(Commands, StatusView, MetricsView, JobRemoval):
     def _set_view(self, state: State, cause: Cause, since: float | None) -> None:
         if state == State.FAULT and (self.state, self.cause) != (state, cause):
             self.faults_by_cause[cause.name] = self.faults_by_cause.get(cause.name, 0) + 1
+        with self._rlock:  # the runs' MCAP event channels
+            mcaps = [r.file.mcap for r in self._runs.values() if r.file.mcap is not None]
+        for m in mcaps:
+            m.state_event(state.name, cause.name, self.fault, since)
         self.state, self.cause = state, cause
         self.state_since = since or time.time()
         text = f"{state.name} ({cause.name})"
