@@ -39,9 +39,26 @@ class ServerError(Exception):
     """The control socket cannot be served (names the path and the reason)."""
 
 
+#: rows of a response's ``result.rows`` encoded per json.dumps call: one call holds the GIL
+#: throughout (a 20000-row telemetry page: ~450 ms on this VM), which would hold up every
+#: other thread of the service, a ``stop`` among them; slices of this many take a few ms each
+ROWS_PER_ENCODE = 200
+
+
 def _dumps(obj: Any) -> bytes:
-    return (json.dumps(obj, separators=(",", ":"), allow_nan=False, default=_default)
-            + "\n").encode()
+    res = obj.get("result") if isinstance(obj, dict) else None
+    rows = res.get("rows") if isinstance(res, dict) else None
+    if not isinstance(rows, list) or len(rows) <= ROWS_PER_ENCODE:
+        return (_enc(obj) + "\n").encode()
+    shell = dict(obj, result={**{k: v for k, v in res.items() if k != "rows"}, "rows": []})
+    head, marker, tail = _enc(shell).rpartition('"rows":[]')   # the last key: rows
+    parts = [_enc(rows[i:i + ROWS_PER_ENCODE])[1:-1]            # the GIL can pass between
+             for i in range(0, len(rows), ROWS_PER_ENCODE)]
+    return "".join((head, '"rows":[', ",".join(parts), "]", tail, "\n")).encode()
+
+
+def _enc(obj: Any) -> str:
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False, default=_default)
 
 
 def _default(o: Any) -> Any:
