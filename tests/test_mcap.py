@@ -5,8 +5,9 @@ The real path: rakcd + sim-puma on a pty (rakcd.testbed) run the paper's Example
 file the service wrote holds one channel per kind with a JSON schema, one message per cycle on
 each (= the run record's cycles and the CSV's rows), absolute nanosecond timestamps within the
 wall-clock window of the run and never decreasing, the posture rows named with their units, and
-the run's start and end on the events channel. Unit tests: the channel layout, the events of
-a run record, a file without the mcap package.
+the run's start and end on the events channel; ``rakc telemetry RUN --mcap`` exports the same
+messages; a daemon without the mcap package records CSV and logs why, once. Unit tests: the
+channel layout, nulls, the events of a run record and of state changes, schema validation.
 """
 
 from __future__ import annotations
@@ -244,3 +245,29 @@ def test_a_daemon_run_is_an_mcap_file_the_mcap_reader_opens(tmp_path: Path) -> N
         # whole seconds from the record's 'started' for an export
         shift = msgs["/rakcd/timing"][0][0] - xmsgs["/rakcd/timing"][0][0]
         assert 0 <= shift < 1_000_000_000
+
+
+def test_without_mcap_a_daemon_records_csv_and_says_once_why(tmp_path: Path) -> None:
+    block = tmp_path / "block" / "mcap"
+    block.mkdir(parents=True)
+    (block / "__init__.py").write_text("raise ImportError('No module named mcap (test)')\n")
+    env = {"PYTHONPATH": os.pathsep.join([str(block.parent), str(REPO)])}
+    with Testbed(sim_args=["--start-deg=10,-20,30,5,-5,15"], base_dir=tmp_path,
+                 rakcd_env=env) as tb:
+        runs = []
+        for target in (12.0, 10.0):
+            if tb.status()["state"] == "FAULT":   # a host stall (README, known limits)
+                tb.call("reset")
+                tb.wait_state("IDLE", timeout=30)
+            runs.append(tb.call("movej", joints_deg=[target, -20, 30, 5, -5, 15],
+                                duration_s=0.5)["run_id"])
+            tb.wait_state("IDLE", "FAULT", timeout=30)
+        assert tb.stop_rakcd() == 0
+        for run_id in runs:
+            d = Path(tb.state_dir) / "runs" / run_id
+            meta = json.loads((d / "meta.json").read_text())
+            assert meta["cycles"] > 0
+            assert len((d / "telemetry.csv").read_text().splitlines()) == meta["cycles"] + 1
+            assert not (d / "telemetry.mcap").exists()
+        why = [x for x in tb.rakcd_log().splitlines() if "no telemetry.mcap" in x]
+        assert len(why) == 1 and "WARNING" in why[0] and "rakcd[mcap]" in why[0], why
