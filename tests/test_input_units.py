@@ -1,0 +1,137 @@
+"""Fast unit tests of the input surface's pure parts (issue 13): ranges, the jobs-dir reader,
+the stored-job digest, the state directory's lock and in-place record, the chunked encoder."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from rakcd.daemon import ranges as R
+from rakcd.daemon.jobfiles import (REFUSED, FileRefused, StoredFiles, UploadFiles,
+                                   bundle_digest, check_files_arg, read_jobs_dir_file)
+from rakcd.daemon.server import ROWS_PER_ENCODE, _dumps
+from rakcd.daemon.states import ErrorCode, RequestError
+from rakcd.daemon.store import RECORD_BYTES, Store, StoreError, _overwrite
+
+
+def test_numbers_are_compared_without_float_overflow_and_printed_short() -> None:
+    huge = 10 ** 400
+    assert not R.in_range(huge, -720, 720) and not R.in_range(float("nan"), 0, 1)
+    assert not R.in_range(True, 0, 2) and R.in_range(3, 0, 3)
+    assert R.fmt_num(huge) == "a 401-digit integer" and R.fmt_num(1e-300) == "1e-300"
+    with pytest.raises(RequestError) as e:
+        R.request_number({"d": huge}, "d", 0.01, 3600, "s", "movej")
+    assert e.value.code == ErrorCode.BAD_REQUEST and "401-digit" in e.value.message
+    with pytest.raises(RequestError):
+        R.request_numbers({"j": [0, 0, 1e308]}, "j", 3, -720, 720, "deg", "movej")
+    assert R.request_numbers({"j": [1, 2.5]}, "j", 2, -720, 720, "deg", "movej") == [1.0, 2.5]
+    with pytest.raises(RequestError):
+        R.request_text({"name": "x" * 201}, "name", 200, "upload")
+
+
+def test_job_ranges_name_the_field_and_survive_aliases() -> None:
+    doc = yaml.safe_load("controller: {jacobian_period_ms: 1e308}\n")
+    assert R.check_job_ranges(doc)[0] == "controller.jacobian_period_ms"
+    doc = yaml.safe_load("trajectory: [{type: cycloidal, by: [1, 2.0e+300]}]\n")
+    field, msg = R.check_job_ranges(doc)
+    assert field == "trajectory[0].by[1]" and "2e+300" in msg
+    assert R.check_job_ranges(yaml.safe_load("controller: {jacobian_period_ms: never}")) is None
+    bomb = "a: &a [1e308, 2]\nb: &b [*a, *a, *a]\nc: [*b, *b, *b]\n"   # shared, not copied
+    assert R.check_job_ranges(yaml.safe_load(bomb)) is None          # no ranged field in it
+    nested = {"l0": []}
+    cur = nested["l0"]
+    for _ in range(30):                    # 2**30 paths if aliases were walked again
+        nxt: list = []
+        cur.extend([nxt, nxt])
+        cur = nxt
+    assert R.check_job_ranges(nested) is None
+
+
+def test_jobs_dir_reader_refuses_alike_everything_but_regular_files_inside(tmp_path: Path) -> None:
+    root = tmp_path / "jobs"
+    root.mkdir()
+    (root / "ok.csv").write_text("t_s,x\n0,0\n")
+    (tmp_path / "secret.csv").write_text("root:x:0:0\n")
+    os.symlink(tmp_path / "secret.csv", root / "out.csv")
+    os.symlink("/dev/zero", root / "zero.csv")
+    os.mkfifo(root / "fifo.csv")
+    assert read_jobs_dir_file(str(root), "ok.csv") == "t_s,x\n0,0\n"
+    assert read_jobs_dir_file(str(root), str(root / "ok.csv")) == "t_s,x\n0,0\n"
+    for ref in ("out.csv", "zero.csv", "fifo.csv", "missing.csv", "../secret.csv",
+                str(tmp_path / "secret.csv"), "/etc/passwd", "", "a\0b", "."):
+        with pytest.raises(FileRefused) as e:
+            read_jobs_dir_file(str(root), ref)
+        assert e.value.strerror == REFUSED, ref
+    with open(root / "big.csv", "wb") as f:
+        f.truncate(2000)
+    with pytest.raises(FileRefused, match="larger than 1000 bytes"):
+        read_jobs_dir_file(str(root), "big.csv", max_bytes=1000)
+
+
+def test_upload_reader_prefers_sent_files_and_stored_reader_serves_only_them(
+        tmp_path: Path) -> None:
+    r = UploadFiles({"a.csv": "sent"}, None)
+    assert r("a.csv") == "sent" and r.used == {"a.csv": "sent"}
+    with pytest.raises(FileRefused):
+        r("b.csv")                          # no jobs_dir: nothing from disk
+    s = StoredFiles({"a.csv": "sent"})
+    assert s("a.csv") == "sent"
+    with pytest.raises(FileRefused):
+        s("other.csv")
+    with pytest.raises(ValueError):
+        check_files_arg({"a": 1})
+    assert check_files_arg(None) == {}
+
+
+def test_bundle_digest_covers_every_part() -> None:
+    base = bundle_digest("yaml", "n", "text", {"a": "1"})
+    assert base == bundle_digest("yaml", "n", "text", {"a": "1"})
+    others = {bundle_digest("csv", "n", "text", {"a": "1"}), bundle_digest("yaml", "m", "text", {"a": "1"}),
+              bundle_digest("yaml", "n", "texts", {"a": "1"}), bundle_digest("yaml", "n", "text", {"a": "2"}),
+              bundle_digest("yaml", "n", "text", {})}
+    assert base not in others and len(others) == 5
+
+
+def test_store_keeps_the_files_and_refuses_changed_bytes(tmp_path: Path) -> None:
+    st = Store(tmp_path / "state")
+    meta = st.save_job("j.yaml", "yaml", "name: j\n", {}, files={"s.csv": "0,0\n"})
+    got = st.load_job(meta["job_id"])
+    assert got is not None and got[2] == {"s.csv": "0,0\n"}
+    (tmp_path / "state" / "jobs" / meta["job_id"] / "files.json").write_text('{"s.csv": "9,9"}')
+    with pytest.raises(StoreError, match="changed on disk"):
+        st.load_job(meta["job_id"])
+
+
+def test_a_second_process_cannot_lock_the_state_dir(tmp_path: Path) -> None:
+    Store(tmp_path / "state")   # held by this process until it exits
+    code = ("import sys; from rakcd.daemon.store import Store, StoreError\n"
+            f"try: Store({str(tmp_path / 'state')!r})\n"
+            "except StoreError as e: print(e); sys.exit(3)\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 3 and f"pid {os.getpid()}" in p.stdout, (p.stdout, p.stderr)
+
+
+def test_run_records_are_padded_and_overwritten_in_place(tmp_path: Path) -> None:
+    st = Store(tmp_path / "state")
+    rid = st.new_run_id()
+    st.write_run_meta(rid, {"run_id": rid, "outcome": "running"})
+    path = tmp_path / "state" / "runs" / rid / "meta.json"
+    assert path.stat().st_size == RECORD_BYTES
+    data = json.dumps({"run_id": rid, "outcome": "completed"}).encode()
+    assert _overwrite(path, data)
+    assert st.read_run_meta(rid)["outcome"] == "completed" and path.stat().st_size == RECORD_BYTES
+    assert not _overwrite(path, b" " * (RECORD_BYTES + 1))
+
+
+def test_large_row_lists_are_encoded_in_slices_to_the_same_json() -> None:
+    rows = [[i, i * 0.5, None] for i in range(3 * ROWS_PER_ENCODE + 7)]
+    obj = {"id": 1, "ok": True, "result": {"rows": rows, "name": '"rows":[]', "total": 5}}
+    assert json.loads(_dumps(obj)) == obj
+    small = {"id": 1, "ok": True, "result": {"rows": rows[:3]}}
+    assert json.loads(_dumps(small)) == small
