@@ -224,6 +224,13 @@ def test_a_daemon_run_is_an_mcap_file_the_mcap_reader_opens(tmp_path: Path) -> N
         texts = [m["message"] for _, m in events]
         assert "started" in texts[0] and f"ended: {meta['outcome']}, {cycles} cycles" in texts[-1]
         assert "state MOVING (JOB_STARTED)" in texts, texts
+        # the start instant is the loop's (its MOVING event), not the service's earlier stamp
+        with open(path, "rb") as f:
+            md = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+        assert md["rakcd.time"]["start_source"] == "loop MOVING event"
+        moving = next(t for t, m in events if m["message"] == "state MOVING (JOB_STARTED)")
+        assert int(md["rakcd.time"]["start_unix_ns"]) == moving >= meta["started_unix_ns"]
+        assert md["rakcd.run"]["run_id"] == run_id
         if done:   # (the loop ends the run before it reports IDLE: the end is the record's)
             assert {m["level"] for _, m in events} == {2}, events      # INFO: nothing failed
         else:   # the fault, with its message, at ERROR (the loop ends the run, then faults)

@@ -26,9 +26,12 @@ topic                     schema              fields (SI units, named in the fie
 (``/rakcd/posture`` and ``/rakcd/diagnostics`` only for job runs: a ``movej`` has neither.)
 
 Time: every message's ``log_time`` and ``publish_time`` are nanoseconds since the Unix epoch,
-the run's start (``started_unix_ns`` of the run record, taken by the service as it hands the
-run to the loop, so within a period or two of the loop's own start instant) plus the row's
-``wall_s`` (the loop's monotonic clock since that start). A file written by ``rakc telemetry
+the run's start plus the row's ``wall_s`` (the loop's monotonic clock since that start). The
+start is the wall-clock time of the loop's MOVING event (taken in the cycle the run starts,
+after the command is handled: late by that handling, well under a period for a ``movej``); the
+first rows wait for it (at most :data:`AWAIT_ROWS`), and without it the record's
+``started_unix_ns`` (taken by the service before it hands the run to the loop: 6-13 ms early,
+once 244 ms, on this VM) is used. The metadata record ``rakcd.time`` says which. A file written by ``rakc telemetry
 RUN --mcap`` for an older run without ``started_unix_ns`` starts at its record's ``started``
 (whole seconds).
 
@@ -75,6 +78,8 @@ LOG_SCHEMA = {  # Foxglove's foxglove.Log, so its Log panel shows the events
         "message": {"type": "string"}, "name": {"type": "string"},
         "file": {"type": "string"}, "line": {"type": "integer", "minimum": 0}}}
 LEVEL_INFO, LEVEL_WARNING, LEVEL_ERROR = 2, 3, 4
+AWAIT_ROWS = 500          # rows held for the start instant at most (1 s at 2 ms)
+START_CAUSES = ("JOB_STARTED", "MOVEJ_STARTED")
 
 _missing_logged = False
 
@@ -227,7 +232,11 @@ class McapRun:
     """One run's MCAP file. Rows arrive in CSV column order (:meth:`append`); the run record
     closes it (:meth:`close`). Never raises: errors are logged once and counted."""
 
-    def __init__(self, path: Path, columns: Sequence[str], meta: dict[str, Any]) -> None:
+    def __init__(self, path: Path, columns: Sequence[str], meta: dict[str, Any],
+                 await_start: bool = False) -> None:
+        """``await_start``: hold the first rows (at most :data:`AWAIT_ROWS`) until the loop's
+        MOVING event gives the run's start instant (:meth:`state_event`), else use the
+        record's ``started_unix_ns``."""
         self.path = Path(path)
         self.columns = list(columns)
         self.meta = dict(meta)
@@ -245,6 +254,8 @@ class McapRun:
         self._event_ns = self.start_ns  # the latest event (the end is logged after it)
         self._lock = threading.Lock()  # rows come from the pump, state events from the pump
         # and from the service's other threads (a loop that died)
+        self._held: list[np.ndarray] | None = [] if await_start else None
+        self.start_source = "record"
 
     def _open(self) -> None:
         from mcap.writer import CompressionType, Writer
@@ -260,6 +271,8 @@ class McapRun:
         self._log_ch = w.register_channel("/rakcd/events", "json", sid)
         w.add_metadata("rakcd.run", {k: json.dumps(v) if not isinstance(v, str) else v
                                      for k, v in self.meta.items()})
+        w.add_metadata("rakcd.time", {"start_unix_ns": str(self.start_ns),
+                                      "start_source": self.start_source})
         self._writer = w
 
     def ensure_open(self) -> None:
@@ -278,7 +291,18 @@ class McapRun:
         if not len(vals) or self.errors:
             return
         with self._lock:
-            self._append(vals)
+            if self._held is not None:
+                self._held.append(vals)
+                if sum(len(a) for a in self._held) < AWAIT_ROWS:
+                    return
+                self._release()          # no MOVING event in time: the record's start
+            else:
+                self._append(vals)
+
+    def _release(self) -> None:
+        held, self._held = self._held or [], None
+        for a in held:
+            self._append(a)
 
     def _append(self, vals: np.ndarray) -> None:
         try:
@@ -308,8 +332,14 @@ class McapRun:
             text += f": {fault.get('message', '')}" + (f" (joint {joint})" if joint else "")
         level = LEVEL_ERROR if state == "FAULT" else (
             LEVEL_WARNING if state in ("HELD", "STOPPING") else LEVEL_INFO)
-        t = max(int((since_s or 0.0) * 1e9), self.start_ns)
+        t = int((since_s or 0.0) * 1e9)
         with self._lock:
+            if self._held is not None and state == "MOVING" and cause in START_CAUSES \
+                    and t > 0:
+                self.start_ns = self.last_ns = self._event_ns = t   # the loop's start instant
+                self.start_source = "loop MOVING event"
+                self._release()
+            t = max(t, self.start_ns)
             try:
                 self.ensure_open()
                 self._log(t, level, text)
@@ -325,6 +355,8 @@ class McapRun:
     def close(self, meta: dict[str, Any] | None = None) -> None:
         """Write the end of the run (from its final record ``meta``), the summary; close."""
         with self._lock:
+            if self._held is not None:
+                self._release()
             self._close(meta)
 
     def _close(self, meta: dict[str, Any] | None) -> None:
@@ -359,7 +391,7 @@ def for_run(path: Path, columns: Sequence[str], meta: dict[str, Any]) -> McapRun
             log.warning("runs are recorded as CSV only, no telemetry.mcap: the mcap package is "
                         "not installed (%s; pip install 'rakcd[mcap]')", exc)
         return None
-    return McapRun(path, columns, meta)
+    return McapRun(path, columns, meta, await_start=True)
 
 
 def export(path: Path, columns: Sequence[str], rows: Sequence[Sequence[Any]],
