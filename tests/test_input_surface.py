@@ -256,13 +256,15 @@ def _checker_pids(rakcd_pid: int) -> list[int]:
     return out
 
 
-def test_the_checker_runs_with_a_memory_limit(tb: Testbed) -> None:
+def test_the_checker_runs_with_memory_and_cpu_limits(tb: Testbed) -> None:
+    assert tb.request("upload", name="l.yaml", format="yaml", content=SMALL)["ok"]
     pids = _checker_pids(tb.rakcd.pid)
     assert pids, "no checker process found"
-    limits = Path(f"/proc/{pids[0]}/limits").read_text()
-    line = next(ln for ln in limits.splitlines() if ln.startswith("Max address space"))
-    soft = line.split()[3]
-    assert soft != "unlimited" and int(soft) <= 2 << 30, line
+    limits = Path(f"/proc/{pids[0]}/limits").read_text().splitlines()
+    mem = next(ln for ln in limits if ln.startswith("Max address space")).split()[3]
+    assert mem != "unlimited" and int(mem) <= 2 << 30, limits
+    cpu = next(ln for ln in limits if ln.startswith("Max cpu time")).split()[3]
+    assert cpu != "unlimited" and int(cpu) <= 3600, limits     # the budget of one check
 
 
 LONG = """name: long
