@@ -168,7 +168,7 @@ def phase(tb: Testbed, moves: int, load: Load | None) -> dict:
     for i in range(moves):
         try:
             if load is not None and i == 4:
-                deadline = time.monotonic() + 60
+                deadline = time.monotonic() + 600  # the check of 30k samples, niced, under load
                 while load.job_id is None and time.monotonic() < deadline and not load.errors:
                     time.sleep(0.05)
                 if load.job_id is None:

@@ -628,7 +628,14 @@ def parse_samples_job(text: str, source: str = "<samples.csv>", robot: str = "pu
                            "samples": [[float(t), *map(float, v)] for t, v in zip(samples_t, samples_v)]}]}
     if defaults:
         doc.update(defaults)
-    job = parse_job(yaml.safe_dump(doc), source)
+    # validated as a document directly: a YAML round trip of 30k samples took 12 s (pure-Python
+    # PyYAML), the CSV's own errors already name their lines
+    try:
+        job = _parse_doc(doc, _Ctx(source, ""), "", source, None, None, None)
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError, OverflowError) as exc:
+        if isinstance(exc, JobError):
+            raise
+        raise JobError("", f"invalid job ({type(exc).__name__}: {exc})", source) from None
     job.text = text
     return job
 
