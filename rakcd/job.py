@@ -640,6 +640,36 @@ def parse_samples_job(text: str, source: str = "<samples.csv>", robot: str = "pu
     return job
 
 
+def referenced_files(text: str) -> list[str]:
+    """The files a YAML job refers to, as written in it: ``samples`` segments' ``file``, a
+    ``robot:`` DH ``.yaml`` / ``.urdf`` (``FILE.urdf:BASE:TIP`` too) or a mapping's ``urdf``,
+    ``joint_limits`` and ``.yaml`` ``name``. A client sends these with an upload (the daemon
+    reads no other file of its host, rakcd/daemon/jobfiles.py). Unparsable text: []."""
+    try:
+        doc = yaml.safe_load(text)
+    except Exception:  # noqa: BLE001 - the daemon reports the YAML error itself
+        return []
+    if not isinstance(doc, dict):
+        return []
+    out: list[str] = []
+    robot = doc.get("robot")
+    if isinstance(robot, str):
+        urdf, sep, _ = robot.partition(".urdf:")
+        ref = urdf + ".urdf" if sep else robot
+        if Path(ref).suffix in (".yaml", ".yml", ".urdf"):
+            out.append(ref)
+    elif isinstance(robot, dict):
+        for key in ("urdf", "joint_limits", "name"):
+            v = robot.get(key)
+            if isinstance(v, str) and (key != "name" or Path(v).suffix in (".yaml", ".yml")):
+                out.append(v)
+    traj = doc.get("trajectory")
+    for seg in traj if isinstance(traj, list) else [traj]:
+        if isinstance(seg, dict) and seg.get("type") == "samples" and isinstance(seg.get("file"), str):
+            out.append(seg["file"])
+    return list(dict.fromkeys(out))
+
+
 def load_job(path: str | Path, default_robot: str | None = None) -> Job:
     """Load a job from a .yaml/.yml file or a .csv of samples."""
     path = Path(path)

@@ -135,3 +135,14 @@ def test_large_row_lists_are_encoded_in_slices_to_the_same_json() -> None:
     assert json.loads(_dumps(obj)) == obj
     small = {"id": 1, "ok": True, "result": {"rows": rows[:3]}}
     assert json.loads(_dumps(small)) == small
+
+
+def test_referenced_files_lists_what_a_client_must_send() -> None:
+    from rakcd.job import referenced_files
+
+    text = ("robot: arm.yaml\ntrajectory: [{type: samples, rows: [x], file: a.csv},\n"
+            "  {type: samples, rows: [y], file: a.csv}, {type: cycloidal, rows: [x], by: [1]}]\n")
+    assert referenced_files(text) == ["arm.yaml", "a.csv"]
+    assert referenced_files("robot: {urdf: p.urdf, joint_limits: l.yaml}") == ["p.urdf", "l.yaml"]
+    assert referenced_files("robot: x.urdf:base:tip") == ["x.urdf"]
+    assert referenced_files("robot: puma562") == [] and referenced_files("[1") == []
