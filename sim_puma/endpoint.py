@@ -245,17 +245,22 @@ class Endpoint:
         except Exception as e:  # a servo bug must not kill the servo: latch INTERNAL, go on
             self.internal_error(msg, e, now)
 
-    def _receive(self, now: float) -> None:
-        gap = self.servo.gap(now)  # decided before reading: frames read now form a backlog
+    def _receive(self, now: float) -> float:
+        """Read, decode and act on what has arrived; returns the time the frames were taken."""
         try:
             data = self.link.read()
-            if gap and data:
+            if not data:
+                return now
+            # The time the frames were taken: a stall before the read (this process stopped
+            # between waking and reading) must count, or a backlog would act on an old clock.
+            now = self.clock()
+            gap = self.servo.gap(now)
+            if gap:
                 data = self._drain(data)
+                now = self.clock()  # the drain takes time, and a stall can fall inside it
         except LinkLost as e:
             self._lost(e)
-            return
-        if not data:
-            return
+            return now
         if self.decoder.pending and now - self._last_rx > STALE_PARTIAL_S:
             # A frame begun long ago (e.g. by a controller that has since closed the port)
             # must not swallow the next controller's first frame.
@@ -271,6 +276,7 @@ class Endpoint:
             self.frames_in += 1
             msgs.append(msg)
         self._act(msgs, now, gap)
+        return now
 
     def _drain(self, data: bytes) -> bytes:
         """After a gap: read on until the input stays quiet for DRAIN_QUIET_S, so that the
@@ -366,7 +372,7 @@ class Endpoint:
             r = []
         now = self.clock()
         if r and not self.faults.stalled(now):
-            self._receive(now)
+            now = self._receive(now)
         if not self.faults.stalled(now):
             self.step(now)
         else:

@@ -574,7 +574,8 @@ def test_random_frames_each_get_exactly_one_answer_and_consistent_status(tmp_pat
                 if op == "setpoint":
                     cycle += rng.choice([1, 1, 1, 0, 2, -1])
                     j = rng.randrange(6)
-                    q[j] += 0.05 if rng.random() < 0.03 else rng.uniform(-0.002, 0.002)  # 0.05: too large
+                    # 0.05: too large a step; otherwise small enough for the acceleration rule
+                    q[j] += 0.05 if rng.random() < 0.03 else rng.uniform(-0.0004, 0.0004)
                     c.send(Setpoint(c.next_seq(), c.stamp(), cycle & 0xFFFFFFFF, tuple(q)))
                 else:
                     kind = {"enable": Enable, "hold": Hold, "estop": Estop, "reset": Reset,

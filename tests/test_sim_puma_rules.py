@@ -127,3 +127,51 @@ def test_a_backlog_behind_a_late_setpoint_may_cover_its_own_periods() -> None:
         s2.setpoint(k, (0.5 * (v / 0.2) * (k * T) ** 2,) + (0.0,) * 5, None, k * T)
     s2.advance(now)
     assert s2.setpoint(110, (q110,) + (0.0,) * 5, None, now, after_gap=True)[0].code == FaultCode.STEP_TOO_LARGE
+
+
+def test_a_stall_between_waking_and_reading_counts_as_a_gap(tmp_path) -> None:
+    # The endpoint on a real pty in this process; the stall is put exactly where a SIGSTOP can
+    # land: after the wake-up, before the read. The frames must be judged on the clock after
+    # the stall: a gap of 250 periods is a COMM_TIMEOUT (miss limit 10), nothing of the
+    # backlog is applied.
+    import os
+    import time as _time
+
+    from protocol import Decoder, encode_frame
+    from sim_puma.endpoint import Endpoint
+    from sim_puma.faults import FaultConfig, FaultInjector
+    from sim_puma.link import PtyLink
+
+    offset = [0.0]
+
+    def clock() -> float:
+        return _time.monotonic() + offset[0]
+
+    link = PtyLink(tmp_path / "puma")
+    servo = ServoController(ServoConfig(), clock())
+    ep = Endpoint(link, servo, FaultInjector(FaultConfig(), clock()), clock=clock, log=lambda s: None)
+    fd = os.open(link.slave_name, os.O_RDWR | os.O_NOCTTY)
+    try:
+        real_read = link.read
+
+        def stalled_read() -> bytes:
+            offset[0] += 0.5  # 0.5 s pass between the wake-up and the read
+            link.read = real_read
+            return real_read()
+
+        def exchange(frames: list, rounds: int = 3) -> None:
+            os.write(fd, b"".join(encode_frame(m) for m in frames))
+            for _ in range(rounds):
+                ep.run_once()
+
+        assert servo.hello(PROTOCOL_VERSION, 6, 2000, clock()).accepted and servo.enable(clock()) == []
+        exchange([Setpoint(seq=1, cycle=1, q=(0.0,) * 6)])
+        assert servo.applied_cycle == 1
+        link.read = stalled_read
+        exchange([Setpoint(seq=k, cycle=k, q=(0.0002 * k,) + (0.0,) * 5) for k in range(2, 6)])
+        assert servo.state == ServoState.FAULT and servo.fault == FaultCode.COMM_TIMEOUT
+        assert servo.applied_cycle == 1  # nothing of the backlog moved the arm
+        assert Decoder().feed(os.read(fd, 4096))  # and it was answered
+    finally:
+        os.close(fd)
+        ep.close()

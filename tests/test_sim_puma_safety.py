@@ -66,6 +66,17 @@ def session(c: ProtoClient) -> None:
     assert c.enable().status & Status.ENABLED
 
 
+def wait_stopped(pid: int, timeout: float = 2.0) -> None:
+    """Return once process ``pid`` is in the stopped state (``T`` in /proc/PID/stat)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        with open(f"/proc/{pid}/stat") as f:
+            if f.read().rsplit(")", 1)[1].split()[0] in ("T", "t"):
+                return
+        assert time.monotonic() < deadline, "sim-puma did not stop on SIGSTOP"
+        time.sleep(0.0005)
+
+
 def stream_through_stall(c: ProtoClient, sim: SimPuma, stall_s: float, hold_after: int | None,
                          after_s: float = 0.6) -> dict:
     """Stream a slow cycloid on joint 1 (60 deg over 4 s); SIGSTOP sim-puma at 0.4 s for
@@ -101,8 +112,11 @@ def stream_through_stall(c: ProtoClient, sim: SimPuma, stall_s: float, hold_afte
         now = time.monotonic()
         if stopped is None and now - t0 >= 0.4:
             os.kill(pid, signal.SIGSTOP)
-            stopped, k_stop = now, k
-        if stopped is not None and resumed is None and now - stopped >= stall_s:
+            wait_stopped(pid)  # on another CPU it may read a little more before it stops
+            stopped, k_stop = time.monotonic(), k
+        # SIGCONT once the stall is over and frames were sent during it (a loaded host can
+        # stall this process too: the servo must have had a backlog to find).
+        if stopped is not None and resumed is None and now - stopped >= stall_s and k - k_stop >= 20:
             os.kill(pid, signal.SIGCONT)
             resumed = now
         if resumed is not None and now - resumed >= after_s:
@@ -131,7 +145,8 @@ def split_at_gap(rx: list[dict], tx: list[dict], stall_s: float) -> tuple[float,
     ts = sorted({x["t"] for x in rx})
     gaps = [(b - a, a, b) for a, b in zip(ts, ts[1:])]
     g, before, after = max(gaps)
-    assert g >= 0.8 * stall_s, f"no gap of ~{stall_s} s in the record (largest {g:.3f} s)"
+    assert g >= 0.8 * stall_s, (f"no gap of ~{stall_s} s in the record (largest {g:.3f} s; {len(rx)} set-points "
+                                f"read from {ts[0]:.3f} to {ts[-1]:.3f} s, {len(tx)} FEEDBACKs)")
     return before, after
 
 
@@ -281,16 +296,24 @@ def test_smooth_motion_at_the_acceleration_limit_is_accepted(tmp_path: Path) -> 
 
 
 def test_after_a_braking_overshoot_setpoints_back_inside_are_accepted(tmp_path: Path) -> None:
-    # Joint 5 (limit +100 deg, 2000 deg/s^2) accelerates at 1500 deg/s^2 from 85 deg to
-    # 99.9 deg (211 deg/s), then ESTOP: braking takes ~11 deg, so the arm ends at the hard stop
-    # (+101 deg), outside the limit. RESET, ENABLE there; then (PROTOCOL.md 6.5) set-points
-    # that stay or move back toward the inside are accepted, one further out is refused.
-    start = 85.0
-    with SimPuma(tmp_path, "--start-deg", f"0,0,0,0,{start:g},0", "--miss-limit", "250") as sim, \
+    # Joint 5 (limit +100 deg; its acceleration limit lowered to 500 deg/s^2 so that braking
+    # takes 10 deg from 100 deg/s) accelerates at 400 deg/s^2 from 80 deg to 100 deg/s, cruises
+    # to 99.9 deg, then ESTOP: the arm brakes into the hard stop (+101 deg), outside the limit,
+    # however late this process streamed. RESET, ENABLE there; then (PROTOCOL.md 6.5)
+    # set-points that stay or move back toward the inside are accepted, one further out is
+    # refused.
+    start, a, v = 80.0, 400.0, 100.0  # deg, deg/s^2, deg/s
+    accel = ("--accel-limit-deg", "1000,1000,1000,2000,500,2000")
+
+    def q5_at(t: float) -> float:
+        t_acc = v / a
+        return start + (0.5 * a * t * t if t <= t_acc else 0.5 * a * t_acc ** 2 + v * (t - t_acc))
+
+    with SimPuma(tmp_path, "--start-deg", f"0,0,0,0,{start:g},0", "--miss-limit", "250", *accel) as sim, \
             ProtoClient(sim.link) as c:
         session(c)
         k, t0 = 0, time.monotonic()
-        while (q5 := start + 750.0 * ((k + 1) * T) ** 2) <= 99.9:  # every 2 ms, absolute deadlines
+        while (q5 := q5_at((k + 1) * T)) <= 99.9:  # every 2 ms, absolute deadlines
             k += 1
             c.send(Setpoint(c.next_seq(), c.stamp(), k, (0.0, 0.0, 0.0, 0.0, q5 * DEG, 0.0)))
             while (left := t0 + k * T - time.monotonic()) > 0:
