@@ -11,6 +11,7 @@ import json
 import os
 import re
 import shutil
+import threading
 import time
 from pathlib import Path
 
@@ -280,11 +281,21 @@ def test_a_check_over_its_time_is_stopped_and_the_checker_replaced(tmp_path: Pat
                  rakcd_env={"RAKCD_CHECK_TIMEOUT_S": "4"}) as tb:
         tb.request("upload", name="warm.yaml", format="yaml", content=SMALL)
         before = _checker_pids(tb.rakcd.pid)
-        r = tb.request("upload", name="long.yaml", format="yaml", content=LONG)
+        got: dict = {}
+
+        def long_upload() -> None:
+            with tb.connect() as c:
+                got["r"] = c.request("upload", name="long.yaml", format="yaml", content=LONG)
+
+        t = threading.Thread(target=long_upload)
+        t.start()
+        time.sleep(1.0)                  # the long check runs; this upload queues behind it
+        ok = tb.request("upload", name="after.yaml", format="yaml", content=SMALL)
+        t.join(60)
+        r = got["r"]
         assert r["ok"] is False and r["error"]["code"] == "TOO_LARGE", r
         assert "longer than 4 s" in r["error"]["message"]
-        ok = tb.request("upload", name="after.yaml", format="yaml", content=SMALL)
-        assert ok["ok"], ok                                 # the next upload is not blocked
+        assert ok["ok"], ok            # checked by the new checker, with a time limit of its own
         after = _checker_pids(tb.rakcd.pid)
         assert after and not set(after) & set(before), (before, after)
         st = tb.status()

@@ -26,6 +26,8 @@ log = logging.getLogger("rakcd")
 
 #: wall-clock time one check may take before its checker process is killed and replaced
 CHECK_TIMEOUT_S = 300.0
+#: one check at a time (the checker has one process)
+_CHECKS = threading.Lock()
 
 
 def storage_error(exc: OSError, what: str) -> RequestError:
@@ -49,7 +51,15 @@ class Commands:
 
     def _pool_submit(self, fn: Callable, *args: Any, **kwargs: Any) -> Any:
         """Run ``fn`` in the checker; a check that dies or outlasts CHECK_TIMEOUT_S is refused
-        and its checker killed and replaced, so the next upload finds a fresh one."""
+        and its checker killed and replaced, so the next upload finds a fresh one.
+
+        Checks run one at a time and each one's time limit starts when it starts: an upload
+        queued behind a bad one waits for it at most its time limit, then gets a whole
+        limit of its own (it is never killed for the other's time)."""
+        with _CHECKS:
+            return self._pool_run(fn, *args, **kwargs)
+
+    def _pool_run(self, fn: Callable, *args: Any, **kwargs: Any) -> Any:
         with self._pool_lock:
             if self._pool is None:
                 self._pool = self._spawn_pool()
