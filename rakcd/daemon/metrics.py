@@ -24,7 +24,8 @@ Metrics (SI units: seconds):
   every fault cause listed, 0 until it happens);
 - gauges: ``rakcd_state{state}`` (1 for the current state, 0 for the others),
   ``rakcd_loop_up``, ``rakcd_servo_connected``, ``rakcd_run_active``, ``rakcd_run_progress``
-  (0..1), ``rakcd_run_error_max_meters`` (the current run's maximum position error so far).
+  (0..1), ``rakcd_run_error_meters`` and ``rakcd_run_error_max_meters`` (the current run's
+  position error now, at most 20 ms old, and its maximum so far; 0 without a run).
 """
 
 from __future__ import annotations
@@ -140,6 +141,9 @@ class DaemonCollector:
         yield GaugeMetricFamily("rakcd_run_error_max_meters", "the current run's largest "
                                 "position error so far", value=float(run.get("error_mm_max")
                                                                      or 0.0) / 1000.0)
+        yield GaugeMetricFamily("rakcd_run_error_meters", "the current run's position error "
+                                "in the latest drained telemetry row (max |e| of the position "
+                                "rows)", value=float(run.get("error_mm") or 0.0) / 1000.0)
 
 
 def registry_for(service: Any) -> Any:
