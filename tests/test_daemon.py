@@ -17,9 +17,11 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
+from rakcd.job import load_job
 from rakcd.testbed import Testbed
 
 REPO = Path(__file__).resolve().parent.parent
@@ -579,3 +581,18 @@ def test_an_acceleration_the_servo_cannot_follow_is_refused_at_upload(tb_case_a:
     # 2 deg in 0.1 s: 40 deg/s is fine, 1257 deg/s^2 is not
     r = tb_case_a.request("movej", joints_deg=[-43, -20, -5, 0, 50, 0], duration_s=0.1)
     assert r["error"]["code"] == "REJECTED" and "deg/s^2" in r["error"]["message"], r
+
+
+def test_example2_which_ends_at_speed_completes_through_the_servo(tmp_path: Path) -> None:
+    """The paper's Example 2 ends on the circle, moving: the daemon brakes each joint within
+    its acceleration limit after the last trajectory set-point (the protocol-2 servo refuses
+    a stop in one period), then reports completed."""
+    job = load_job(REPO / "examples" / "ex2_spiral_circle.yaml")
+    start = "--start-deg=" + ",".join(f"{x:g}" for x in np.degrees(job.theta0))
+    with Testbed(sim_args=[start], base_dir=tmp_path) as tb:
+        job_id = tb.upload_file(REPO / "examples" / "ex2_spiral_circle.yaml")["result"]["job_id"]
+        run_id = tb.call("start", job_id=job_id)["run_id"]
+        st = tb.wait_state("IDLE", "FAULT", timeout=60)
+        assert st["state"] == "IDLE" and st["cause"] == "MOTION_DONE", st
+        meta = _wait_run_outcome(tb, run_id)
+        assert meta["outcome"] == "completed" and meta["cycles"] == 5000

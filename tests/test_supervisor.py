@@ -264,3 +264,42 @@ def test_an_arm_that_never_arrives_faults_naming_the_joint() -> None:
     assert b.sup.state == State.FAULT and b.sup.cause == Cause.NOT_ARRIVED
     assert b.sup.fault["joint"] == 1 and "0.57 deg" in b.sup.fault["message"]
     assert [e["outcome"] for e in b.sup.events if e["op"] == "run_finished"] == ["fault"]
+
+
+class _Cruise:
+    """A motion that ends at speed (like the paper's Example 2): +v rad per period on joint 1."""
+
+    def __init__(self, q0, v: float, steps: int) -> None:
+        self.q, self.v, self.n, self.k, self.t = np.asarray(q0, float), v, steps, 0, 0.0
+
+    @property
+    def done(self) -> bool:
+        return self.k >= self.n
+
+    def step(self, *_a, **_k):
+        self.k += 1
+        self.t = self.k * 0.002
+        self.q = self.q + np.array([self.v, 0, 0, 0, 0, 0])
+        return self.q
+
+
+def test_a_motion_ending_at_speed_brakes_within_the_acceleration_limit() -> None:
+    b = Bench()
+    b.to_idle()
+    v = math.radians(32.5) * 0.002  # 32.5 deg/s, rad per period
+    run = Run(serial=1, run_id="r1", kind="job", motion=_Cruise(b.q, v, 100), n_model=N)
+    b.sup.install_run(run, Cause.JOB_STARTED, tuple(b.q), b.now)
+    for _ in range(160):
+        b.step()
+        if b.sup.state == State.IDLE:
+            break
+    sp = [f.q[0] for f in b.sent if isinstance(f, P.Setpoint)]
+    steps = [b2 - a for a, b2 in zip(sp, sp[1:])]
+    dv = [abs(y - x) for x, y in zip(steps, steps[1:])]
+    a_max = b.robot.qdd_max[0]
+    assert max(dv) <= a_max * 0.002 ** 2 + 1e-12  # never faster than the joint can brake
+    assert steps[-1] == pytest.approx(0.0, abs=1e-12)  # at rest
+    overshoot = sp[-1] - (Q0[0] + 100 * v)
+    assert 0 < overshoot <= (math.radians(32.5) ** 2) / (2 * 0.8 * a_max) + 1e-6  # v^2 / 2a
+    assert b.sup.state == State.IDLE and b.sup.cause == Cause.MOTION_DONE
+    assert [e["outcome"] for e in b.sup.events if e["op"] == "run_finished"] == ["completed"]

@@ -27,7 +27,8 @@ import numpy as np
 
 import protocol as P
 
-from .arm import (ARRIVE_TOLERANCE_RAD, HELLO_RETRY_NS, SENT_RING, SETTLE_TIMEOUT_NS,  # noqa: F401 (Phase, Run, deg re-exported)
+from .arm import (ARRIVE_TOLERANCE_RAD, HELLO_RETRY_NS, SENT_RING, SETTLE_TIMEOUT_NS,
+                  TAIL_ACCEL_SHARE,  # noqa: F401 (Phase, Run, deg re-exported)
                   Phase, Run, deg, fault_name)
 from .checks import Checks
 from .handshake import Handshake
@@ -266,7 +267,14 @@ class Supervisor(Handshake, Checks, Requests):
             return None, 0.0
         if run is None or run.settle_since:
             self._qd_out = self._qd_zero
-            if run is not None:
+            if run is not None and run.tail_v is not None:
+                hold = self._brake_tail(run)
+                problem = self.check_setpoint(tuple(hold))
+                if problem:
+                    self._fault(Cause.SETPOINT_INVALID, f"{problem} while braking after run "
+                                f"{run.run_id}; not sent")
+                    return None, 0.0
+            elif run is not None:
                 self._settle(run, now)
             return tuple(hold), 0.0
         rate = self.current_rate()
@@ -310,12 +318,34 @@ class Supervisor(Handshake, Checks, Requests):
         if run.motion.done:
             self._q_hold = q
             run.settle_since = now  # completed once the arm has arrived (_settle)
+            if self.q_cmd is not None:  # a trajectory that ends at speed brakes first
+                v = [a - b for a, b in zip(q_t, self.q_cmd)]
+                if max(abs(x) for x in v) > 1e-9:
+                    run.tail_v = v
         elif self._ramp is None and self._after_ramp:
             self._q_hold = q
             what, self._after_ramp = self._after_ramp, None
             if what == "stop":
                 self._finish_run("stopped", Cause.STOPPED)
         return q_t, comp_us
+
+    def _brake_tail(self, run: Run) -> list[float]:
+        """After a trajectory that ends at speed: go on along each joint's last velocity,
+        slowing at TAIL_ACCEL_SHARE of its acceleration limit, to rest (then _settle). The arm
+        passes the trajectory's last point by v^2 / 2a (0.5 deg from 32 deg/s at 1000 deg/s^2)
+        instead of stopping in one period, which no joint can."""
+        T = self.cfg.period_s
+        lim = (self.servo_limits or {}).get("qdd_max") or list(self.robot.qdd_max)
+        hold = self._q_hold
+        v = run.tail_v
+        for j in range(len(v)):
+            a = lim[j] if j < len(lim) else float("inf")
+            dv = TAIL_ACCEL_SHARE * a * T * T if math.isfinite(a) else abs(v[j])
+            v[j] = math.copysign(max(0.0, abs(v[j]) - dv), v[j])
+            hold[j] += v[j]
+        if max(abs(x) for x in v) == 0.0:
+            run.tail_v = None
+        return hold
 
     def _settle(self, run: Run, now: int) -> None:
         """After the last set-point: ``completed`` when every joint has arrived within
