@@ -146,3 +146,29 @@ def test_referenced_files_lists_what_a_client_must_send() -> None:
     assert referenced_files("robot: {urdf: p.urdf, joint_limits: l.yaml}") == ["p.urdf", "l.yaml"]
     assert referenced_files("robot: x.urdf:base:tip") == ["x.urdf"]
     assert referenced_files("robot: puma562") == [] and referenced_files("[1") == []
+
+
+def test_a_telemetry_page_read_in_slices_equals_one_read(tmp_path: Path) -> None:
+    import numpy as np
+
+    from rakcd.daemon.commands import PAGE_SLICE_ROWS, Commands
+    from rakcd.daemon.shm import ROW_HEAD, ROW_TAIL
+    from rakcd.daemon.telemetry import RunFile, read_telemetry
+
+    st = Store(tmp_path / "state")
+    rid = st.new_run_id()
+    st.write_run_meta(rid, {"run_id": rid, "outcome": "completed"})
+    f = RunFile(st.run_dir(rid) / "telemetry.csv", 2, [])
+    n = 2 * PAGE_SLICE_ROWS + 123
+    rows = np.random.default_rng(1).random((n, len(ROW_HEAD) + 4 + len(ROW_TAIL)))
+    rows[:, 2] = np.arange(n)                         # the cycle column is an integer
+    f.append(rows)
+    f.close()
+
+    class Svc(Commands):
+        store = st
+
+    page = Svc().cmd_telemetry({"run_id": rid, "offset": 7, "limit": n})
+    _, whole, total = read_telemetry(st.run_dir(rid) / "telemetry.csv", 7, n)
+    assert total == n and page["total"] == n
+    assert page["rows"] == whole and len(whole) == n - 7

@@ -28,6 +28,8 @@ log = logging.getLogger("rakcd")
 CHECK_TIMEOUT_S = 300.0
 #: one check at a time (the checker has one process)
 _CHECKS = threading.Lock()
+#: telemetry rows read per call when serving a page
+PAGE_SLICE_ROWS = 1000
 
 
 def storage_error(exc: OSError, what: str) -> RequestError:
@@ -235,8 +237,16 @@ class Commands:
         meta = self.store.read_run_meta(run_id)
         if meta is None:
             raise RequestError(ErrorCode.NOT_FOUND, f"no run {run_id!r} (see 'runs')")
-        cols, rows, total = read_telemetry(self.store.run_dir(run_id) / "telemetry.csv",
-                                           offset, limit)
+        path = self.store.run_dir(run_id) / "telemetry.csv"
+        cols, rows, total = read_telemetry(path, offset, min(limit, PAGE_SLICE_ROWS))
+        # the rest in slices: one conversion of a whole 20000-row page holds the GIL ~170 ms,
+        # and with it every other thread of the service (a stop among them)
+        while len(rows) < limit and offset + len(rows) < total:
+            _, more, _ = read_telemetry(path, offset + len(rows),
+                                        min(limit - len(rows), PAGE_SLICE_ROWS))
+            if not more:
+                break
+            rows.extend(more)
         out = {"run_id": run_id, "columns": cols, "rows": rows, "total": total,
                "offset": offset, "outcome": meta.get("outcome")}
         if meta.get("robot"):
