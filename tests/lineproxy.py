@@ -79,6 +79,7 @@ class _Direction:
         self.held = bytearray()
         self.forge_next = 0  # frames to re-encode with joint 1 moved by forge_delta (valid CRC)
         self.forge_delta = 0.0
+        self.forge_cycle = 0  # added to a forged SETPOINT's cycle (a CRC collision on it)
         self._forge_buf = bytearray()
         self.forged: list[dict[str, Any]] = []
         self.c = dict(bytes_in=0, bytes_out=0, frames_in=0, frames_dropped=0,
@@ -127,6 +128,8 @@ class _Direction:
                     import dataclasses
 
                     m2 = dataclasses.replace(m, q=q)
+                    if self.forge_cycle and isinstance(m, Setpoint):
+                        m2 = dataclasses.replace(m2, cycle=(m.cycle + self.forge_cycle) & 0xFFFFFFFF)
                     frame = encode_frame(m2)
                     self.forge_next -= 1
                     self.forged.append({"type": type(m).__name__, "seq": m.seq,
@@ -333,6 +336,7 @@ class Proxy:
         if cmd == "forge":
             for d in self._dirs(req.get("dir", "both")):
                 d.forge_delta = float(req.get("delta", 1e-3))
+                d.forge_cycle = int(req.get("cycle_offset", 0))
                 d.forge_next += int(req.get("frames", 1))
             return {}
         if cmd == "stall":

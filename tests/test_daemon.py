@@ -596,3 +596,15 @@ def test_example2_which_ends_at_speed_completes_through_the_servo(tmp_path: Path
         assert st["state"] == "IDLE" and st["cause"] == "MOTION_DONE", st
         meta = _wait_run_outcome(tb, run_id)
         assert meta["outcome"] == "completed" and meta["cycles"] == 5000
+
+
+def test_a_lagging_link_faults_feedback_stale_instead_of_completing(tmp_path: Path) -> None:
+    """FEEDBACK 40 ms late (20 periods, a slow or throttled link): the daemon sees the servo
+    answering set-points older than its miss limit and faults, naming the age, as soon as it
+    streams (holding already); no motion starts on such a link."""
+    with Testbed(sim_args=["--latency-ms", "40"], base_dir=tmp_path, wait_state=None) as tb:
+        st = tb.wait_state("FAULT", timeout=20)
+        assert st["cause"] == "FEEDBACK_STALE", st
+        assert "periods behind" in st["fault"]["message"], st["fault"]
+        assert tb.request("movej", joints_deg=[10, 0, 0, 0, 0, 0],
+                          duration_s=2.0)["error"]["code"] == "BAD_STATE"

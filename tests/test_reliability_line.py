@@ -381,6 +381,20 @@ def test_the_checks_catch_a_forged_frame_end_to_end(tmp_path: Path) -> None:
     assert all(min(abs(q_meas[k][0] - x) for x in fq) < 2e-6 for k in bad), (bad, fq)
 
 
+def test_a_forged_setpoint_cycle_far_ahead_faults_naming_it_never_completed(tmp_path: Path) -> None:
+    """Issue 12: one SETPOINT re-encoded with cycle + 10,000,000 and a valid CRC made every
+    later set-point stale at the servo while the run reported completed. Now the servo's
+    FEEDBACK names a cycle the daemon never sent, and the daemon faults FEEDBACK_STALE."""
+    with _bench(tmp_path) as tb:
+        run_id = tb.call("movej", joints_deg=[20, 0, 0, 0, 0, 0], duration_s=2.0)["run_id"]
+        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.5, what="t > 0.5 s")
+        tb.proxy.request("forge", dir="a2b", frames=1, delta=0.0, cycle_offset=10_000_000)
+        st = tb.wait_state("IDLE", "FAULT", timeout=20)
+        assert st["state"] == "FAULT" and st["cause"] == "FEEDBACK_STALE", st
+        assert "never sent" in st["fault"]["message"], st["fault"]
+        assert _wait_outcome(tb, run_id)["outcome"] == "fault"
+
+
 # ----------------------------------------------------------------------------- the checker itself
 
 
