@@ -142,6 +142,24 @@ def test_state_changes_during_a_run_are_events_at_their_level(tmp_path: Path) ->
     assert [m["cycle"] for _, m in msgs["/rakcd/setpoint"]] == list(range(100, 110))
 
 
+def test_an_unfinished_file_reads_to_its_last_complete_chunk(tmp_path: Path) -> None:
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+
+    cols, _ = columns_for(6, [f"{w}_{i}" for w in ("xd", "x", "e") for i in (1, 2, 3, 4)])
+    run = mcapfile.McapRun(tmp_path / "a.mcap", cols, {"run_id": "r", "started_unix_ns": 10**18})
+    run.append(_rows(cols, 3000))   # never closed: a SIGKILLed service
+    run._f.flush()
+    n = 0
+    with open(tmp_path / "a.mcap", "rb") as f:
+        try:
+            for rec in StreamReader(f).records:
+                n += isinstance(rec, Message)
+        except Exception:  # noqa: BLE001 - the torn end (EndOfFile)
+            pass
+    assert 0.5 * 3000 * 4 < n < 3000 * 4 + 1     # every complete chunk, not the one being built
+
+
 def test_messages_validate_against_their_schemas(tmp_path: Path) -> None:
     jsonschema = pytest.importorskip("jsonschema")
     cols, _ = columns_for(6, [f"{w}_1" for w in ("xd", "x", "e")]

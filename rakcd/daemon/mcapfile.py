@@ -28,16 +28,17 @@ topic                     schema              fields (SI units, named in the fie
 Time: every message's ``log_time`` and ``publish_time`` are nanoseconds since the Unix epoch,
 the run's start plus the row's ``wall_s`` (the loop's monotonic clock since that start). The
 start is the wall-clock time of the loop's MOVING event (taken in the cycle the run starts,
-after the command is handled: late by that handling, well under a period for a ``movej``); the
-first rows wait for it (at most :data:`AWAIT_ROWS`), and without it the record's
-``started_unix_ns`` (taken by the service before it hands the run to the loop: 6-13 ms early,
-once 244 ms, on this VM) is used. The metadata record ``rakcd.time`` says which. A file written by ``rakc telemetry
-RUN --mcap`` for an older run without ``started_unix_ns`` starts at its record's ``started``
-(whole seconds).
+after the loop has handled the command: late by that handling, not measured here); the first
+rows wait for it (at most :data:`AWAIT_ROWS`), and without it the record's ``started_unix_ns``
+is used (taken by the service before it hands the run to the loop: 6-13 ms early, once 244 ms,
+measured on this VM). The metadata record ``rakcd.time`` says which. A file exported by
+``rakc telemetry RUN --mcap`` starts at the record's ``started`` (whole seconds: the ``runs``
+answer carries nothing finer).
 
 The writer keeps zstd chunks of at most :data:`CHUNK_BYTES`; a SIGKILLed service leaves a file
-without its summary whose complete chunks a streaming reader still reads. Errors are logged
-once and counted, never raised: the CSV stays the record of the run.
+without its summary and footer: ``mcap.stream_reader.StreamReader`` (or ``mcap recover``)
+still reads every complete chunk, the seeking reader refuses it. Errors are logged once and
+counted, never raised: the CSV stays the record of the run.
 """
 
 from __future__ import annotations
