@@ -598,13 +598,16 @@ def test_example2_which_ends_at_speed_completes_through_the_servo(tmp_path: Path
         assert meta["outcome"] == "completed" and meta["cycles"] == 5000
 
 
-def test_a_lagging_link_faults_feedback_stale_instead_of_completing(tmp_path: Path) -> None:
-    """FEEDBACK 40 ms late (20 periods, a slow or throttled link): the daemon sees the servo
-    answering set-points older than its miss limit and faults, naming the age, as soon as it
-    streams (holding already); no motion starts on such a link."""
-    with Testbed(sim_args=["--latency-ms", "40"], base_dir=tmp_path, wait_state=None) as tb:
+def test_a_lagging_link_faults_with_its_cause_and_never_moves(tmp_path: Path) -> None:
+    """FEEDBACK 30 ms late (15 periods, a slow or throttled link): a fault naming the cause
+    before any motion. Which end notices first depends on the handshake's timing: the daemon
+    (FEEDBACK_STALE: the servo answers set-points older than its miss limit), or the servo
+    (COMM_TIMEOUT: once enabled it expects set-points, and ENABLED reaches the daemon 30 ms
+    late). Either way no run starts on such a link."""
+    with Testbed(sim_args=["--latency-ms", "30"], base_dir=tmp_path, wait_state=None) as tb:
         st = tb.wait_state("FAULT", timeout=20)
-        assert st["cause"] == "FEEDBACK_STALE", st
-        assert "periods behind" in st["fault"]["message"], st["fault"]
+        msg = st["fault"]["message"]
+        assert (st["cause"] == "FEEDBACK_STALE" and "periods behind" in msg) or \
+            (st["cause"] == "SERVO_FAULT" and "COMM_TIMEOUT" in msg), st["fault"]
         assert tb.request("movej", joints_deg=[10, 0, 0, 0, 0, 0],
                           duration_s=2.0)["error"]["code"] == "BAD_STATE"
