@@ -253,8 +253,11 @@ def _parse_robot(doc: dict, ctx: "_Ctx", base_dir: Path | None, default_robot: s
         raise ctx.err("robot", "missing: name a robot (puma562, puma562_extra_link, puma562_dh, iiwa14, a DH .yaml, "
                       "a .urdf) or give {urdf: FILE, base: LINK, tip: LINK}")
     try:
-        robot = (load_robot(robot_spec, base_dir) if files is None or "robot" not in doc
-                 else _robot_from_files(robot_spec, files))
+        if files is None or "robot" not in doc:
+            robot = load_robot(robot_spec, base_dir)
+        else:
+            from .jobrefs import robot_from_files
+            robot = robot_from_files(robot_spec, files)
     except OSError as exc:
         raise ctx.err("robot", f"cannot read the robot's file: {exc.strerror or exc}") from None
     except RobotError as exc:
@@ -264,47 +267,6 @@ def _parse_robot(doc: dict, ctx: "_Ctx", base_dir: Path | None, default_robot: s
         raise ctx.err("robot", str(exc)) from None
     robot_name = describe_robot(robot_spec, base_dir)
     return robot, robot_name
-
-
-def _robot_from_files(spec: str | dict, files: Callable[[str], str]) -> Robot:
-    """A job's robot with every file it names read through ``files`` (see parse_job)."""
-    import tempfile
-
-    from .robots import BUILTIN, DATA
-    from .robots.dh import dh_from_dict
-
-    if isinstance(spec, str) and (spec in BUILTIN or (DATA / f"{spec}.yaml").exists()):
-        return load_robot(spec)
-    if isinstance(spec, dict) and isinstance(spec.get("name"), str) and Path(spec["name"]).suffix in (".yaml", ".yml"):
-        from .robots import FramedRobot, frame_from_spec
-        load_robot({**spec, "name": "puma562"})                  # the mapping's own checks (keys, frames)
-        inner = _robot_from_files(spec["name"], files)
-        base = frame_from_spec(spec["base_frame"], "robot.base_frame") if "base_frame" in spec else None
-        tool = frame_from_spec(spec["tool"], "robot.tool") if "tool" in spec else None
-        return inner if base is None and tool is None else FramedRobot(inner, base=base, tool=tool)
-    if isinstance(spec, str) and Path(spec).suffix in (".yaml", ".yml"):
-        try:
-            doc = yaml.safe_load(files(spec))
-        except yaml.YAMLError as exc:
-            raise RobotError(f"{spec}: not a robot description: {getattr(exc, 'problem', None) or 'YAML error'}") from None
-        return dh_from_dict(doc, spec)
-    with tempfile.TemporaryDirectory(prefix="rakcd-robot-") as tmp:   # URDF: the parser reads a path
-        def local(ref: str, suffix: str) -> str:
-            p = Path(tmp) / f"f{len(list(Path(tmp).iterdir()))}{suffix}"
-            p.write_text(files(ref))
-            return str(p)
-        if isinstance(spec, str):
-            urdf, sep, links = spec.partition(".urdf:")
-            ref = urdf + ".urdf" if sep else spec
-            if Path(ref).suffix != ".urdf":
-                return load_robot(spec)                  # its error names the unknown robot
-            return load_robot(local(ref, ".urdf") + (":" + links if sep else ""))
-        spec = dict(spec)
-        if isinstance(spec.get("urdf"), str):
-            spec["urdf"] = local(spec["urdf"], ".urdf")
-        if isinstance(spec.get("joint_limits"), str):
-            spec["joint_limits"] = local(spec["joint_limits"], ".yaml")
-        return load_robot(spec)
 
 
 def _parse_tasks(doc: dict, ctx: "_Ctx", robot: Robot) -> tuple[list[dict], Posture]:
@@ -638,36 +600,6 @@ def parse_samples_job(text: str, source: str = "<samples.csv>", robot: str = "pu
         raise JobError("", f"invalid job ({type(exc).__name__}: {exc})", source) from None
     job.text = text
     return job
-
-
-def referenced_files(text: str) -> list[str]:
-    """The files a YAML job refers to, as written in it: ``samples`` segments' ``file``, a
-    ``robot:`` DH ``.yaml`` / ``.urdf`` (``FILE.urdf:BASE:TIP`` too) or a mapping's ``urdf``,
-    ``joint_limits`` and ``.yaml`` ``name``. A client sends these with an upload (the daemon
-    reads no other file of its host, rakcd/daemon/jobfiles.py). Unparsable text: []."""
-    try:
-        doc = yaml.safe_load(text)
-    except Exception:  # noqa: BLE001 - the daemon reports the YAML error itself
-        return []
-    if not isinstance(doc, dict):
-        return []
-    out: list[str] = []
-    robot = doc.get("robot")
-    if isinstance(robot, str):
-        urdf, sep, _ = robot.partition(".urdf:")
-        ref = urdf + ".urdf" if sep else robot
-        if Path(ref).suffix in (".yaml", ".yml", ".urdf"):
-            out.append(ref)
-    elif isinstance(robot, dict):
-        for key in ("urdf", "joint_limits", "name"):
-            v = robot.get(key)
-            if isinstance(v, str) and (key != "name" or Path(v).suffix in (".yaml", ".yml")):
-                out.append(v)
-    traj = doc.get("trajectory")
-    for seg in traj if isinstance(traj, list) else [traj]:
-        if isinstance(seg, dict) and seg.get("type") == "samples" and isinstance(seg.get("file"), str):
-            out.append(seg["file"])
-    return list(dict.fromkeys(out))
 
 
 def load_job(path: str | Path, default_robot: str | None = None) -> Job:

@@ -138,7 +138,7 @@ def test_large_row_lists_are_encoded_in_slices_to_the_same_json() -> None:
 
 
 def test_referenced_files_lists_what_a_client_must_send() -> None:
-    from rakcd.job import referenced_files
+    from rakcd.jobrefs import referenced_files
 
     text = ("robot: arm.yaml\ntrajectory: [{type: samples, rows: [x], file: a.csv},\n"
             "  {type: samples, rows: [y], file: a.csv}, {type: cycloidal, rows: [x], by: [1]}]\n")
@@ -172,3 +172,31 @@ def test_a_telemetry_page_read_in_slices_equals_one_read(tmp_path: Path) -> None
     _, whole, total = read_telemetry(st.run_dir(rid) / "telemetry.csv", 7, n)
     assert total == n and page["total"] == n
     assert page["rows"] == whole and len(whole) == n - 7
+
+
+def test_a_urdf_robot_is_built_from_the_sent_text_only() -> None:
+    import importlib.metadata
+
+    pytest.importorskip("yourdfpy")
+    from rakcd.jobrefs import robot_from_files
+    from rakcd.robots import load_robot
+
+    try:
+        erd = Path(importlib.metadata.distribution("example-robot-data").locate_file(
+            "cmeel.prefix/share/example-robot-data/robots"))
+    except importlib.metadata.PackageNotFoundError:
+        pytest.skip("example-robot-data (test extra) is not installed")
+    ur5 = erd / "ur_description/urdf/ur5_robot.urdf"
+    asked: list[str] = []
+
+    def files(ref: str) -> str:
+        asked.append(ref)
+        return ur5.read_text()
+
+    robot = robot_from_files("sent/ur5.urdf:base_link:tool0", files)
+    ref = load_robot(f"{ur5}:base_link:tool0")
+    assert asked == ["sent/ur5.urdf"] and robot.n == ref.n == 6
+    import numpy as np
+
+    for attr in ("q_min", "q_max", "qd_max"):
+        np.testing.assert_array_equal(getattr(robot, attr), getattr(ref, attr))
