@@ -47,11 +47,13 @@ def marked_processes(mark: str | None = None) -> dict[int, str]:
             env = Path(f"/proc/{d}/environ").read_bytes()
             if token not in env.split(b"\0"):
                 continue
-            stat = Path(f"/proc/{d}/stat").read_text()
-            if stat.rsplit(")", 1)[1].split()[0] == "Z":   # a zombie: exited, not reaped yet
+            fields = Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()
+            if fields[0] == "Z":                        # a zombie: exited, not reaped yet
                 continue
             cmd = Path(f"/proc/{d}/cmdline").read_bytes().replace(b"\0", b" ").decode(
                 errors="replace").strip()
+            if int(fields[1]) == me and "resource_tracker" in cmd:
+                continue                    # this pytest's own tracker: it ends with pytest
         except OSError:
             continue
         out[int(d)] = cmd[:200]
