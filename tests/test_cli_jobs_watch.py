@@ -56,6 +56,9 @@ def test_watch_frame_fits_80_columns_with_the_error_now_and_max() -> None:
     assert "err_mm=12.346 err_max_mm=123.456" in plain
     no_now = dict(WIDE, run=dict(WIDE["run"], error_mm=None))   # movej, or an older daemon
     assert "now -  max so far 123.456 mm" in "\n".join(render.watch_frame(no_now, False, 80))
+    movej = dict(WIDE, run=dict(WIDE["run"], kind="movej", error_mm=None, error_mm_max=0.0))
+    assert "error:      now -  (a joint move has no posture rows)" in \
+        render.watch_frame(movej, False, 80)
 
 
 def _idle(tb: Testbed) -> None:

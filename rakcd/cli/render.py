@@ -75,6 +75,7 @@ def run_lines(run: dict[str, Any] | None, width: int = 28) -> list[str]:
     return [f"{run.get('run_id', '?')}  {run.get('name', '')}"[:68],
             f"t {_num(run.get('t'), '.2f')}/{_num(run.get('duration'), '.2f')} s  "
             f"{progress_bar(prog, width)} {pct:>4}  rate {_num(run.get('rate'), '.2f')}",
+            "now -  (a joint move has no posture rows)" if run.get("kind") == "movej" else
             f"now {_num(run.get('error_mm'), '.3f', ' mm')}  "
             f"max so far {_num(run.get('error_mm_max'), '.3f', ' mm')}  (position, max |e|)"]
 
