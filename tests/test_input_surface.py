@@ -55,6 +55,27 @@ def tb(tmp_path_factory, jobs: Path):
         yield bench
 
 
+@pytest.fixture(autouse=True)
+def _starts_idle(request):
+    """Each test against the shared daemon starts from IDLE. If an earlier test (or a host
+    stall of this shared VM) left it faulted, this test fails saying so and the daemon is
+    reset, so one problem does not cascade into every later test."""
+    if "tb" not in request.fixturenames:
+        yield
+        return
+    bench = request.getfixturevalue("tb")
+    st = bench.status()
+    if st["state"] != "IDLE":
+        found = (st["state"], st["cause"], st["fault"])
+        if st["state"] == "FAULT":
+            bench.request("reset")
+        try:
+            bench.wait_state("IDLE", timeout=20)
+        finally:
+            pytest.fail(f"the shared daemon was {found} when this test began; reset it")
+    yield
+
+
 def _idle(tb: Testbed) -> None:
     st = tb.status()
     assert st["state"] == "IDLE" and st["fault"] is None, st
@@ -62,15 +83,18 @@ def _idle(tb: Testbed) -> None:
 
 def _run_to_end(tb: Testbed, job_id: str) -> dict:
     run_id = tb.call("start", job_id=job_id)["run_id"]
-    tb.wait_until(lambda s: s["state"] == "IDLE" and s["run"] is None, timeout=30,
-                  what="the run's end")
+    st = tb.wait_until(lambda s: s["state"] in ("IDLE", "FAULT") and s["run"] is None,
+                       timeout=30, what="the run's end")
+    assert st["state"] == "IDLE", (st["fault"], tb.rakcd_log()[-1500:])
     return next(r for r in tb.call("runs")["runs"] if r["run_id"] == run_id)
 
 
 def _home(tb: Testbed) -> None:
     if max(abs(a - b) for a, b in zip(tb.status()["joints_deg"], HOME)) > 0.05:
         tb.call("movej", joints_deg=HOME, duration_s=1.0)
-        tb.wait_until(lambda s: s["state"] == "IDLE" and s["run"] is None, timeout=20)
+        st = tb.wait_until(lambda s: s["state"] in ("IDLE", "FAULT") and s["run"] is None,
+                           timeout=20)
+        assert st["state"] == "IDLE", (st["fault"], tb.rakcd_log()[-1500:])
 
 
 # ============================================================================ 7. numbers
