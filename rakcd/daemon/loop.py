@@ -247,10 +247,10 @@ class Loop(LinkIO):
                 result = self._command(op, msg, fds, now)
                 reply = {"op": "reply", "id": msg.get("id"), "ok": True, "result": result}
             except RequestError as exc:
-                for fd in fds:
-                    os.close(fd)
+                _close_all(fds)  # a refused run never took the samples' descriptor
                 reply = {"op": "reply", "id": msg.get("id"), "ok": False, "error": exc.as_dict()}
             except Exception as exc:  # never let a command kill the loop
+                _close_all(fds)
                 log.exception("command %s failed in the loop", op)
                 reply = {"op": "reply", "id": msg.get("id"), "ok": False,
                          "error": {"code": ErrorCode.INTERNAL.name,
@@ -271,11 +271,7 @@ class Loop(LinkIO):
             err_rows = tuple(i for i, u in enumerate(plan.row_units) if u in ("m", "mm"))
             run = Run(serial=msg["serial"], run_id=msg["run_id"], kind="job", motion=motion,
                       n_model=len(plan.theta0), err_rows=err_rows)
-            try:
-                return sup.install_run(run, Cause.JOB_STARTED, theta0, now)
-            except RequestError:
-                motion.close()
-                raise
+            return sup.install_run(run, Cause.JOB_STARTED, theta0, now)  # refused: fds closed below
         if op == "movej":
             from rakcd.run import JointMove
 
@@ -389,6 +385,14 @@ class Loop(LinkIO):
                       ran + skipped)
             return
         self.notifier.watchdog()
+
+
+def _close_all(fds: list[int]) -> None:
+    for fd in fds:
+        try:
+            os.close(fd)
+        except OSError:
+            pass
 
 
 def _settings(d: dict[str, Any]) -> SimpleNamespace:
