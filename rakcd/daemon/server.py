@@ -151,7 +151,7 @@ class ControlServer:
         finally:
             os.umask(old)
         os.chmod(p, self.mode)
-        s.listen(32)
+        s.listen(512)  # a burst of connections must not see EAGAIN (stop among them)
         s.settimeout(0.5)
         self._sock = s
 

@@ -320,7 +320,7 @@ class Supervisor(Handshake, Checks, Requests):
             run.settle_since = now  # completed once the arm has arrived (_settle)
             if self.q_cmd is not None:  # a trajectory that ends at speed brakes first
                 v = [a - b for a, b in zip(q_t, self.q_cmd)]
-                if max(abs(x) for x in v) > 1e-9:
+                if self._needs_brake(v):
                     run.tail_v = v
         elif self._ramp is None and self._after_ramp:
             self._q_hold = q
@@ -328,6 +328,14 @@ class Supervisor(Handshake, Checks, Requests):
             if what == "stop":
                 self._finish_run("stopped", Cause.STOPPED)
         return q_t, comp_us
+
+    def _needs_brake(self, v: list[float]) -> bool:
+        """Whether stopping in one period from ``v`` (rad per period) would take more than half
+        of what the servo's acceleration rule allows a step (PROTOCOL.md 6.5)."""
+        T = self.cfg.period_s
+        lim = (self.servo_limits or {}).get("qdd_max") or list(self.robot.qdd_max)
+        return any(j < len(lim) and math.isfinite(lim[j])
+                   and abs(x) / T > 0.5 * P.max_speed_change(lim[j], T) for j, x in enumerate(v))
 
     def _brake_tail(self, run: Run) -> list[float]:
         """After a trajectory that ends at speed: go on along each joint's last velocity,
