@@ -63,7 +63,50 @@ class RunError(ValueError):
     """A job cannot be run from the given joints (wrong joint count, period mismatch...)."""
 
 
-class JobRun:
+class SteppedRun:
+    """What every run of the adaptive controller does each cycle, whatever gives it X_d:
+    measured-mode correction, the controller step and the trajectory-time bookkeeping, and the
+    diagnostics row. Subclasses set ``controller``, ``xd``, ``xd_dot``, ``q``, ``period`` and the
+    grid state (``_t_anchor``, ``_k``) and call :meth:`_measured` and :meth:`_advance`."""
+
+    def _measured(self, q_measured: np.ndarray | None, q_reference: np.ndarray | None) -> np.ndarray | None:
+        """Theta_i + D, D the low-passed deviation measured - reference (see JobRun.step)."""
+        if q_measured is None or q_reference is None:
+            return q_measured
+        dev = np.asarray(q_measured, dtype=float) - np.asarray(q_reference, dtype=float)
+        if self._dev is None:
+            self._dev = dev.copy()
+        else:
+            self._dev += self._dev_gain * (dev - self._dev)
+        return self.q + self._dev
+
+    def _left_grid(self) -> None:
+        """The trajectory time left the period grid (a ramp): evaluate off-grid from now on."""
+
+    def _advance(self, q_measured: np.ndarray | None, rate: float) -> np.ndarray:
+        """One controller step on this cycle's X_d; returns Theta_i+1 and advances the time."""
+        self._t_step = self.t
+        q_next = self.controller.step(self.xd, self.xd_dot, q_measured, null_scale=rate).copy()
+        self.qd = self.controller.omega.copy()
+        self.q = q_next
+        self.cycles += 1
+        if rate == 1.0:
+            self._k += 1
+            self.t = self._t_anchor + self._k * self.period
+        else:
+            self.t += rate * self.period
+            self._t_anchor, self._k = self.t, 0
+            self._left_grid()
+        return q_next
+
+    def row(self) -> dict:
+        """Diagnostics of the last cycle (SI): xd, x, e, k_norm, beta, w, h_norm, det_j, bound."""
+        d = self.controller.diag
+        return {"t": self._t_step, "xd": self.xd.tolist(), "x": d.x.tolist(), "e": d.e.tolist(),
+                "k_norm": d.k_norm, "beta": d.beta, "w": d.w, "h_norm": d.h_norm, "det_j": d.det_j, "bound": d.bound}
+
+
+class JobRun(SteppedRun):
     """A job stepped once per period: trajectory time, X_d, and the adaptive controller.
 
     ``theta0``: the arm's model joints (rad) at start; X_d is relative to X(theta0) unless absolute.
@@ -133,13 +176,7 @@ class JobRun:
         the transport delay and without the servo's own dynamic lag, which the adaptive gain
         would otherwise amplify into a divergence.
         """
-        if q_measured is not None and q_reference is not None:
-            dev = np.asarray(q_measured, dtype=float) - np.asarray(q_reference, dtype=float)
-            if self._dev is None:
-                self._dev = dev.copy()
-            else:
-                self._dev += self._dev_gain * (dev - self._dev)
-            q_measured = self.q + self._dev
+        q_measured = self._measured(q_measured, q_reference)
         if rate == 1.0:
             k = self._k
             if self._block_start is None or not self._block_start <= k < self._block_start + self.BLOCK:
@@ -153,24 +190,10 @@ class JobRun:
         else:                                  # a hold / stop / resume ramp
             self.trajectory.evaluate(self.t, self.xd, self.xd_dot)
             self.xd_dot *= rate
-        self._t_step = self.t
-        q_next = self.controller.step(self.xd, self.xd_dot, q_measured, null_scale=rate).copy()
-        self.qd = self.controller.omega.copy()
-        self.q = q_next
-        self.cycles += 1
-        if rate == 1.0:
-            self._k += 1
-            self.t = self._t_anchor + self._k * self.period
-        else:
-            self.t += rate * self.period
-            self._t_anchor, self._k, self._block_start = self.t, 0, None
-        return q_next
+        return self._advance(q_measured, rate)
 
-    def row(self) -> dict:
-        """Diagnostics of the last cycle (SI): xd, x, e, k_norm, beta, w, h_norm, det_j, bound."""
-        d = self.controller.diag
-        return {"t": self._t_step, "xd": self.xd.tolist(), "x": d.x.tolist(), "e": d.e.tolist(),
-                "k_norm": d.k_norm, "beta": d.beta, "w": d.w, "h_norm": d.h_norm, "det_j": d.det_j, "bound": d.bound}
+    def _left_grid(self) -> None:
+        self._block_start = None
 
 
 class CheckResult:

@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from rakcd.run import SteppedRun
+
 #: samples per block read by the loop (plus one row of overlap for interpolation)
 BLOCK = 512
 
@@ -76,7 +78,7 @@ def write_samples(fd: int, trajectory: Any, n_samples: int, period: float, m: in
         os.pwrite(fd, rows.tobytes(), k0 * 2 * m * 8)
 
 
-class PlanRun:
+class PlanRun(SteppedRun):
     """The loop's runner of a :class:`JobPlan` (the interface of :class:`rakcd.run.JobRun`)."""
 
     def __init__(self, plan: JobPlan, fd: int, measured_filter_s: float = 0.05) -> None:
@@ -157,13 +159,7 @@ class PlanRun:
     def step(self, q_measured: np.ndarray | None = None, rate: float = 1.0,
              q_reference: np.ndarray | None = None) -> np.ndarray:
         """One cycle (see :meth:`rakcd.run.JobRun.step`); returns Theta_i+1 (rad)."""
-        if q_measured is not None and q_reference is not None:
-            dev = np.asarray(q_measured, dtype=float) - np.asarray(q_reference, dtype=float)
-            if self._dev is None:
-                self._dev = dev.copy()
-            else:
-                self._dev += self._dev_gain * (dev - self._dev)
-            q_measured = self.q + self._dev
+        q_measured = self._measured(q_measured, q_reference)
         m = self.m
         if rate == 1.0 and self._on_grid:
             r = self._row(self._k)
@@ -173,18 +169,10 @@ class PlanRun:
             self._sample_at(self.t)
             if rate != 1.0:
                 self.xd_dot *= rate
-        self._t_step = self.t
-        q_next = self.controller.step(self.xd, self.xd_dot, q_measured, null_scale=rate).copy()
-        self.qd = self.controller.omega.copy()
-        self.q = q_next
-        self.cycles += 1
-        if rate == 1.0:
-            self._k += 1
-            self.t = self._t_anchor + self._k * self.period
-        else:
-            self.t += rate * self.period
-            self._t_anchor, self._k, self._on_grid = self.t, 0, False
-        return q_next
+        return self._advance(q_measured, rate)
+
+    def _left_grid(self) -> None:
+        self._on_grid = False
 
     def write_diag(self, out: np.ndarray) -> None:
         """This cycle's diagnostics into ``out`` (the columns of :meth:`diag_names`)."""
@@ -194,9 +182,3 @@ class PlanRun:
         out[m:2 * m] = d.x
         out[2 * m:3 * m] = d.e
         out[3 * m:3 * m + 6] = (d.k_norm, d.beta, d.w, d.h_norm, d.det_j, d.bound)
-
-    def row(self) -> dict[str, Any]:
-        d = self.controller.diag
-        return {"t": self._t_step, "xd": self.xd.tolist(), "x": d.x.tolist(), "e": d.e.tolist(),
-                "k_norm": d.k_norm, "beta": d.beta, "w": d.w, "h_norm": d.h_norm,
-                "det_j": d.det_j, "bound": d.bound}
