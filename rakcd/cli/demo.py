@@ -12,6 +12,7 @@ import argparse
 import json
 import math
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +23,19 @@ DEFAULT_JOB = Path("examples") / "ex1_case_a_100ms.yaml"
 #: Missed set-point periods the emulated servo tolerates before COMM_TIMEOUT: the protocol's
 #: default (20 ms), as a user gets it.
 DEMO_MISS_LIMIT = 10
+
+
+def _clear_idle_watchdog_fault(c, say) -> None:
+    """Before any motion: a 20 ms watchdog fault latched while the arm was held at rest (a host
+    stall of this machine) is reset, saying so, as a user would; any other fault stops the demo."""
+    st = c.request("status")
+    msg = (st.get("fault") or {}).get("message", "")
+    if st.get("state") == "FAULT" and ("COMM_TIMEOUT" in msg or "no FEEDBACK" in msg):
+        say(f"demo: the arm was idle and the watchdog latched: {msg}; rakc reset")
+        c.request("reset")
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and c.request("status").get("state") != "IDLE":
+            time.sleep(0.05)
 
 
 def _find_job(arg: str | None) -> Path:
@@ -81,6 +95,7 @@ def run_demo(args: argparse.Namespace) -> int:
         with Client(tb.socket, timeout=60.0) as c:
             up = c.request("upload", name=job_path.stem, format="yaml", content=job_path.read_text())
             say(f"demo: rakc upload {job_path.name} -> job {up['job_id']} (checked offline by the daemon)")
+            _clear_idle_watchdog_fault(c, say)
             run_id = c.request("start", job_id=up["job_id"])["run_id"]
             say(f"demo: rakc start {up['job_id']} -> run {run_id}")
         screen = _Screen(ns, sys.stderr if quiet else sys.stdout)
