@@ -162,6 +162,16 @@ def phase(tb: Testbed, moves: int, load: Load | None) -> dict:
     tb.call("reset_stats")
     faults: list[str] = []
     fl = floor_process(3600)
+    try:
+        return _phase(tb, moves, load, fl, faults)
+    finally:
+        if fl.poll() is None:  # an error above: never leave the floor loop running
+            fl.kill()
+            fl.wait(5)
+
+
+def _phase(tb: Testbed, moves: int, load: "Load | None", fl: subprocess.Popen,
+           faults: list[str]) -> dict:
     t0 = time.monotonic()
     if load is not None:
         load.start()
