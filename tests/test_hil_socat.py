@@ -127,6 +127,8 @@ class Bench:
 
     def sim_puma(self, *args: str) -> Proc:
         # Miss limit 50 periods (100 ms) instead of 10: this shared VM stalls for 5-130 ms.
+        # miss limit 50 here: socat's pty pair plus this VM's stalls (see the unit-file test);
+        # the default 10 is held by the testbed's tests
         p = self.start([str(BIN / "sim-puma"), "--miss-limit", "50", *args], "sim-puma")
         p.wait_for("sim-puma: ready")
         return p
@@ -267,6 +269,9 @@ def test_bench_from_the_unit_files(bench: Bench) -> None:
     (run_root / "rakcd" / name).mkdir(parents=True)          # RuntimeDirectory=rakcd/%i
     etc.mkdir()
     hil = run_root / "rakcd-hil" / name
+    # Wider limits on purpose (this test is about the unit files' command lines): socat's pty
+    # pair adds 1.5-2.5 ms at p99.9 and this VM stalls 20-60 ms now and then; the defaults are
+    # held by the testbed's tests (tests/test_daemon.py, test_two_process.py).
     (etc / f"{name}.yaml").write_text(f"port: {hil / 'controller'}\nrobot: puma562\n"
                                       "following_error_deg: 5\nfollowing_error_cycles: 10\n")
     [socat] = _exec_lines("rakcd-hil-pty@.service", "ExecStart", name, run_root, etc)

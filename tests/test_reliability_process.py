@@ -219,6 +219,8 @@ def test_servo_crash_and_restart_arm_not_moved_until_reset(tmp_path: Path) -> No
         # a new servo process comes up where the arm is (a real arm does not move when its
         # controller restarts)
         start = "--start-deg=" + ",".join(f"{x:.4f}" for x in where)
+        # miss limit 50 for the restarted servo only: it must not latch COMM_TIMEOUT from a host
+        # stall before the test checks that it was not moved (the default is held elsewhere)
         tb.start_sim(extra_args=[start, "--record", str(rec2), "--miss-limit=50"])
         st = tb.wait_until(lambda s: s["link"]["connected"], timeout=15, what="link back")
         assert st["state"] == "FAULT" and st["cause"] == "RECONNECTED"
