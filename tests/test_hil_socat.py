@@ -273,7 +273,7 @@ def test_bench_from_the_unit_files(bench: Bench) -> None:
     # pair adds 1.5-2.5 ms at p99.9 and this VM stalls 20-60 ms now and then; the defaults are
     # held by the testbed's tests (tests/test_daemon.py, test_two_process.py).
     (etc / f"{name}.yaml").write_text(f"port: {hil / 'controller'}\nrobot: puma562\n"
-                                      "following_error_deg: 5\nfollowing_error_cycles: 10\n")
+                                      "following_error_deg: 5\nfollowing_error_cycles: 10\n")  # why: above
     [socat] = _exec_lines("rakcd-hil-pty@.service", "ExecStart", name, run_root, etc)
     bench.start(socat, "socat-unit")
     [post] = _exec_lines("rakcd-hil-pty@.service", "ExecStartPost", name, run_root, etc)

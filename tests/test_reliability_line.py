@@ -166,7 +166,7 @@ def test_dropped_frames_ride_through_and_the_gaps_are_exactly_the_drops(tmp_path
     # stall) is longer than the protocol's default 20 ms, and this test is about riding it
     # out with exact counters; at the default the servo faults COMM_TIMEOUT, as
     # test_a_1s_stall_faults_safely_and_reset_recovers shows.
-    with _bench(tmp_path, miss_limit=50) as tb:
+    with _bench(tmp_path, miss_limit=50) as tb:  # wider on purpose: see the comment above
         c0 = _loop(tb)
         tb.proxy.set("both", drop=0.05)
         run_id = tb.call("movej", joints_deg=[-25, 10, 0, 15, 0, 0], duration_s=3.0)["run_id"]
@@ -206,7 +206,7 @@ def test_a_50ms_stall_rides_through_with_the_counters_showing_it(tmp_path: Path)
     # stall) is longer than the protocol's default 20 ms, and this test is about riding it
     # out with exact counters; at the default the servo faults COMM_TIMEOUT, as
     # test_a_1s_stall_faults_safely_and_reset_recovers shows.
-    with _bench(tmp_path, miss_limit=50) as tb:
+    with _bench(tmp_path, miss_limit=50) as tb:  # wider on purpose: see the comment above
         run_id = tb.call("movej", joints_deg=[0, 0, 0, 40, 0, 0], duration_s=2.5)["run_id"]
         tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.8, what="t > 0.8 s")
         c0 = _loop(tb)
@@ -232,7 +232,8 @@ def test_a_50ms_stall_of_the_servo_itself_rides_through(tmp_path: Path) -> None:
     """sim-puma's own --stall-at/--stall-for: the servo stops reading and answering."""
     # Wider servo watchdog on purpose (a 50 ms stall of the servo is longer than the
     # default 20 ms): see the test above.
-    with _bench(tmp_path, "--stall-at", "6.0", "--stall-for", "0.05", miss_limit=50) as tb:
+    with _bench(tmp_path, "--stall-at", "6.0", "--stall-for", "0.05",
+                miss_limit=50) as tb:  # wider on purpose: a 50 ms stall > the 20 ms default
         c0 = _loop(tb)
         run_id = tb.call("movej", joints_deg=[0, 0, -20, 0, 0, 0], duration_s=6.0)["run_id"]
         st = tb.wait_state("IDLE", "FAULT", timeout=30)
