@@ -33,7 +33,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from rakcd.testbed import JsonLinesClient, RequestFailed, Testbed  # noqa: E402
+from rakcd.testing.testbed import JsonLinesClient, RequestFailed, Testbed  # noqa: E402
 
 START = [-45.0, -20.0, -5.0, 0.0, 50.0, 0.0]
 PERIOD_NS = 2_000_000

@@ -32,7 +32,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from rakcd.daemon.rt import Histogram, setup_loop_thread, wait_until  # noqa: E402
-from rakcd.testbed import Testbed  # noqa: E402
+from rakcd.testing.testbed import Testbed  # noqa: E402
 
 CASE_A = REPO / "examples" / "ex1_case_a_100ms.yaml"
 START_DEG = [-45.0, -20.0, -5.0, 0.0, 50.0, 0.0]

@@ -28,7 +28,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from rakcd.testbed import JsonLinesClient, Testbed  # noqa: E402
+from rakcd.testing.testbed import JsonLinesClient, Testbed  # noqa: E402
 
 SMALL = """name: small
 robot: puma562

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import pytest
 
-from rakcd import testbed as _testbed
+from rakcd.testing import testbed as _testbed
 
 MARK = "RAKCD_TEST_SESSION"
 GRACE_S = 10.0

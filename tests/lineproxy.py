@@ -49,7 +49,7 @@ import tty
 from pathlib import Path
 from typing import Any, Sequence
 
-from rakcd.testbed import stop_process
+from rakcd.testing.testbed import stop_process
 
 DIRS = ("a2b", "b2a")
 SIDES = ("a", "b")
@@ -560,8 +560,8 @@ class LineProxy:
 
 
 def _make_proxied_testbed():  # imported lazily: the proxy process itself needs no rakcd
-    from rakcd.testbed import READY_LINE as SIM_READY
-    from rakcd.testbed import Testbed, TestbedError, _python_env
+    from rakcd.testing.testbed import READY_LINE as SIM_READY
+    from rakcd.testing.testbed import Testbed, TestbedError, _python_env
 
     class ProxiedTestbed(Testbed):
         """sim-puma (``--port B``) -- lineproxy -- rakcd (``--port A``), in one temp dir.

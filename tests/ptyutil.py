@@ -26,7 +26,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import TypeVar
 
-from rakcd.testbed import stop_process
+from rakcd.testing.testbed import stop_process
 
 import serial
 

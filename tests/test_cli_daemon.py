@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-from rakcd.testbed import Testbed
+from rakcd.testing.testbed import Testbed
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 from rakcd.cli import render
-from rakcd.testbed import Testbed
+from rakcd.testing.testbed import Testbed
 
 REPO = Path(__file__).resolve().parents[1]
 CASE_A = REPO / "examples" / "ex1_case_a_100ms.yaml"

@@ -12,7 +12,7 @@ import pytest
 
 from rakcd.job import parse_job
 from rakcd.run import JobRun
-from rakcd.testbed import Testbed
+from rakcd.testing.testbed import Testbed
 
 REPO = Path(__file__).resolve().parents[1]
 CASE_A_START = "--start-deg=-45,-20,-5,0,50,0"

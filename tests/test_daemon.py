@@ -22,7 +22,7 @@ import pytest
 import yaml
 
 from rakcd.job import load_job
-from rakcd.testbed import Testbed
+from rakcd.testing.testbed import Testbed
 
 REPO = Path(__file__).resolve().parent.parent
 CASE_A = REPO / "examples" / "ex1_case_a_100ms.yaml"
@@ -522,7 +522,7 @@ def test_telemetry_names_the_posture_rows_and_the_log_names_the_controller_path(
 def test_idle_clients_are_disconnected_and_open_modes_refused(tmp_path: Path) -> None:
     """A connection that never sends is closed after client_idle_timeout_s (so idle clients cannot
     hold every slot); a world-accessible socket mode is refused at start."""
-    from rakcd.testbed import JsonLinesClient
+    from rakcd.testing.testbed import JsonLinesClient
 
     with Testbed(rakcd_args=["--client-idle-timeout-s", "0.5", "--max-clients", "3"], base_dir=tmp_path) as tb:
         idle = []

@@ -20,7 +20,7 @@ except importlib.metadata.PackageNotFoundError:
     pytest.skip("example-robot-data (test extra) is not installed", allow_module_level=True)
 UR5 = ERD / "ur_description/urdf/ur5_robot.urdf"
 
-from rakcd.testbed import Testbed  # noqa: E402
+from rakcd.testing.testbed import Testbed  # noqa: E402
 
 JOB = """\
 name: ur5 tool-down line

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from rakcd.testbed import Testbed
+from rakcd.testing.testbed import Testbed
 
 START = "--start-deg=-45,-20,-5,0,50,0"
 HOME = [-45, -20, -5, 0, 50, 0]

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from rakcd.daemon.main import LineFormatter, stderr_is_journal
-from rakcd.testbed import Testbed
+from rakcd.testing.testbed import Testbed
 
 STAMP = re.compile(r"^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d{3}Z rakcd: "
                    r"(DEBUG|INFO|WARNING|ERROR|CRITICAL) \S+: ")

@@ -28,7 +28,7 @@ from mcap.reader import make_reader  # noqa: E402
 
 from rakcd.daemon import mcapfile  # noqa: E402
 from rakcd.daemon.telemetry import columns_for  # noqa: E402
-from rakcd.testbed import Testbed  # noqa: E402
+from rakcd.testing.testbed import Testbed  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 CASE_A = REPO / "examples" / "ex1_case_a_100ms.yaml"

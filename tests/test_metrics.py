@@ -21,7 +21,7 @@ from prometheus_client.parser import text_string_to_metric_families  # noqa: E40
 from rakcd.daemon.metrics import FAULT_CAUSES, histogram_buckets  # noqa: E402
 from rakcd.daemon.rt import Histogram  # noqa: E402
 from rakcd.daemon.states import Cause  # noqa: E402
-from rakcd.testbed import Testbed  # noqa: E402
+from rakcd.testing.testbed import Testbed  # noqa: E402
 
 START = [10.0, -20.0, 30.0, 5.0, -5.0, 15.0]
 START_ARG = "--start-deg=" + ",".join(f"{x:g}" for x in START)

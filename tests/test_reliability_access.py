@@ -25,7 +25,7 @@ from pathlib import Path
 import pytest
 
 import rakcd.cli.main  # noqa: F401 - imported before forking: nobody cannot read /root's stdlib
-from rakcd.testbed import Testbed
+from rakcd.testing.testbed import Testbed
 
 NOBODY = 65534
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from rakcd.testbed import JsonLinesClient, Testbed
+from rakcd.testing.testbed import JsonLinesClient, Testbed
 
 MAX_REQ = 12 << 20  # the bench allows 12 MiB requests, so the 4 MiB job cap is what refuses
 MAX_CLIENTS = 6

@@ -19,7 +19,7 @@ import pytest
 
 from lineproxy import match_setpoints, read_record, sequence_faults, telemetry_q_cmd
 from protocol import FaultCode, Status
-from rakcd.testbed import Testbed
+from rakcd.testing.testbed import Testbed
 
 REPO = Path(__file__).resolve().parent.parent
 CASE_A = REPO / "examples" / "ex1_case_a_100ms.yaml"

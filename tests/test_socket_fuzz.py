@@ -20,7 +20,7 @@ import threading
 import time
 from pathlib import Path
 
-from rakcd.testbed import JsonLinesClient, Testbed
+from rakcd.testing.testbed import JsonLinesClient, Testbed
 
 from test_socket_slots import Dribbler
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from rakcd.testbed import Testbed
+from rakcd.testing.testbed import Testbed
 
 START = "--start-deg=-45,-20,-5,0,50,0"
 MAX_CLIENTS = 16          # the defaults

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from rakcd.testbed import JsonLinesClient, Testbed
+from rakcd.testing.testbed import JsonLinesClient, Testbed
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "bench"))
