@@ -39,7 +39,7 @@ def _clear_idle_watchdog_fault(c, say) -> None:
 
 
 def _find_job(arg: str | None) -> Path:
-    from rakcd.cli.main import LocalError
+    from rakcd.cli.common import LocalError
     if arg:
         p = Path(arg)
         if not p.is_file():
@@ -60,7 +60,9 @@ def _start_deg(job: Any, servo_joints: int) -> list[float]:
 
 def run_demo(args: argparse.Namespace) -> int:
     """Set up the bench, run the job, report; returns the exit code (see module docstring)."""
-    from rakcd.cli.main import (ExitCode, LocalError, _follow, _Screen, fetch_telemetry,
+    from rakcd.cli.common import ExitCode, LocalError
+    from rakcd.cli.follow import _follow, _Screen
+    from rakcd.cli.runs import (fetch_telemetry,
                                 telemetry_arrays, tracking_components, tracking_summary)
     from rakcd.cli.client import Client
     from rakcd.job import JobError, load_job
@@ -140,3 +142,8 @@ def run_demo(args: argparse.Namespace) -> int:
         return int(code)
     finally:
         tb.close()
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """`rakc demo` (see module docstring)."""
+    return run_demo(args)
