@@ -11,6 +11,7 @@ modules; ``sim_puma`` imports ``protocol`` only (its one lazy import of ``rakcd.
 
 from __future__ import annotations
 
+import json
 import pkgutil
 import subprocess
 import sys
@@ -35,25 +36,42 @@ def _is_shell(name: str) -> bool:
     return any(name == s or name.startswith(s + ".") for s in SHELLS)
 
 
-def test_the_import_contracts_hold() -> None:
-    code = "import sys; from importlinter.cli import lint_imports_command; lint_imports_command()"
-    r = subprocess.run([sys.executable, "-c", code, "--no-cache", "pyproject.toml"], cwd=REPO,
-                       capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
-    assert "3 kept, 0 broken" in r.stdout, r.stdout[-2000:]
-
-
-def test_every_module_of_rakcd_is_a_shell_or_in_the_core_contract() -> None:
+def _core_modules() -> list[str]:
+    """Every top-level module of rakcd outside the shells (what the core contract must cover)."""
     import rakcd
 
-    core = set(_contracts()["core"]["source_modules"])
-    top = {f"rakcd.{m.name}" for m in pkgutil.iter_modules(rakcd.__path__)}
-    unplaced = sorted(m for m in top if not _is_shell(m) and m not in core)
-    assert not unplaced, f"place these in pyproject's core contract or make them shells: {unplaced}"
-    gone = sorted(m for m in core if m not in top)
-    assert not gone, f"the core contract lists modules that do not exist: {gone}"
-    forbidden = set(_contracts()["core"]["forbidden_modules"])
-    assert {"rakcd.daemon", "rakcd.cli", "socket", "threading", "subprocess", "multiprocessing"} <= forbidden
+    return sorted(n for n in (f"rakcd.{m.name}" for m in pkgutil.iter_modules(rakcd.__path__))
+                  if not _is_shell(n))
+
+
+def _toml(conf: dict) -> str:
+    lines = ["[tool.importlinter]"]
+    lines += [f"{k} = {json.dumps(v)}" for k, v in conf.items() if k != "contracts"]
+    for c in conf["contracts"]:
+        lines += ["", "[[tool.importlinter.contracts]]"] + [f"{k} = {json.dumps(v)}" for k, v in c.items()]
+    return "\n".join(lines) + "\n"
+
+
+def test_the_import_contracts_hold(tmp_path: Path) -> None:
+    """pyproject's contracts, with the core's source modules widened to every module of rakcd
+    outside the shells: a new module is checked whether or not pyproject lists it yet."""
+    conf = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["importlinter"]
+    core = next(c for c in conf["contracts"] if c["id"] == "core")
+    core["source_modules"] = _core_modules()
+    (tmp_path / "pyproject.toml").write_text(_toml(conf))
+    code = "from importlinter.cli import lint_imports_command; lint_imports_command()"
+    r = subprocess.run([sys.executable, "-c", code, "--no-cache", str(tmp_path / "pyproject.toml")],
+                       cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
+    assert f"{len(conf['contracts'])} kept, 0 broken" in r.stdout, r.stdout[-2000:]
+
+
+def test_the_core_contract_names_real_modules_and_forbids_the_shells() -> None:
+    core = _contracts()["core"]
+    gone = sorted(m for m in core["source_modules"] if m not in _core_modules())
+    assert not gone, f"the core contract lists modules that are not core modules: {gone}"
+    assert {"rakcd.daemon", "rakcd.cli", "socket", "threading", "subprocess",
+            "multiprocessing"} <= set(core["forbidden_modules"])
 
 
 def test_sim_puma_without_robot_loads_nothing_of_rakcd() -> None:
