@@ -10,6 +10,7 @@ Quick use::
     msgs = Decoder().feed(wire)          # -> [Setpoint(...)]
 """
 
+from .errors import ProtocolError
 from .budget import (
     DEFAULT_BITS_PER_BYTE,
     DEFAULT_MARGIN,
@@ -90,7 +91,7 @@ __all__ = [
     "MAX_JOINTS", "MAX_RAW_FRAME", "MAX_WIRE_FRAME", "MESSAGE_CLASSES", "PROTOCOL_VERSION", "QUANT_ALLOWANCE_RAD",
     "STANDARD_BAUDS", "STAT_KEYS", "STEP_MARGIN", "AnyMessage", "BudgetError", "CobsError", "Decoder",
     "EncodeError", "Enable", "Estop", "Fault", "FaultCode", "Feedback", "FrameError", "Heartbeat", "Hello",
-    "HelloAck", "Hold", "Message", "MsgType", "Reset", "Setpoint", "Status", "check_setpoint", "cobs_decode",
+    "HelloAck", "Hold", "Message", "MsgType", "ProtocolError", "Reset", "Setpoint", "Status", "check_setpoint", "cobs_decode",
     "cobs_encode", "crc16", "cycles_elapsed", "decode_frame", "decode_raw", "encode_frame", "encode_raw", "format_link_budget",
     "frame_size", "link_budget_rows", "max_step", "min_baud", "next_standard_baud", "raw_size", "step_cycles",
 ]

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import operator
 
+from .errors import ProtocolError
 from .messages import (
     CRC_SIZE,
     FAULT_FIXED,
@@ -33,7 +34,7 @@ STANDARD_BAUDS: tuple[int, ...] = (
 )
 
 
-class BudgetError(ValueError):
+class BudgetError(ProtocolError, ValueError):
     """Bad arguments to a link-budget function; the text names the argument."""
 
 

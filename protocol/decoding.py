@@ -12,6 +12,7 @@ from __future__ import annotations
 import struct
 from typing import Sequence
 
+from .errors import ProtocolError
 from .messages import (
     _ACCEL_SCALE,
     _FB_N,
@@ -48,7 +49,7 @@ from .messages import (
     _i32s,
 )
 
-class PayloadError(Exception):
+class PayloadError(ProtocolError):
     """A payload does not match its type's layout; ``kind`` is the Decoder stats key."""
 
     def __init__(self, kind: str, text: str) -> None:

@@ -25,6 +25,7 @@ from .messages import (
     _HEADER,
     encode_raw,
 )
+from .errors import ProtocolError
 from .decoding import HANDSHAKE_TYPES, PayloadError, decode_payload
 
 DELIMITER = b"\x00"
@@ -36,7 +37,7 @@ STAT_KEYS = ("frames_ok", "bad_crc", "bad_length", "unknown_type", "oversize", "
 ERROR_KEYS = ("bad_crc", "bad_length", "oversize", "bad_version", "bad_cobs", "bad_field")
 
 
-class CobsError(ValueError):
+class CobsError(ProtocolError, ValueError):
     """Bytes between two delimiters are not a valid COBS encoding."""
 
 
@@ -151,7 +152,7 @@ def decode_frame(wire: bytes) -> Message:
     return decode_raw(raw)
 
 
-class FrameError(ValueError):
+class FrameError(ProtocolError, ValueError):
     """A frame was dropped; ``kind`` is the Decoder.stats key counting it."""
 
     def __init__(self, kind: str, text: str) -> None:

@@ -20,6 +20,8 @@ from binascii import crc_hqx
 from dataclasses import dataclass
 from typing import ClassVar, Sequence, Union
 
+from .errors import ProtocolError
+
 PROTOCOL_VERSION = 2  # 2: HELLO_ACK carries qdd_max; ACCEL_LIMIT; the rules of PROTOCOL.md 6.4-6.5
 
 # Fixed-point scale: 1 LSB = 1 microradian (angles) or 1 microradian per second (speeds).
@@ -87,7 +89,7 @@ class Status(enum.IntFlag):
     CONFIGURED = 0x0040  # a HELLO has been accepted
 
 
-class EncodeError(ValueError):
+class EncodeError(ProtocolError, ValueError):
     """A message cannot be encoded; the text names the message class and the field."""
 
 

@@ -22,6 +22,7 @@ from typing import Iterator
 
 import numpy as np
 
+from .errors import RakcdError
 from .criteria.base import Criterion, NoCriterion
 from .criteria.manipulability import Manipulability, manipulability
 from .jacobian import PostureJacobian
@@ -29,7 +30,7 @@ from .trigger import mismatch_rate_numpy
 from .posture import Posture
 
 
-class ControllerError(ValueError):
+class ControllerError(RakcdError, ValueError):
     """Controller parameters are invalid."""
 
 

@@ -17,6 +17,7 @@ from typing import Any, Callable
 import numpy as np
 import yaml
 
+from .errors import RakcdError
 from .controller import ControllerError, ControllerParams
 from .criteria import CRITERIA, Criterion
 from .posture import Posture
@@ -39,7 +40,7 @@ CONTROLLER_KEYS = {"period_ms", "jacobian_period_ms", "delay", "alpha", "sigma",
 LIMIT_KEYS = {"max_error_mm", "max_error_deg"}
 
 
-class JobError(ValueError):
+class JobError(RakcdError, ValueError):
     """A job file is invalid. ``str()`` gives ``source:line: path: message``."""
 
     def __init__(self, path: str, message: str, source: str = "<job>", line: int | None = None) -> None:

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from .errors import RakcdError
 from .trajectory import cycloid
 
 
@@ -59,7 +60,7 @@ class JointMove:
         return {"t": self.t}
 
 
-class RunError(ValueError):
+class RunError(RakcdError, ValueError):
     """A job cannot be run from the given joints (wrong joint count, period mismatch...)."""
 
 

@@ -12,10 +12,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import RakcdError
+
 TWO_PI = 2.0 * math.pi
 
 
-class TrajectoryError(ValueError):
+class TrajectoryError(RakcdError, ValueError):
     """A trajectory description is invalid."""
 
 

@@ -13,6 +13,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from sim_puma.errors import SimPumaError
+
 N_JOINTS = 6
 IDENTITY = "sim-puma 0.1 (PUMA 560 emulator)"  # <= 32 bytes (HELLO_ACK identity)
 
@@ -47,7 +49,7 @@ def encoder_resolution() -> tuple[float, ...]:
     return tuple(2.0 * math.pi / (ENCODER_COUNTS_PER_REV * g) for g in GEAR_RATIOS)
 
 
-class ConfigError(ValueError):
+class ConfigError(SimPumaError, ValueError):
     """A servo configuration value is out of range; the message names the option."""
 
 

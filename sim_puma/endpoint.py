@@ -50,7 +50,7 @@ from protocol import (
     encode_frame,
 )
 from sim_puma.faults import FaultInjector
-from sim_puma.link import REOPEN_INTERVAL_S, Link, LinkLost
+from sim_puma.link import REOPEN_INTERVAL_S, Link, LinkDropped
 from sim_puma.record import Recorder
 from sim_puma.servo import FaultReport, ServoController, backlog_plan
 
@@ -126,7 +126,7 @@ class Endpoint:
     def _write(self, data: bytes) -> None:
         try:
             self.link.write(data)
-        except LinkLost as e:
+        except LinkDropped as e:
             self._lost(e)
 
     def _next_seq(self) -> int:
@@ -258,7 +258,7 @@ class Endpoint:
             if gap:
                 data = self._drain(data)
                 now = self.clock()  # the drain takes time, and a stall can fall inside it
-        except LinkLost as e:
+        except LinkDropped as e:
             self._lost(e)
             return now
         if self.decoder.pending and now - self._last_rx > STALE_PARTIAL_S:
@@ -320,7 +320,7 @@ class Endpoint:
         if self.link.want_write():
             try:
                 self.link.flush_out()
-            except LinkLost as e:
+            except LinkDropped as e:
                 self._lost(e)
         if self.recorder is not None and now - self._last_flush >= RECORD_FLUSH_S:
             self.recorder.flush()

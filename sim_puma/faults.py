@@ -19,8 +19,10 @@ from __future__ import annotations
 import random
 from dataclasses import dataclass
 
+from sim_puma.errors import SimPumaError
 
-class FaultConfigError(ValueError):
+
+class FaultConfigError(SimPumaError, ValueError):
     """A fault-injection option is out of range; the message names the flag."""
 
 

@@ -26,16 +26,18 @@ from pathlib import Path
 
 import serial
 
+from sim_puma.errors import SimPumaError
+
 REOPEN_INTERVAL_S = 0.2
 MAX_OUT_BYTES = 65536
 READ_CHUNK = 4096
 
 
-class LinkError(OSError):
+class LinkSetupError(SimPumaError, OSError):
     """The link cannot be set up; the message names the path and the reason."""
 
 
-class LinkLost(OSError):
+class LinkDropped(SimPumaError, OSError):
     """The device behind the link went away (EIO, hang-up); the shell may reopen it."""
 
 
@@ -54,7 +56,7 @@ class _FdLink:
         return self._fd
 
     def read(self) -> bytes:
-        """Whatever bytes are available now (b"" if none). Raises LinkLost if the device is gone."""
+        """Whatever bytes are available now (b"" if none). Raises LinkDropped if the device is gone."""
         if self._fd is None:
             return b""
         try:
@@ -63,14 +65,14 @@ class _FdLink:
             return b""
         except OSError as e:
             if e.errno in (errno.EIO, errno.ENXIO, errno.EBADF, errno.ENODEV):
-                raise LinkLost(e.errno, f"{self.path}: {e.strerror}") from e
+                raise LinkDropped(e.errno, f"{self.path}: {e.strerror}") from e
             raise
         if not data:
-            raise LinkLost(errno.EIO, f"{self.path}: device reports readiness to read but returned no data")
+            raise LinkDropped(errno.EIO, f"{self.path}: device reports readiness to read but returned no data")
         return data
 
     def write(self, data: bytes) -> None:
-        """Queue ``data`` and write as much as the kernel takes now. Raises LinkLost."""
+        """Queue ``data`` and write as much as the kernel takes now. Raises LinkDropped."""
         if self._fd is None:
             self.tx_dropped_bytes += len(data)
             return
@@ -84,7 +86,7 @@ class _FdLink:
             n = 0
         except OSError as e:
             if e.errno in (errno.EIO, errno.ENXIO, errno.EBADF, errno.ENODEV):
-                raise LinkLost(e.errno, f"{self.path}: {e.strerror}") from e
+                raise LinkDropped(e.errno, f"{self.path}: {e.strerror}") from e
             raise
         if n < len(data):
             self._out += data[n:]
@@ -95,7 +97,7 @@ class _FdLink:
         return bool(self._out) and self._fd is not None
 
     def flush_out(self) -> None:
-        """Write queued bytes the kernel takes now. Raises LinkLost."""
+        """Write queued bytes the kernel takes now. Raises LinkDropped."""
         if self._fd is None or not self._out:
             return
         try:
@@ -104,7 +106,7 @@ class _FdLink:
             n = 0
         except OSError as e:
             if e.errno in (errno.EIO, errno.ENXIO, errno.EBADF, errno.ENODEV):
-                raise LinkLost(e.errno, f"{self.path}: {e.strerror}") from e
+                raise LinkDropped(e.errno, f"{self.path}: {e.strerror}") from e
             raise
         del self._out[:n]
         self._trim()
@@ -133,9 +135,9 @@ class PtyLink(_FdLink):
         super().__init__()
         self.link = Path(link)
         if self.link.exists() and not self.link.is_symlink():
-            raise LinkError(errno.EEXIST, f"--pty {self.link}: exists and is not a symlink; refusing to replace it")
+            raise LinkSetupError(errno.EEXIST, f"--pty {self.link}: exists and is not a symlink; refusing to replace it")
         if not self.link.parent.is_dir():
-            raise LinkError(errno.ENOENT, f"--pty {self.link}: directory {self.link.parent} does not exist")
+            raise LinkSetupError(errno.ENOENT, f"--pty {self.link}: directory {self.link.parent} does not exist")
         master, slave = os.openpty()
         tty.setraw(slave)
         os.set_blocking(master, False)
@@ -150,7 +152,7 @@ class PtyLink(_FdLink):
             os.replace(tmp, self.link)
         except OSError as e:
             self.close()
-            raise LinkError(e.errno, f"--pty {self.link}: cannot create symlink: {e.strerror}") from e
+            raise LinkSetupError(e.errno, f"--pty {self.link}: cannot create symlink: {e.strerror}") from e
         self.path = str(self.link)
 
     def lost(self) -> None:
@@ -193,7 +195,7 @@ class PortLink(_FdLink):
         try:
             self._open()
         except (OSError, serial.SerialException, ValueError) as e:
-            raise LinkError(errno.ENODEV, f"--port {path}: cannot open: {e}") from e
+            raise LinkSetupError(errno.ENODEV, f"--port {path}: cannot open: {e}") from e
 
     def _open(self) -> None:
         ser = serial.Serial(self.path, self.baud, bytesize=8, parity="N", stopbits=1, timeout=0,
@@ -203,7 +205,7 @@ class PortLink(_FdLink):
         os.set_blocking(self._fd, False)
 
     def lost(self) -> None:
-        """Drop the device after LinkLost; :meth:`try_reopen` brings it back."""
+        """Drop the device after LinkDropped; :meth:`try_reopen` brings it back."""
         self.discard_output()
         if self._ser is not None:
             try:

@@ -34,8 +34,9 @@ from sim_puma.config import (
 )
 from sim_puma.arm import Arm, from_flags, from_robot, puma
 from sim_puma.endpoint import Endpoint
+from sim_puma.errors import SimPumaError
 from sim_puma.faults import FaultConfig, FaultConfigError, FaultInjector
-from sim_puma.link import LinkError, PortLink, PtyLink
+from sim_puma.link import LinkSetupError, PortLink, PtyLink
 from sim_puma.record import RecordError, Recorder
 from sim_puma.servo import ServoController
 
@@ -43,7 +44,7 @@ EXIT_OK = 0
 EXIT_USAGE = 2
 
 
-class UsageError(ValueError):
+class UsageError(SimPumaError, ValueError):
     """A command-line value is malformed; the message names the option."""
 
 
@@ -218,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         link = PtyLink(args.pty) if args.pty else PortLink(args.port, args.baud)
-    except LinkError as e:
+    except LinkSetupError as e:
         print(f"sim-puma: error: {e.strerror or e}", file=sys.stderr)
         return EXIT_USAGE
 

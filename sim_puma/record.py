@@ -29,8 +29,10 @@ import json
 from pathlib import Path
 from typing import IO
 
+from sim_puma.errors import SimPumaError
 
-class RecordError(OSError):
+
+class RecordError(SimPumaError, OSError):
     """The record file cannot be opened or written; the message names the path."""
 
 

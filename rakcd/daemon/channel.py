@@ -18,13 +18,15 @@ import pickle
 import socket
 from typing import Any
 
+from ..errors import RakcdError
+
 #: largest message (bytes); a compiled job's samples travel in a memfd, not in the message
 MAX_MESSAGE = 1 << 20
 #: messages the loop keeps when the service does not read (then drops, counting)
 OUTBOX = 4096
 
 
-class ChannelClosed(Exception):
+class ChannelClosed(RakcdError):
     """The other process closed its end (it exited or died)."""
 
 

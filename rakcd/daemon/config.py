@@ -19,6 +19,7 @@ from typing import Any, Callable
 
 import yaml
 
+from ..errors import RakcdError
 from .ports import baud_problem, is_pty_path, is_url  # noqa: F401 (re-exported)
 
 DEFAULT_BAUD = 460800
@@ -28,7 +29,7 @@ FEEDBACK_MODES = ("commanded", "measured")
 LOG_LEVELS = ("debug", "info", "warning", "error")
 
 
-class ConfigError(Exception):
+class ConfigError(RakcdError):
     """A setting is missing, of the wrong type or out of range.
 
     ``setting`` names the key; ``source`` says where the bad value came from

@@ -24,6 +24,8 @@ import os
 import stat
 from typing import Any
 
+from ..errors import RakcdError
+
 #: largest referenced file (bytes), as the job file itself (rakcd.job.MAX_JOB_BYTES)
 MAX_FILE_BYTES = 4 * 1024 * 1024
 #: most referenced files per upload
@@ -33,7 +35,7 @@ REFUSED = ("not available to the daemon: send it with the upload ('files'), or p
            "under the daemon's jobs_dir as a regular file")
 
 
-class FileRefused(OSError):
+class FileRefused(RakcdError, OSError):
     """A referenced file cannot be used (``strerror`` is the sentence for the client)."""
 
     def __init__(self, message: str = REFUSED) -> None:

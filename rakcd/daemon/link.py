@@ -18,6 +18,7 @@ import select
 
 import serial
 
+from ..errors import RakcdError
 from .ports import is_pty_path, is_url
 
 log = logging.getLogger("rakcd.link")
@@ -26,7 +27,7 @@ READ_CHUNK = 65536
 MAX_PENDING_OUT = 4096  # bytes; beyond this the peer is not reading: drop, never burst
 
 
-class LinkError(Exception):
+class LinkError(RakcdError):
     """The port cannot be opened (names the port and the reason)."""
 
 

@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
+from ..errors import RakcdError
 from .overflow import Overflow
 from .states import ErrorCode, RequestError
 
@@ -35,7 +36,7 @@ log = logging.getLogger("rakcd.server")
 #: a client that sends no request for this long is disconnected (subscriptions excepted)
 IDLE_TIMEOUT_S = 120.0
 
-class ServerError(Exception):
+class ServerError(RakcdError):
     """The control socket cannot be served (names the path and the reason)."""
 
 

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from enum import IntEnum
 
+from ..errors import RakcdError
+
 
 class State(IntEnum):
     """Daemon state (docs/INTERFACES.md section 4)."""
@@ -68,7 +70,7 @@ class ErrorCode(IntEnum):
     STORAGE = 10  # the state directory cannot be written (disk full, read-only, I/O error)
 
 
-class RequestError(Exception):
+class RequestError(RakcdError):
     """A control-socket request failed; carries the code and a sentence for the client."""
 
     def __init__(self, code: ErrorCode, message: str) -> None:

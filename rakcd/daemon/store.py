@@ -36,6 +36,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
+from ..errors import RakcdError
 from .jobfiles import bundle_digest
 
 log = logging.getLogger("rakcd.store")
@@ -49,7 +50,7 @@ DIR_MODE = 0o750
 _NOFOLLOW = os.O_NOFOLLOW | os.O_CLOEXEC
 
 
-class StoreError(Exception):
+class StoreError(RakcdError):
     """The state directory cannot be used (names the path and the reason)."""
 
 

@@ -13,8 +13,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import RakcdError
 
-class RobotError(ValueError):
+
+class RobotError(RakcdError, ValueError):
     """A robot model or robot description file is invalid."""
 
 

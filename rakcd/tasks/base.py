@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import RakcdError
 from ..robots.base import Kinematics, Robot
 
 
-class TaskError(ValueError):
+class TaskError(RakcdError, ValueError):
     """A task is ill-defined for the robot (unknown point, joint out of range...)."""
 
 
