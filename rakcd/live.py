@@ -22,7 +22,8 @@ command's space (n joint rates, or the 6 twist rows), then
 3. **joint bounds**: each joint moving toward a limit may go at most sqrt(2 a_b d) (d its
    distance to ``limit - joint_margin_rad``, a_b half the acceleration the rate limit allows),
    so it can always stop before the margin; at the margin it halts (``JOINT_BOUND``);
-   joint speeds are held below ``speed_share`` of ``qd_max``;
+   joint speeds are held below ``speed_share`` of ``qd_max`` and below the speed the daemon's
+   stop ramp (``stop_time_s``, half-cosine) can slow within the acceleration limit;
 4. **acceleration**: the velocity moves toward the scaled target by at most ``accel_share`` of
    each joint's ``qdd_max`` per second (through ``jmap``, the joint velocity of a unit command:
    the identity for joints, the controller's G-hat for a twist) and at most ``linear_accel`` /
@@ -97,12 +98,20 @@ class LiveLimits:
     w_halt: float = 0.005  # ... and at which it halts
     pose_gain: float = 4.0  # 1/s: velocity toward a pose target per unit of its error
     unbounded_accel: float = 20.0  # rad/s^2 used where a joint has no acceleration limit
+    stop_time_s: float = 0.5  # the daemon's stop ramp (half-cosine): speeds it can follow
 
     def __post_init__(self) -> None:
         for name in ("q_min", "q_max", "qd_max", "qdd_max"):
             setattr(self, name, np.asarray(getattr(self, name), dtype=float).copy())
         a = self.qdd_max
         a[~np.isfinite(a)] = self.unbounded_accel
+        # a half-cosine ramp over stop_time_s slows a speed v at up to v pi / (2 stop_time_s):
+        # speeds are capped so that the stop ramp stays within the acceleration the rate
+        # limit allows (the velocity then follows the ramp exactly and ends at rest with it)
+        k = 2.0 * self.stop_time_s / math.pi
+        self.joint_cap = np.minimum(self.speed_share * self.qd_max, self.accel_share * a * k)
+        self.linear_speed = min(self.linear_speed, self.linear_accel * k)
+        self.angular_speed = min(self.angular_speed, self.angular_accel * k)
 
 
 @dataclass
@@ -193,7 +202,7 @@ class LiveCore:
         lim = self.limits
         vals = np.asarray(cmd.values, dtype=float)
         if cmd.mode == Mode.JOINT:
-            cap = lim.speed_share * lim.qd_max
+            cap = lim.joint_cap
             return np.clip(vals[:self.n], -cap, cap)
         if cmd.mode == Mode.POSE:
             if pose_error is None:
@@ -243,7 +252,7 @@ class LiveCore:
                 scale *= f
                 qd *= f
                 why = LiveStatus.DECELERATE_FOR_JOINT_BOUND
-            cap = lim.speed_share * lim.qd_max[j]
+            cap = lim.joint_cap[j]
             if abs(float(qd[j])) > cap:  # a twist asking a joint for more than its speed
                 f = cap / abs(float(qd[j]))
                 scale *= f

@@ -168,6 +168,16 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("stop_time_s", float, 0.5,
             "time over which stop/hold ramp the trajectory rate to 0 (and resume back to 1)",
             unit="s", check=_positive),
+    Setting("live_timeout_s", float, 0.2,
+            "live mode: no new live_cmd for this long halts the arm smoothly (decelerating "
+            "within the joint acceleration limits); status COMMAND_TIMEOUT",
+            unit="s", check=_range(0.01, 10.0)),
+    Setting("live_linear_speed_mm_s", float, 250.0,
+            "live mode: the tool's largest linear speed (twist and pose targets)",
+            unit="mm/s", check=_range(1.0, 2000.0)),
+    Setting("live_angular_speed_deg_s", float, 60.0,
+            "live mode: the tool's largest angular speed (twist and pose targets)",
+            unit="deg/s", check=_range(1.0, 720.0)),
     Setting("sched_fifo", bool, True,
             "run the loop thread under SCHED_FIFO when permitted (a log line says when not)"),
     Setting("fifo_priority", int, 50, "SCHED_FIFO priority of the loop thread",
@@ -238,6 +248,9 @@ class Config:
     connect_timeout_s: float = 1.0
     reconnect_interval_s: float = 0.5
     stop_time_s: float = 0.5
+    live_timeout_s: float = 0.2
+    live_linear_speed_mm_s: float = 250.0
+    live_angular_speed_deg_s: float = 60.0
     sched_fifo: bool = True
     fifo_priority: int = 50
     mlockall: bool = True

@@ -42,6 +42,7 @@ import protocol as P  # noqa: E402
 
 from .channel import Channel, ChannelClosed  # noqa: E402
 from .link import LinkLost, SerialLink  # noqa: E402
+from .liverun import live_fields  # noqa: E402
 from .looplink import LinkIO  # noqa: E402
 from .notify import Notifier  # noqa: E402
 from .rt import Histogram, RtReport, setup_loop_thread, wait_until  # noqa: E402
@@ -85,7 +86,7 @@ def preload(backend: str) -> str:
     import rakcd.run  # noqa: F401
     from rakcd import fastpath
 
-    from . import plan  # noqa: F401
+    from . import liverun, plan  # noqa: F401
 
     a = np.eye(6) + 0.01 * np.ones((6, 6))
     np.linalg.solve(a, np.ones(6))
@@ -122,7 +123,7 @@ class Loop(LinkIO):
         self.stop_flag = False
         self.service_gone = False
         self.counters = dict(over_05=0, over_1=0, deadlines_skipped=0, frames_sent=0,
-                             link_losses=0, gc_collections=0, rows_dropped=0)
+                             link_losses=0, gc_collections=0, rows_dropped=0, live_dropped=0)
         self.gc_max_us = 0.0
         self.stats_since = time.time()
         self._next_open_ns = 0
@@ -202,6 +203,11 @@ class Loop(LinkIO):
             return comp_us
         if frame is not None:
             self._send(frame, now)
+            run = sup.run
+            if run is not None and run.kind == "live" and isinstance(frame, P.Setpoint):
+                rx = run.motion.take_latency_start()  # live command received -> on the wire
+                if rx:
+                    self.hist["live"].add((time.monotonic_ns() - rx) / 1000.0)
         self._estop_if_asked(now)
         return comp_us
 
@@ -245,6 +251,8 @@ class Loop(LinkIO):
             op = msg.get("op")
             try:
                 result = self._command(op, msg, fds, now)
+                if op == "live_cmd":
+                    continue  # streamed: answered by the service, never by the loop
                 reply = {"op": "reply", "id": msg.get("id"), "ok": True, "result": result}
             except RequestError as exc:
                 _close_all(fds)  # a refused run never took the samples' descriptor
@@ -282,6 +290,10 @@ class Loop(LinkIO):
             run = Run(serial=msg["serial"], run_id=msg["run_id"], kind="movej", motion=motion,
                       n_model=self.n)
             return sup.install_run(run, Cause.MOVEJ_STARTED, theta0, now)
+        if op in ("live_start", "live_cmd"):
+            from .liverun import loop_command
+
+            return loop_command(self, op, msg, now)
         if op == "stop":
             return sup.stop()
         if op == "hold":
@@ -345,7 +357,7 @@ class Loop(LinkIO):
             sup.q_meas is not None, sup.q_cmd is not None,
             run.serial if run else 0, run.motion.t if run else 0.0, sup.current_rate(),
             run.cycles if run else 0, run.err_max_m if run else 0.0, sup.fault_serial,
-            f[F["loop_exiting"]], sup._cycles_since_fb)
+            f[F["loop_exiting"]], sup._cycles_since_fb, *live_fields(sup))
         if sup.q_meas is not None:
             shm.q_meas[:] = sup.q_meas
         if sup.q_cmd is not None:

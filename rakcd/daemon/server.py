@@ -116,6 +116,8 @@ class ControlServer:
             "reset_stats": daemon.cmd_reset_stats,
             "metrics": daemon.cmd_metrics,
             "delete_job": daemon.cmd_delete_job,
+            "live_start": daemon.cmd_live_start,
+            "live_cmd": daemon.cmd_live_cmd,
         }
 
     # ------------------------------------------------------------------ socket

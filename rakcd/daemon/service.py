@@ -34,6 +34,7 @@ from . import mcapfile
 from .channel import Channel, ChannelClosed, pair
 from .commands import Commands
 from .jobremove import JobRemoval
+from .livecmds import LiveCommands
 from .metrics import MetricsView
 from .status import StatusView
 from .config import Config
@@ -64,7 +65,7 @@ class ActiveRun:
         self.err_now_m: float | None = None  # max |e| of the position rows, last drained row
 
 
-class Service(Commands, StatusView, MetricsView, JobRemoval):
+class Service(Commands, LiveCommands, StatusView, MetricsView, JobRemoval):
     """The daemon's service half (one arm)."""
 
     def __init__(self, cfg: Config, notifier: Notifier | None = None,

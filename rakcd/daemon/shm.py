@@ -32,6 +32,7 @@ FIELDS = (
     "deadlines_skipped", "gc_collections", "gc_max_us", "rows_dropped", "stats_since",
     "q_meas_valid", "q_cmd_valid", "run_serial", "run_t", "run_rate", "run_cycles",
     "run_err_max_m", "fault_serial", "loop_exiting", "fb_age_cycles",
+    "live_status", "live_mode", "live_scale", "live_seq",
 )
 F = {name: i for i, name in enumerate(FIELDS)}
 
@@ -42,7 +43,7 @@ ROW_WIDTH = 128
 #: the leading columns of every ring row (then q_cmd, q_meas, the tail, the motion's columns)
 ROW_HEAD = ("run_serial", "wall_s", "cycle", "t", "rate")
 ROW_TAIL = ("compute_us", "lateness_us", "rtt_us")
-HIST_NAMES = ("late", "comp", "cycle", "rtt")
+HIST_NAMES = ("late", "comp", "cycle", "rtt", "live")  # live: live command -> its set-point
 
 
 def hist_bins() -> int:

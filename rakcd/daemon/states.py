@@ -53,6 +53,7 @@ class Cause(IntEnum):
     FEEDBACK_STALE = 24  # FEEDBACK answers set-points too old, or ones never sent
     ESTOP = 25  # an emergency stop was requested (rakc estop)
     NOT_ARRIVED = 26  # the motion ended but the arm did not reach its last set-point in time
+    LIVE_STARTED = 27  # live mode (servo mode) started: live_cmd targets are tracked
 
 
 class ErrorCode(IntEnum):

@@ -1,0 +1,240 @@
+"""A live session compiled for the real-time loop, and the loop's runner of it.
+
+The service (:mod:`.livecmds`) builds a :class:`LivePlan` at ``live_start``: the posture (the
+tool's position and rotation-vector orientation), the null-space criterion and controller
+parameters of a job (the default posture of the arm, or a stored job's), the start joints and
+the :class:`rakcd.live.LiveLimits`. It is pickled into the ``live_start`` message. Every
+``live_cmd`` the service takes from a client becomes a ``live_cmd`` channel message of plain
+numbers (mode, SI values, the time it was received, a sequence number): the loop never parses
+client data.
+
+:class:`LiveRun` is a :class:`rakcd.run.SteppedRun`: each cycle it asks the live core
+(:mod:`rakcd.live`) for this cycle's velocity and integrates it into X_d / dX_d, then steps the
+adaptive controller (eq 34) as a job run does. A twist or a pose target moves the desired tool
+pose (p_d += v T, R_d = exp(w T) R_d); a joint jog moves desired joints q_d and X_d = f(q_d),
+dX_d = J(q_d) qd_d. The rotation rows' feedforward is dphi_d = J_l(phi_d)^-1 omega_d, which the
+rotation-vector task turns back into omega_d (:mod:`rakcd.tasks.rotation_vector`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from rakcd.live import LiveCommand, LiveCore, LiveLimits, LiveStatus, Mode
+from rakcd.rotations import left_jacobian, rotation_error, rotation_vector, rotvec_to_matrix
+from rakcd.run import SteppedRun
+
+#: cycles between two manipulability look-aheads (two Jacobians each)
+LOOKAHEAD_CYCLES = 10
+#: joint-space step (rad) of the look-ahead along the commanded direction
+LOOKAHEAD_RAD = 0.02
+#: telemetry columns a live run adds after the job diagnostics
+LIVE_COLUMNS = ["live_status", "live_scale", "live_seq"]
+
+
+@dataclass
+class LivePlan:
+    """Everything the loop needs to run a live session."""
+
+    name: str
+    posture: Any            # rakcd.posture.Posture: PositionTask + RotationVectorTask
+    criterion: Any          # rakcd.criteria.Criterion
+    params: Any             # rakcd.controller.ControllerParams
+    theta0: np.ndarray      # start joints of the model (rad)
+    period: float           # s
+    limits: LiveLimits
+    row_names: list[str] = field(default_factory=list)
+    row_units: list[str] = field(default_factory=list)
+
+    @property
+    def m(self) -> int:
+        return int(self.posture.m)
+
+
+def live_diag_names(m: int) -> list[str]:
+    """Telemetry columns of a live run: the job run's diagnostics, then :data:`LIVE_COLUMNS`."""
+    from .plan import diag_names
+
+    return diag_names(m) + LIVE_COLUMNS
+
+
+def manipulability(jac: np.ndarray) -> float:
+    """w = sqrt(det(J J^T)) (eq 38's w)."""
+    d = float(np.linalg.det(jac @ jac.T))
+    return math.sqrt(d) if d > 0 else 0.0
+
+
+class LiveRun(SteppedRun):
+    """The loop's runner of a :class:`LivePlan` (the interface of :class:`rakcd.run.JobRun`).
+
+    Never ``done``: it ends by ``stop`` (the daemon's stop ramp), ``estop`` or a fault.
+    """
+
+    def __init__(self, plan: LivePlan, measured_filter_s: float = 0.05) -> None:
+        from rakcd.controller import AdaptiveController
+
+        self.plan = plan
+        self.period = T = plan.period
+        self.duration = math.inf
+        self.posture = plan.posture
+        self.robot = plan.posture.robot
+        self.m = m = plan.m
+        self.controller = AdaptiveController(plan.posture, plan.params, plan.theta0,
+                                             plan.criterion)
+        n = self.robot.n
+        self.core = LiveCore(plan.limits, T, n)
+        x0 = self.controller.x0
+        self.p_d = np.array(x0[:3], dtype=float)
+        self.R_d = rotvec_to_matrix(np.asarray(x0[3:6], dtype=float))
+        self.q_d = np.array(plan.theta0, dtype=float)
+        self.xd = np.array(x0, dtype=float)
+        self.xd_dot = np.zeros(m)
+        self.t = 0.0
+        self.q = np.array(plan.theta0, dtype=float)
+        self.qd = np.zeros(n)
+        self.cycles = 0
+        self._t_anchor = 0.0
+        self._k = 0
+        self._t_step = 0.0
+        self._dev: np.ndarray | None = None
+        self._dev_gain = T / (measured_filter_s + T) if measured_filter_s > 0 else 1.0
+        self.target: tuple[np.ndarray, np.ndarray] | None = None  # pose target (p, R)
+        self.status = LiveStatus.WAITING_FOR_COMMAND
+        self.scale = 0.0
+        self.seq = 0
+        self.dropped = 0
+        self._rx_pending = 0  # receive time of a command whose first set-point is not out yet
+        self._w = self._w_ahead = math.nan
+        self._mode = Mode.NONE
+
+    done = False
+
+    def close(self) -> None:
+        """Nothing to release (no samples file)."""
+
+    # ---------------------------------------------------------------- commands
+
+    def command(self, mode: int, values: tuple[float, ...], rx_ns: int, seq: int) -> None:
+        """The newest live command (SI; see :class:`rakcd.live.Mode`)."""
+        mode = Mode(mode)
+        if mode == Mode.POSE:
+            self.target = (np.asarray(values[:3], float), rotvec_to_matrix(np.asarray(values[3:6], float)))
+        self.core.command(LiveCommand(mode, tuple(values), rx_ns, seq))
+
+    def take_latency_start(self) -> int:
+        """The receive time (ns) of the command this cycle's set-point is the first to follow
+        (0: none); the loop measures command -> wire from it once the frame is written."""
+        rx, self._rx_pending = self._rx_pending, 0
+        return rx
+
+    # ---------------------------------------------------------------- one cycle
+
+    def step(self, q_measured: np.ndarray | None = None, rate: float = 1.0,
+             q_reference: np.ndarray | None = None) -> np.ndarray:
+        """One cycle: the live velocity, X_d / dX_d from it, one controller step (rad)."""
+        q_measured = self._measured(q_measured, q_reference)
+        ctl, core, T = self.controller, self.core, self.period
+        if core.mode != self._mode and core.mode != Mode.NONE:  # a new mode starts at rest
+            self._mode = core.mode
+            self.q_d = self.q.copy()
+        joint = core.mode == Mode.JOINT
+        jmap = None if joint else (ctl.g_hat if ctl.i > 0 else None)
+        pose_err = None
+        if self.target is not None and core.cmd is not None and core.cmd.mode == Mode.POSE:
+            pose_err = np.concatenate([self.target[0] - self.p_d,
+                                       rotation_error(self.target[1], self.R_d)])
+        if self.cycles % LOOKAHEAD_CYCLES == 0:
+            self._look_ahead(jmap, pose_err)
+        out = core.step(time.monotonic_ns(), self.q_d if joint else self.q, jmap, self._w,
+                        self._w_ahead, pose_err, rate)
+        self.status, self.scale, self.seq = out.status, out.scale, out.cmd_seq
+        if out.fresh and core.cmd is not None:
+            self._rx_pending = core.cmd.received_ns
+        v = out.v
+        if out.mode == Mode.JOINT:
+            self.q_d = self.q_d + v * T
+            kin = self.robot.kinematics(self.q_d)
+            x = self.posture.value(kin)
+            vel = self.posture.jacobian(kin) @ v
+            self.p_d = x[:3].copy()
+            self.R_d = kin.rotation.copy()
+        elif out.mode != Mode.NONE:
+            self.p_d = self.p_d + v[:3] * T
+            self.R_d = rotvec_to_matrix(v[3:6] * T) @ self.R_d
+            vel = v
+        else:
+            vel = np.zeros(6)
+        phi = rotation_vector(self.R_d)
+        self.xd[:3], self.xd[3:6] = self.p_d, phi
+        self.xd_dot[:3] = vel[:3]
+        self.xd_dot[3:6] = np.linalg.solve(left_jacobian(phi), vel[3:6])
+        return self._advance(q_measured, rate)
+
+    def _look_ahead(self, jmap: np.ndarray | None, pose_err: np.ndarray | None) -> None:
+        """Manipulability now and a little along the commanded joint direction."""
+        core = self.core
+        if core.cmd is None:
+            self._w = self._w_ahead = math.nan
+            return
+        u = core._target(core.cmd, pose_err) if core.mode == core.cmd.mode else None
+        q = self.q_d if core.mode == Mode.JOINT else self.q
+        if u is None or not np.any(u):
+            self._w = self._w_ahead = math.nan
+            return
+        qdir = u[:len(q)] if core.mode == Mode.JOINT else (jmap @ u if jmap is not None else None)
+        norm = float(np.linalg.norm(qdir)) if qdir is not None else 0.0
+        if norm == 0.0:
+            self._w = self._w_ahead = math.nan
+            return
+        self._w = manipulability(self.posture.jac(q))
+        self._w_ahead = manipulability(self.posture.jac(q + (LOOKAHEAD_RAD / norm) * qdir))
+
+    def write_diag(self, out: np.ndarray) -> int:
+        """This cycle's diagnostics into ``out`` (the columns of :func:`live_diag_names`)."""
+        d = self.controller.diag
+        m = self.m
+        out[:m] = self.xd
+        out[m:2 * m] = d.x
+        out[2 * m:3 * m] = d.e
+        out[3 * m:3 * m + 6] = (d.k_norm, d.beta, d.w, d.h_norm, d.det_j, d.bound)
+        out[3 * m + 6:3 * m + 9] = (int(self.status), self.scale, self.seq)
+        return 3 * m + 9
+
+
+def loop_command(loop: Any, op: str, msg: dict[str, Any], now: int) -> Any:
+    """The loop's ``live_start`` and ``live_cmd`` (called from :meth:`Loop._command`)."""
+    from .states import Cause, ErrorCode, RequestError, State
+    from .supervisor import Run
+
+    sup = loop.sup
+    if op == "live_start":
+        theta0 = tuple(msg["theta0"])
+        sup.require_ready("start live mode")
+        if sup.state != State.IDLE or not sup.streaming:
+            raise RequestError(ErrorCode.BAD_STATE,
+                               f"cannot start live mode: state is {sup.state.name}")
+        plan = msg["plan"]
+        run = Run(serial=msg["serial"], run_id=msg["run_id"], kind="live",
+                  motion=LiveRun(plan), n_model=len(plan.theta0), err_rows=(0, 1, 2))
+        return sup.install_run(run, Cause.LIVE_STARTED, theta0, now)
+    # live_cmd: no reply (the service answered the client already)
+    run = sup.run
+    if run is None or run.kind != "live" or run.serial != msg.get("serial", run.serial):
+        loop.counters["live_dropped"] = loop.counters.get("live_dropped", 0) + 1
+        return None
+    run.motion.command(msg["mode"], tuple(msg["values"]), int(msg["rx_ns"]), int(msg["seq"]))
+    return None
+
+
+def live_fields(sup: Any) -> tuple[float, float, float, float]:
+    """(status, mode, scale, seq) of the live run for the status block; status -1: none."""
+    run = sup.run
+    if run is None or run.kind != "live":
+        return (-1.0, 0.0, 0.0, 0.0)
+    m = run.motion
+    return (float(int(m.status)), float(int(m.core.mode)), float(m.scale), float(m.seq))
