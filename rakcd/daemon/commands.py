@@ -296,7 +296,8 @@ class Commands:
                 run = self.new_run("job", meta["name"], job_id, float(job.duration),  # type: ignore[attr-defined]
                                    diag_names(plan.m), {"robot": job.robot_name,
                                                          "row_names": list(job.row_names),
-                                                         "row_units": list(job.row_units)})
+                                                         "row_units": list(job.row_units),
+                                                         "replay": self._replay_record(theta0)})
             except OSError as exc:
                 raise storage_error(exc, "start a run (its record and telemetry)") from None
             try:
@@ -307,6 +308,13 @@ class Commands:
                 raise
         finally:
             os.close(fd)
+
+    def _replay_record(self, theta0: tuple[float, ...]) -> dict[str, Any]:
+        """What ``rakc replay`` needs besides the stored job and the telemetry
+        (:mod:`.replay`): the start joints and the settings the job was compiled with."""
+        return {"theta0_rad": list(theta0), "robot": self.cfg.robot,
+                "controller": self.cfg.controller, "loop_backend": self.cfg.loop_backend,
+                "period_s": self.cfg.period_s, "feedback_mode": self.cfg.feedback_mode}
 
     def _compile(self, job: Any, theta0: tuple[float, ...]) -> tuple[Any, int]:
         """The job as the loop runs it: a :class:`JobPlan` and a memfd of its samples."""

@@ -338,8 +338,10 @@ class Loop(LinkIO):
         row[o:o + len(ROW_TAIL)] = (comp_us, late_us, np.nan if rtt is None else rtt)
         o += len(ROW_TAIL)
         write_diag = getattr(run.motion, "write_diag", None)
-        if write_diag is not None:
-            write_diag(row[o:])
+        if write_diag is not None:  # a job run: its diagnostics, then the set-point the
+            o += write_diag(row[o:])  # FEEDBACK answered (measured mode's reference; replay)
+            ref = self.sup.q_meas_ref
+            row[o:o + n] = ref if ref is not None and len(ref) == n else self._q_nan
         self.shm.ring_commit()
 
     def _publish(self, now: int) -> None:

@@ -53,8 +53,9 @@ def hist_bins() -> int:
 
 
 def motion_capacity(n_joints: int) -> int:
-    """How many motion columns (diagnostics) a ring row has room for."""
-    return ROW_WIDTH - len(ROW_HEAD) - 2 * n_joints - len(ROW_TAIL)
+    """How many motion columns (diagnostics) a ring row has room for (a job run's row also
+    holds, after them, the N joints of the set-point its FEEDBACK answered)."""
+    return ROW_WIDTH - len(ROW_HEAD) - 3 * n_joints - len(ROW_TAIL)
 
 
 class SharedBlock:

@@ -4,7 +4,7 @@ File format (``STATE_DIR/runs/<run_id>/telemetry.csv``): a header line of column
 one line per cycle, comma-separated, numbers in SI units (s, rad, m) except the columns whose
 names end in ``_us`` (microseconds). Columns: ``wall_s`` (since the run started), ``cycle``,
 ``t`` (trajectory time reached), ``rate``, ``q_cmd_1..N`` and ``q_meas_1..N`` (servo joints,
-rad), then the motion's diagnostics (a job's ``xd_*``, ``x_*``, ``e_*``, ``k_norm``, ``beta``,
+rad), for a job run ``q_ref_1..N`` (the set-point the FEEDBACK answered), then the motion's diagnostics (a job's ``xd_*``, ``x_*``, ``e_*``, ``k_norm``, ``beta``,
 ``w``, ``h_norm``, ``det_j``, ``bound``), then ``compute_us``, ``lateness_us``, ``rtt_us``.
 A missing value is ``nan``.
 
@@ -34,14 +34,21 @@ BINARY_NAME = "telemetry.f64"
 
 
 def columns_for(n_joints: int, diag_names: Sequence[str]) -> tuple[list[str], np.ndarray]:
-    """CSV column names of a run and, for each, its position in a ring row."""
+    """CSV column names of a run and, for each, its position in a ring row.
+
+    A job run (``diag_names`` given) also has ``q_ref_1..N``: the set-point that the cycle's
+    FEEDBACK answered (nan when none matched), which measured mode corrects X with and
+    :mod:`rakcd.replay` feeds back; in the ring they follow the diagnostics."""
     h = len(ROW_HEAD)
-    names = (["wall_s", "cycle", "t", "rate"] + [f"q_cmd_{j + 1}" for j in range(n_joints)]
-             + [f"q_meas_{j + 1}" for j in range(n_joints)] + list(diag_names) + list(ROW_TAIL))
-    tail0 = h + 2 * n_joints
+    n = n_joints
+    ref = [f"q_ref_{j + 1}" for j in range(n)] if diag_names else []
+    names = (["wall_s", "cycle", "t", "rate"] + [f"q_cmd_{j + 1}" for j in range(n)]
+             + [f"q_meas_{j + 1}" for j in range(n)] + ref + list(diag_names) + list(ROW_TAIL))
+    tail0 = h + 2 * n
     diag0 = tail0 + len(ROW_TAIL)
-    order = ([1, 2, 3, 4] + list(range(h, tail0)) + list(range(diag0, diag0 + len(diag_names)))
-             + list(range(tail0, diag0)))
+    ref0 = diag0 + len(diag_names)
+    order = ([1, 2, 3, 4] + list(range(h, tail0)) + list(range(ref0, ref0 + len(ref)))
+             + list(range(diag0, ref0)) + list(range(tail0, diag0)))
     return names, np.asarray(order, dtype=np.intp)
 
 
@@ -109,6 +116,19 @@ class RunFile:
                 except OSError:
                     pass
         self._f = self._bin = self._idx = None
+
+
+def read_header(path: Path) -> list[str]:
+    """The column names of a run file (its first line), or [] when it has none."""
+    try:
+        with open(path, "rb") as f:
+            line = f.readline(1 << 16)
+    except OSError:
+        return []
+    if not line.endswith(b"\n"):
+        return []
+    text = line.decode().rstrip("\n")
+    return text.split(",") if text else []
 
 
 def _parse_lines(lines: list[str]) -> list[list[Any]]:
