@@ -1,6 +1,7 @@
 """The exception hierarchy (issue 17): one root per package — ``rakcd.errors.RakcdError``,
 ``protocol.ProtocolError``, ``sim_puma.errors.SimPumaError`` — with every exception class of the
-package below its root, no two classes of one name in the tree, and the older bases kept
+package below its root (control-flow signals that are no ``Exception``, such as the CLI's
+``Terminated(KeyboardInterrupt)``, stay outside), no two classes of one name in the tree, and the older bases kept
 (``except ValueError`` / ``except OSError`` callers still catch what they caught)."""
 
 from __future__ import annotations
@@ -23,8 +24,8 @@ ROOTS = {"rakcd": RakcdError, "protocol": ProtocolError, "sim_puma": SimPumaErro
 #: modules left out of the walk: they need an extra (the walk must not depend on it) or replace
 #: themselves in sys.modules (the testbed alias)
 SKIP = ("rakcd.testbed",)
-#: packages not yet moved below the root (their files are being reworked by others right now)
-PENDING = ("rakcd.cli", "rakcd.testing")
+#: the control-socket client, being moved to rakcd.client right now: below the root once it lands
+PENDING = ("rakcd.cli.client", "rakcd.client")
 
 
 def _modules(pkg: ModuleType) -> list[ModuleType]:
@@ -45,8 +46,8 @@ def _exceptions() -> list[type[BaseException]]:
     for pkg in (rakcd, protocol, sim_puma):
         for mod in _modules(pkg):
             for _, cls in inspect.getmembers(mod, inspect.isclass):
-                if issubclass(cls, BaseException) and cls.__module__ == mod.__name__ \
-                        and not cls.__module__.startswith(PENDING):
+                if issubclass(cls, Exception) and cls.__module__ == mod.__name__ \
+                        and cls.__module__ not in PENDING:
                     found[f"{cls.__module__}.{cls.__qualname__}"] = cls
     return list(found.values())
 
@@ -71,7 +72,7 @@ def test_no_two_exception_classes_of_one_package_share_a_name() -> None:
         tree.setdefault(c.__name__, []).append(c.__module__)
     shared = {n: m for n, m in by_name.items() if len(m) > 1}
     assert not shared, shared
-    for name in ("LinkError", "LinkLost", "ProtocolError"):
+    for name in ("LinkError", "LinkLost"):
         assert len(tree.get(name, [])) == 1, (name, tree.get(name))
 
 

@@ -12,6 +12,7 @@ from typing import Any, NoReturn, TextIO
 
 from rakcd.cli import render
 from rakcd.cli.client import Client, resolve_socket
+from rakcd.errors import RakcdError
 
 class ExitCode(enum.IntEnum):
     """The process exit status of `rakc` (stable numbers; scripts rely on them)."""
@@ -33,11 +34,11 @@ def _on_sigterm(signum: int, frame: object) -> None:
     raise Terminated()
 
 
-class UsageError(Exception):
+class UsageError(RakcdError):
     """Arguments that parse but make no sense (exit 2)."""
 
 
-class LocalError(Exception):
+class LocalError(RakcdError):
     """Something on this side failed (a file, a missing module); exit 1."""
 
 

@@ -30,10 +30,12 @@ import weakref
 from pathlib import Path
 from typing import Any, Iterator, Sequence
 
+from rakcd.errors import RakcdError
+
 READY_LINE = "sim-puma: ready"
 
 
-class TestbedError(RuntimeError):
+class TestbedError(RakcdError, RuntimeError):
     """A process of the bench did not come up or a request failed; the text says which."""
 
 
@@ -222,8 +224,15 @@ class Testbed:
         self.state_dir = str(self.dir / "state")
         try:
             if self.start_sim_on_enter:
-                self.start_sim()
-            self.start_rakcd()
+                # Both at once (each takes ~0.5-1.5 s to import): rakcd opens the link when
+                # its loop is up, by then the pty exists (else it retries after
+                # reconnect_interval_s). The servo still starts first.
+                sim = self._spawn_sim()
+                self._spawn_rakcd()
+                self._await_sim(sim)
+                self._await_rakcd(self.wait_state_name)
+            else:
+                self.start_rakcd()
         except BaseException:
             self.close()
             raise
@@ -263,6 +272,9 @@ class Testbed:
 
     def start_sim(self, extra_args: Sequence[str] | None = None) -> subprocess.Popen:
         """Start sim-puma on the link and wait for its ready line."""
+        return self._await_sim(self._spawn_sim(extra_args))
+
+    def _spawn_sim(self, extra_args: Sequence[str] | None = None) -> subprocess.Popen:
         if self.sim is not None and self.sim.poll() is None:
             raise TestbedError("sim-puma is already running")
         self._sim_count += 1
@@ -274,6 +286,11 @@ class Testbed:
             proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=errf,
                                     env=_python_env(self.env), start_new_session=True)
         self.sim = proc
+        return proc
+
+    def _await_sim(self, proc: subprocess.Popen) -> subprocess.Popen:
+        """Wait for sim-puma's ready line (its stdout is drained from then on)."""
+        log = self._sim_logs[-1]
         deadline = time.monotonic() + self.timeout
         assert proc.stdout is not None
         os.set_blocking(proc.stdout.fileno(), False)
@@ -337,13 +354,20 @@ class Testbed:
 
     def start_rakcd(self, wait_state: str | None | bool = True) -> subprocess.Popen:
         """Start rakcd and wait for its socket (and for ``wait_state``)."""
-        if wait_state is True:
-            wait_state = self.wait_state_name
+        self._spawn_rakcd()
+        return self._await_rakcd(self.wait_state_name if wait_state is True else wait_state)
+
+    def _spawn_rakcd(self) -> subprocess.Popen:
         env = _python_env(self.env)
         env.update(self.rakcd_env)
         with open(self.rakcd_log_path, "ab") as errf:
             self.rakcd = subprocess.Popen(self.rakcd_command(), stdout=errf, stderr=errf,
                                           env=env, start_new_session=True)
+        return self.rakcd
+
+    def _await_rakcd(self, wait_state: str | None | bool) -> subprocess.Popen:
+        """Wait for rakcd's socket, then for ``wait_state`` (None/False: the socket only)."""
+        assert self.rakcd is not None
         deadline = time.monotonic() + self.timeout
         while True:
             if self.rakcd.poll() is not None:
@@ -356,7 +380,7 @@ class Testbed:
                 if time.monotonic() > deadline:
                     raise TestbedError(f"rakcd did not listen on {self.socket} within "
                                        f"{self.timeout:g} s:\n{self.rakcd_log()[-3000:]}")
-                time.sleep(0.05)
+                time.sleep(0.01)
         if wait_state:
             self.wait_state(wait_state, timeout=max(1.0, deadline - time.monotonic()))
         return self.rakcd
