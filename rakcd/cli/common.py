@@ -11,7 +11,7 @@ import time
 from typing import Any, NoReturn, TextIO
 
 from rakcd.cli import render
-from rakcd.cli.client import Client, resolve_socket
+from rakcd.client import Client, resolve_socket
 from rakcd.errors import RakcdError
 
 class ExitCode(enum.IntEnum):

@@ -64,7 +64,7 @@ def run_demo(args: argparse.Namespace) -> int:
     from rakcd.cli.follow import _follow, _Screen
     from rakcd.cli.runs import (fetch_telemetry,
                                 telemetry_arrays, tracking_components, tracking_summary)
-    from rakcd.cli.client import Client
+    from rakcd.client import Client
     from rakcd.job import JobError, load_job
     from rakcd.testbed import Testbed, TestbedError
 

@@ -8,7 +8,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from rakcd.cli.client import RequestRefused
+from rakcd.client import RequestRefused
 from rakcd.cli.common import (ExitCode, LocalError, UsageError, _client, _err, _fmt_s, _fmt_time,
                               _job_id_arg, _print_json, _print_listing, _request)
 from rakcd.cli.follow import _follow

@@ -18,7 +18,7 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from rakcd.cli.client import ClientError, DaemonUnreachable, ProtocolError, RequestRefused
+from rakcd.client import ClientError, DaemonUnreachable, ProtocolError, RequestRefused
 from rakcd.cli.common import ExitCode, LocalError, Terminated, UsageError, _err, _on_sigterm
 from rakcd.cli.jobs import _job_error_text, _yaml_line_of  # noqa: F401 - re-exported
 from rakcd.cli.parser import build_parser

@@ -6,7 +6,7 @@ import importlib.metadata
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from rakcd.cli.client import DEFAULT_SOCKET, ENV_INSTANCE, ENV_SOCKET
+from rakcd.client import DEFAULT_SOCKET, ENV_INSTANCE, ENV_SOCKET
 from rakcd.cli.common import _finite_float, _Parser, _positive_float
 from rakcd.cli.demo import cmd_demo
 from rakcd.cli.jobs import _simple, cmd_jobs, cmd_list, cmd_movej, cmd_start, cmd_upload
