@@ -35,11 +35,13 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import RakcdError
+
 #: relative tolerance when only the CSV (10 significant digits) is there to compare with
 CSV_RTOL = 5e-10
 
 
-class ReplayError(Exception):
+class ReplayError(RakcdError):
     """The run cannot be replayed (no record, job deleted, data missing); the text says why."""
 
 
