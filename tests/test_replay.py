@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -95,8 +97,14 @@ def test_a_daemon_run_replays_bit_for_bit_and_a_doctored_record_is_caught(
     assert res.differing == 1          # the replay does not feed on its own recorded output
     text = "\n".join(R.describe(res))
     assert f"first at row {row}" in text and "joint 2" in text
+    rakc = [sys.executable, "-m", "rakcd.cli.main", "replay", run_id, "--state-dir", str(state)]
+    out = subprocess.run(rakc, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 1 and f"first at row {row} (cycle " in out.stdout, out
     _doctor(run_dir, row, "q_cmd_2", -1e-9)
     assert R.replay_run(state, run_id).identical
+    out = subprocess.run(rakc[:4] + ["last"] + rakc[5:] + ["--json"], capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0 and json.loads(out.stdout)["identical"] is True, out
 
     if mode == "measured":  # a measured joint changed: the controller's input, from that cycle
         k = next(i for i in range(100, len(a)) if np.isfinite(a[i, cols.index("q_ref_3")]))

@@ -1,0 +1,65 @@
+"""`rakc replay RUN`: feed a recorded run back through the controller core, compare set-points.
+
+Reads the daemon's state directory directly (:mod:`rakcd.daemon.replay`; readable by the
+`rakcd` group), so it works with the daemon running or stopped. Exit 0 when every set-point is
+identical, 1 when one differs or the run cannot be replayed (the reason on stderr).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from typing import Any
+
+from rakcd.cli.common import ExitCode, LocalError, _print_json
+
+EXAMPLE = """\
+  $ rakc replay last --state-dir /var/lib/rakcd/arm1
+  run r20261218T120000-001: 1762 cycles replayed (commanded feedback)
+  set-points identical bit for bit
+  $ rakc -i arm1 replay r20261218T120000-001 --json | jq .identical
+  A record that differs names its first cycle (exit 1):
+  set-points differ: first at row 881 (cycle 7235), joint 2: recorded ... rad, replayed ... rad, diff -1e-09 rad (-5.73e-08 deg)
+  1 of 1762 cycles differ; max |diff| 1e-09 rad (5.73e-08 deg)"""
+
+
+def state_dir_of(args: argparse.Namespace) -> str:
+    """--state-dir, else the instance's (/var/lib/rakcd/NAME with -i NAME or $RAKCD_INSTANCE),
+    else the daemon's default ($STATE_DIRECTORY or /var/lib/rakcd)."""
+    if getattr(args, "state_dir", None):
+        return str(args.state_dir)
+    inst = getattr(args, "instance", None) or os.environ.get("RAKCD_INSTANCE")
+    if inst:
+        return f"/var/lib/rakcd/{inst}"
+    from rakcd.daemon.config import default_state_dir
+
+    return default_state_dir()
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from rakcd.daemon.replay import ReplayError, describe, replay_run
+
+    state = state_dir_of(args)
+    if not os.path.isdir(os.path.join(state, "runs")):
+        raise LocalError(f"{state} is not a rakcd state directory (no runs/); give --state-dir")
+    try:
+        res = replay_run(state, args.run_id)
+    except ReplayError as exc:
+        raise LocalError(str(exc)) from None
+    if args.json:
+        _print_json(res.as_dict())
+    else:
+        print("\n".join(describe(res)))
+    sys.stdout.flush()
+    return ExitCode.OK if res.identical else ExitCode.OTHER
+
+
+def register(add: Any, parents: dict[str, argparse.ArgumentParser]) -> None:
+    sp = add("replay", "replay a recorded job run through the controller core and compare its "
+             "set-points bit for bit (reads the state directory)", EXAMPLE,
+             (parents["json"],), cmd_replay)
+    sp.add_argument("run_id", metavar="RUN", help="run id from 'rakc runs', or 'last' (the "
+                    "newest job run)")
+    sp.add_argument("--state-dir", metavar="DIR", default=None,
+                    help="the daemon's state directory (default /var/lib/rakcd/NAME with -i "
+                    "NAME, else $STATE_DIRECTORY or /var/lib/rakcd)")
