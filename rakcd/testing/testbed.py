@@ -147,6 +147,8 @@ class JsonLinesClient:
         self.close()
 
 
+#: seconds of an unasked-for FAULT after which Testbed.wait_state gives up (a FAULT is latched)
+FAULT_LATCHED_S = 2.0
 #: words of a watchdog fault in rakcd's log (see Testbed.watchdog_faults)
 WATCHDOG_FAULT_WORDS = ("COMM_TIMEOUT", "no FEEDBACK from the servo")
 #: the watchdog fault lines of every Testbed closed in this process (tests' conftest reads it)
@@ -224,15 +226,8 @@ class Testbed:
         self.state_dir = str(self.dir / "state")
         try:
             if self.start_sim_on_enter:
-                # Both at once (each takes ~0.5-1.5 s to import): rakcd opens the link when
-                # its loop is up, by then the pty exists (else it retries after
-                # reconnect_interval_s). The servo still starts first.
-                sim = self._spawn_sim()
-                self._spawn_rakcd()
-                self._await_sim(sim)
-                self._await_rakcd(self.wait_state_name)
-            else:
-                self.start_rakcd()
+                self.start_sim()
+            self.start_rakcd()
         except BaseException:
             self.close()
             raise
@@ -272,9 +267,6 @@ class Testbed:
 
     def start_sim(self, extra_args: Sequence[str] | None = None) -> subprocess.Popen:
         """Start sim-puma on the link and wait for its ready line."""
-        return self._await_sim(self._spawn_sim(extra_args))
-
-    def _spawn_sim(self, extra_args: Sequence[str] | None = None) -> subprocess.Popen:
         if self.sim is not None and self.sim.poll() is None:
             raise TestbedError("sim-puma is already running")
         self._sim_count += 1
@@ -286,11 +278,6 @@ class Testbed:
             proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=errf,
                                     env=_python_env(self.env), start_new_session=True)
         self.sim = proc
-        return proc
-
-    def _await_sim(self, proc: subprocess.Popen) -> subprocess.Popen:
-        """Wait for sim-puma's ready line (its stdout is drained from then on)."""
-        log = self._sim_logs[-1]
         deadline = time.monotonic() + self.timeout
         assert proc.stdout is not None
         os.set_blocking(proc.stdout.fileno(), False)
@@ -354,20 +341,13 @@ class Testbed:
 
     def start_rakcd(self, wait_state: str | None | bool = True) -> subprocess.Popen:
         """Start rakcd and wait for its socket (and for ``wait_state``)."""
-        self._spawn_rakcd()
-        return self._await_rakcd(self.wait_state_name if wait_state is True else wait_state)
-
-    def _spawn_rakcd(self) -> subprocess.Popen:
+        if wait_state is True:
+            wait_state = self.wait_state_name
         env = _python_env(self.env)
         env.update(self.rakcd_env)
         with open(self.rakcd_log_path, "ab") as errf:
             self.rakcd = subprocess.Popen(self.rakcd_command(), stdout=errf, stderr=errf,
                                           env=env, start_new_session=True)
-        return self.rakcd
-
-    def _await_rakcd(self, wait_state: str | None | bool) -> subprocess.Popen:
-        """Wait for rakcd's socket, then for ``wait_state`` (None/False: the socket only)."""
-        assert self.rakcd is not None
         deadline = time.monotonic() + self.timeout
         while True:
             if self.rakcd.poll() is not None:
@@ -425,13 +405,26 @@ class Testbed:
         return self.call("status")
 
     def wait_state(self, *states: str, timeout: float = 30.0, poll: float = 0.02) -> dict[str, Any]:
-        """Poll status until its state is one of ``states``; return that status."""
+        """Poll status until its state is one of ``states``; return that status.
+
+        A FAULT that is not asked for and lasts :data:`FAULT_LATCHED_S` is latched (only a
+        reset clears it): the wait fails then, naming the fault, rather than at ``timeout``.
+        """
         deadline = time.monotonic() + timeout
         st: dict[str, Any] = {}
-        while time.monotonic() < deadline:
+        fault_since: float | None = None
+        while (now := time.monotonic()) < deadline:
             st = self.status()
             if st["state"] in states:
                 return st
+            if st["state"] != "FAULT":
+                fault_since = None
+            elif fault_since is None:
+                fault_since = now
+            elif now - fault_since >= FAULT_LATCHED_S:
+                raise TestbedError(f"state FAULT (cause {st.get('cause')}, fault {st.get('fault')}"
+                                   f"), latched, while waiting for {'/'.join(states)}\n"
+                                   f"--- rakcd log ---\n{self.rakcd_log()[-3000:]}")
             time.sleep(poll)
         raise TestbedError(f"state {st.get('state')} (cause {st.get('cause')}, fault "
                            f"{st.get('fault')}) is not {'/'.join(states)} after {timeout:g} s\n"
