@@ -3,7 +3,8 @@
 Unix stream socket, JSON lines: one request object per line, one response per line. Every
 failure becomes one of three exceptions with a sentence a user can act on:
 `DaemonUnreachable` (rakc exit 3), `RequestRefused` (exit 4, carries the daemon's code and
-reason) and `ProtocolError` (the daemon said something this client does not understand).
+reason) and `BadReply` (the daemon said something this client does not understand; the older
+name `ProtocolError` is an alias). All three are `ClientError`s, below `rakcd.errors.RakcdError`.
 
 A program drives the arm like this::
 
@@ -38,6 +39,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
+from rakcd.errors import RakcdError
+
 #: The socket the daemon listens on when started by hand without --socket (contract default).
 DEFAULT_SOCKET = "/run/rakcd/rakcd.sock"
 #: Where rakcd@NAME.service puts its socket (RuntimeDirectory=rakcd/%i).
@@ -50,7 +53,7 @@ ENV_INSTANCE = "RAKCD_INSTANCE"
 MAX_LINE = 64 * 1024 * 1024
 
 
-class ClientError(Exception):
+class ClientError(RakcdError):
     """Base of every error the client raises; str() is a complete sentence for the user."""
 
 
@@ -58,8 +61,12 @@ class DaemonUnreachable(ClientError):
     """No daemon answers at the socket (missing, refused, permission, timeout, hung up)."""
 
 
-class ProtocolError(ClientError):
+class BadReply(ClientError):
     """The daemon's answer is not a JSON-lines response the CLI understands."""
+
+
+#: the older name of BadReply (kept for callers; unrelated to protocol.ProtocolError, the wire's)
+ProtocolError = BadReply
 
 
 @dataclass
@@ -234,14 +241,14 @@ class Client:
                 f"rakcd at {self.path} closed the connection during '{cmd}': it may have "
                 f"stopped; check rakc status")
         if not raw.endswith(b"\n"):
-            raise ProtocolError(f"rakcd sent an over-long or truncated answer to '{cmd}'")
+            raise BadReply(f"rakcd sent an over-long or truncated answer to '{cmd}'")
         try:
             obj = json.loads(raw)
         except ValueError:
-            raise ProtocolError(
+            raise BadReply(
                 f"rakcd sent a line that is not JSON in answer to '{cmd}': {raw[:80]!r}") from None
         if not isinstance(obj, dict):
-            raise ProtocolError(f"rakcd sent a non-object answer to '{cmd}': {raw[:80]!r}")
+            raise BadReply(f"rakcd sent a non-object answer to '{cmd}': {raw[:80]!r}")
         return obj
 
     @staticmethod
@@ -251,7 +258,7 @@ class Client:
             if res is None:
                 res = {}
             if not isinstance(res, dict):
-                raise ProtocolError(f"rakcd's result for '{cmd}' is not an object")
+                raise BadReply(f"rakcd's result for '{cmd}' is not an object")
             return res
         if obj.get("ok") is False:
             err = obj.get("error") or {}
@@ -260,7 +267,7 @@ class Client:
             details = {k: v for k, v in err.items() if k not in ("code", "message")}
             raise RequestRefused(cmd, str(err.get("code", "UNKNOWN")),
                                  str(err.get("message", "(no reason given)")), details)
-        raise ProtocolError(f"rakcd's answer to '{cmd}' has no ok field")
+        raise BadReply(f"rakcd's answer to '{cmd}' has no ok field")
 
     def request(self, cmd: str, **args: Any) -> dict[str, Any]:
         """Send one request and return its `result`; raise RequestRefused on ok=false."""

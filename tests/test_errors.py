@@ -24,8 +24,6 @@ ROOTS = {"rakcd": RakcdError, "protocol": ProtocolError, "sim_puma": SimPumaErro
 #: modules left out of the walk: they need an extra (the walk must not depend on it) or replace
 #: themselves in sys.modules (the testbed alias)
 SKIP = ("rakcd.testbed",)
-#: the control-socket client, being moved to rakcd.client right now: below the root once it lands
-PENDING = ("rakcd.cli.client", "rakcd.client")
 
 
 def _modules(pkg: ModuleType) -> list[ModuleType]:
@@ -46,8 +44,7 @@ def _exceptions() -> list[type[BaseException]]:
     for pkg in (rakcd, protocol, sim_puma):
         for mod in _modules(pkg):
             for _, cls in inspect.getmembers(mod, inspect.isclass):
-                if issubclass(cls, Exception) and cls.__module__ == mod.__name__ \
-                        and cls.__module__ not in PENDING:
+                if issubclass(cls, Exception) and cls.__module__ == mod.__name__:
                     found[f"{cls.__module__}.{cls.__qualname__}"] = cls
     return list(found.values())
 
@@ -63,7 +60,7 @@ def test_every_exception_class_is_below_its_packages_root() -> None:
 def test_no_two_exception_classes_of_one_package_share_a_name() -> None:
     """Within a package a name means one class; across the tree the names that once meant two
     unrelated things (the daemon's and sim-puma's ``LinkError`` / ``LinkLost``, the protocol's and
-    the CLI's ``ProtocolError``) mean one. (sim-puma and rakcd each have their own ``ConfigError``
+    the client's ``ProtocolError``, now ``BadReply`` with the old name as an alias) mean one. (sim-puma and rakcd each have their own ``ConfigError``
     and ``UsageError``: two programs, two roots.)"""
     by_name: dict[tuple[str, str], list[str]] = {}
     tree: dict[str, list[str]] = {}
@@ -72,7 +69,7 @@ def test_no_two_exception_classes_of_one_package_share_a_name() -> None:
         tree.setdefault(c.__name__, []).append(c.__module__)
     shared = {n: m for n, m in by_name.items() if len(m) > 1}
     assert not shared, shared
-    for name in ("LinkError", "LinkLost"):
+    for name in ("LinkError", "LinkLost", "ProtocolError"):
         assert len(tree.get(name, [])) == 1, (name, tree.get(name))
 
 
