@@ -215,7 +215,8 @@ def test_telemetry_ring_to_indexed_file_then_torn_line_ignored(tmp_path: Path) -
     assert total == 10
     assert cols[:4] == ["wall_s", "cycle", "t", "rate"]
     assert cols[4:8] == ["q_cmd_1", "q_cmd_2", "q_meas_1", "q_meas_2"]
-    assert cols[8:] == ["q_ref_1", "q_ref_2", "e_1", "e_2", "compute_us", "lateness_us", "rtt_us"]
+    assert cols[8:] == ["q_ref_1", "q_ref_2", "e_1", "e_2", "compute_us", "lateness_us", "rtt_us",
+                        "time_unix_s"]
     r = dict(zip(cols, got[3]))
     assert r["cycle"] == 3 and r["e_1"] == pytest.approx(3e-3) and r["q_meas_2"] is None
     assert r["compute_us"] == 12.5 and r["rtt_us"] is None

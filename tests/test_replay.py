@@ -6,7 +6,8 @@ resumed halfway (the ramps' rates are part of the record), once in the default c
 and once in measured-feedback mode (the measured joints and the set-point each FEEDBACK answered
 are fed back). :func:`rakcd.replay.replay_run` reads the state directory as it is; then one
 value of ``telemetry.f64`` is changed and the replay names that row, its cycle, the joint and the
-difference. Unit tests: the same on a recording made from the core itself, and a run recorded
+difference. The same run's CSV header names the posture rows and ends with the absolute time.
+Unit tests: the same on a recording made from the core itself, and a run recorded
 before the ``replay`` entry is refused with a sentence.
 """
 
@@ -77,6 +78,13 @@ def test_a_daemon_run_replays_bit_for_bit_and_a_doctored_record_is_caught(
     assert meta["replay"]["feedback_mode"] == mode and len(meta["replay"]["theta0_rad"]) == 6
     cols = read_header(run_dir / "telemetry.csv")
     a = np.fromfile(run_dir / BINARY_NAME, dtype="<f8").reshape(-1, len(cols))
+    # the run file names its posture rows and carries the absolute time (issue 15's CSV)
+    names, units = meta["row_names"], meta["row_units"]
+    assert f"e_{names[0]}_{units[0]}" in cols and "e_1" not in cols and cols[-1] == "time_unix_s"
+    t_abs = a[:, -1]
+    start = meta["started_unix_ns"] / 1e9
+    assert start <= t_abs[0] < start + 1.0 and np.all(np.diff(t_abs) > 0)
+    assert a[0, cols.index("wall_s")] >= 0
     rates = a[:, cols.index("rate")]
     assert np.any((rates > 0) & (rates < 1)), "the hold/resume ramp is in the record"
 

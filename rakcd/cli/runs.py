@@ -163,12 +163,18 @@ def cmd_telemetry(args: argparse.Namespace) -> int:
     run_id = _run_id_arg(args, args.run_id)
     columns, rows, info = fetch_telemetry(args, run_id)
     if args.json:
-        _print_json({"run_id": run_id, "columns": columns, "rows": rows})
+        from rakcd.daemon.telemetry import header_names
+
+        named = header_names(columns, info.get("row_names"), info.get("row_units"))
+        _print_json({"run_id": run_id, "columns": named, "rows": rows})
         return ExitCode.OK
     if getattr(args, "mcap", None):
         return _export_mcap(args, run_id, columns, rows, info)
     if args.csv:
-        head, flat = _flat(columns, rows)
+        from rakcd.daemon.telemetry import header_names
+
+        head, flat = _flat(columns, rows)       # the posture rows by name, as in the run file
+        head = header_names(head, info.get("row_names"), info.get("row_units"))
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(head)

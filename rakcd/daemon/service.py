@@ -313,6 +313,9 @@ class Service(Commands, LiveCommands, StatusView, MetricsView, JobRemoval):
             self.faults_by_cause[cause.name] = self.faults_by_cause.get(cause.name, 0) + 1
         with self._rlock:  # the runs' MCAP event channels
             mcaps = [r.file.mcap for r in self._runs.values() if r.file.mcap is not None]
+            if state == State.MOVING:  # the CSV's absolute time starts at the loop's instant
+                for r in self._runs.values():
+                    r.file.loop_started(since)
         for m in mcaps:
             m.state_event(state.name, cause.name, self.fault, since)
         self.state, self.cause = state, cause
@@ -378,7 +381,8 @@ class Service(Commands, LiveCommands, StatusView, MetricsView, JobRemoval):
                 "period_s": self.cfg.period_s, "robot": extra.pop("robot", self.robot.name),
                 "columns_doc": "docs/SOCKET.md#telemetry-file", **extra}
         self.store.write_run_meta(run_id, meta)
-        f = RunFile(self.store.run_dir(run_id) / "telemetry.csv", self.n_servo, diag_names)
+        f = RunFile(self.store.run_dir(run_id) / "telemetry.csv", self.n_servo, diag_names,
+                    meta.get("row_names"), meta.get("row_units"), meta["started_unix_ns"])
         f.mcap = mcapfile.for_run(f.path.with_name(mcapfile.MCAP_NAME), f.columns, meta)
         r = ActiveRun(next(self._serials), run_id, kind, name, job_id, duration, meta, f)
         with self._rlock:

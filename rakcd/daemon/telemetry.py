@@ -2,11 +2,17 @@
 
 File format (``STATE_DIR/runs/<run_id>/telemetry.csv``): a header line of column names, then
 one line per cycle, comma-separated, numbers in SI units (s, rad, m) except the columns whose
-names end in ``_us`` (microseconds). Columns: ``wall_s`` (since the run started), ``cycle``,
-``t`` (trajectory time reached), ``rate``, ``q_cmd_1..N`` and ``q_meas_1..N`` (servo joints,
-rad), for a job run ``q_ref_1..N`` (the set-point the FEEDBACK answered), then the motion's diagnostics (a job's ``xd_*``, ``x_*``, ``e_*``, ``k_norm``, ``beta``,
-``w``, ``h_norm``, ``det_j``, ``bound``), then ``compute_us``, ``lateness_us``, ``rtt_us``.
-A missing value is ``nan``.
+names end in ``_us`` (microseconds). Columns: ``wall_s`` (s since the run started: 0 in the
+first row), ``cycle``, ``t`` (trajectory time reached), ``rate``, ``q_cmd_1..N`` and
+``q_meas_1..N`` (servo joints, rad), for a job run ``q_ref_1..N`` (the set-point the FEEDBACK
+answered), then the motion's diagnostics: the posture rows named by the job, desired, actual
+and error, with their SI unit (``xd_x_m, xd_y_m, ..., x_x_m, ..., e_x_m, ..., e_rx_rad``;
+:func:`header_names`), ``k_norm``, ``beta``, ``w``, ``h_norm``, ``det_j``, ``bound``; then
+``compute_us``, ``lateness_us``, ``rtt_us``; last ``time_unix_s``, the absolute time (UTC, s
+since the Unix epoch, microseconds): the loop's start instant plus ``wall_s``. A missing value
+is ``nan``. Telemetry pages (:func:`read_telemetry`) name the posture columns ``xd_1``,
+``x_1``, ``e_1``... in row order (:func:`canonical_names`), as runs recorded before the named
+header did (those have no ``time_unix_s`` and no ``q_ref``, and read as before).
 
 Beside it, ``telemetry.f64`` holds the same rows as little-endian float64, fixed width (the
 CSV's columns in order), and ``telemetry.idx`` little-endian uint64 byte offsets: entry 0 is the
@@ -20,6 +26,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -52,13 +59,66 @@ def columns_for(n_joints: int, diag_names: Sequence[str]) -> tuple[list[str], np
     return names, np.asarray(order, dtype=np.intp)
 
 
-class RunFile:
-    """One run's telemetry file and its row index; rows arrive as ring rows."""
+#: the absolute time column of a run file (s since the Unix epoch, UTC), after every other
+ABS_TIME = "time_unix_s"
+_POSTURE = ("xd", "x", "e")
 
-    def __init__(self, path: Path, n_joints: int, diag_names: Sequence[str]) -> None:
+
+def _row_key(name: str, unit: str) -> str:
+    key = re.sub(r"[^A-Za-z0-9]", "_", name) or "row"
+    return f"{key}_{unit}" if unit else key
+
+
+def header_names(columns: Sequence[str], row_names: Sequence[str] | None = None,
+                 row_units: Sequence[str] | None = None) -> list[str]:
+    """The names a run file's header carries: ``xd_<i>``, ``x_<i>``, ``e_<i>`` become
+    ``xd_<row>_<unit>`` (e.g. ``xd_x_m``, ``e_rx_rad``) from the job's row names and SI units;
+    the other columns keep theirs (rows without a name keep ``_<i>``)."""
+    names, units = list(row_names or []), list(row_units or [])
+    keys: list[str] = []
+    for r in range(len(names)):
+        k = _row_key(names[r], units[r] if r < len(units) else "")
+        keys.append(k if k not in keys else f"{k}_{r + 1}")
+    out = []
+    for c in columns:
+        m = re.fullmatch(r"(xd|x|e)_(\d+)", c)
+        i = int(m.group(2)) - 1 if m else -1
+        out.append(f"{m.group(1)}_{keys[i]}" if m and 0 <= i < len(keys) else c)
+    return out
+
+
+def canonical_names(header: Sequence[str]) -> list[str]:
+    """A run file's header with its posture columns back as ``xd_<i>``, ``x_<i>``, ``e_<i>``
+    (the names telemetry pages, ``rakc`` and the MCAP channels use): the k-th column starting
+    ``xd_`` is ``xd_k``, and so on. Headers of older runs (already so) come back unchanged."""
+    count = dict.fromkeys(_POSTURE, 0)
+    out = []
+    for c in header:
+        m = re.fullmatch(r"(xd|x|e)_.+", c)
+        if m:
+            count[m.group(1)] += 1
+            out.append(f"{m.group(1)}_{count[m.group(1)]}")
+        else:
+            out.append(c)
+    return out
+
+
+class RunFile:
+    """One run's telemetry file and its row index; rows arrive as ring rows.
+
+    ``columns`` are the internal names (``xd_1``...; what pages and the MCAP channels use);
+    the file's header carries :func:`header_names` and, last, :data:`ABS_TIME`: the run's
+    start (``start_unix_ns``: the record's, replaced by the loop's MOVING instant when that
+    arrives before the first row, :meth:`loop_started`) plus ``wall_s``."""
+
+    def __init__(self, path: Path, n_joints: int, diag_names: Sequence[str],
+                 row_names: Sequence[str] | None = None, row_units: Sequence[str] | None = None,
+                 start_unix_ns: int | None = None) -> None:
         self.path = Path(path)
         self.columns, self._order = columns_for(n_joints, diag_names)
-        self._fmt = ",".join(["%.10g", "%d"] + ["%.10g"] * (len(self.columns) - 2))
+        self.header = header_names(self.columns, row_names, row_units) + [ABS_TIME]
+        self.start_unix_s = (start_unix_ns or 0) / 1e9
+        self._fmt = ",".join(["%.10g", "%d"] + ["%.10g"] * (len(self.columns) - 2) + ["%.6f"])
         self.rows = 0
         self.errors = 0
         self.last_error = ""
@@ -68,8 +128,13 @@ class RunFile:
         self._end = 0
         self.mcap: Any = None  # a .mcapfile.McapRun fed the same rows, or None
 
+    def loop_started(self, since_s: float | None) -> None:
+        """The loop's MOVING instant (s since the epoch): the start, if no row is written yet."""
+        if since_s and self.rows == 0 and self._f is None:
+            self.start_unix_s = float(since_s)
+
     def _open(self) -> None:
-        header = (",".join(self.columns) + "\n").encode()
+        header = (",".join(self.header) + "\n").encode()
         flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
         fd = os.open(self.path, flags, 0o640)
         self._f = os.fdopen(fd, "wb", buffering=0)
@@ -89,11 +154,14 @@ class RunFile:
             if self._f is None:
                 self._open()
             vals = rows[:, self._order]
+            out = np.empty((len(vals), len(self.header)))
+            out[:, :-1] = vals
+            out[:, -1] = self.start_unix_s + vals[:, 0]
             fmt = self._fmt
-            lines = [(fmt % tuple(r) + "\n").encode() for r in vals.tolist()]
+            lines = [(fmt % tuple(r) + "\n").encode() for r in out.tolist()]
             ends = self._end + np.cumsum([len(x) for x in lines], dtype=np.int64)
             self._f.write(b"".join(lines))
-            self._bin.write(np.ascontiguousarray(vals, dtype="<f8").tobytes())
+            self._bin.write(np.ascontiguousarray(out, dtype="<f8").tobytes())
             self._idx.write(ends.astype("<u8").tobytes())
             self._end = int(ends[-1])
             self.rows += len(lines)
@@ -179,7 +247,7 @@ def _read_indexed(path: Path, idx_path: Path, size: int, offset: int,
     del idx
     with open(path, "rb") as f:
         header = f.read(header_end).decode().rstrip("\n")
-        columns = header.split(",") if header else []
+        columns = canonical_names(header.split(",")) if header else []
         if lo >= hi:
             return columns, [], total
         bin_path = path.with_name(BINARY_NAME)
@@ -212,6 +280,6 @@ def _read_whole(path: Path, offset: int, limit: int) -> tuple[list[str], list[li
     complete = text.split("\n")[:-1]  # the part after the last newline is torn or empty
     if not complete:
         return [], [], 0
-    columns = complete[0].split(",")
+    columns = canonical_names(complete[0].split(","))
     data = complete[1:]
     return columns, _parse_lines(data[offset:offset + limit]), len(data)
