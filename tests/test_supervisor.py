@@ -130,9 +130,13 @@ def test_silent_servo_holds_within_the_miss_limit_plus_one_periods() -> None:
             break
     assert isinstance(f, P.Hold) and k <= 10 + 1, k
     assert b.sup.state == State.FAULT and b.sup.cause == Cause.FEEDBACK_TIMEOUT
-    assert "miss limit" in b.sup.fault["message"]
+    assert "no FEEDBACK" in b.sup.fault["message"] and "miss limit" in b.sup.fault["message"]
     finished = [e for e in b.sup.events if e["op"] == "run_finished"]
     assert finished and finished[0]["outcome"] == "fault"
+    b.answer = True  # the servo speaks again: the fault stays latched until a reset
+    for _ in range(100):
+        b.step()
+    assert b.sup.state == State.FAULT and b.sup.cause == Cause.FEEDBACK_TIMEOUT
 
 
 def test_a_forged_future_cycle_faults_and_holds_never_completes() -> None:
@@ -221,6 +225,8 @@ def test_following_error_names_the_joint() -> None:
             break
     assert b.sup.cause == Cause.FOLLOWING_ERROR and b.sup.fault["joint"] == 1
     assert math.degrees(abs(b.sent[-2].q[0] - stuck)) > 2.0
+    msg = b.sup.fault["message"]  # the default limit, 2 deg, named with the joint
+    assert msg.startswith("following error on joint 1: ") and "deg > 2 deg" in msg, msg
 
 
 def test_the_link_lost_mid_run_latches_and_reconnect_keeps_it() -> None:
