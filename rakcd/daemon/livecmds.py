@@ -82,10 +82,10 @@ class LiveCommands:
         plan = LivePlan(name=job.name, posture=posture, criterion=job.make_criterion(),
                         params=job.params, theta0=th, period=self.cfg.period_s, limits=limits,
                         row_names=list(job.row_names), row_units=list(job.row_units))
-        try:  # the same construction the loop does, and a step (errors surface here)
-            from .liverun import LiveRun
-
-            LiveRun(plan).step(None, 1.0)
+        try:  # the posture at the start joints (errors surface here; the controller is
+            posture.x(th)  # built in the loop: constructing one here would import the
+            posture.jac(th)  # compiled path, seconds on a loaded host)
+            plan.params.validate()
         except Exception as exc:
             raise RequestError(ErrorCode.REJECTED, f"rejected: {exc}") from None
         from .commands import storage_error
@@ -157,9 +157,10 @@ class LiveCommands:
         f = self.snapshot()  # type: ignore[attr-defined]
         serial = int(f[F["run_serial"]]) if f is not None else 0
         r = self.active_run(serial) if serial else None  # type: ignore[attr-defined]
-        if r is None or r.kind != "live" or self.state != State.MOVING:  # type: ignore[attr-defined]
+        loop_state = State(int(f[F["state"]])) if f is not None else self.state  # type: ignore[attr-defined]
+        if r is None or r.kind != "live" or loop_state != State.MOVING:
             raise RequestError(ErrorCode.BAD_STATE, f"no live session: state is "
-                               f"{self.state.name}; send live_start first")  # type: ignore[attr-defined]
+                               f"{loop_state.name}; send live_start first")  # type: ignore[attr-defined]
         mode, values = self._live_values(args)
         seq = next(_SEQ)
         try:
