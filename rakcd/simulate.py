@@ -30,6 +30,7 @@ from .controller import ControllerError
 from .job import Job, JobError, load_job
 from .robots.base import Robot
 from .run import JobRun, RunError
+from .simfast import fast_applicable
 
 #: a component whose |error| exceeds this many times the job's error limit, or a non-finite value, is "diverged"
 DIVERGED_FACTOR = 1.0
@@ -78,8 +79,11 @@ def perturbed_robot(robot: Robot, perturb_mm: float, perturb_deg: float, seed: i
 
 
 def simulate(job: Job, theta0: np.ndarray | None = None, baseline: bool = False,
-             diagnostics: str = "full", baseline_k: float | None = None, plant: Robot | None = None) -> SimResult:
-    """Run ``job`` offline; every cycle is recorded. ``plant``: the arm's own model (see module docstring)."""
+             diagnostics: str = "full", baseline_k: float | None = None, plant: Robot | None = None,
+             fast: bool = True) -> SimResult:
+    """Run ``job`` offline; every cycle is recorded. ``plant``: the arm's own model (see module docstring).
+    ``fast``: with full diagnostics, run the whole job in one compiled call where it applies
+    (:mod:`rakcd.simfast`); False always steps the numpy reference."""
     if baseline:
         params = replace(job.params, baseline=True,
                          baseline_k=baseline_k if baseline_k is not None else job.params.baseline_k)
@@ -93,6 +97,10 @@ def simulate(job: Job, theta0: np.ndarray | None = None, baseline: bool = False,
         run.x0 = plant_posture.x(run.q)
         run.trajectory.bind(run.x0)
     steps = int(math.ceil(job.duration / run.period - 1e-9))
+    if fast and plant is None and diagnostics == "full" and fast_applicable(job):
+        res = _simulate_fast(job, run, steps, baseline)
+        if res is not None:
+            return res
     n, m = job.robot.n, run.posture.m
     tel = {
         "t": np.zeros(steps), "q": np.zeros((steps + 1, n)), "qd": np.zeros((steps, n)),
@@ -132,6 +140,26 @@ def simulate(job: Job, theta0: np.ndarray | None = None, baseline: bool = False,
     if plant is not None:
         res.summary["plant"] = plant.name
         res.summary["plant_offset_at_start"] = [float(v) for v in (run.x0 - ctrl.x0) * _user_scale(job.row_units)[0]]
+    return res
+
+
+def _simulate_fast(job: Job, run: JobRun, steps: int, baseline: bool) -> SimResult | None:
+    """The whole run compiled, diagnostics vectorised afterwards (:mod:`rakcd.simfast`)."""
+    from .simfast import run_fast
+
+    wall0 = time.perf_counter()
+    out = run_fast(run, steps)
+    if out is None:
+        return None
+    tel, inversions, diverged = out
+    wall = time.perf_counter() - wall0
+    cycles = len(tel["t"])
+    tel["compute_us"] = np.full(cycles, wall * 1e6 / max(cycles, 1))   # the run's mean: no per-cycle clock
+    res = SimResult(job=job, label="baseline" if baseline else "adaptive", telemetry=tel)
+    res.summary = summarize(job, tel, run, wall, float(tel["t"][-1]) if diverged else None)
+    res.summary["inversions"] = inversions
+    res.summary["jacobian_update"] = job.params.jacobian_update
+    res.summary["path"] = "compiled run, vectorised diagnostics"
     return res
 
 

@@ -300,3 +300,44 @@ def test_event_trigger_keeps_a_plant_bounded_that_periodic_updates_lose():
     assert max(c["max_abs_error"] for c in ev["components"]) <= 1.3 + 1.0
     assert ev["inversions"] > 5 * simulate(replace(job, params=replace(job.params, jacobian_update="event",
                                                                         jacobian_period=None))).summary["inversions"]
+
+
+# -- rakc sim's compiled whole run (issue 16 §4) ----------------------------------------------------
+
+@pytest.mark.parametrize("name", ["ex1_case_a_100ms.yaml", "ex1_case_b_100ms.yaml", "ex1_case_a_never.yaml"])
+def test_compiled_whole_run_equals_the_numpy_reference(name):
+    """The whole run compiled with its full diagnostics = the numpy controller's, cycle by cycle."""
+    from rakcd.fastpath import HAVE_NUMBA
+    if not HAVE_NUMBA:
+        pytest.skip("numba unavailable here")
+    job = load_job(EX / name)
+    a, b = simulate(job), simulate(job, fast=False)
+    assert a.summary.get("path") == "compiled run, vectorised diagnostics" and "path" not in b.summary
+    ta, tb = a.telemetry, b.telemetry
+    for k in ("t", "q", "qd", "xd", "x", "e"):
+        np.testing.assert_allclose(ta[k], tb[k], rtol=0, atol=1e-9, err_msg=k)
+    for k in ("h_norm", "k_norm", "bound", "det_j"):
+        fin = np.isfinite(tb[k])
+        assert np.array_equal(np.isfinite(ta[k]), fin), k
+        np.testing.assert_allclose(ta[k][fin], tb[k][fin], rtol=1e-9, atol=1e-12, err_msg=k)
+    assert a.summary["inversions"] == b.summary["inversions"]
+    assert a.summary["error_bound"]["cycles_with_guarantee_pct"] == b.summary["error_bound"]["cycles_with_guarantee_pct"]
+
+
+def test_jacobi_extremes_match_numpy():
+    """The warm-started Jacobi eigenvalue kernel of the diagnostics against numpy, m = 1..7."""
+    from rakcd.fastpath import HAVE_NUMBA
+    if not HAVE_NUMBA:
+        pytest.skip("numba unavailable here")
+    from rakcd.simkernel import det_small, eig_extremes_sym
+    rng = np.random.default_rng(1)
+    for m in range(1, 8):
+        v, b = np.eye(m), np.empty((m, m))
+        for _ in range(20):
+            x = rng.normal(size=(m, m))
+            a = x @ x.T
+            lo, hi = eig_extremes_sym(a.copy(), v, b)
+            ev = np.linalg.eigvalsh(a)
+            assert abs(lo - ev[0]) <= 1e-12 * ev[-1] and abs(hi - ev[-1]) <= 1e-12 * ev[-1]
+            assert det_small(x) == pytest.approx(np.linalg.det(x), rel=1e-10)
+        np.testing.assert_allclose(v.T @ v, np.eye(m), atol=1e-12)
