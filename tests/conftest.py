@@ -1,10 +1,10 @@
 """Session-wide checks of the test suite.
 
-``HostStallFault`` (a report hook): a test that fails while rakcd's log shows a 20 ms watchdog
-fault (the servo's COMM_TIMEOUT, or our FEEDBACK_TIMEOUT at the servo's miss limit) gets that
-log line attached as the failure's cause. `make test` runs pytest with
-``--reruns 1 --only-rerun HostStallFault``: such a test runs once more; any other failure, or a
-second watchdog fault, fails. This VM's hypervisor stalls a process now and then for 20-60 ms,
+``HostStallFault`` (a report hook): a test that fails (or whose bench fixture fails to come up)
+while rakcd's log shows a 20 ms watchdog fault (the servo's COMM_TIMEOUT, or our
+FEEDBACK_TIMEOUT at the servo's miss limit) gets that log line attached as the failure's
+cause. `make test` runs pytest with ``--reruns 1 --only-rerun HostStallFault``: such a test
+runs once more; any other failure, or a second watchdog fault, fails. This VM's hypervisor stalls a process now and then for 20-60 ms,
 as long as the protocol's default watchdog; tests keep that default (bench/bench_isolation.py
 counts these faults per phase).
 
@@ -90,7 +90,7 @@ def pytest_runtest_setup(item):
 
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)
 def pytest_runtest_makereport(item, call):
-    if call.when == "call" and call.excinfo is not None and not call.excinfo.errisinstance(
+    if call.when in ("setup", "call") and call.excinfo is not None and not call.excinfo.errisinstance(
             pytest.skip.Exception):
         lines = _testbed.WATCHDOG_FAULT_LINES[getattr(item, "_watchdog_mark", 0):]
         seen = getattr(item, "_watchdog_live", {})

@@ -1,7 +1,11 @@
-"""rakcd end to end: real rakcd and sim-puma processes over a kernel pty (rakcd.testbed).
+"""rakcd end to end: real rakcd and sim-puma processes over a kernel pty (rakcd.testing.testbed).
 
-Every test starts its own bench in tmp_path and kills both processes on exit. Assertions are
-about behaviour (states, causes, positions, records), never about tight timings.
+Tests that only run motions and requests on a default daemon share one bench per start posture
+(``tb``: the arm at zero; ``tb_case_a``: where Example 1 starts), reset before each test
+(tests/sharedbench.py: idle, no fault, no job, the arm at home). Tests that need their own
+daemon options, an emulator fault from its start or a first connect start their own bench in
+tmp_path. Both processes are killed on exit. Assertions are about behaviour (states, causes,
+positions, records), never about tight timings.
 """
 
 from __future__ import annotations
@@ -23,23 +27,42 @@ import yaml
 
 from rakcd.job import load_job
 from rakcd.testing.testbed import Testbed
+from sharedbench import SharedBench
 
 REPO = Path(__file__).resolve().parent.parent
 CASE_A = REPO / "examples" / "ex1_case_a_100ms.yaml"
-CASE_A_START = "--start-deg=-45,-20,-5,0,50,0"
+CASE_A_HOME = [-45.0, -20.0, -5.0, 0.0, 50.0, 0.0]
+CASE_A_START = "--start-deg=" + ",".join(f"{x:g}" for x in CASE_A_HOME)
+
+pytestmark = pytest.mark.e2e
+
+
+@pytest.fixture(scope="module")
+def _home_bench(tmp_path_factory):
+    base = tmp_path_factory.mktemp("daemon-home")
+    shared = SharedBench(lambda: Testbed(base_dir=base), [0.0] * 6)
+    yield shared
+    shared.close()
+
+
+@pytest.fixture(scope="module")
+def _case_a_bench(tmp_path_factory):
+    base = tmp_path_factory.mktemp("daemon-case-a")
+    shared = SharedBench(lambda: Testbed(sim_args=[CASE_A_START], base_dir=base), CASE_A_HOME)
+    yield shared
+    shared.close()
 
 
 @pytest.fixture
-def tb(tmp_path: Path):
-    with Testbed(base_dir=tmp_path) as bench:
-        yield bench
+def tb(_home_bench: SharedBench) -> Testbed:
+    """The module's default bench, reset: IDLE, no job, the arm at zero."""
+    return _home_bench.get()
 
 
 @pytest.fixture
-def tb_case_a(tmp_path: Path):
-    """The arm starts where Example 1 expects it (joint 6 at 0)."""
-    with Testbed(sim_args=[CASE_A_START], base_dir=tmp_path) as bench:
-        yield bench
+def tb_case_a(_case_a_bench: SharedBench) -> Testbed:
+    """The module's bench where Example 1 starts (joint 6 at 0), reset the same way."""
+    return _case_a_bench.get()
 
 
 def _run_meta(tb: Testbed, run_id: str) -> dict:
@@ -95,7 +118,7 @@ def test_connects_reads_the_arm_and_holds_it(tmp_path: Path) -> None:
         assert st2["state"] == "IDLE" and st2["loop"]["frames_sent"] > loop["frames_sent"]
 
 
-def test_realtime_measures_are_options_and_logged(tmp_path: Path) -> None:
+def test_realtime_measures_are_options_and_logged(tmp_path: Path, tb: Testbed) -> None:
     with Testbed(rakcd_args=["--no-sched-fifo", "--no-mlockall", "--cpu", "-1"],
                  base_dir=tmp_path) as tb:
         rt = tb.status()["loop"]["realtime"]
@@ -106,19 +129,23 @@ def test_realtime_measures_are_options_and_logged(tmp_path: Path) -> None:
             assert line in log
         tb.call("movej", joints_deg=[3, 0, 0, 0, 0, 0], duration_s=0.5)
         assert tb.wait_state("IDLE", timeout=10)["cause"] == "MOTION_DONE"
-    with Testbed(base_dir=tmp_path) as tb:  # defaults: root here, so all are granted
-        rt = tb.status()["loop"]["realtime"]
-        if os.geteuid() == 0:
-            assert rt["sched_fifo"] and rt["mlockall"] and rt["cpu"] is not None
-        else:
-            assert "not permitted" in tb.rakcd_log() or rt["sched_fifo"]
+    # defaults (the shared bench): each measure is granted, or the log says it is not permitted
+    rt = tb.status()["loop"]["realtime"]
+    log = tb.rakcd_log()
+    assert rt["sched_fifo"] == ("loop thread runs SCHED_FIFO priority 50" in log)
+    assert rt["sched_fifo"] != ("SCHED_FIFO not permitted" in log)
+    assert rt["mlockall"] == ("mlockall: memory locked" in log)
+    assert rt["mlockall"] != ("mlockall not permitted" in log)
+    assert (rt["cpu"] is not None) == (f"loop thread pinned to CPU {rt['cpu']}" in log)
+    if os.geteuid() == 0:  # root here: all are granted
+        assert rt["sched_fifo"] and rt["mlockall"] and rt["cpu"] is not None
 
 
 def test_movej_reaches_target_and_records_run(tb: Testbed) -> None:
     target = [20.0, -30.0, 40.0, 10.0, -15.0, 25.0]
     run_id = tb.call("movej", joints_deg=target, duration_s=1.0)["run_id"]
     st = tb.status()
-    assert st["state"] in ("MOVING", "IDLE")
+    assert st["state"] == "MOVING" and st["run"]["run_id"] == run_id, st
     st = tb.wait_state("IDLE", timeout=15)
     assert st["cause"] == "MOTION_DONE"
     for got, want in zip(st["joints_deg"], target):
@@ -172,13 +199,13 @@ def test_example1_case_a_runs_within_bounds_and_jobs_survive_restart(tb_case_a: 
     res = up["result"]
     assert res["duration"] == pytest.approx(3.0) and res["job_id"]
     run_id = tb.call("start", job_id=res["job_id"])["run_id"]
-    st = tb.wait_state("MOVING", "IDLE")
-    seen_run = st["run"]
-    assert seen_run is None or seen_run["job_id"] == res["job_id"]
+    st = tb.status()
+    assert st["state"] == "MOVING" and st["run"]["job_id"] == res["job_id"], st
     st = tb.wait_state("IDLE", timeout=30)
     assert st["cause"] == "MOTION_DONE", st
     meta = _wait_run_outcome(tb, run_id)
     assert meta["outcome"] == "completed" and meta["cycles"] == 1500
+    assert meta["job_id"] == res["job_id"] and meta["kind"] == "job"
     assert meta["error_mm_max"] <= 1.5
     cols, rows = _telemetry(tb, run_id)
     assert len(rows) == 1500
@@ -278,7 +305,13 @@ def test_sigterm_mid_run_stops_smoothly_and_exits_zero(tb_case_a: Testbed) -> No
     assert meta["outcome"] == "stopped"
     rows = (Path(tb.state_dir) / "runs" / run_id / "telemetry.csv").read_text().splitlines()
     assert len(rows) - 1 == meta["cycles"]  # every cycle flushed
-    assert "SHUTDOWN" in tb.rakcd_log() or "shutdown" in tb.rakcd_log()
+    # smoothly: the run's rate ramps down monotonically to rest before the exit
+    i_rate = rows[0].split(",").index("rate")
+    rate = [float(r.split(",")[i_rate]) for r in rows[1:]]
+    k = next(i for i, v in enumerate(rate) if v < 1.0)
+    assert rate[k - 1] == 1.0 and rate[-1] < 0.01
+    assert all(b <= a + 1e-12 for a, b in zip(rate[k:], rate[k + 1:]))
+    assert "received SIGTERM" in tb.rakcd_log()
 
 
 # ----------------------------------------------------------------------------- faults
@@ -313,34 +346,11 @@ def test_servo_killed_mid_run_faults_then_reconnects_and_resets(tb: Testbed) -> 
     assert st["joints_deg"][0] == pytest.approx(10, abs=0.05)
 
 
-def test_stuck_joint_is_detected_and_named(tmp_path: Path) -> None:
-    with Testbed(sim_args=["--stuck-joint", "2", "--stuck-at", "0.5"],
-                 following_error_deg=None, base_dir=tmp_path) as tb:  # rakcd's default, 2 deg
-        time.sleep(0.6)
-        tb.call("movej", joints_deg=[0, -30, 0, 0, 0, 0], duration_s=2.0)
-        st = tb.wait_state("FAULT", timeout=10)
-        assert st["fault"]["code"] == "FOLLOWING_ERROR"
-        assert st["fault"]["joint"] == 2
-        assert st["fault"]["message"].startswith("following error on joint 2: ")
-        assert "deg > 2 deg" in st["fault"]["message"]
-
-
-def test_feedback_silence_faults(tmp_path: Path) -> None:
-    # rakcd first (no servo yet: DISCONNECTED), then the servo, so its stall (counted from
-    # its own start) surely comes after the handshake.
-    with Testbed(sim_args=["--stall-at", "2.5", "--stall-for", "1.0"], start_sim=False,
-                 wait_state="DISCONNECTED", base_dir=tmp_path) as tb:
-        tb.start_sim()
-        tb.wait_state("IDLE", timeout=10)
-        st = tb.wait_state("FAULT", timeout=10)
-        assert st["fault"]["code"] == "FEEDBACK_TIMEOUT"
-        assert "no FEEDBACK" in st["fault"]["message"]
-        # when the servo speaks again the fault stays latched until reset
-        tb.wait_until(lambda s: s["loop"]["feedback_received"] > st["loop"]["feedback_received"],
-                      timeout=10, what="feedback again")
-        assert tb.status()["state"] == "FAULT"
-        tb.call("reset")
-        assert tb.wait_state("IDLE", timeout=15)["fault"] is None
+# A stuck joint (FOLLOWING_ERROR naming the joint and the 2 deg limit) and a silent servo
+# (FEEDBACK_TIMEOUT, latched when it speaks again) are decisions of the supervisor:
+# tests/test_supervisor.py checks them in-process on a fake clock; the real path is
+# tests/test_reliability_process.py (a stuck joint) and tests/test_reliability_line.py (a 1 s
+# stall of the line, reset, the next run).
 
 
 def test_unreachable_url_port_never_stalls_the_loop(tmp_path: Path) -> None:
@@ -508,15 +518,19 @@ def test_measured_feedback_mode_runs_case_a_within_bounds(tmp_path: Path) -> Non
             assert max(abs(r[i]) for r in rows) <= 1.5e-3, cols[i]
 
 
-def test_telemetry_names_the_posture_rows_and_the_log_names_the_controller_path(tmp_path: Path) -> None:
-    with Testbed(sim_args=[CASE_A_START], base_dir=tmp_path) as tb:
-        job_id = tb.upload_file(CASE_A)["result"]["job_id"]
-        run_id = tb.call("start", job_id=job_id)["run_id"]
-        tb.wait_state("IDLE", "FAULT", timeout=30)
-        _wait_run_outcome(tb, run_id)
-        res = tb.call("telemetry", run_id=run_id, offset=0, limit=5)
-        assert res["row_names"] == ["x", "y", "z", "h"] and res["row_units"] == ["m", "m", "m", "m"]
-        assert "controller: compiled fast path" in tb.rakcd_log() or "controller: numpy reference path" in tb.rakcd_log()
+def test_telemetry_names_the_posture_rows_and_the_log_names_the_controller_path(
+        tb_case_a: Testbed) -> None:
+    tb = tb_case_a
+    job_id = tb.upload_file(CASE_A)["result"]["job_id"]
+    run_id = tb.call("start", job_id=job_id)["run_id"]
+    tb.wait_state("IDLE", "FAULT", timeout=30)
+    _wait_run_outcome(tb, run_id)
+    res = tb.call("telemetry", run_id=run_id, offset=0, limit=5)
+    assert res["row_names"] == ["x", "y", "z", "h"] and res["row_units"] == ["m", "m", "m", "m"]
+    # the default loop_backend is numpy: the log names that path and why, never the compiled one
+    log = tb.rakcd_log()
+    assert "controller: numpy reference path (loop_backend numpy)" in log
+    assert "controller: compiled fast path" not in log
 
 
 def test_idle_clients_are_disconnected_and_open_modes_refused(tmp_path: Path) -> None:

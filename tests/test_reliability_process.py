@@ -253,6 +253,7 @@ def test_stuck_joint_is_detected_named_and_streaming_stops(tmp_path: Path) -> No
         st = tb.wait_state("FAULT", timeout=10)
         assert st["fault"]["code"] == "FOLLOWING_ERROR" and st["fault"]["joint"] == 4
         assert st["fault"]["message"].startswith("following error on joint 4: ")
+        assert "deg > 2 deg" in st["fault"]["message"]  # rakcd's default limit
         meta = _wait_outcome(tb, run_id)
         assert meta["outcome"] == "fault" and "joint 4" in meta["detail"]
         n_fault = len(read_record(rec)[0]) if rec.exists() else 0
