@@ -9,7 +9,7 @@ power iteration warm-started from the previous cycle's eigenvector (the matrices
 from one cycle to the next, so a few iterations converge to 1e-12 relative). The vectorised numpy
 formulas (:func:`rakcd.simfast.diagnose`) are the reference; tests hold the two to 1e-9.
 
-Imported only when numba can run (:data:`rakcd.fastpath.HAVE_NUMBA`).
+Imported only when numba can run (:func:`rakcd.fastpath.have_numba`), like :mod:`rakcd.fastkernels`.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from .fastpath import _jacobian, _jit, cycle, update
+from .fastkernels import _jacobian, _jit, cycle, update
 
 #: Jacobi sweeps stop when the off-diagonal part is below TOL times the matrix norm, or after MAX_SWEEPS
 TOL, MAX_SWEEPS = 1e-15, 50
