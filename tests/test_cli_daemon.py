@@ -25,6 +25,8 @@ import pytest
 
 from rakcd.testing.testbed import Testbed
 
+pytestmark = pytest.mark.e2e
+
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 EXAMPLE = REPO / "examples" / "ex1_case_a_100ms.yaml"

@@ -14,6 +14,8 @@ from rakcd.job import parse_job
 from rakcd.run import JobRun
 from rakcd.testing.testbed import Testbed
 
+pytestmark = pytest.mark.e2e
+
 REPO = Path(__file__).resolve().parents[1]
 CASE_A_START = "--start-deg=-45,-20,-5,0,50,0"
 JOB = (REPO / "examples" / "ex1_case_a_100ms.yaml").read_text().replace(

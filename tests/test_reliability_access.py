@@ -27,6 +27,8 @@ import pytest
 import rakcd.cli.main  # noqa: F401 - imported before forking: nobody cannot read /root's stdlib
 from rakcd.testing.testbed import Testbed
 
+pytestmark = pytest.mark.e2e
+
 NOBODY = 65534
 
 

@@ -89,6 +89,7 @@ def test_good_config_still_passes(tmp_path: Path) -> None:
     assert "feedback_mode: measured" in p.stdout
 
 
+@pytest.mark.e2e
 def test_robot_with_the_wrong_joint_count_faults_at_handshake_and_keeps_serving(tmp_path: Path) -> None:
     with Testbed(rakcd_args=["--robot", "iiwa14"], wait_state=None, base_dir=tmp_path) as tb:
         st = tb.wait_state("FAULT", timeout=20)
@@ -181,6 +182,7 @@ JOB_CASES = [
 ]
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("name,content,code,words", JOB_CASES, ids=[c[0] for c in JOB_CASES])
 def test_bad_job_upload_gets_a_clear_error(tb: Testbed, name: str, content: str, code: str | None,
                                            words: str) -> None:
@@ -205,6 +207,7 @@ CSV_CASES = [
 ]
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("name,content", CSV_CASES, ids=[c[0] for c in CSV_CASES])
 def test_bad_csv_upload_gets_a_clear_error(tb: Testbed, name: str, content: str) -> None:
     n_jobs = len(tb.call("list")["jobs"])
@@ -260,6 +263,7 @@ SOCKET_CASES = [
 ]
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("name,line,code", SOCKET_CASES, ids=[c[0] for c in SOCKET_CASES])
 def test_malformed_request_gets_a_clear_error_and_the_connection_stays_usable(
         tb: Testbed, name: str, line: bytes, code: str) -> None:
@@ -273,6 +277,7 @@ def test_malformed_request_gets_a_clear_error_and_the_connection_stays_usable(
     _alive_and_idle(tb)
 
 
+@pytest.mark.e2e
 def test_oversized_request_is_refused_and_the_daemon_carries_on(tb: Testbed) -> None:
     with tb.connect() as c:
         c.send_raw(b'{"id": 1, "cmd": "upload", "name": "x", "format": "yaml", "content": "'
@@ -287,6 +292,7 @@ def test_oversized_request_is_refused_and_the_daemon_carries_on(tb: Testbed) -> 
     _alive_and_idle(tb)
 
 
+@pytest.mark.e2e
 def test_pipelined_requests_are_answered_in_order(tb: Testbed) -> None:
     with tb.connect() as c:
         c.send_raw(b"".join(json.dumps({"id": i, "cmd": "status"}).encode() + b"\n"
@@ -296,6 +302,7 @@ def test_pipelined_requests_are_answered_in_order(tb: Testbed) -> None:
     _alive_and_idle(tb)
 
 
+@pytest.mark.e2e
 def test_clients_that_never_read_or_never_send_do_not_stop_the_arm(tb: Testbed) -> None:
     # 1. a subscriber that never reads, with a tiny receive buffer, plus requests it never reads
     deaf = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -332,6 +339,7 @@ def test_clients_that_never_read_or_never_send_do_not_stop_the_arm(tb: Testbed) 
     _alive_and_idle(tb)
 
 
+@pytest.mark.e2e
 def test_more_clients_than_allowed_are_refused_and_the_rest_keep_working(tb: Testbed) -> None:
     held: list[JsonLinesClient] = []
     try:

@@ -21,6 +21,8 @@ from lineproxy import match_setpoints, read_record, sequence_faults, telemetry_q
 from protocol import FaultCode, Status
 from rakcd.testing.testbed import Testbed
 
+pytestmark = pytest.mark.e2e
+
 REPO = Path(__file__).resolve().parent.parent
 CASE_A = REPO / "examples" / "ex1_case_a_100ms.yaml"
 CASE_A_START = "--start-deg=-45,-20,-5,0,50,0"

@@ -19,6 +19,8 @@ import pytest
 
 from lineproxy import LineProxy
 
+pytestmark = pytest.mark.e2e
+
 
 def _open(path: str) -> int:
     fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
