@@ -86,8 +86,15 @@ def load_client(path: str, kind: str, stop: threading.Event, run_id: str) -> Non
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--probes", type=int, default=300)
+    ap.add_argument("--service-nice", type=int, default=None,
+                    help="the daemon's service_nice setting (default: the daemon's default)")
+    ap.add_argument("--no-gate", action="store_true",
+                    help="gate: false (the service accepts and serves stop itself): the baseline")
     args = ap.parse_args()
-    with Testbed(sim_args=["--start-deg=-45,-20,-5,0,50,0"]) as tb:
+    config: dict = {} if args.service_nice is None else {"service_nice": args.service_nice}
+    if args.no_gate:
+        config["gate"] = False
+    with Testbed(sim_args=["--start-deg=-45,-20,-5,0,50,0"], config=config) as tb:
         run_id = tb.call("movej", joints_deg=[-40, -20, -5, 0, 50, 0], duration_s=2)["run_id"]
         tb.wait_until(lambda s: s["state"] == "IDLE" and s["run"] is None, timeout=20)
         free = [probe(tb.socket) for _ in range(args.probes)]
@@ -110,6 +117,8 @@ def main() -> int:
         print("slots held  ", figures(held))
         loop = tb.status()["loop"]
         print(f"loop lateness over the bench: {loop['lateness_us']}")
+        gate = [ln for ln in tb.rakcd_log().splitlines() if "gate running" in ln]
+        print("gate:", gate[0].split("gate running", 1)[1].strip() if gate else "off")
     return 0
 
 

@@ -193,6 +193,13 @@ SETTINGS: tuple[Setting, ...] = (
             "nice increment of the service process (socket, uploads, checks, telemetry files) "
             "over the real-time process: its work yields the CPU to the kernel's serial and pty "
             "work and to the servo", check=_range(0, 19)),
+    Setting("gate", bool, True,
+            "a lean process (the gate) owns the socket's listener and serves stop, hold and "
+            "estop without the service's interpreter (docs/ARCHITECTURE.md); false: the "
+            "service accepts connections itself"),
+    Setting("gate_rt_priority", int, 10,
+            "SCHED_FIFO priority of the gate when permitted (below the servo's and the "
+            "loop's); 0: normal scheduling", check=_range(0, 99)),
     Setting("loop_backend", str, "numpy",
             "implementation of the controller cycle in the real-time process: numpy, or "
             "compiled (numba; ~150 MiB more locked memory, needs W+X memory)",
@@ -257,6 +264,8 @@ class Config:
     cpu: int | None = None
     spin_us: float = 200.0
     service_nice: int = 10
+    gate: bool = True
+    gate_rt_priority: int = 10
     loop_backend: str = "numpy"
     with_velocity: bool = False
     telemetry_chunk_rows: int = 250

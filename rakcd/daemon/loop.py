@@ -43,6 +43,7 @@ import protocol as P  # noqa: E402
 from .channel import Channel, ChannelClosed  # noqa: E402
 from .link import LinkLost, SerialLink  # noqa: E402
 from .liverun import live_fields  # noqa: E402
+from .loopgate import GateCommands  # noqa: E402
 from .looplink import LinkIO  # noqa: E402
 from .notify import Notifier  # noqa: E402
 from .rt import Histogram, RtReport, setup_loop_thread, wait_until  # noqa: E402
@@ -102,7 +103,7 @@ def preload(backend: str) -> str:
     return f"controller: numpy reference path ({why})"
 
 
-class Loop(LinkIO):
+class Loop(LinkIO, GateCommands):
     """The real-time loop of one arm."""
 
     def __init__(self, cfg: SimpleNamespace, robot: Any, n_servo: int, chan: Channel,
@@ -240,6 +241,7 @@ class Loop(LinkIO):
     # ================================================================== commands
 
     def _commands(self, now: int) -> None:
+        self._gate_commands(now)        # stop / hold / estop from the gate, first
         if self.service_gone:
             return
         try:
@@ -418,6 +420,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="rakcd-loop")
     ap.add_argument("--channel-fd", type=int, required=True)
     ap.add_argument("--shm-fd", type=int, required=True)
+    ap.add_argument("--gate-fd", type=int, default=None)
     ns = ap.parse_args(argv)
     import socket
 
@@ -449,6 +452,8 @@ def main(argv: list[str] | None = None) -> int:
     log.info("%s", path)
     loop = Loop(cfg, init["robot"], init["n_servo"], chan, shm,
                 Notifier(init.get("notify_env", {})))
+    if ns.gate_fd is not None:
+        loop.gate_chan = Channel(socket.socket(fileno=ns.gate_fd), blocking=False)
 
     def on_signal(signum: int, _frame: object) -> None:
         loop.stop_flag = True

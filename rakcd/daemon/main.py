@@ -139,6 +139,12 @@ def _run(cfg, log: logging.Logger) -> int:
         log.error("%s", exc)
         return EXIT_CONFIG
     service.server = server
+    gate = None
+    if cfg.gate:
+        from .gatelink import GateLink
+
+        gate = GateLink(rt_priority=cfg.gate_rt_priority, nice=loop_nice)
+        service.gate = gate
     stop_requested = threading.Event()
 
     def on_signal(signum: int, _frame: object) -> None:
@@ -155,7 +161,7 @@ def _run(cfg, log: logging.Logger) -> int:
         server.close()
         service.shutdown(timeout=2.0)
         return EXIT_RUNTIME
-    server.start()
+    server.start(gate, avoid_cpu=(service.loop_info.get("rt") or {}).get("cpu"))
     metrics = None
     if cfg.metrics_file:
         from .metrics import TextfileWriter
@@ -170,6 +176,8 @@ def _run(cfg, log: logging.Logger) -> int:
                  "deadlines", notifier.watchdog_usec / 1e6)
     while not stop_requested.wait(0.5):
         service.watch_loop()
+        if server.gate is not None:
+            server.gate.watch()
     t0 = time.monotonic()
     notifier.stopping(f"stopping ({service.state.name})")
     server.close()

@@ -46,7 +46,7 @@ class Overflow:
         self._handle, self._send, self._refusal = handle, send, refusal
         self._sel = selectors.DefaultSelector()
         self._pending: dict[socket.socket, tuple[float, bytearray]] = {}
-        self._new: list[socket.socket] = []
+        self._new: list[tuple[socket.socket, bytes]] = []
         self._lock = threading.Lock()
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
@@ -58,10 +58,11 @@ class Overflow:
         self._thread = threading.Thread(target=self._run, name="rakcd-overflow", daemon=True)
         self._thread.start()
 
-    def add(self, conn: socket.socket) -> None:
-        """Take over a connection the server could not admit."""
+    def add(self, conn: socket.socket, buf: bytes = b"") -> None:
+        """Take over a connection the server could not admit (``buf``: bytes already read
+        from it, by the gate)."""
         with self._lock:
-            self._new.append(conn)
+            self._new.append((conn, buf))
         try:
             self._wake_w.send(b"x")
         except OSError:
@@ -102,7 +103,7 @@ class Overflow:
     def _take_new(self) -> None:
         with self._lock:
             new, self._new = self._new, []
-        for conn in new:
+        for conn, buf in new:
             while len(self._pending) >= MAX_PENDING:
                 oldest = min(self._pending, key=lambda c: self._pending[c][0])
                 self._refuse(oldest)
@@ -112,7 +113,9 @@ class Overflow:
             except (OSError, ValueError):
                 conn.close()
                 continue
-            self._pending[conn] = (time.monotonic() + WAIT_S, bytearray())
+            self._pending[conn] = (time.monotonic() + WAIT_S, bytearray(buf))
+            if buf:
+                self._examine(conn)
 
     def _readable(self, conn: socket.socket) -> None:
         entry = self._pending.get(conn)
@@ -127,8 +130,12 @@ class Overflow:
         if not chunk:
             self._drop(conn)
             return
-        buf = entry[1]
-        buf += chunk
+        entry[1].extend(chunk)
+        self._examine(conn)
+
+    def _examine(self, conn: socket.socket) -> None:
+        """Serve the first complete line if it is a priority command; refuse otherwise."""
+        buf = self._pending[conn][1]
         nl = buf.find(b"\n")
         if nl < 0:
             if len(buf) > MAX_LINE:

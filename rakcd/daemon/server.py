@@ -100,6 +100,7 @@ class ControlServer:
         self.max_subscribers = int(getattr(cfg, "max_subscribers", 8) or 8)
         self._subscribers = 0
         self._overflow: Overflow | None = None
+        self.gate: Any = None           # the GateLink, when the gate accepts
         self.commands: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
             "status": lambda a: daemon.status(),
             "upload": daemon.cmd_upload,
@@ -158,18 +159,35 @@ class ControlServer:
         s.settimeout(0.5)
         self._sock = s
 
-    def start(self) -> None:
+    def start(self, gate: Any = None, avoid_cpu: int | None = None) -> None:
+        """Serve: through ``gate`` (a :class:`.gatelink.GateLink`, which accepts and hands
+        connections to :meth:`adopt`) when given and it starts, else by accepting here."""
         self._overflow = Overflow(self._handle_line, self._send, self._too_many)
+        if gate is not None:
+            assert self._sock is not None
+            try:
+                self._sock.setblocking(False)   # the gate's accept must not block
+                gate.start(self._sock, self.adopt, avoid_cpu)
+                self.gate = gate
+                return
+            except (OSError, RuntimeError) as exc:
+                log.error("cannot start the gate (%s); the service accepts connections itself, "
+                          "stop waits on the service's other work", exc)
+                self._sock.settimeout(0.5)
         self._thread = threading.Thread(target=self._accept_loop, name="rakcd-server",
                                         daemon=True)
         self._thread.start()
 
     @property
     def alive(self) -> bool:
+        if self.gate is not None:
+            return self.gate.proc is not None and self.gate.proc.poll() is None
         return self._thread is not None and self._thread.is_alive()
 
     def close(self) -> None:
         self._closing.set()
+        if self.gate is not None:
+            self.gate.close()
         if self._sock is not None:
             try:
                 self._sock.close()
@@ -207,18 +225,27 @@ class ControlServer:
                     time.sleep(0.1)
                     continue
                 raise
-            with self._lock:
-                full = len(self._clients) >= self.max_clients
-                if not full:
-                    self._clients.add(conn)
-            if full:
-                if self._overflow is not None:
-                    self._overflow.add(conn)     # stop / hold / estop still get through
-                else:
-                    conn.close()
-                continue
-            threading.Thread(target=self._client, args=(conn,), name="rakcd-client",
-                             daemon=True).start()
+            self.adopt(conn)
+
+    def adopt(self, conn: socket.socket, buf: bytes = b"") -> None:
+        """Serve an accepted connection (from the accept loop, or handed over by the gate
+        with the ``buf`` it had read): a client thread, or the overflow over the limit."""
+        if self._closing.is_set():
+            conn.close()
+            return
+        conn.setblocking(True)
+        with self._lock:
+            full = len(self._clients) >= self.max_clients
+            if not full:
+                self._clients.add(conn)
+        if full:
+            if self._overflow is not None:
+                self._overflow.add(conn, buf)    # stop / hold / estop still get through
+            else:
+                conn.close()
+            return
+        threading.Thread(target=self._client, args=(conn, buf), name="rakcd-client",
+                         daemon=True).start()
 
     def _too_many(self) -> dict[str, Any]:
         return {"id": None, "ok": False, "error": {
@@ -228,8 +255,8 @@ class ControlServer:
 
     # ------------------------------------------------------------------ one client
 
-    def _client(self, conn: socket.socket) -> None:
-        buf = bytearray()
+    def _client(self, conn: socket.socket, initial: bytes = b"") -> None:
+        buf = bytearray(initial)
         scan = 0                       # bytes of buf already searched for a newline
         subscribed = False
         deadline = time.monotonic() + self.idle_timeout   # for the next complete request

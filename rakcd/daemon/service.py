@@ -79,6 +79,7 @@ class Service(Commands, LiveCommands, StatusView, MetricsView, JobRemoval):
         self.store = Store(cfg.state_dir)
         self.notifier = notifier if notifier is not None else Notifier()
         self.server: Any = None
+        self.gate: Any = None                   # GateLink (gatelink.py) when cfg.gate
         self.shm: SharedBlock | None = None
         self.chan: Channel | None = None
         self.proc: subprocess.Popen | None = None
@@ -128,9 +129,15 @@ class Service(Commands, LiveCommands, StatusView, MetricsView, JobRemoval):
             env["RAKCD_NO_JIT"] = "1"  # the numpy path: numba (llvmlite) never loaded
         cmd = [sys.executable, "-m", "rakcd.daemon.loop", "--channel-fd", str(theirs.fileno()),
                "--shm-fd", str(self.shm.fd)]
-        self.proc = subprocess.Popen(cmd, pass_fds=(theirs.fileno(), self.shm.fd), env=env,
-                                     stdin=subprocess.DEVNULL)
+        fds = [theirs.fileno(), self.shm.fd]
+        gate_end = self.gate.new_loop_pair() if self.gate is not None else None
+        if gate_end is not None:            # stop / hold / estop from the gate (gatelink.py)
+            cmd += ["--gate-fd", str(gate_end.fileno())]
+            fds.append(gate_end.fileno())
+        self.proc = subprocess.Popen(cmd, pass_fds=fds, env=env, stdin=subprocess.DEVNULL)
         theirs.close()
+        if gate_end is not None:
+            gate_end.close()
         self.loop_dead = None
         self._up.clear()
         self.chan.send({"op": "init", "cfg": self.cfg.as_dict(), "robot": self.robot,
