@@ -271,6 +271,8 @@ class Client:
 
     def request(self, cmd: str, **args: Any) -> dict[str, Any]:
         """Send one request and return its `result`; raise RequestRefused on ok=false."""
+        if self._unanswered:  # answers of live(wait=False) come first on this connection
+            self._drain_live(block=True)
         rid = self._send(cmd, args)
         while True:
             obj = self._read_obj(cmd, self.timeout)
@@ -381,7 +383,6 @@ class Client:
         ``wait=False`` return at once with the newest answer read so far (or None): answers
         are read as they arrive, so a fast stream never waits for a round trip."""
         if wait:
-            self._drain_live(block=True)
             res = self.request("live_cmd", **target)
             self.last_live = res
             return res

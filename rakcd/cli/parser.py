@@ -19,7 +19,7 @@ AddFn = Callable[..., argparse.ArgumentParser]
 #: Modules that declare commands of their own: each has `register(add, parents)` where
 #: `parents` maps "common", "json" and "follow" to the shared option parsers. Add a command by
 #: writing `rakcd/cli/NAME.py` with `register` and `cmd_NAME`, and naming it here.
-COMMAND_MODULES: tuple[str, ...] = ("rakcd.cli.replay",)
+COMMAND_MODULES: tuple[str, ...] = ("rakcd.cli.replay", "rakcd.cli.jog", "rakcd.cli.teach")
 
 _DESCRIPTION = """\
 Drive the rakcd robot controller: upload jobs, start and stop runs, watch the arm, fetch
@@ -89,7 +89,8 @@ def build_parser() -> argparse.ArgumentParser:
              "  $ rakc upload examples/ex1_case_a_100ms.yaml --start --follow   # run it and watch\n"
              "  The daemon validates the file; an error names the line and field:\n"
              "  rakc: bad.yaml:7: tasks[0].gain: must be > 0\n"
-             "  Prints the job id (with --start: the run id). --follow implies --start.",
+             "  Prints the job id (with --start: the run id). --follow implies --start.\n"
+             "  The files a YAML job refers to (samples: file:, robot: FILE) are sent with it.",
              (js, follow), cmd_upload)
     sp.add_argument("file", metavar="FILE", help="job file: .yaml/.yml (job) or .csv (samples)")
     sp.add_argument("--name", help="name of the job (default: the file name without extension)")

@@ -1,0 +1,206 @@
+"""`rakc jog`: move the arm's joints or its tool with the keyboard, in the daemon's live mode.
+
+The terminal is put in cbreak mode (keys arrive one by one, Ctrl-C still interrupts). Each key
+of a pair moves one joint (or one tool axis) one way while it is held: a key press keeps the
+jog going for ``--hold`` seconds, which the terminal's key repeat renews while the key is down,
+so letting go stops the arm within that time (the daemon decelerates within the joint
+acceleration limits). Commands are streamed at 100 Hz (zero velocity when no key is held), so
+the daemon's command timeout halts the arm if rakc dies. The status line shows the mode, the
+jog, the speed, the daemon's live status (NO_WARNING, JOINT_BOUND, ...) and the joints.
+
+Keys::
+
+    q/a w/s e/d r/f t/g y/h u/j   joint 1..7 +/-   (tool mode: x y z rx ry rz +/-)
+    m  joint <-> tool mode        space  stop the jog
+    +/-  speed x2 / x0.5          x (or Ctrl-C)  stop live mode and quit
+
+:mod:`rakcd.cli.teach` reuses :class:`Jog` and adds a key that records a waypoint.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import select
+import sys
+import termios
+import time
+import tty
+from typing import Any, Callable, TextIO
+
+from rakcd.cli.common import ExitCode, _client
+from rakcd.client import Client
+
+POS_KEYS = "qwertyu"
+NEG_KEYS = "asdfghj"
+TOOL_AXES = ("x", "y", "z", "rx", "ry", "rz")
+RATE_HZ = 100.0
+STATUS_EVERY = 10  # ticks between two status requests (10 Hz)
+
+EXAMPLE = """\
+  $ rakc jog                      # q/a moves joint 1 +/-, w/s joint 2, ... m: tool mode
+  jog joint | j1+ | 10 deg/s | NO_WARNING | -43.1 -20.0 -5.0 0.0 50.0 0.0 deg
+  $ rakc jog --tool --speed-mm-s 20
+  Keys: q/a w/s e/d r/f t/g y/h u/j (joint 1-7 or x y z rx ry rz), space stop, m mode,
+  +/- speed, x or Ctrl-C quit (live mode ends: the arm stops smoothly)."""
+
+
+class Jog:
+    """The state of a keyboard jog: mode, the key held, speeds; pure (no terminal, no socket)."""
+
+    def __init__(self, n: int, speed_deg_s: float = 10.0, speed_mm_s: float = 20.0,
+                 hold_s: float = 0.6, tool: bool = False) -> None:
+        self.n = n
+        self.speed_deg_s = speed_deg_s
+        self.speed_mm_s = speed_mm_s
+        self.hold_s = hold_s
+        self.tool = tool
+        self.axis: int | None = None
+        self.sign = 0
+        self.last_key = 0.0
+
+    def key(self, ch: str, now: float) -> str | None:
+        """Take one key; returns "quit", "stop", "mode" or another action name, or None."""
+        if ch in POS_KEYS or ch in NEG_KEYS:
+            i = POS_KEYS.index(ch) if ch in POS_KEYS else NEG_KEYS.index(ch)
+            limit = len(TOOL_AXES) if self.tool else self.n
+            if i < limit:
+                self.axis, self.sign, self.last_key = i, 1 if ch in POS_KEYS else -1, now
+            return "jog"
+        if ch == " ":
+            self.axis, self.sign = None, 0
+            return "stop"
+        if ch == "m":
+            self.axis, self.sign, self.tool = None, 0, not self.tool
+            return "mode"
+        if ch == "+":
+            self.speed_deg_s, self.speed_mm_s = self.speed_deg_s * 2, self.speed_mm_s * 2
+            return "speed"
+        if ch == "-":
+            self.speed_deg_s, self.speed_mm_s = self.speed_deg_s / 2, self.speed_mm_s / 2
+            return "speed"
+        if ch in ("x", "\x1b", "\x04"):
+            return "quit"
+        return None
+
+    def active(self, now: float) -> bool:
+        return self.axis is not None and now - self.last_key <= self.hold_s
+
+    def command(self, now: float) -> dict[str, Any]:
+        """The live_cmd arguments of this tick (zero velocity when no key is held)."""
+        on = self.active(now)
+        if self.tool:
+            lin, ang = [0.0] * 3, [0.0] * 3
+            if on and self.axis is not None:
+                if self.axis < 3:
+                    lin[self.axis] = self.sign * self.speed_mm_s
+                else:
+                    ang[self.axis - 3] = self.sign * self.speed_deg_s
+            return {"linear_mm_s": lin, "angular_deg_s": ang}
+        v = [0.0] * self.n
+        if on and self.axis is not None:
+            v[self.axis] = self.sign * self.speed_deg_s
+        return {"joints_deg_s": v}
+
+    def label(self, now: float) -> str:
+        if not self.active(now) or self.axis is None:
+            return "-"
+        name = TOOL_AXES[self.axis] if self.tool else f"j{self.axis + 1}"
+        return f"{name}{'+' if self.sign > 0 else '-'}"
+
+    def status_line(self, st: dict[str, Any], now: float, extra: str = "") -> str:
+        live = ((st.get("run") or {}).get("live") or {}).get("status") or st.get("state")
+        joints = " ".join(f"{x:.1f}" for x in (st.get("joints_deg") or []))
+        speed = (f"{self.speed_mm_s:g} mm/s {self.speed_deg_s:g} deg/s" if self.tool
+                 else f"{self.speed_deg_s:g} deg/s")
+        line = (f"jog {'tool' if self.tool else 'joint'} | {self.label(now)} | {speed} | "
+                f"{live} | {joints} deg")
+        return line + (f" | {extra}" if extra else "")
+
+
+def run_jog(args: argparse.Namespace, on_key: Callable[[str, Client, dict], str | None] | None = None,
+            out: TextIO | None = None) -> int:
+    """The jog loop on the terminal; ``on_key(ch, client, status)`` sees keys Jog does not use
+    (teach records with it) and returns a note for the status line."""
+    out = out or sys.stdout
+    fd = sys.stdin.fileno()
+    with _client(args) as c:
+        st = c.status()
+        n = len(st.get("joints_deg") or [])
+        jog = Jog(n, args.speed_deg_s, args.speed_mm_s, args.hold, args.tool)
+        res = c.live_start()
+        out.write(f"live mode (run {res.get('run_id')}): q/a w/s e/d r/f t/g y/h u/j jog, "
+                  f"m mode, space stop, +/- speed, x quit\n")
+        out.flush()
+        saved = termios.tcgetattr(fd) if os.isatty(fd) else None
+        if saved is not None:
+            tty.setcbreak(fd)
+        note = ""
+        try:
+            t0 = time.monotonic()
+            k = 0
+            while True:
+                k += 1
+                tick = t0 + k / RATE_HZ
+                quit_ = False
+                while True:
+                    wait = tick - time.monotonic()
+                    r, _, _ = select.select([fd], [], [], max(0.0, wait))
+                    if not r:
+                        break
+                    data = os.read(fd, 64)
+                    if not data:
+                        quit_ = True
+                        break
+                    now = time.monotonic()
+                    for ch in data.decode(errors="replace"):
+                        action = jog.key(ch, now)
+                        if action == "quit":
+                            quit_ = True
+                        elif action is None and on_key is not None:
+                            note = on_key(ch, c, st) or note
+                if quit_:
+                    break
+                now = time.monotonic()
+                c.live(wait=False, **jog.command(now))
+                if k % STATUS_EVERY == 0:
+                    st = c.status()
+                    if st.get("state") != "MOVING":
+                        out.write(f"\r\x1b[K{jog.status_line(st, now, note)}\n")
+                        out.write(f"live mode ended: state {st.get('state')} "
+                                  f"({st.get('cause')})\n")
+                        return ExitCode.FAULT if st.get("state") == "FAULT" else ExitCode.OK
+                    out.write(f"\r\x1b[K{jog.status_line(st, now, note)}")
+                    out.flush()
+        except KeyboardInterrupt:
+            pass
+        finally:
+            if saved is not None:
+                termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+        c.flush_live()
+        c.stop()
+        st = c.wait_idle(timeout=10.0)
+        out.write(f"\r\x1b[K{jog.status_line(st, time.monotonic(), note)}\n"
+                  f"stopped: state {st.get('state')} ({st.get('cause')})\n")
+        out.flush()
+    return ExitCode.FAULT if st.get("state") == "FAULT" else ExitCode.OK
+
+
+def add_jog_options(sp: argparse.ArgumentParser) -> None:
+    sp.add_argument("--tool", action="store_true", help="start in tool mode (x y z rx ry rz)")
+    sp.add_argument("--speed-deg-s", type=float, default=10.0, metavar="DEG_S",
+                    help="joint (and tool rotation) jog speed, deg/s (default 10)")
+    sp.add_argument("--speed-mm-s", type=float, default=20.0, metavar="MM_S",
+                    help="tool jog speed, mm/s (default 20)")
+    sp.add_argument("--hold", type=float, default=0.6, metavar="S",
+                    help="seconds a key press keeps the jog going (key repeat renews it; "
+                    "default 0.6)")
+
+
+def cmd_jog(args: argparse.Namespace) -> int:
+    return run_jog(args)
+
+
+def register(add: Any, parents: dict[str, argparse.ArgumentParser]) -> None:
+    sp = add("jog", "jog the joints or the tool with the keyboard (live mode), showing the "
+             "live status", EXAMPLE, (), cmd_jog)
+    add_jog_options(sp)
