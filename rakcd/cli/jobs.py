@@ -100,11 +100,53 @@ def _read_job_file(path: str, fmt: str | None) -> tuple[str, str]:
     return fmt, text
 
 
+#: the daemon's limits on an upload's ``files`` (rakcd/daemon/jobfiles.py), checked here first
+MAX_FILES, MAX_FILE_BYTES = 16, 4 * 1024 * 1024
+
+
+def referenced_texts(path: str, fmt: str, text: str) -> dict[str, str]:
+    """The files a YAML job refers to (``samples: file:``, a ``robot:`` DH YAML or URDF), read
+    here and sent with the upload: the daemon reads no file of its host but its ``jobs_dir``.
+
+    A reference is resolved against the job file's directory (as ``rakc sim`` does) and keyed
+    as the job writes it; one that does not exist here is left to the daemon (its jobs
+    directory, or its refusal naming the reference).
+    """
+    if fmt != "yaml":
+        return {}
+    try:
+        from rakcd.jobrefs import referenced_files
+    except ImportError:          # pragma: no cover - rakcd.jobrefs ships with rakc
+        return {}
+    base = Path(path).parent
+    out: dict[str, str] = {}
+    for ref in referenced_files(text):
+        p = Path(ref).expanduser()
+        p = p if p.is_absolute() else base / p
+        if not p.is_file():
+            continue
+        if len(out) >= MAX_FILES:
+            raise LocalError(f"{path}: refers to more than {MAX_FILES} files (the daemon's limit)")
+        size = p.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise LocalError(f"{path}: {ref} is {size} bytes, more than the daemon accepts "
+                             f"({MAX_FILE_BYTES} bytes)")
+        try:
+            out[ref] = p.read_text(encoding="utf-8")
+        except UnicodeDecodeError:
+            raise LocalError(f"{path}: {ref} is not UTF-8 text") from None
+        except OSError as exc:
+            raise LocalError(f"{path}: cannot read {ref}: {exc.strerror}") from None
+    return out
+
+
 def cmd_upload(args: argparse.Namespace) -> int:
     fmt, text = _read_job_file(args.file, args.format)
     name = args.name or Path(args.file).stem
+    files = referenced_texts(args.file, fmt, text)
     try:
-        res = _request(args, "upload", name=name, format=fmt, content=text)
+        res = _request(args, "upload", name=name, format=fmt, content=text,
+                       **({"files": files} if files else {}))
     except RequestRefused as exc:
         if exc.code in ("INVALID_JOB", "REJECTED"):
             _err(_job_error_text(args.file, text, exc, name))
