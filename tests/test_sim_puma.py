@@ -92,6 +92,7 @@ def session(c: ProtoClient) -> Feedback:
 # --------------------------------------------------------------------------- handshake
 
 
+@pytest.mark.e2e
 def test_ready_lines_and_handshake(tmp_path: Path) -> None:
     with SimPuma(tmp_path, "--start-deg", "10,-20,30,0,5,-90") as sim:
         assert sim.stdout_lines[:2] == [f"sim-puma: serving {sim.link}", "sim-puma: ready"]
@@ -118,6 +119,7 @@ def test_ready_lines_and_handshake(tmp_path: Path) -> None:
     ({"n_joints": 7}, FaultCode.JOINT_COUNT_MISMATCH, "joints"),
     ({"period_us": 1000}, FaultCode.PERIOD_MISMATCH, "period"),
 ])
+@pytest.mark.e2e
 def test_handshake_refusal(tmp_path: Path, kw: dict, code: int, word: str) -> None:
     with SimPuma(tmp_path) as sim, ProtoClient(sim.link) as c:
         ack = c.hello(**kw)
@@ -135,6 +137,7 @@ def test_handshake_refusal(tmp_path: Path, kw: dict, code: int, word: str) -> No
 # --------------------------------------------------------------------------- following
 
 
+@pytest.mark.e2e
 def test_follows_a_2ms_stream_and_records_it(tmp_path: Path) -> None:
     rec = tmp_path / "rec.jsonl"
     amp, dur = 90 * DEG, 1.0  # peak 180 deg/s... scaled per joint below
@@ -198,6 +201,7 @@ def test_follows_a_2ms_stream_and_records_it(tmp_path: Path) -> None:
     assert all(x["t"] >= rx_t[x["reply_to"]] for x in tx_stream)
 
 
+@pytest.mark.e2e
 def test_setpoint_velocity_feedforward_is_accepted(tmp_path: Path) -> None:
     with SimPuma(tmp_path, *ROBUST) as sim, ProtoClient(sim.link) as c:
         session(c)
@@ -216,6 +220,7 @@ def test_setpoint_velocity_feedforward_is_accepted(tmp_path: Path) -> None:
     (4, -100.5, FaultCode.JOINT_LIMIT),    # joint 5 limit is -100 deg
     (2, 1.0, FaultCode.STEP_TOO_LARGE),    # 1 deg in one 2 ms cycle > 180 deg/s * 1.25
 ])
+@pytest.mark.e2e
 def test_refuses_implausible_setpoint_with_fault(tmp_path: Path, joint: int, value_deg: float, code: int) -> None:
     with SimPuma(tmp_path, *ROBUST) as sim, ProtoClient(sim.link) as c:
         fb0 = session(c)
@@ -238,6 +243,7 @@ def test_refuses_implausible_setpoint_with_fault(tmp_path: Path, joint: int, val
         assert c.setpoint(2, (0.0,) * 6).applied_cycle == 2
 
 
+@pytest.mark.e2e
 def test_velocity_limit_refused(tmp_path: Path) -> None:
     with SimPuma(tmp_path, *ROBUST) as sim, ProtoClient(sim.link) as c:
         session(c)
@@ -246,6 +252,7 @@ def test_velocity_limit_refused(tmp_path: Path) -> None:
         assert c.recv(Fault).code == FaultCode.VELOCITY_LIMIT
 
 
+@pytest.mark.e2e
 def test_setpoint_before_enable_and_before_hello(tmp_path: Path) -> None:
     rec = tmp_path / "rec.jsonl"
     with SimPuma(tmp_path, "--record", str(rec), *ROBUST) as sim:
@@ -268,6 +275,7 @@ def test_setpoint_before_enable_and_before_hello(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------- watchdog
 
 
+@pytest.mark.e2e
 def test_watchdog_faults_after_missed_periods_and_recovers(tmp_path: Path) -> None:
     with SimPuma(tmp_path, "--miss-limit", "25") as sim, ProtoClient(sim.link) as c:
         session(c)
@@ -284,6 +292,7 @@ def test_watchdog_faults_after_missed_periods_and_recovers(tmp_path: Path) -> No
         assert fb.applied_cycle == 2 and fb.status & Status.ENABLED and fb.fault == FaultCode.NONE
 
 
+@pytest.mark.e2e
 def test_short_gap_holds_and_counts_missed_without_fault(tmp_path: Path) -> None:
     with SimPuma(tmp_path, *ROBUST) as sim, ProtoClient(sim.link) as c:
         session(c)
@@ -295,6 +304,7 @@ def test_short_gap_holds_and_counts_missed_without_fault(tmp_path: Path) -> None
         assert fb.q[0] == pytest.approx(0.0004, abs=1e-4)  # held the last set-point
 
 
+@pytest.mark.e2e
 def test_hold_then_resume(tmp_path: Path) -> None:
     with SimPuma(tmp_path, "--miss-limit", "25") as sim, ProtoClient(sim.link) as c:
         session(c)
@@ -310,6 +320,7 @@ def test_hold_then_resume(tmp_path: Path) -> None:
         assert fb.status & Status.ENABLED and fb.fault == FaultCode.NONE
 
 
+@pytest.mark.e2e
 def test_estop_brakes_latches_and_resets(tmp_path: Path) -> None:
     qs = [(cycloid(60 * DEG, 0.6, (k + 1) * T),) + (0.0,) * 5 for k in range(150)]
     with SimPuma(tmp_path, *ROBUST) as sim, ProtoClient(sim.link) as c:
@@ -330,6 +341,7 @@ def test_estop_brakes_latches_and_resets(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------- fault flags
 
 
+@pytest.mark.e2e
 def test_drop_rx_drops_the_seeded_fraction_of_frames(tmp_path: Path) -> None:
     n = 200
     expect = FaultInjector(FaultConfig(drop_rx=0.3, seed=5), 0.0)
@@ -340,6 +352,7 @@ def test_drop_rx_drops_the_seeded_fraction_of_frames(tmp_path: Path) -> None:
     assert len(fbs) == answered and 0.55 * n < answered < 0.85 * n
 
 
+@pytest.mark.e2e
 def test_corrupt_rx_is_counted_in_bad_frames(tmp_path: Path) -> None:
     n = 200
     with SimPuma(tmp_path, "--corrupt-rx", "0.03", "--seed", "2") as sim, ProtoClient(sim.link) as c:
@@ -353,6 +366,7 @@ def test_corrupt_rx_is_counted_in_bad_frames(tmp_path: Path) -> None:
     assert lost / 2 <= bad <= 3 * lost
 
 
+@pytest.mark.e2e
 def test_corrupt_tx_reaches_the_controller_as_bad_frames(tmp_path: Path) -> None:
     n = 200
     with SimPuma(tmp_path, "--corrupt-tx", "0.01", "--seed", "3") as sim, ProtoClient(sim.link) as c:
@@ -363,6 +377,7 @@ def test_corrupt_tx_reaches_the_controller_as_bad_frames(tmp_path: Path) -> None
     assert all(fb.bad_frames == 0 for fb in fbs)  # the servo's own input was clean
 
 
+@pytest.mark.e2e
 def test_latency_delays_every_reply(tmp_path: Path) -> None:
     with SimPuma(tmp_path, "--latency-ms", "40") as sim, ProtoClient(sim.link) as c:
         for _ in range(5):
@@ -371,6 +386,7 @@ def test_latency_delays_every_reply(tmp_path: Path) -> None:
             assert time.monotonic() - t0 >= 0.039
 
 
+@pytest.mark.e2e
 def test_stall_stops_answering_for_a_while_then_answers_everything(tmp_path: Path) -> None:
     n = 100  # heartbeats every 10 ms for 1 s; stall 0.3 .. 0.7 s after ready
     with SimPuma(tmp_path, "--stall-at", "0.3", "--stall-for", "0.4") as sim, ProtoClient(sim.link) as c:
@@ -383,6 +399,7 @@ def test_stall_stops_answering_for_a_while_then_answers_everything(tmp_path: Pat
     assert [m.seq for _, m in fbs] == sorted(m.seq for _, m in fbs)
 
 
+@pytest.mark.e2e
 def test_exit_after(tmp_path: Path) -> None:
     with SimPuma(tmp_path, "--exit-after", "0.3") as sim:
         assert sim.proc.wait(10) == 0
@@ -390,6 +407,7 @@ def test_exit_after(tmp_path: Path) -> None:
         assert "exit-after" in sim.stderr()
 
 
+@pytest.mark.e2e
 def test_stuck_joint_stops_moving_without_a_servo_fault(tmp_path: Path) -> None:
     dur = 1.2
     qs = [(cycloid(30 * DEG, dur, (k + 1) * T), -cycloid(30 * DEG, dur, (k + 1) * T)) + (0.0,) * 4
@@ -408,6 +426,7 @@ def test_stuck_joint_stops_moving_without_a_servo_fault(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------- lifecycle
 
 
+@pytest.mark.e2e
 def test_sigterm_while_moving_brakes_flushes_record_and_exits_0(tmp_path: Path) -> None:
     rec = tmp_path / "rec.jsonl"
     qs = [(cycloid(45 * DEG, 0.5, (k + 1) * T),) + (0.0,) * 5 for k in range(120)]
@@ -424,6 +443,7 @@ def test_sigterm_while_moving_brakes_flushes_record_and_exits_0(tmp_path: Path) 
     assert sum(x["dir"] == "tx" for x in lines) >= 120 - superseded
 
 
+@pytest.mark.e2e
 def test_peer_close_is_not_fatal_and_a_new_hello_opens_a_new_session(tmp_path: Path) -> None:
     with SimPuma(tmp_path) as sim:
         with ProtoClient(sim.link) as c:
@@ -442,6 +462,7 @@ def test_peer_close_is_not_fatal_and_a_new_hello_opens_a_new_session(tmp_path: P
         assert "second" in sim.stderr()
 
 
+@pytest.mark.e2e
 def test_garbage_on_the_line_is_counted_not_fatal(tmp_path: Path) -> None:
     with SimPuma(tmp_path) as sim, ProtoClient(sim.link) as c:
         c.send_raw(bytes(range(1, 256)) * 3 + b"\x00" + b"\x05\x01\x02\x00" + b"\x13\x03\x04\x11\x00")
@@ -453,6 +474,7 @@ def test_garbage_on_the_line_is_counted_not_fatal(tmp_path: Path) -> None:
         assert c.command(Heartbeat).bad_frames == fb.bad_frames + 1
 
 
+@pytest.mark.e2e
 def test_socat_pair_port_mode_survives_socat_restart(tmp_path: Path) -> None:
     try:
         pair = socat_pair(tmp_path)
@@ -498,6 +520,7 @@ def test_socat_pair_port_mode_survives_socat_restart(tmp_path: Path) -> None:
     (["--stall-for", "1"], ["--stall-for"]),
     (["--bandwidth-hz", "900"], ["--bandwidth-hz"]),
 ])
+@pytest.mark.e2e
 def test_bad_options_give_a_clear_error(tmp_path: Path, args: list[str], words: list[str]) -> None:
     r = subprocess.run(SIM_PUMA_CMD + ["--pty", str(tmp_path / "l")] + args, capture_output=True, text=True,
                        cwd=REPO, timeout=30, env={**os.environ, "PYTHONPATH": str(REPO)})
@@ -508,6 +531,7 @@ def test_bad_options_give_a_clear_error(tmp_path: Path, args: list[str], words: 
     assert not (tmp_path / "l").exists()
 
 
+@pytest.mark.e2e
 def test_bad_link_paths_give_a_clear_error(tmp_path: Path) -> None:
     regular = tmp_path / "file"
     regular.write_text("keep me")
@@ -522,12 +546,14 @@ def test_bad_link_paths_give_a_clear_error(tmp_path: Path) -> None:
     assert not os.path.lexists(tmp_path / "l")  # the pty link is removed again
 
 
+@pytest.mark.e2e
 def test_protocol_imports_nothing_from_sim_puma() -> None:
     r = subprocess.run([sys.executable, "-c", "import protocol, sys; print(any(m.startswith('sim_puma') for m in sys.modules))"],
                        capture_output=True, text=True, cwd=REPO, timeout=30)
     assert r.stdout.strip() == "False"
 
 
+@pytest.mark.e2e
 def test_encode_frame_roundtrip_through_pty_with_all_byte_values(tmp_path: Path) -> None:
     # Angles whose fixed-point bytes contain 0x03, 0x04, 0x11, 0x13, 0x0a: a cooked pty would mangle them.
     fast = ("--accel-limit-deg", ",".join(["30000"] * 6))  # a 1.1 mrad step from rest is allowed
@@ -542,6 +568,7 @@ def test_encode_frame_roundtrip_through_pty_with_all_byte_values(tmp_path: Path)
         assert fb.q[0] == pytest.approx(q[0], abs=2e-6) and fb.q[1] == pytest.approx(q[1], abs=2e-6)
 
 
+@pytest.mark.e2e
 def test_random_frames_each_get_exactly_one_answer_and_consistent_status(tmp_path: Path) -> None:
     """Fuzz through the pty: 400 random frames (sessions, commands, plausible and implausible
     set-points). Each HELLO gets exactly one HELLO_ACK, every other frame exactly one FEEDBACK
@@ -604,6 +631,7 @@ def test_random_frames_each_get_exactly_one_answer_and_consistent_status(tmp_pat
         assert sim.alive()
 
 
+@pytest.mark.e2e
 def test_rt_priority_runs_under_sched_fifo_or_says_why_not(tmp_path: Path) -> None:
     try:
         sim = SimPuma(tmp_path, "--rt-priority", "10")
@@ -616,6 +644,7 @@ def test_rt_priority_runs_under_sched_fifo_or_says_why_not(tmp_path: Path) -> No
         assert c.hello().accepted
 
 
+@pytest.mark.e2e
 def test_a_partial_frame_left_by_a_previous_peer_does_not_eat_the_next_frame(tmp_path: Path) -> None:
     with SimPuma(tmp_path) as sim:
         with ProtoClient(sim.link) as c:

@@ -26,6 +26,7 @@ IIWA_LIMITS_DEG = (170, 120, 170, 120, 170, 120, 175)
 IIWA_SPEED_DEG = (85, 85, 100, 75, 130, 135, 135)
 
 
+@pytest.mark.e2e
 def test_a_7_joint_iiwa14_servo_opens_a_session_with_a_7_joint_controller(tmp_path: Path) -> None:
     with SimPuma(tmp_path, "--robot", "iiwa14", "--miss-limit", "250") as sim, ProtoClient(sim.link) as c:
         ack = c.hello(n_joints=7, identity="7-joint test controller")
@@ -54,6 +55,7 @@ def test_a_7_joint_iiwa14_servo_opens_a_session_with_a_7_joint_controller(tmp_pa
     assert "arm iiwa14, 7 joints" in err and "assumed acceleration limits" in err
 
 
+@pytest.mark.e2e
 def test_a_6_joint_controller_is_refused_and_repeats_are_counted_not_logged(tmp_path: Path) -> None:
     with SimPuma(tmp_path, "--robot", "iiwa14") as sim:
         with ProtoClient(sim.link) as c:
@@ -72,6 +74,7 @@ def test_a_6_joint_controller_is_refused_and_repeats_are_counted_not_logged(tmp_
     assert len(faults) <= 1  # and the FAULT beside the HELLO_ACK sent once
 
 
+@pytest.mark.e2e
 def test_joints_flag_builds_an_arm_from_its_limits(tmp_path: Path) -> None:
     args = ("--joints", "3", "--limits-deg=-90:90,-45:135,10:20", "--speed-limit-deg", "90,90,45",
             "--accel-limit-deg", "500,500,250")
@@ -87,6 +90,7 @@ def test_joints_flag_builds_an_arm_from_its_limits(tmp_path: Path) -> None:
         assert fb.q[2] == pytest.approx(15 * DEG, abs=1e-4)  # 0 is outside joint 3: starts mid-range
 
 
+@pytest.mark.e2e
 def test_default_is_still_the_puma_and_imports_nothing_of_the_controller() -> None:
     code = ("import sys, sim_puma.main, protocol; "
             "bad = [m for m in sys.modules if m == 'rakcd' or m.startswith('rakcd.')]; "
@@ -107,6 +111,7 @@ def test_default_is_still_the_puma_and_imports_nothing_of_the_controller() -> No
     (["--robot", "iiwa14", "--joints", "7"], ["--joints", "--robot"]),
     (["--robot", "iiwa14", "--start-deg", "0,0,0,0,0,0"], ["--start-deg", "7"]),
 ])
+@pytest.mark.e2e
 def test_arm_option_errors_name_the_option(tmp_path: Path, args: list[str], words: list[str]) -> None:
     r = subprocess.run(SIM_PUMA_CMD + ["--pty", str(tmp_path / "puma")] + args, capture_output=True, text=True,
                        env=_env(), cwd=REPO, timeout=60)
