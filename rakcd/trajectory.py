@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import RakcdError
+from .spline import ClampedCubicSpline
 
 TWO_PI = 2.0 * math.pi
 
@@ -107,16 +108,13 @@ class Sampled:
     absolute: bool = False
 
     def __post_init__(self) -> None:
-        from scipy.interpolate import CubicSpline
-
         if len(self.times) < 2:
             raise TrajectoryError("a sampled trajectory needs at least 2 samples")
         if np.any(np.diff(self.times) <= 0):
             i = int(np.argmax(np.diff(self.times) <= 0)) + 1
             raise TrajectoryError(f"sample times must increase strictly (sample {i + 1}: t = {self.times[i]} s)")
-        # 'clamped' ends: the arm starts and ends at rest.
-        self._spline = CubicSpline(self.times, self.values, axis=0, bc_type="clamped")
-        self._dspline = self._spline.derivative()
+        # 'clamped' ends: the arm starts and ends at rest (rakcd/spline.py).
+        self._spline = ClampedCubicSpline(self.times, self.values)
 
     def end_time(self) -> float:
         return float(self.times[-1])
@@ -194,9 +192,10 @@ class Trajectory:
             elif isinstance(seg, Sampled):
                 tc = np.clip(ts, seg.times[0], seg.times[-1])
                 base = 0.0 if seg.absolute else self.x0[seg.rows]
-                xd[:, seg.rows] = base + seg._spline(tc)
+                value, slope = seg._spline.value_and_slope(tc)
+                xd[:, seg.rows] = base + value
                 inside = (ts > seg.times[0]) & (ts < seg.times[-1])
-                xdd[:, seg.rows] = np.where(inside[:, None], seg._dspline(tc), 0.0)
+                xdd[:, seg.rows] = np.where(inside[:, None], slope, 0.0)
         return xd, xdd
 
     def evaluate(self, t: float, xd: np.ndarray, xd_dot: np.ndarray) -> None:
