@@ -5,8 +5,11 @@ commands (valid and broken: uploads, starts, moves, holds, resumes, stops, reset
 pages, subscriptions, garbage lines), two slow clients dribble a byte a second, a burst of 200
 connections arrives at once, and a prober sends ``stop`` on a fresh connection every 0.2 s.
 Asserted: no response is ``INTERNAL`` and no traceback is logged; every ``stop`` is answered
-``ok`` (over the client limit too); the daemon answers at the end. The stop latency is asserted
-generously (2 s; a shared 2-core VM) and printed: median, p99, max, against the 100 ms target.
+``ok`` (over the client limit too); the daemon answers at the end; the loop does not stall beyond
+its noise floor: its lateness p99 over the fuzz stays within 4x (or 2 ms) of the p99 over a quiet
+phase of the same daemon just before (``FLOOR_S``; the histograms are reset between). The stop
+latency is asserted generously (2 s; a shared 2-core VM) and printed: median, p99, max, against
+the 100 ms target; ``bench/bench_stop_latency.py`` measures it.
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ from test_socket_slots import Dribbler
 START = "--start-deg=-45,-20,-5,0,50,0"
 FUZZ_S = float(os.environ.get("RAKCD_FUZZ_S", "20"))
 BURST = 200
+#: seconds of the quiet phase that gives the loop's noise floor
+FLOOR_S = min(10.0, FUZZ_S / 2)
 SMALL = """name: small
 robot: puma562
 tasks: [{type: position}, {type: orientation}]
@@ -162,7 +167,10 @@ def _pct(xs: list[float], q: float) -> float:
 def test_concurrency_fuzz_of_the_control_socket(tmp_path: Path) -> None:
     with Testbed(sim_args=[START], base_dir=tmp_path) as tb:
         job_id = tb.call("upload", name="small.yaml", format="yaml", content=SMALL)["job_id"]
+        tb.call("reset_stats")
+        time.sleep(FLOOR_S)                 # the noise floor: the same daemon, no client
         loop0 = tb.status()["loop"]
+        tb.call("reset_stats")
         tally = Tally()
         end = time.monotonic() + FUZZ_S
         run_ids: list[str] = []
@@ -193,9 +201,11 @@ def test_concurrency_fuzz_of_the_control_socket(tmp_path: Path) -> None:
             print(f"stop latency over {len(ms)} probes: median {statistics.median(ms):.1f} ms, "
                   f"p90 {_pct(ms, 0.9):.1f} ms, p99 {_pct(ms, 0.99):.1f} ms, max {max(ms):.1f} ms (target 100 ms: "
                   f"{'met' if max(ms) <= 100 else 'NOT met'})")
-        print(f"loop: lateness max {loop1['lateness_us']['max']} us (before the fuzz "
-              f"{loop0['lateness_us']['max']} us), overruns > 1 ms "
-              f"{loop1['overruns_over_1ms'] - loop0['overruns_over_1ms']}")
+        floor_p99 = loop0["lateness_us"]["p99"]
+        print(f"loop lateness: fuzz p99 {loop1['lateness_us']['p99']} us, max "
+              f"{loop1['lateness_us']['max']} us, overruns > 1 ms {loop1['overruns_over_1ms']}; "
+              f"quiet floor ({FLOOR_S:g} s) p99 {floor_p99} us, max "
+              f"{loop0['lateness_us']['max']} us, overruns > 1 ms {loop0['overruns_over_1ms']}")
         errors = [ln for ln in tb.rakcd_log().splitlines() if " ERROR " in ln]
         print("daemon errors logged:", *errors[:10], sep="\n  ")
         assert not alive, "a fuzzing client hung"
@@ -205,3 +215,5 @@ def test_concurrency_fuzz_of_the_control_socket(tmp_path: Path) -> None:
         assert len(ms) >= FUZZ_S / 0.5, len(ms)
         assert max(ms) < 2000, max(ms)      # generous: the 100 ms target is printed above
         assert st["state"] in ("IDLE", "HELD", "MOVING", "STOPPING")
+        # no stall beyond the noise floor (p99: a host stall or two of this VM do not move it)
+        assert loop1["lateness_us"]["p99"] <= max(4 * floor_p99, 2000), (loop0, loop1)
