@@ -34,7 +34,7 @@ class StatusView:
             "deadlines_skipped": int(f[F["deadlines_skipped"]]),
             "compute_us": h["comp"].summary(p999=False), "cycle_us": h["cycle"].summary(p999=False),
             "rtt_us": h["rtt"].summary(p999=False), "frames_sent": int(f[F["frames_sent"]]),
-            "live_latency_us": dict(h["live"].summary(p999=False), count=h["live"].count),
+            "live_latency_us": dict(h["live"].summary(), count=h["live"].count),
             "feedback_received": int(f[F["feedback_received"]]),
             "bad_frames": int(f[F["bad_frames"]]), "servo_bad_frames": int(f[F["servo_bad_frames"]]),
             "servo_missed": int(f[F["servo_missed"]]),
