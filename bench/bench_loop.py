@@ -7,7 +7,7 @@ compared (single runs on a shared VM vary 2x at p99.9):
   deadline - 200 us, spin) with no work, SCHED_FIFO and pinned like the daemon when permitted;
   and a bare busy loop counting clock gaps > 0.5 ms / > 1 ms (the hypervisor's stalls).
 - ``rakcd FIFO``, ``rakcd FIFO + client``, ``rakcd no FIFO``, ``rakcd no FIFO + client``: a
-  real rakcd + sim-puma (rakcd.testbed) running the paper's Example 1 Case A back to back
+  real rakcd + sim-puma (rakcd.testing.testbed) running the paper's Example 1 Case A back to back
   (3 s run, 1.5 s joint move back) so the loop does the real controller work. ``+ client``
   adds a client polling ``status`` at 50 Hz and a ``subscribe`` stream (every 25 cycles).
 

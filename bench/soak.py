@@ -2,7 +2,7 @@
 
     python bench/soak.py [--minutes 10 | --seconds S] [--json FILE] [--keep]
 
-Real processes (rakcd.testbed: sim-puma on a pty with ``--record``, rakcd on it). Over and
+Real processes (rakcd.testing.testbed: sim-puma on a pty with ``--record``, rakcd on it). Over and
 over: upload one of the paper's Example 1 jobs under a new name (the daemon checks it offline
 in its checker process), move the arm to the job's start with ``movej``, start the job, wait
 for it to end. Meanwhile a status client polls ``status`` at 20 Hz and a subscriber reads the

@@ -28,7 +28,7 @@ by delta rad and a valid CRC: an undetectable corruption, to show the record che
 it), ``{"cmd": "quit"}``.
 
 From tests use :class:`LineProxy` (starts and stops the process) and :class:`ProxiedTestbed`
-(sim-puma -- proxy -- rakcd, a :class:`rakcd.testbed.Testbed` with the proxy in the line).
+(sim-puma -- proxy -- rakcd, a :class:`rakcd.testing.testbed.Testbed` with the proxy in the line).
 """
 
 from __future__ import annotations

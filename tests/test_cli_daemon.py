@@ -1,4 +1,4 @@
-"""Every `rakc` command against a real rakcd + sim-puma (rakcd.testbed: a kernel pty between
+"""Every `rakc` command against a real rakcd + sim-puma (rakcd.testing.testbed: a kernel pty between
 two real processes), run as a user runs it: the `rakc` console script in a subprocess.
 
 Failure paths: malformed files (the error names the file, line and field), a rejected

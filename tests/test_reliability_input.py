@@ -2,7 +2,7 @@
 
 Config files go through ``rakcd --check-config`` (the same loader the daemon starts with):
 each must exit 2 with one line naming the setting and the file, never a traceback. Job files
-and socket requests go to one running daemon (sim-puma on a pty, rakcd.testbed): each gets a
+and socket requests go to one running daemon (sim-puma on a pty, rakcd.testing.testbed): each gets a
 clear error with the documented code, and after each the daemon is still IDLE, its loop still
 counting cycles, and the store unchanged.
 """

@@ -1,5 +1,5 @@
 """Process faults through real processes: sim-puma killed and restarted; rakcd SIGTERM, SIGKILL
-and restart; a stuck joint. rakcd.testbed runs sim-puma on a pty and rakcd on it.
+and restart; a stuck joint. rakcd.testing.testbed runs sim-puma on a pty and rakcd on it.
 
 What is checked after each: the state and its cause, the run records and telemetry on disk,
 the jobs still stored, and from sim-puma's ``--record`` that the arm was not moved while

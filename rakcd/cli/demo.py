@@ -1,6 +1,6 @@
 """`rakc demo` (what `make demo` runs): a whole run on a throw-away bench.
 
-sim-puma on a pty and rakcd on that link in a temporary directory (rakcd.testbed.Testbed),
+sim-puma on a pty and rakcd on that link in a temporary directory (rakcd.testing.testbed.Testbed),
 the arm started at the job's start joints; then the same steps a user types: upload the job,
 start it, follow it live, fetch the telemetry; print the tracking error per posture component
 (mm / deg) and the loop statistics; kill both processes and remove the directory. The exit
@@ -66,7 +66,7 @@ def run_demo(args: argparse.Namespace) -> int:
                                 telemetry_arrays, tracking_components, tracking_summary)
     from rakcd.client import Client
     from rakcd.job import JobError, load_job
-    from rakcd.testbed import Testbed, TestbedError
+    from rakcd.testing.testbed import Testbed, TestbedError
 
     job_path = _find_job(args.job)
     try:
