@@ -25,12 +25,15 @@ from pathlib import Path
 
 import pytest
 
+from rakcd.testing.testbed import JsonLinesClient
+
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 EXAMPLE = REPO / "examples" / "ex1_case_a_100ms.yaml"
 SOCAT = shutil.which("socat")
 START_DEG = "--start-deg=-45,-20,-5,0,50,0"        # the example job's start joints
-pytestmark = pytest.mark.skipif(SOCAT is None, reason="socat is not installed (make socat)")
+pytestmark = [pytest.mark.e2e,
+              pytest.mark.skipif(SOCAT is None, reason="socat is not installed (make socat)")]
 
 
 class Proc:
@@ -145,13 +148,19 @@ class Bench:
 
     def rakc(self, *argv: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
         env = {k: v for k, v in os.environ.items() if k != "RAKCD_SOCKET"}
-        return subprocess.run([str(BIN / "rakc"), "--socket", str(self.sock), *argv],
-                              capture_output=True, text=True, timeout=timeout, env=env)
+        # --timeout 60 (rakc's default 10 s per answer): an upload's offline check took longer
+        # while other suites loaded this 2-core VM (rakc exit 3, "did not answer 'upload'")
+        return subprocess.run([str(BIN / "rakc"), "--socket", str(self.sock), "--timeout", "60",
+                               *argv], capture_output=True, text=True, timeout=timeout, env=env)
 
     def status(self) -> dict:
-        r = self.rakc("status", "--json", timeout=30)
-        assert r.returncode in (0, 5), r.stderr
-        return json.loads(r.stdout)
+        """rakcd's status over the control socket. The waits poll it: a `rakc` process per
+        poll cost 0.3-2 s of CPU each on this loaded VM, and the reconnect wait timed out
+        (issue 17). What the CLI prints is checked with `rakc status` where it matters."""
+        with JsonLinesClient(str(self.sock), timeout=30) as c:
+            r = c.request("status")
+        assert r["ok"], r
+        return r["result"]
 
     def wait_state(self, *states: str, timeout: float = 30.0) -> dict:
         return wait_until(lambda: (s := self.status())["state"] in states and s, timeout,
@@ -213,7 +222,8 @@ def test_full_uploaded_run_then_link_loss_and_recovery(bench: Bench) -> None:
 
     # 3. socat restarted on the same links: rakcd reconnects; reset; it runs again.
     bench.socat_pty_pair(a, b)
-    wait_until(lambda: bench.status()["link"].get("connected"), 30, "the link to reconnect")
+    # both ends reopen on their own (rakcd every 0.2 s here, sim-puma every REOPEN_INTERVAL_S)
+    wait_until(lambda: bench.status()["link"].get("connected"), 60, "the link to reconnect")
     st = bench.status()
     assert st["state"] == "FAULT"                      # latched until reset
     r = bench.rakc("reset")

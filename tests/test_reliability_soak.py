@@ -1,4 +1,5 @@
-"""The short soak (bench/soak.py for ~30 s) in the test suite.
+"""The short soak (bench/soak.py for ~12 s: a warm-up round and two more) in the test suite;
+`make soak` runs it for 10 minutes.
 
 Real rakcd and sim-puma over a pty: repeated uploads (checked offline by the daemon), movej
 to the job's start, the job's run, while a status client polls at 20 Hz and a subscriber
@@ -12,8 +13,12 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.e2e
+
 REPO = Path(__file__).resolve().parent.parent
-SOAK_SECONDS = 30.0
+SOAK_SECONDS = 12.0  # a round is a 2 s movej and Example 1 (3 s): two rounds after the warm-up
 
 
 def _soak_module():
