@@ -302,7 +302,7 @@ duration_s: 3000
 
 def test_a_check_over_its_time_is_stopped_and_the_checker_replaced(tmp_path: Path) -> None:
     with Testbed(sim_args=[START], base_dir=tmp_path,
-                 rakcd_env={"RAKCD_CHECK_TIMEOUT_S": "4"}) as tb:
+                 config={"check_timeout_s": 4}) as tb:     # shortened: the test waits it out
         tb.request("upload", name="warm.yaml", format="yaml", content=SMALL)
         before = _checker_pids(tb.rakcd.pid)
         got: dict = {}

@@ -178,8 +178,8 @@ def _alive(pid: int) -> bool:
 @pytest.mark.parametrize("replace_checker", [False, True], ids=["first checker", "replaced"])
 def test_checker_tracker_and_loop_die_with_a_killed_service(tmp_path: Path,
                                                             replace_checker: bool) -> None:
-    env = {"RAKCD_CHECK_TIMEOUT_S": "3"} if replace_checker else {}
-    with Testbed(sim_args=[START], base_dir=tmp_path, rakcd_env=env) as tb:
+    config = {"check_timeout_s": 3} if replace_checker else {}   # shortened: waited out
+    with Testbed(sim_args=[START], base_dir=tmp_path, config=config) as tb:
         if replace_checker:   # the new checker is started from a client's request
             long = SMALL.replace("duration_s: 0.5", "duration_s: 3000").replace(
                 "duration_s: 0.8", "duration_s: 3000")

@@ -112,11 +112,8 @@ class Commands:
 
     @property
     def check_timeout_s(self) -> float:
-        """CHECK_TIMEOUT_S, or $RAKCD_CHECK_TIMEOUT_S (tests shorten it)."""
-        try:
-            return float(os.environ.get("RAKCD_CHECK_TIMEOUT_S", CHECK_TIMEOUT_S))
-        except ValueError:
-            return CHECK_TIMEOUT_S
+        """The setting ``check_timeout_s`` (config.py; default CHECK_TIMEOUT_S)."""
+        return float(getattr(self.cfg, "check_timeout_s", CHECK_TIMEOUT_S))  # type: ignore[attr-defined]
 
     def _drop_pool(self, pool: Any) -> None:
         """Kill a checker pool's processes and forget it (the next check starts a new one)."""

@@ -193,6 +193,9 @@ SETTINGS: tuple[Setting, ...] = (
             "nice increment of the service process (socket, uploads, checks, telemetry files) "
             "over the real-time process: its work yields the CPU to the kernel's serial and pty "
             "work and to the servo", check=_range(0, 19)),
+    Setting("check_timeout_s", float, 300.0,
+            "an upload's offline check that runs longer is stopped, its checker process "
+            "killed and replaced, and the upload refused", unit="s", check=_range(1.0, 3600.0)),
     Setting("gate", bool, True,
             "a lean process (the gate) owns the socket's listener and serves stop, hold and "
             "estop without the service's interpreter (docs/ARCHITECTURE.md); false: the "
@@ -264,6 +267,7 @@ class Config:
     cpu: int | None = None
     spin_us: float = 200.0
     service_nice: int = 10
+    check_timeout_s: float = 300.0
     gate: bool = True
     gate_rt_priority: int = 10
     loop_backend: str = "numpy"
