@@ -1,10 +1,13 @@
 """Offline simulation of a job: the controller against a perfect joint follower, as fast as possible.
 
-``rakc sim JOB.yaml`` runs this and prints, per posture component (in X order, mm or deg), the
-maximum and mean |error|, the maximum joint speed, max ||H||, sign changes of det J, the number of
-pseudoinverse updates, whether it diverged, cycles, compute time per cycle and the real-time
-factor. ``--baseline`` runs the comparison law (fixed K = k I, exact pseudoinverse every cycle) on
-the same job beside it; ``--jacobian-update event`` the event-triggered update (rakcd/trigger.py).
+Pure (no files, no printing: ``rakc sim``'s command line, table and files are rakcd/cli/sim.py).
+:func:`simulate` records every cycle and summarises, per posture component (in X order, mm or
+deg), the maximum and mean |error|, the maximum joint speed, max ||H||, sign changes of det J, the
+number of pseudoinverse updates, whether the run diverged and why (:func:`divergence_reason`:
+which task row, which joint limit, or which singularity), and the real-time factor. With full
+diagnostics and a posture the compiled backend runs, the whole run is one compiled call
+(rakcd/simfast.py). ``baseline=True`` runs the comparison law (fixed K = k I, exact pseudoinverse
+every cycle); the job's ``jacobian_update: event`` the event-triggered update (rakcd/trigger.py).
 
 Robustness to model error (issue 16 §3): ``--perturb-mm L --perturb-deg A --seed N`` gives the
 plant a model of its own (:func:`perturbed_robot`): every link length of the controller's DH
@@ -16,18 +19,14 @@ commands, J-hat and G-hat from the controller's model, and X_d starts at the pla
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
-import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from .controller import ControllerError
-from .job import Job, JobError, load_job
+from .job import Job
 from .robots.base import Robot
 from .run import JobRun, RunError
 from .simfast import fast_applicable
@@ -171,6 +170,8 @@ def summarize(job: Job, tel: dict[str, np.ndarray], run: JobRun, wall: float, di
     over = np.nonzero(np.any(e > limit * DIVERGED_FACTOR, axis=1))[0]
     diverged = diverged_at is not None or over.size > 0
     t_div = diverged_at if diverged_at is not None else (float(tel["t"][over[0]]) if over.size else None)
+    i_div = int(over[0]) if over.size else len(tel["t"]) - 1
+    reason = divergence_reason(job, tel, i_div, limit) if diverged else None
     components = []
     for r, name in enumerate(job.row_names):
         col = e[:, r] * scale[r]
@@ -203,6 +204,7 @@ def summarize(job: Job, tel: dict[str, np.ndarray], run: JobRun, wall: float, di
         "error_bound": bound,
         "diverged": bool(diverged),
         "diverged_at_s": t_div,
+        "diverged_reason": reason,
         "cycles": cycles,
         "compute_us": {"median": float(np.median(cu)), "p99": float(np.percentile(cu, 99)),
                        "p999": float(np.percentile(cu, 99.9)), "max": float(np.max(cu))} if cycles else {},
@@ -213,126 +215,63 @@ def summarize(job: Job, tel: dict[str, np.ndarray], run: JobRun, wall: float, di
     }
 
 
-def format_table(results: list[SimResult]) -> str:
-    """Plain-text summary table (one column block per result)."""
-    out = []
-    for res in results:
-        s = res.summary
-        out.append(f"{s['job']}  [{res.label}]  robot {s['robot']}")
-        out.append(f"  {'component':<12} {'max |e|':>10} {'mean |e|':>10}")
-        for c in s["components"]:
-            out.append(f"  {c['name'] + ' (' + c['unit'] + ')':<12} {c['max_abs_error']:>10.3f} {c['mean_abs_error']:>10.3f}")
-        cu = s["compute_us"]
-        out.append(f"  max joint speed        {s['max_joint_speed_deg_s']:.1f} deg/s")
-        if s["max_h_norm"] is not None:
-            out.append(f"  max ||H||              {s['max_h_norm']:.3f}")
-        if s["det_j_sign_changes"] is not None:
-            out.append(f"  det J sign changes     {s['det_j_sign_changes']}")
-        if "inversions" in s:
-            out.append(f"  pseudoinverse updates  {s['inversions']} ({s['jacobian_update']})")
-        if "plant" in s:
-            off = ", ".join(f"{v:.2f}" for v in s["plant_offset_at_start"])
-            out.append(f"  plant                  {s['plant']}; X(0) plant - model: {off} (mm / deg)")
-        eb = s.get("error_bound") or {}
-        if eb and eb.get("within_bound_pct") is None:
-            out.append("  error bound q/k (eq 30) premise k > 0 held in no cycle (mismatch beyond the proof's limit)")
-        elif eb:
-            out.append(f"  error bound q/k (eq 30) premise k > 0 in {eb['cycles_with_guarantee_pct']:.0f} % of cycles; "
-                       f"||E|| <= q/k in {eb['within_bound_pct']:.1f} % of those (median q/k {eb['median_bound'] * 1e3:.3f} e-3 SI)")
-        out.append(f"  diverged               {'yes at t = %.3f s' % s['diverged_at_s'] if s['diverged'] else 'no'}")
-        out.append(f"  cycles                 {s['cycles']}")
-        if cu:
-            out.append(f"  compute per cycle      median {cu['median']:.1f} us, p99 {cu['p99']:.1f} us")
-        out.append(f"  wall time              {s['wall_s']:.3f} s  (real-time factor {s['real_time_factor']:.1f}x)")
-        out.append("")
-    return "\n".join(out)
+#: a rotation within this angle (rad) of 180 deg is where the equivalent-axis vector wraps (eqs 55-57)
+WRAP_MARGIN = math.radians(2.0)
+#: cycles before the divergence searched for its cause
+CAUSE_WINDOW = 50
+#: "near a singularity": the manipulability w below this share of w0 (eq 38) or of its value at the start
+SINGULAR_SHARE = 0.1
 
 
-def write_telemetry(res: SimResult, path: Path) -> None:
-    """Every cycle, CSV (columns t, q1.., xd_.., x_.., e_.., ...) or NPZ by suffix."""
-    tel = res.telemetry
-    names = res.job.row_names
-    if path.suffix == ".npz":
-        np.savez_compressed(path, row_names=np.array(names), row_units=np.array(res.job.row_units), **tel)
-        return
-    n = tel["q"].shape[1]
-    cols = (["t"] + [f"q{j + 1}" for j in range(n)] + [f"qd{j + 1}" for j in range(n)]
-            + [f"xd_{r}" for r in names] + [f"x_{r}" for r in names] + [f"e_{r}" for r in names]
-            + ["k_norm", "beta", "w", "h_norm", "det_j", "bound", "compute_us"])
-    data = np.column_stack([tel["t"], tel["q"][1:], tel["qd"], tel["xd"], tel["x"], tel["e"], tel["k_norm"],
-                            tel["beta"], tel["w"], tel["h_norm"], tel["det_j"], tel["bound"], tel["compute_us"]])
-    header = "# SI units: s, rad, rad/s, m (length rows), rad (angle rows); q is the set-point after each cycle\n" + ",".join(cols)
-    np.savetxt(path, data, delimiter=",", header=header, comments="", fmt="%.9g")
+def divergence_reason(job: Job, tel: dict[str, np.ndarray], i: int, limit: np.ndarray) -> dict:
+    """Why a run diverged at cycle ``i`` (the first with a component beyond ``limit``, SI, or the
+    last recorded one): ``kind`` is ``representation`` (the paper's equivalent-axis rows reached a
+    rotation of 180 deg, where they wrap and L(phi) is singular), ``joint_limit`` (a joint left
+    its range first), ``singularity`` (w fell below a tenth of w0 or of its start, or det J through zero
+    in the cycles before), or ``task_row`` (the row's target out of reach or too fast); ``row``
+    names the first row beyond its limit, ``text`` says it all in one sentence (user units)."""
+    from .tasks import OrientationTask
 
-
-def _with_overrides(job: Job, args: argparse.Namespace) -> Job:
-    """The job with the controller options given on the command line (user units -> SI)."""
-    kw: dict = {}
-    if args.jacobian_update:
-        kw["jacobian_update"] = args.jacobian_update
-    if args.event_threshold_mm_s is not None:
-        kw["event_threshold_m_s"] = args.event_threshold_mm_s / 1000.0
-    if args.event_threshold_deg_s is not None:
-        kw["event_threshold_rad_s"] = math.radians(args.event_threshold_deg_s)
-    if not kw:
-        return job
-    params = replace(job.params, **kw)
-    params.validate()
-    return replace(job, params=params)
-
-
-def sim_main(argv: list[str] | None = None) -> int:
-    """``rakc sim JOB [--json F] [--telemetry F] [--plot DIR] [--baseline]``; returns an exit code."""
-    ap = argparse.ArgumentParser(
-        prog="rakc sim", description="Run a job offline (no daemon, no arm) and print its tracking figures.",
-        epilog="example:\n  rakc sim examples/ex1_case_a_100ms.yaml --baseline --plot out/\n",
-        formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("job", help="job file (.yaml, or .csv of samples)")
-    ap.add_argument("--json", metavar="FILE", help="write the figures as JSON")
-    ap.add_argument("--telemetry", metavar="FILE", help="write every cycle (.csv or .npz)")
-    ap.add_argument("--plot", metavar="DIR", help="write PNG figures like the paper's")
-    ap.add_argument("--baseline", action="store_true", help="also run fixed K = k I with an exact pseudoinverse every cycle")
-    ap.add_argument("--baseline-k", type=float, default=None, metavar="K", help="baseline gain k (1/s), default 200")
-    ap.add_argument("--start-deg", type=float, nargs="+", metavar="DEG", help="start joints (deg), overriding start_deg")
-    ap.add_argument("--robot", help="robot for a CSV job (default puma562_extra_link)")
-    ap.add_argument("--jacobian-update", choices=("periodic", "event"), help="override the job's controller.jacobian_update")
-    ap.add_argument("--event-threshold-mm-s", type=float, metavar="V", help="event trigger threshold, length rows (mm/s)")
-    ap.add_argument("--event-threshold-deg-s", type=float, metavar="V", help="event trigger threshold, angle rows (deg/s)")
-    ap.add_argument("--perturb-mm", type=float, default=0.0, metavar="L",
-                    help="plant model: every link length off by L mm (random sign)")
-    ap.add_argument("--perturb-deg", type=float, default=0.0, metavar="A",
-                    help="plant model: every joint offset off by A deg (random sign)")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the perturbation's signs (default 0)")
-    args = ap.parse_args(argv)
-    try:
-        job = load_job(args.job, default_robot=args.robot)
-        job = _with_overrides(job, args)
-        theta0 = np.radians(args.start_deg) if args.start_deg else None
-        plant = None
-        if args.perturb_mm or args.perturb_deg:
-            if args.perturb_mm < 0 or args.perturb_deg < 0:
-                raise RunError("--perturb-mm and --perturb-deg are tolerances: give them >= 0")
-            plant = perturbed_robot(job.robot, args.perturb_mm, args.perturb_deg, args.seed)
-        results = [simulate(job, theta0, plant=plant)]
-        if args.baseline:
-            results.append(simulate(job, theta0, baseline=True, baseline_k=args.baseline_k, plant=plant))
-    except (JobError, RunError, ControllerError) as exc:
-        print(f"rakc sim: {exc}", file=sys.stderr)
-        return 4
-    print(format_table(results))
-    if args.json:
-        doc = results[0].summary if len(results) == 1 else {r.label: r.summary for r in results}
-        Path(args.json).write_text(json.dumps(doc, indent=2))
-    if args.telemetry:
-        write_telemetry(results[0], Path(args.telemetry))
-    if args.plot:
-        from .plots import write_plots
-        tel = dict(results[0].telemetry)
-        tel["row_names"], tel["row_units"] = job.row_names, job.row_units
-        files = write_plots(tel, Path(args.plot), robot=job.robot, title=job.name)
-        print(f"wrote {len(files)} figures to {args.plot}")
-    return 1 if any(r.summary["diverged"] for r in results[:1]) else 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(sim_main())
+    scale, uunits = _user_scale(job.row_units)
+    e = np.abs(tel["e"][i]) if len(tel["e"]) else np.zeros(len(limit))
+    bad = np.nonzero(~np.isfinite(e) | (e > limit))[0]
+    r = int(bad[0]) if bad.size else int(np.argmax(np.nan_to_num(e / limit, nan=np.inf)))
+    row, t = job.row_names[r], float(tel["t"][i]) if len(tel["t"]) else 0.0
+    val = f"{e[r] * scale[r]:.1f} {uunits[r]}" if np.isfinite(e[r]) else "a non-finite value"
+    head = f"row {row} reached {val} (limit {limit[r] * scale[r]:g} {uunits[r]}) at t = {t:.3f} s"
+    lo = max(0, i - CAUSE_WINDOW)
+    post = job.posture()
+    for task, sl in zip(post.tasks, post._slices):
+        if isinstance(task, OrientationTask):
+            ang = np.linalg.norm(tel["x"][lo: i + 1, sl], axis=1)
+            k = np.nonzero(np.isfinite(ang) & (ang >= math.pi - WRAP_MARGIN))[0]
+            if k.size:
+                names = ", ".join(job.row_names[sl])
+                return {"kind": "representation", "row": row, "t_s": t,
+                        "text": f"{head}: the orientation rows ({names}) use the paper's equivalent-axis vector, "
+                                f"which wraps at a 180 deg rotation (|phi| = {math.degrees(ang[k[0]]):.1f} deg at "
+                                f"t = {tel['t'][lo + k[0]]:.3f} s) where its Jacobian L(phi) is singular; "
+                                f"use representation: rotation_vector"}
+    q = tel["q"][1: i + 2]
+    robot = job.robot
+    out = np.nonzero((q < robot.q_min) | (q > robot.q_max))
+    if out[0].size:
+        c, j = int(out[0][0]), int(out[1][0])
+        lim = robot.q_min[j] if q[c, j] < robot.q_min[j] else robot.q_max[j]
+        return {"kind": "joint_limit", "row": row, "joint": j + 1, "t_s": t,
+                "text": f"{head}, after joint {j + 1} passed its limit {math.degrees(lim):g} deg at "
+                        f"t = {tel['t'][c]:.3f} s"}
+    w, det = tel["w"][lo: i + 1], tel["det_j"][lo: i + 1]
+    w_low = SINGULAR_SHARE * min(job.params.w0, float(tel["w"][0]) if len(tel["w"]) else math.inf)
+    near = np.nonzero(np.isfinite(w) & (w < w_low))[0]
+    if near.size:
+        k = int(near[0])
+        return {"kind": "singularity", "row": row, "t_s": t,
+                "text": f"{head}, near a singularity: the manipulability w fell to {w[k]:.4g} "
+                        f"(below {w_low:.4g}, a tenth of w0 or of its start) at t = {tel['t'][lo + k]:.3f} s"}
+    sgn = np.sign(det[np.isfinite(det) & (det != 0)])
+    if sgn.size > 1 and np.any(sgn[1:] != sgn[:-1]):
+        return {"kind": "singularity", "row": row, "t_s": t,
+                "text": f"{head}, near a singularity: det J changed sign in the {CAUSE_WINDOW} cycles before"}
+    return {"kind": "task_row", "row": row, "t_s": t,
+            "text": f"{head}: its target is out of reach or moves too fast"}

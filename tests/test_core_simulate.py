@@ -11,7 +11,8 @@ import pytest
 
 from rakcd.job import load_job, parse_job
 from rakcd.run import JobRun, JointMove, check_job
-from rakcd.simulate import sim_main, simulate
+from rakcd.cli.sim import sim_main
+from rakcd.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 EX = ROOT / "examples"
@@ -27,10 +28,9 @@ BOUNDS = [
 
 
 @pytest.mark.parametrize("name, bounds", BOUNDS)
-def test_paper_runs_within_bounds(name, bounds, tmp_path):
-    out = tmp_path / "s.json"
-    assert sim_main([str(EX / name), "--json", str(out)]) == 0
-    s = json.loads(out.read_text())
+def test_paper_runs_within_bounds(name, bounds, capsys):
+    assert sim_main([str(EX / name), "--json"]) == 0
+    (s,) = json.loads(capsys.readouterr().out)
     assert not s["diverged"]
     comps = {c["name"]: c for c in s["components"]}
     for comp, bound in bounds.items():
@@ -47,17 +47,74 @@ def test_rakc_sim_through_the_console_script(tmp_path):
     exe = Path(sys.executable).with_name("rakc")
     if not exe.exists():
         pytest.fail("the rakc console script is not installed in this venv (pip install -e .)")
-    out = tmp_path / "s.json"
-    tel = tmp_path / "t.csv"
-    p = subprocess.run([str(exe), "sim", str(EX / "ex1_case_a_100ms.yaml"), "--json", str(out), "--telemetry", str(tel),
-                        "--plot", str(tmp_path / "plots")], capture_output=True, text=True, timeout=120)
+    p = subprocess.run([str(exe), "sim", str(EX / "ex1_case_a_100ms.yaml"), "--out", str(tmp_path / "out")],
+                       capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     assert "x (mm)" in p.stdout and "real-time factor" in p.stdout
-    s = json.loads(out.read_text())
+    d = tmp_path / "out" / "ex1_case_a_100ms"
+    assert str(d / "summary.json") in p.stdout
+    s = json.loads((d / "summary.json").read_text())
     assert [c["name"] for c in s["components"]] == ["x", "y", "z", "h"]
     assert s["initial_posture"][0]["value"] == pytest.approx(342.17, abs=0.01)
-    assert len(tel.read_text().splitlines()) == 1500 + 2
-    assert {"errors.png", "joints.png", "joint_speeds.png", "norms.png", "trace.png"} <= {f.name for f in (tmp_path / "plots").iterdir()}
+    lines = (d / "telemetry.csv").read_text().splitlines()
+    assert len(lines) == 1500 + 2 and lines[1].startswith("t_s,q1_rad,") and "e_x_m" in lines[1]
+    assert {"errors.png", "joints.png", "joint_speeds.png", "norms.png", "trace.png"} <= {f.name for f in d.iterdir()}
+
+
+def test_rakc_sim_several_jobs_one_table_and_exit_codes(tmp_path):
+    """Several jobs: one table, a row per run; --json a list; a diverged run exits 5 naming its
+    cause (the iiwa14 tool-down job with the paper's orientation rows); a bad file exits 1."""
+    exe = Path(sys.executable).with_name("rakc")
+    jobs = [str(EX / "ex1_case_a_100ms.yaml"), str(EX / "ex1_case_b_100ms.yaml")]
+    p = subprocess.run([str(exe), "sim", *jobs, "--baseline"], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    rows = [ln for ln in p.stdout.splitlines() if ln.startswith("ex1_case_")]
+    assert len(rows) == 4 and "adaptive" in rows[0] and "baseline" in rows[1]
+    assert "max|e| mm (row)" in p.stdout.splitlines()[0]
+    p = subprocess.run([str(exe), "sim", *jobs, "--json"], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0 and [s["file"] for s in json.loads(p.stdout)] == jobs
+    with np.errstate(all="ignore"):
+        p = subprocess.run([str(exe), "sim", str(EX / "iiwa14_tool_down_paper.yaml"), jobs[0]],
+                           capture_output=True, text=True, timeout=300)
+    assert p.returncode == 5, p.stderr
+    assert "iiwa14_tool_down_paper [adaptive] diverged at t = " in p.stdout
+    assert "equivalent-axis vector, which wraps at a 180 deg rotation" in p.stdout
+    assert "use representation: rotation_vector" in p.stdout
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: [unclosed\n")
+    p = subprocess.run([str(exe), "sim", str(bad)], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 1 and "bad.yaml" in p.stderr and "Traceback" not in p.stderr
+    p = subprocess.run([str(exe), "sim", str(tmp_path / "missing.yaml")], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 1 and "missing.yaml" in p.stderr
+    p = subprocess.run([str(exe), "sim"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+
+
+def test_divergence_reasons_name_the_row_the_limit_and_the_singularity():
+    """divergence_reason on the kinds it tells apart: the paper's orientation at 180 deg, a joint
+    past its limit, a singularity, a target out of reach (a task row)."""
+    job = load_job(EX / "iiwa14_tool_down_paper.yaml")
+    with np.errstate(all="ignore"):
+        s = simulate(job).summary
+    assert s["diverged"] and s["diverged_reason"]["kind"] == "representation"
+    assert s["diverged_reason"]["row"] in ("rx", "ry", "rz")
+    far = parse_job((EX / "ex1_case_a_100ms.yaml").read_text().replace("to: [500, 500, 500]", "to: [3000, 500, 500]"))
+    r = simulate(far).summary["diverged_reason"]
+    assert r["kind"] in ("task_row", "joint_limit", "singularity") and r["row"] in ("x", "y", "z", "h")
+    assert "limit 25 mm" in r["text"]
+    from rakcd.simulate import divergence_reason
+    case_a = load_job(EX / "ex1_case_a_100ms.yaml")
+    tel = {k: v.copy() for k, v in simulate(case_a).telemetry.items()}
+    limit = np.array([case_a.max_error_m] * 4)
+    tel["e"][200, 3] = 0.04                                  # row h 40 mm beyond its 25 mm limit
+    r = divergence_reason(case_a, tel, 200, limit)
+    assert r["kind"] == "task_row" and r["row"] == "h" and "40.0 mm (limit 25 mm) at t = 0.400 s" in r["text"]
+    tel["w"][190] = 0.001                                    # the arm near a singularity just before
+    r = divergence_reason(case_a, tel, 200, limit)
+    assert r["kind"] == "singularity" and "w fell to 0.001" in r["text"]
+    tel["q"][181, 2] = case_a.robot.q_max[2] + 0.01          # joint 3 past its limit at cycle 180
+    r = divergence_reason(case_a, tel, 200, limit)
+    assert r["kind"] == "joint_limit" and r["joint"] == 3 and "t = 0.360 s" in r["text"]
 
 
 def test_baseline_runs_beside_the_adaptive_law():
@@ -262,18 +319,18 @@ def test_perturbed_plant_differs_and_stays_bounded(name):
 def test_rakc_sim_perturb_and_event_options(tmp_path):
     """Through the console script: a perturbed plant, the event trigger, the figures in the JSON."""
     exe = Path(sys.executable).with_name("rakc")
-    out = tmp_path / "s.json"
-    p = subprocess.run([str(exe), "sim", str(EX / "ex1_case_a_100ms.yaml"), "--perturb-mm", "0.5", "--perturb-deg", "0.2",
-                        "--seed", "2", "--jacobian-update", "event", "--event-threshold-mm-s", "40", "--json", str(out)],
-                       capture_output=True, text=True, timeout=120)
+    args = [str(exe), "sim", str(EX / "ex1_case_a_100ms.yaml"), "--perturb-mm", "0.5", "--perturb-deg", "0.2",
+            "--seed", "2", "--jacobian-update", "event", "--event-threshold-mm-s", "40"]
+    p = subprocess.run(args, capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     assert "pseudoinverse updates" in p.stdout and "plant" in p.stdout
-    s = json.loads(out.read_text())
+    p = subprocess.run(args + ["--json"], capture_output=True, text=True, timeout=120)
+    (s,) = json.loads(p.stdout)
     assert s["plant"].endswith("(plant: 0.5 mm, 0.2 deg, seed 2)") and s["jacobian_update"] == "event"
     assert 0 < s["inversions"] < 100 and not s["diverged"]
     bad = subprocess.run([str(exe), "sim", str(EX / "ex1_case_a_100ms.yaml"), "--perturb-mm", "-1"],
                          capture_output=True, text=True, timeout=120)
-    assert bad.returncode == 4 and "tolerances" in bad.stderr
+    assert bad.returncode == 2 and "tolerances" in bad.stderr
 
 
 def test_inversions_in_the_summary():

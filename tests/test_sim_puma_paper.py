@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from protocol import PROTOCOL_VERSION
-from rakcd.simulate import sim_main
+from rakcd.cli.sim import sim_main
 from sim_puma.config import N_JOINTS, ServoConfig
 from sim_puma.servo import ServoController, ServoState
 

@@ -1,14 +1,238 @@
-"""`rakc sim`: simulate a job offline with the controller core (no daemon, no servo)."""
+"""`rakc sim`: simulate jobs offline with the controller core (no daemon, no servo).
+
+The command line, the table and the files; the simulation itself is rakcd/simulate.py (pure).
+One job prints its figures component by component; several jobs print one table, a row per run.
+``--json`` prints the summaries as JSON on stdout instead (a list, one object per run), ``--out
+DIR`` writes each run's summary, telemetry and figures under DIR, as everywhere in `rakc`
+(docs/CLI.md). Exit status: 0 every run tracked, 1 a local file could not be read or written
+(or the job in it is invalid), 2 a usage error, 5 a run diverged (the reason is printed).
+"""
 from __future__ import annotations
 
 import argparse
+import json
+import math
+import sys
+from dataclasses import replace
+from pathlib import Path
 
-from rakcd.cli.common import LocalError
+import numpy as np
+
+from rakcd.cli.common import ExitCode
+
+EXAMPLE = """examples:
+  $ rakc sim examples/ex1_case_a_100ms.yaml
+  $ rakc sim examples/*.yaml                      # one table, a row per job
+  $ rakc sim examples/ex1_case_a_100ms.yaml --baseline --out out/   # summary, CSV, figures
+  $ rakc sim examples/ex2_spiral_circle.yaml --json | jq '.[0].components'
+"""
+
+
+def build_sim_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="rakc sim", description="Run jobs offline (no daemon, no arm) and print their tracking figures.",
+        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("jobs", nargs="+", metavar="JOB", help="job files (.yaml, or .csv of samples)")
+    ap.add_argument("--json", action="store_true", help="print the summaries as JSON (a list, one per run) instead of the table")
+    ap.add_argument("--out", metavar="DIR", help="write each run's summary.json, telemetry.csv and figures under DIR/JOB[-baseline]/")
+    ap.add_argument("--telemetry", metavar="FILE", help="one job: write every cycle to FILE (.csv or .npz)")
+    ap.add_argument("--baseline", action="store_true", help="also run fixed K = k I with an exact pseudoinverse every cycle")
+    ap.add_argument("--baseline-k", type=float, default=None, metavar="K", help="baseline gain k (1/s), default 200")
+    ap.add_argument("--start-deg", type=float, nargs="+", metavar="DEG", help="start joints (deg), overriding start_deg")
+    ap.add_argument("--robot", help="robot for a CSV job (default puma562_extra_link)")
+    ap.add_argument("--jacobian-update", choices=("periodic", "event"), help="override the job's controller.jacobian_update")
+    ap.add_argument("--event-threshold-mm-s", type=float, metavar="V", help="event trigger threshold, length rows (mm/s)")
+    ap.add_argument("--event-threshold-deg-s", type=float, metavar="V", help="event trigger threshold, angle rows (deg/s)")
+    ap.add_argument("--perturb-mm", type=float, default=0.0, metavar="L",
+                    help="plant model: every link length off by L mm (random sign)")
+    ap.add_argument("--perturb-deg", type=float, default=0.0, metavar="A",
+                    help="plant model: every joint offset off by A deg (random sign)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the perturbation's signs (default 0)")
+    return ap
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
+    return sim_main(list(args.sim_args))
+
+
+def _with_overrides(job, args: argparse.Namespace):
+    """The job with the controller options given on the command line (user units -> SI)."""
+    kw: dict = {}
+    if args.jacobian_update:
+        kw["jacobian_update"] = args.jacobian_update
+    if args.event_threshold_mm_s is not None:
+        kw["event_threshold_m_s"] = args.event_threshold_mm_s / 1000.0
+    if args.event_threshold_deg_s is not None:
+        kw["event_threshold_rad_s"] = math.radians(args.event_threshold_deg_s)
+    if not kw:
+        return job
+    params = replace(job.params, **kw)
+    params.validate()
+    return replace(job, params=params)
+
+
+def _err(msg: str) -> None:
+    print(f"rakc sim: {msg}", file=sys.stderr)
+
+
+def sim_main(argv: list[str] | None = None) -> int:
+    """``rakc sim JOB... [options]``; returns the exit status (docs/CLI.md)."""
+    ap = build_sim_parser()
     try:
-        from rakcd.simulate import sim_main
-    except ImportError as exc:
-        raise LocalError(f"sim needs rakcd.simulate: {exc}") from None
-    return int(sim_main(list(args.sim_args)))
+        args = ap.parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code) if isinstance(exc.code, int) else ExitCode.USAGE
+    if args.perturb_mm < 0 or args.perturb_deg < 0:
+        _err("--perturb-mm and --perturb-deg are tolerances: give them >= 0")
+        return ExitCode.USAGE
+    if args.telemetry and (len(args.jobs) > 1 or args.baseline):
+        _err("--telemetry writes one run: give one job without --baseline (or use --out DIR)")
+        return ExitCode.USAGE
+    from rakcd.controller import ControllerError
+    from rakcd.job import JobError, load_job
+    from rakcd.run import RunError
+    from rakcd.simulate import perturbed_robot, simulate
+
+    results = []
+    for path in args.jobs:
+        try:
+            job = _with_overrides(load_job(path, default_robot=args.robot), args)
+            theta0 = np.radians(args.start_deg) if args.start_deg else None
+            plant = perturbed_robot(job.robot, args.perturb_mm, args.perturb_deg, args.seed) \
+                if (args.perturb_mm or args.perturb_deg) else None
+            runs = [simulate(job, theta0, plant=plant)]
+            if args.baseline:
+                runs.append(simulate(job, theta0, baseline=True, baseline_k=args.baseline_k, plant=plant))
+        except (JobError, RunError, ControllerError, OSError) as exc:
+            _err(f"{path}: {exc}")
+            return ExitCode.OTHER
+        for r in runs:
+            r.summary["file"] = str(path)
+        results += runs
+    if args.json:
+        print(json.dumps([r.summary for r in results], indent=2))
+    elif len(args.jobs) == 1:
+        print(format_details(results))
+    else:
+        print(format_table(results))
+    try:
+        if args.telemetry:
+            write_telemetry(results[0], Path(args.telemetry))
+        if args.out:
+            for f in write_out(results, Path(args.out)):
+                print(f, file=sys.stderr if args.json else sys.stdout)
+    except OSError as exc:
+        _err(f"cannot write: {exc}")
+        return ExitCode.OTHER
+    return ExitCode.FAULT if any(r.summary["diverged"] for r in results) else ExitCode.OK
+
+
+def _diverged_text(s: dict) -> str:
+    if not s["diverged"]:
+        return "no"
+    why = (s.get("diverged_reason") or {}).get("text", "")
+    return f"yes at t = {s['diverged_at_s']:.3f} s" + (f": {why}" if why else "")
+
+
+def format_details(results: list) -> str:
+    """One job (and its baseline): the figures component by component."""
+    out = []
+    for res in results:
+        s = res.summary
+        out.append(f"{s['job']}  [{res.label}]  robot {s['robot']}")
+        out.append(f"  {'component':<12} {'max |e|':>10} {'mean |e|':>10}")
+        for c in s["components"]:
+            out.append(f"  {c['name'] + ' (' + c['unit'] + ')':<12} {c['max_abs_error']:>10.3f} {c['mean_abs_error']:>10.3f}")
+        out.append(f"  max joint speed        {s['max_joint_speed_deg_s']:.1f} deg/s")
+        if s["max_h_norm"] is not None:
+            out.append(f"  max ||H||              {s['max_h_norm']:.3f}")
+        if s["det_j_sign_changes"] is not None:
+            out.append(f"  det J sign changes     {s['det_j_sign_changes']}")
+        if "inversions" in s:
+            out.append(f"  pseudoinverse updates  {s['inversions']} ({s['jacobian_update']})")
+        if "plant" in s:
+            off = ", ".join(f"{v:.2f}" for v in s["plant_offset_at_start"])
+            out.append(f"  plant                  {s['plant']}; X(0) plant - model: {off} (mm / deg)")
+        eb = s.get("error_bound") or {}
+        if eb and eb.get("within_bound_pct") is None:
+            out.append("  error bound q/k (eq 30) premise k > 0 held in no cycle (mismatch beyond the proof's limit)")
+        elif eb:
+            out.append(f"  error bound q/k (eq 30) premise k > 0 in {eb['cycles_with_guarantee_pct']:.0f} % of cycles; "
+                       f"||E|| <= q/k in {eb['within_bound_pct']:.1f} % of those (median q/k {eb['median_bound'] * 1e3:.3f} e-3 SI)")
+        out.append(f"  diverged               {_diverged_text(s)}")
+        out.append(f"  cycles                 {s['cycles']}")
+        cu = s["compute_us"]
+        if cu:
+            what = "mean (one compiled call)" if s.get("path") else f"median {cu['median']:.1f} us, p99"
+            out.append(f"  compute per cycle      {what} {cu['p99']:.1f} us")
+        out.append(f"  wall time              {s['wall_s']:.3f} s  (real-time factor {s['real_time_factor']:.1f}x)")
+        out.append("")
+    return "\n".join(out)
+
+
+def _worst(s: dict, unit: str) -> str:
+    comps = [c for c in s["components"] if c["unit"] == unit]
+    if not comps:
+        return "-"
+    c = max(comps, key=lambda c: c["max_abs_error"])
+    return f"{c['max_abs_error']:.3f} ({c['name']})"
+
+
+def format_table(results: list) -> str:
+    """Several jobs: one row per run (worst length and angle component), then why any diverged."""
+    head = (f"{'job':<28} {'law':<8} {'max|e| mm (row)':>16} {'max|e| deg (row)':>17} {'joint deg/s':>11} "
+            f"{'||H|| max':>9} {'inv':>4} {'diverged':>9} {'real time':>10}")
+    lines = [head]
+    notes = []
+    for res in results:
+        s = res.summary
+        name = Path(s["file"]).stem if s.get("file") else s["job"]
+        h = f"{s['max_h_norm']:.3f}" if s["max_h_norm"] is not None else "-"
+        div = f"{s['diverged_at_s']:.3f} s" if s["diverged"] else "no"
+        lines.append(f"{name[:28]:<28} {res.label:<8} {_worst(s, 'mm'):>16} {_worst(s, 'deg'):>17} "
+                     f"{s['max_joint_speed_deg_s']:>11.1f} {h:>9} {s.get('inversions', 0):>4} {div:>9} "
+                     f"{s['real_time_factor']:>9.0f}x")
+        if s["diverged"]:
+            notes.append(f"{name} [{res.label}] diverged at t = {s['diverged_at_s']:.3f} s: "
+                         f"{(s.get('diverged_reason') or {}).get('text', '')}")
+    return "\n".join(lines + ([""] + notes if notes else []))
+
+
+def write_telemetry(res, path: Path) -> None:
+    """Every cycle, CSV (columns t_s, q1_rad.., xd_ROW_UNIT.., ...) or NPZ by suffix (SI)."""
+    tel = res.telemetry
+    names = res.job.row_names
+    if path.suffix == ".npz":
+        np.savez_compressed(path, row_names=np.array(names), row_units=np.array(res.job.row_units), **tel)
+        return
+    n = tel["q"].shape[1]
+    rows = [f"{r}_{u}" for r, u in zip(names, res.job.row_units)]
+    cols = (["t_s"] + [f"q{j + 1}_rad" for j in range(n)] + [f"qd{j + 1}_rad_s" for j in range(n)]
+            + [f"xd_{r}" for r in rows] + [f"x_{r}" for r in rows] + [f"e_{r}" for r in rows]
+            + ["k_norm", "beta", "w", "h_norm", "det_j", "bound", "compute_us"])
+    data = np.column_stack([tel["t"], tel["q"][1:], tel["qd"], tel["xd"], tel["x"], tel["e"], tel["k_norm"],
+                            tel["beta"], tel["w"], tel["h_norm"], tel["det_j"], tel["bound"], tel["compute_us"]])
+    header = "# SI units; q is the set-point after each cycle\n" + ",".join(cols)
+    np.savetxt(path, data, delimiter=",", header=header, comments="", fmt="%.9g")
+
+
+def write_out(results: list, out: Path) -> list[Path]:
+    """Per run, DIR/JOB[-baseline]/: summary.json, telemetry.csv and the figures (rakcd.plots)."""
+    from rakcd.plots import write_plots
+
+    files: list[Path] = []
+    for res in results:
+        stem = Path(res.summary.get("file") or res.job.name).stem + ("-baseline" if res.label == "baseline" else "")
+        d = out / stem
+        d.mkdir(parents=True, exist_ok=True)
+        (d / "summary.json").write_text(json.dumps(res.summary, indent=2))
+        write_telemetry(res, d / "telemetry.csv")
+        tel = dict(res.telemetry)
+        tel["row_names"], tel["row_units"] = res.job.row_names, res.job.row_units
+        figs = write_plots(tel, d, robot=res.job.robot, title=res.job.name)
+        files += [d / "summary.json", d / "telemetry.csv"] + [Path(f) for f in figs]
+    return files
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(sim_main())
