@@ -298,6 +298,10 @@ def cmd_report(args: argparse.Namespace) -> int:
             robot = load_robot(str(info["robot"]))
         except (RobotError, OSError):
             robot = None                      # no arm trace, the other figures still
-    for p in write_plots(arrays, out, robot=robot):
+    rec = next((r for r in _request(args, "runs").get("runs") or []
+                if r.get("run_id") == run_id), {})
+    stamp = {"run_id": run_id, "job": rec.get("name") or rec.get("job_id"),
+             "date": str(rec.get("started") or "").replace("T", " ").replace("Z", " UTC") or None}
+    for p in write_plots(arrays, out, robot=robot, stamp=stamp):
         print(p)
     return ExitCode.OK
