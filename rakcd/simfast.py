@@ -15,6 +15,8 @@ steps the numpy reference as before. The two agree to 1e-9 relative (tests/test_
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 
@@ -25,24 +27,43 @@ def fast_applicable(job) -> bool:
             and p.backend != "numpy")
 
 
-def run_fast(run, steps: int) -> tuple[dict[str, np.ndarray], int, bool] | None:
+def run_fast(run, steps: int) -> tuple[dict[str, np.ndarray], int, bool, float] | None:
     """Run ``steps`` cycles of ``run`` (a fresh :class:`rakcd.run.JobRun`) compiled; returns the
     telemetry (the arrays :func:`rakcd.simulate.simulate` records, SI), the number of pseudoinverse
-    updates and whether the run stopped on a non-finite value; None when the fast path does not
-    apply (the caller then steps the numpy reference)."""
+    updates, whether the run stopped on a non-finite value, and the run's wall time (s: X_d for
+    the whole run, the compiled loop and its diagnostics; not the one-off load of the compiled code
+    by the process's first call, done before with a run of 0 cycles); None when the fast path does
+    not apply (the caller then steps the numpy reference)."""
     from . import fastpath as fp
 
-    ctrl = run.controller
-    p = ctrl.p
-    plan = fp.make_plan(run.posture, ctrl.criterion)
+    plan = fp.make_plan(run.posture, run.controller.criterion)
     if plan is None:
         return None
+    if not _LOADED:
+        _run(run, plan, 0)                            # loads the cached machine code (or compiles it)
+        _LOADED.append(True)
+    t0 = time.perf_counter()
+    out = _run(run, plan, steps)
+    return None if out is None else (*out, time.perf_counter() - t0)
+
+
+_LOADED: list[bool] = []
+
+
+def _run(run, plan, steps: int) -> tuple[dict[str, np.ndarray], int, bool] | None:
+    from . import fastpath as fp
     from .simkernel import run_periodic
+
+    p = run.controller.p
+    ctrl = run.controller
     period = run.period
     ts = run._t_anchor + np.arange(steps) * period     # the grid JobRun evaluates, block by block
-    xd, xdd = run.trajectory.evaluate_many(ts)
-    xd, xdd = np.ascontiguousarray(xd, dtype=float), np.ascontiguousarray(xdd, dtype=float)
     n, m = run.posture.robot.n, run.posture.m
+    if steps:
+        xd, xdd = run.trajectory.evaluate_many(ts)
+        xd, xdd = np.ascontiguousarray(xd, dtype=float), np.ascontiguousarray(xdd, dtype=float)
+    else:
+        xd, xdd = np.zeros((0, m)), np.zeros((0, m))
     q = np.zeros((steps + 1, n))
     x, e = np.zeros((steps, m)), np.zeros((steps, m))
     diag, wb = np.zeros((steps, 4)), np.zeros((steps, 2))

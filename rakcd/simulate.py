@@ -146,12 +146,10 @@ def _simulate_fast(job: Job, run: JobRun, steps: int, baseline: bool) -> SimResu
     """The whole run compiled, diagnostics vectorised afterwards (:mod:`rakcd.simfast`)."""
     from .simfast import run_fast
 
-    wall0 = time.perf_counter()
     out = run_fast(run, steps)
     if out is None:
         return None
-    tel, inversions, diverged = out
-    wall = time.perf_counter() - wall0
+    tel, inversions, diverged, wall = out
     cycles = len(tel["t"])
     tel["compute_us"] = np.full(cycles, wall * 1e6 / max(cycles, 1))   # the run's mean: no per-cycle clock
     res = SimResult(job=job, label="baseline" if baseline else "adaptive", telemetry=tel)
@@ -169,7 +167,7 @@ def summarize(job: Job, tel: dict[str, np.ndarray], run: JobRun, wall: float, di
     limit = np.array([job.max_error_m if u == "m" else job.max_error_rad for u in job.row_units])
     over = np.nonzero(np.any(e > limit * DIVERGED_FACTOR, axis=1))[0]
     diverged = diverged_at is not None or over.size > 0
-    t_div = diverged_at if diverged_at is not None else (float(tel["t"][over[0]]) if over.size else None)
+    t_div = float(tel["t"][over[0]]) if over.size else diverged_at
     i_div = int(over[0]) if over.size else len(tel["t"]) - 1
     reason = divergence_reason(job, tel, i_div, limit) if diverged else None
     components = []

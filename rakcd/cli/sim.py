@@ -5,7 +5,8 @@ One job prints its figures component by component; several jobs print one table,
 ``--json`` prints the summaries as JSON on stdout instead (a list, one object per run), ``--out
 DIR`` writes each run's summary, telemetry and figures under DIR, as everywhere in `rakc`
 (docs/CLI.md). Exit status: 0 every run tracked, 1 a local file could not be read or written
-(or the job in it is invalid), 2 a usage error, 5 a run diverged (the reason is printed).
+(or the job in it is invalid; the other jobs still run), 2 a usage error, 5 a run diverged (the
+reason is printed).
 """
 from __future__ import annotations
 
@@ -93,7 +94,7 @@ def sim_main(argv: list[str] | None = None) -> int:
     from rakcd.run import RunError
     from rakcd.simulate import perturbed_robot, simulate
 
-    results = []
+    results, failed = [], 0
     for path in args.jobs:
         try:
             job = _with_overrides(load_job(path, default_robot=args.robot), args)
@@ -104,11 +105,14 @@ def sim_main(argv: list[str] | None = None) -> int:
             if args.baseline:
                 runs.append(simulate(job, theta0, baseline=True, baseline_k=args.baseline_k, plant=plant))
         except (JobError, RunError, ControllerError, OSError) as exc:
-            _err(f"{path}: {exc}")
-            return ExitCode.OTHER
+            _err(f"{path}: {exc}")                  # the other jobs still run; exit status 1
+            failed += 1
+            continue
         for r in runs:
             r.summary["file"] = str(path)
         results += runs
+    if not results:
+        return ExitCode.OTHER
     if args.json:
         print(json.dumps([r.summary for r in results], indent=2))
     elif len(args.jobs) == 1:
@@ -123,6 +127,8 @@ def sim_main(argv: list[str] | None = None) -> int:
                 print(f, file=sys.stderr if args.json else sys.stdout)
     except OSError as exc:
         _err(f"cannot write: {exc}")
+        return ExitCode.OTHER
+    if failed:
         return ExitCode.OTHER
     return ExitCode.FAULT if any(r.summary["diverged"] for r in results) else ExitCode.OK
 
