@@ -15,10 +15,14 @@ from rakcd.run import JobRun
 EX = Path(__file__).resolve().parents[1] / "examples"
 
 
+def _needs_compiled() -> None:
+    """The compiled path's tests need numba: the 'compiled' extra."""
+    pytest.importorskip("numba", reason="needs the 'compiled' extra: pip install 'rakcd[compiled]'")
+
+
 @pytest.mark.parametrize("name", sorted(p.name for p in EX.glob("ex*.yaml")))
 def test_fast_path_equals_reference_over_whole_runs(name):
-    if not HAVE_NUMBA:
-        pytest.fail("numba is a dependency of rakcd; it must be importable in the test venv")
+    _needs_compiled()
     job = load_job(EX / name)
     fast, ref = JobRun(job, diagnostics="basic"), JobRun(job, diagnostics="full")
     assert fast.controller._plan is not None and ref.controller._plan is None
@@ -44,6 +48,7 @@ def test_fast_path_with_time_scaling_and_baseline():
 
 
 def test_minimal_motion_and_dh_robot_use_the_fast_path():
+    _needs_compiled()
     text = """
 robot: iiwa14
 start_deg: [10, 30, 0, -60, 0, 45, 0]
@@ -136,6 +141,7 @@ def test_compiled_update_geometric_orientation_jacobian():
 
 def test_update_cycles_stay_compiled():
     """No numpy Jacobian or solve on an update cycle of the compiled backend: the update is one kernel call."""
+    _needs_compiled()
     job = load_job(EX / "ex1_case_a_100ms.yaml")
     run = JobRun(job, diagnostics="basic")
     c = run.controller
@@ -150,6 +156,7 @@ def test_update_cycles_stay_compiled():
 @pytest.mark.parametrize("mode", ["periodic", "event"])
 def test_explicit_backends_agree(mode):
     """backend: numpy and backend: compiled give the same set-points, inversion for inversion."""
+    _needs_compiled()
     from dataclasses import replace
     base = load_job(EX / "ex1_case_a_100ms.yaml")
     p = replace(base.params, jacobian_update=mode)

@@ -1,5 +1,6 @@
 """Job files: the shipped examples load; every kind of bad input names the field and line."""
 
+import importlib.util
 import math
 from pathlib import Path
 
@@ -186,4 +187,7 @@ def test_robot_mapping_errors_name_the_field_and_line():
     assert "robot.colour: unknown key" in err(FRAMED.replace("  name: iiwa14", "  name: iiwa14\n  colour: red"))
     assert "exactly one of name" in err(FRAMED.replace("  name: iiwa14", "  name: iiwa14\n  urdf: arm.urdf"))
     assert "robot.tip: applies to a urdf robot only" in err(FRAMED.replace("  name: iiwa14", "  name: iiwa14\n  tip: flange"))
-    assert "no such URDF file" in err(FRAMED.replace("  name: iiwa14", "  urdf: nowhere.urdf"))
+    if importlib.util.find_spec("yourdfpy") is not None:  # the 'urdf' extra; without it the error says so
+        assert "no such URDF file" in err(FRAMED.replace("  name: iiwa14", "  urdf: nowhere.urdf"))
+    else:
+        assert "rakcd[urdf]" in err(FRAMED.replace("  name: iiwa14", "  urdf: nowhere.urdf"))

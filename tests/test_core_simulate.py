@@ -44,6 +44,7 @@ def test_paper_runs_within_bounds(name, bounds, capsys):
 
 
 def test_rakc_sim_through_the_console_script(tmp_path):
+    pytest.importorskip("matplotlib", reason="--out draws the figures: the 'plots' extra (pip install 'rakcd[plots]')")
     exe = Path(sys.executable).with_name("rakc")
     if not exe.exists():
         pytest.fail("the rakc console script is not installed in this venv (pip install -e .)")
