@@ -21,12 +21,17 @@ captions of the paper's figures 3-17.
 from __future__ import annotations
 
 import datetime as _dt
+import importlib.util
 import math
 import re
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+
+if importlib.util.find_spec("matplotlib") is None:  # an optional dependency: name its extra
+    raise ModuleNotFoundError("the figures need matplotlib, which the 'plots' extra installs: "
+                              "pip install 'rakcd[plots]'", name="matplotlib")
 
 #: rows drawn as the tool's position (names of position rows in metres)
 POSITION_ROWS = ("x", "y", "z")

@@ -223,8 +223,13 @@ def write_telemetry(res, path: Path) -> None:
 
 
 def write_out(results: list, out: Path) -> list[Path]:
-    """Per run, DIR/JOB[-baseline]/: summary.json, telemetry.csv and the figures (rakcd.plots)."""
-    from rakcd.plots import write_plots
+    """Per run, DIR/JOB[-baseline]/: summary.json, telemetry.csv and the figures (rakcd.plots;
+    without the 'plots' extra the figures are left out, saying so)."""
+    try:
+        from rakcd.plots import write_plots
+    except ModuleNotFoundError as exc:
+        print(f"rakc sim: no figures: {exc}", file=sys.stderr)
+        write_plots = None
 
     files: list[Path] = []
     for res in results:
@@ -235,7 +240,7 @@ def write_out(results: list, out: Path) -> list[Path]:
         write_telemetry(res, d / "telemetry.csv")
         tel = dict(res.telemetry)
         tel["row_names"], tel["row_units"] = res.job.row_names, res.job.row_units
-        figs = write_plots(tel, d, robot=res.job.robot, title=res.job.name)
+        figs = write_plots(tel, d, robot=res.job.robot, title=res.job.name) if write_plots else []
         files += [d / "summary.json", d / "telemetry.csv"] + [Path(f) for f in figs]
     return files
 
