@@ -22,6 +22,8 @@ UR5 = ERD / "ur_description/urdf/ur5_robot.urdf"
 
 from rakcd.testing.testbed import Testbed  # noqa: E402
 
+pytestmark = pytest.mark.e2e
+
 JOB = """\
 name: ur5 tool-down line
 tasks:
@@ -55,3 +57,63 @@ def test_a_urdf_arm_runs_a_job_through_the_daemon_and_the_emulator(tmp_path: Pat
         assert max(sum(r[i] ** 2 for i in ori) ** 0.5 for r in rows) <= 0.1 * 3.141592653589793 / 180
         moved = [rows[-1][cols.index(f"x_{k}")] - rows[0][cols.index(f"x_{k}")] for k in (1, 2, 3)]
         assert moved == pytest.approx([0.060, -0.040, -0.050], abs=0.5e-3)
+
+
+PANDA = ERD / "panda_description/urdf/panda.urdf"
+PANDA_READY = "0,-45,0,-135,0,90,45"  # deg: Franka's ready pose, tool pointing down
+PANDA_JOB = """\
+name: panda tool-down line
+tasks:
+  - {type: position}
+  - {type: orientation}
+trajectory:
+  - {type: cycloidal, rows: [x, y, z], by: [50, 40, -60], duration_s: 2}
+duration_s: 2.5
+"""
+
+
+def test_a_7_joint_urdf_arm_runs_a_job_through_the_daemon_and_the_emulator(tmp_path: Path) -> None:
+    """The Panda (7 joints, example-robot-data) through rakcd and sim-puma --robot on a pty:
+    the emulator takes its joint count and limits from the same URDF; a 7-joint job runs to
+    MOTION_DONE holding the tool-down orientation, then a live twist moves the tool."""
+    robot = f"{PANDA}:panda_link0:panda_hand_tcp"
+    with Testbed(base_dir=tmp_path, config={"robot": robot},
+                 sim_args=["--robot", robot, f"--start-deg={PANDA_READY}"]) as tb:
+        st = tb.status()
+        assert len(st["joints_deg"]) == 7, st
+        up = tb.request("upload", name="panda.yaml", format="yaml", content=PANDA_JOB)
+        assert up["ok"], up
+        run_id = tb.call("start", job_id=up["result"]["job_id"])["run_id"]
+        st = tb.wait_state("IDLE", "FAULT", timeout=60)
+        assert st["state"] == "IDLE" and st["cause"] == "MOTION_DONE", st
+        rows, cols = [], []
+        while True:
+            r = tb.call("telemetry", run_id=run_id, offset=len(rows), limit=5000)
+            cols, rows = r["columns"], rows + r["rows"]
+            if len(rows) >= r["total"] or not r["rows"]:
+                break
+        assert len(rows) == 1250 and "q_cmd_7" in cols
+        pos = [cols.index(f"e_{k}") for k in (1, 2, 3)]
+        ori = [cols.index(f"e_{k}") for k in (4, 5, 6)]
+        e_pos = max(sum(r[i] ** 2 for i in pos) ** 0.5 for r in rows)
+        e_ori = max(sum(r[i] ** 2 for i in ori) ** 0.5 for r in rows)
+        moved = [rows[-1][cols.index(f"x_{k}")] - rows[0][cols.index(f"x_{k}")] for k in (1, 2, 3)]
+        print(f"[urdf] Panda (7 joints) through rakcd + sim-puma: position error max "
+              f"{e_pos * 1e3:.4f} mm, orientation {e_ori * 180 / 3.141592653589793:.4f} deg")
+        assert e_pos <= 0.5e-3 and e_ori <= 0.1 * 3.141592653589793 / 180
+        assert moved == pytest.approx([0.050, 0.040, -0.060], abs=0.5e-3)
+        # live mode on the 7-joint arm: a short tool twist, then stop
+        from rakcd.client import Client
+
+        with Client(tb.socket) as c:
+            c.live_start()
+            import time
+
+            t_end = time.monotonic() + 1.0
+            while time.monotonic() < t_end:
+                res = c.live(linear_mm_s=[0.0, 0.0, 20.0])
+                time.sleep(0.01)
+            assert res["mode"] == "TWIST", res
+            c.stop()
+            st = c.wait_idle()
+        assert st["state"] == "IDLE" and st["cause"] == "STOPPED", st
