@@ -112,6 +112,53 @@ def _mode(v: int) -> str | None:
     return None
 
 
+LIVE_VIEW_PORT = 8765
+
+
+def parse_live_view(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` (or ``HOST``, port 8765; ``[::1]:PORT``) -> (host, port), or ValueError
+    naming the problem. HOST must be a loopback address or ``localhost``."""
+    import ipaddress  # only when the setting is given (the loop never imports it)
+
+    s = str(text).strip()
+    if s.startswith("["):
+        host, _, rest = s[1:].partition("]")
+        port_s = rest[1:] if rest.startswith(":") else ""
+    elif s.count(":") == 1:
+        host, port_s = s.split(":")
+    else:
+        host, port_s = s, ""
+    if not host:
+        raise ValueError("needs a host, e.g. 127.0.0.1:8765")
+    if host != "localhost":
+        try:
+            ip = ipaddress.ip_address(host)
+        except ValueError:
+            raise ValueError(f"{host!r} is not an IP address: give a loopback address "
+                             f"(127.0.0.1 or ::1)") from None
+        if not ip.is_loopback:
+            raise ValueError(f"{host} is not a loopback address: the live view listens on "
+                             f"this host only (127.0.0.1 or ::1; use an SSH tunnel from elsewhere)")
+    try:
+        port = int(port_s) if port_s else LIVE_VIEW_PORT
+    except ValueError:
+        raise ValueError(f"port {port_s!r} is not a number") from None
+    if not 1 <= port <= 65535:
+        raise ValueError(f"port {port} is not between 1 and 65535")
+    return ("127.0.0.1" if host == "localhost" else host), port
+
+
+def _live_view(v: str | None) -> str | None:
+    """The ``live_view`` setting's check (None: off)."""
+    if v is None or v == "":
+        return None
+    try:
+        parse_live_view(v)
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
 def _prom_file(v: str | None) -> str | None:
     if v is not None and not v.endswith(".prom"):
         return "must end in .prom (node-exporter's textfile collector reads only *.prom files)"
@@ -231,6 +278,11 @@ SETTINGS: tuple[Setting, ...] = (
             "Prometheus textfile (`*.prom`, for node-exporter's textfile collector) the service "
             "rewrites every second (atomic rename); default none: metrics only through the "
             "`metrics` socket command", nullable=True, check=_prom_file),
+    Setting("live_view", str, None,
+            "HOST:PORT of a Foxglove WebSocket server streaming each run's telemetry live "
+            "(the MCAP file's channels; the `live-view` extra, foxglove-sdk); HOST must be a "
+            "loopback address (127.0.0.1, ::1); default none: off", nullable=True,
+            check=_live_view),
     Setting("max_subscribers", int, 8,
             "simultaneous `subscribe` streams, counted apart from max_clients", check=_positive),
     Setting("log_level", str, "info", "stderr log level", choices=LOG_LEVELS),
@@ -280,6 +332,7 @@ class Config:
     max_jobs: int = 1000
     jobs_dir: str | None = None
     metrics_file: str | None = None
+    live_view: str | None = None
     max_subscribers: int = 8
     log_level: str = "info"
     config_file: str | None = field(default=None)

@@ -111,7 +111,10 @@ class Service(Commands, LiveCommands, StatusView, MetricsView, JobRemoval):
 
     def start(self) -> None:
         """Start the checker and the real-time process; wait until the loop runs."""
+        from . import liveview
         from .checker import warm_up
+
+        self.live = liveview.start(getattr(self.cfg, "live_view", None))  # off by default
 
         with self._pool_lock:
             self._pool = self._new_pool()
@@ -323,6 +326,9 @@ class Service(Commands, LiveCommands, StatusView, MetricsView, JobRemoval):
             if state == State.MOVING:  # the CSV's absolute time starts at the loop's instant
                 for r in self._runs.values():
                     r.file.loop_started(since)
+        live = getattr(self, "live", None)
+        if live is not None:
+            live.state_event(state.name, cause.name, self.fault, since)
         for m in mcaps:
             m.state_event(state.name, cause.name, self.fault, since)
         self.state, self.cause = state, cause
@@ -391,6 +397,8 @@ class Service(Commands, LiveCommands, StatusView, MetricsView, JobRemoval):
         f = RunFile(self.store.run_dir(run_id) / "telemetry.csv", self.n_servo, diag_names,
                     meta.get("row_names"), meta.get("row_units"), meta["started_unix_ns"])
         f.mcap = mcapfile.for_run(f.path.with_name(mcapfile.MCAP_NAME), f.columns, meta)
+        live = getattr(self, "live", None)
+        f.live = live.run(f.columns, meta) if live is not None else None
         r = ActiveRun(next(self._serials), run_id, kind, name, job_id, duration, meta, f)
         with self._rlock:
             self._runs[r.serial] = r
@@ -465,6 +473,8 @@ class Service(Commands, LiveCommands, StatusView, MetricsView, JobRemoval):
         self._close_pool()
         if self.chan is not None:
             self.chan.close()
+        if getattr(self, "live", None) is not None:
+            self.live.stop()
         return code if code is not None else -1
 
     def _new_pool(self) -> cf.ProcessPoolExecutor:

@@ -127,6 +127,7 @@ class RunFile:
         self._idx: Any = None
         self._end = 0
         self.mcap: Any = None  # a .mcapfile.McapRun fed the same rows, or None
+        self.live: Any = None  # a .liveview.LiveRun fed the same rows, or None
 
     def loop_started(self, since_s: float | None) -> None:
         """The loop's MOVING instant (s since the epoch): the start, if no row is written yet."""
@@ -167,6 +168,8 @@ class RunFile:
             self.rows += len(lines)
             if self.mcap is not None:
                 self.mcap.append(vals)
+            if self.live is not None:
+                self.live.append(vals)
         except (OSError, ValueError, TypeError) as exc:
             self.errors += len(rows)
             if str(exc) != self.last_error:
@@ -177,6 +180,9 @@ class RunFile:
         """Close the files; ``meta`` (the run's final record) ends the MCAP file's events."""
         if self.mcap is not None:
             self.mcap.close(meta)
+        if self.live is not None:
+            self.live.close(meta)
+            self.live = None
         for f in (self._f, self._bin, self._idx):
             if f is not None:
                 try:
