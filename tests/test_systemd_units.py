@@ -154,6 +154,27 @@ def test_rakcd_unit_contract() -> None:
     assert state == "/var/lib/" + unit_value(text, "StateDirectory")
 
 
+def test_metrics_file_paths_the_unit_can_write() -> None:
+    """ProtectSystem=strict leaves the state directory and ReadWritePaths writable: a
+    metrics_file there (the state dir, or node-exporter's textfile directory) can be written
+    and renamed; one elsewhere (/etc, /usr) could not, the unit says where."""
+    text = (UNITS / "rakcd@.service").read_text()
+    assert unit_value(text, "ProtectSystem") == "strict"
+    writable = ["/var/lib/" + unit_value(text, "StateDirectory").replace("%i", "arm1"),
+                "/run/" + unit_value(text, "RuntimeDirectory").replace("%i", "arm1")]
+    writable += [v.lstrip("-") for _, k, v in unit_entries(text) if k == "ReadWritePaths"
+                 for v in v.split()]
+
+    def can_write(path: str) -> bool:
+        return any(path.startswith(d.rstrip("/") + "/") for d in writable)
+
+    from rakcd.daemon.config import SETTINGS_BY_NAME
+    check = SETTINGS_BY_NAME["metrics_file"].check
+    for ok in ("/var/lib/rakcd/arm1/rakcd.prom", "/var/lib/prometheus/node-exporter/rakcd_arm1.prom"):
+        assert can_write(ok) and (check is None or check(ok) is None), ok
+    assert not can_write("/etc/rakcd/rakcd.prom") and not can_write("/usr/local/rakcd.prom")
+
+
 def test_daemon_accepts_the_unit_command_line(tmp_path: Path) -> None:
     """The ExecStart flags are real rakcd flags: --check-config passes with them."""
     text = (UNITS / "rakcd@.service").read_text()
