@@ -8,7 +8,8 @@ computed with it (the loop's ``live`` histogram, 1 us bins; ``status`` -> loop -
 ``live_latency_us``). The noise floor is the same loop's wake-up lateness over the same
 seconds (``lateness_us``, reset together at the start). The goal is p99 <= 2 periods (4 ms):
 a command waits for the next cycle (0-2 ms, uniform if the client is not synchronised to the
-loop), then one cycle's work.
+loop), then one cycle's work. Each command is sent at a random phase of the period (uniform
+0-2 ms after its 10 ms tick), as an unsynchronised client would be.
 
 Also printed: the client's own round trip of a ``live_cmd`` answered (``wait=True``), measured
 after the stream on the same connection. Usage::
@@ -21,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import random
 import statistics
 import sys
 import time
@@ -29,7 +31,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from rakcd.client import Client  # noqa: E402
+from rakcd.client import Client, RequestRefused  # noqa: E402
 from rakcd.testing.testbed import Testbed  # noqa: E402
 
 START = "--start-deg=-45,-20,-5,0,50,0"
@@ -44,7 +46,9 @@ def stream(c: Client, seconds: float, rate: float) -> int:
         t = k / rate
         if t > seconds:
             break
-        delay = t0 + t - time.monotonic()
+        # a random phase against the loop's 2 ms deadlines: a client on the same clock at
+        # exactly 100 Hz would otherwise always arrive at the same point of the period
+        delay = t0 + t + random.uniform(0.0, PERIOD_US * 1e-6) - time.monotonic()
         if delay > 0:
             time.sleep(delay)
         v = 30.0 * w
@@ -52,6 +56,29 @@ def stream(c: Client, seconds: float, rate: float) -> int:
         k += 1
     c.flush_live()
     return k
+
+
+def run_once(ns: argparse.Namespace) -> tuple[dict, list[float], int]:
+    with Testbed(sim_args=[START]) as tb:
+        with Client(tb.socket) as c:
+            c.live_start()
+            c.request("reset_stats")
+            try:
+                n = stream(c, ns.seconds, ns.rate)
+            except RequestRefused:
+                st = c.status()
+                raise RuntimeError(f"fault during the stream: {st.get('fault')}") from None
+            time.sleep(0.1)
+            loop = c.status()["loop"]
+            rtt = []
+            for _ in range(200):
+                t = time.perf_counter()
+                c.live(linear_mm_s=[0.0, 0.0, 0.0])
+                rtt.append((time.perf_counter() - t) * 1e6)
+                time.sleep(0.005)
+            c.stop()
+            c.wait_idle()
+    return loop, rtt, n
 
 
 def pct(xs: list[float], q: float) -> float:
@@ -65,28 +92,24 @@ def main() -> int:
     ap.add_argument("--rate", type=float, default=100.0, help="live commands per second")
     ap.add_argument("--json", metavar="FILE")
     ns = ap.parse_args()
-    with Testbed(sim_args=[START]) as tb:
-        with Client(tb.socket) as c:
-            c.live_start()
-            c.request("reset_stats")
-            n = stream(c, ns.seconds, ns.rate)
-            time.sleep(0.1)
-            loop = c.status()["loop"]
-            rtt = []
-            for _ in range(200):
-                t = time.perf_counter()
-                c.live(linear_mm_s=[0.0, 0.0, 0.0])
-                rtt.append((time.perf_counter() - t) * 1e6)
-                time.sleep(0.005)
-            c.stop()
-            c.wait_idle()
+    faults: list[str] = []
+    for attempt in range(3):  # a host stall can trip the 20 ms watchdog: say so, try again
+        try:
+            loop, rtt, n = run_once(ns)
+            break
+        except (RequestRefused, RuntimeError) as exc:
+            faults.append(str(exc))
+            print(f"attempt {attempt + 1}: {exc}", file=sys.stderr)
+    else:
+        print("three attempts faulted; no figures", file=sys.stderr)
+        return 1
     lat, late = loop["live_latency_us"], loop["lateness_us"]
     out = {"seconds": ns.seconds, "rate_hz": ns.rate, "commands": n,
            "live_latency_us": lat, "lateness_us": late, "compute_us": loop["compute_us"],
            "deadlines_skipped": loop["deadlines_skipped"],
            "client_round_trip_us": {"median": statistics.median(rtt), "p99": pct(rtt, 0.99),
                                     "max": max(rtt)},
-           "p99_in_periods": lat["p99"] / PERIOD_US}
+           "p99_in_periods": lat["p99"] / PERIOD_US, "faulted_attempts": faults}
     print(f"live command -> first set-point on the wire ({lat['count']} of {n} commands, "
           f"{ns.seconds:g} s at {ns.rate:g} Hz):")
     print(f"  median {lat['median']:.0f} us  p99 {lat['p99']:.0f} us  p99.9 "
@@ -101,6 +124,8 @@ def main() -> int:
     r = out["client_round_trip_us"]
     print(f"client round trip of an answered live_cmd: median {r['median']:.0f} us  p99 "
           f"{r['p99']:.0f} us  max {r['max']:.0f} us")
+    if faults:
+        print(f"({len(faults)} attempt(s) before this one faulted: {faults})")
     if ns.json:
         Path(ns.json).write_text(json.dumps(out, indent=1))
     return 0

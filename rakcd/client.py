@@ -392,20 +392,28 @@ class Client:
         return self.last_live
 
     def _drain_live(self, block: bool) -> None:
-        """Read the answers of earlier ``live(wait=False)`` commands (all of them if block)."""
+        """Read the answers of earlier ``live(wait=False)`` commands (all of them if block; else
+        those already here). A refusal among them (the session ended: a fault, a stop) is
+        raised after the others are read, so the connection stays in step."""
         import select
 
+        refused: RequestRefused | None = None
         while self._unanswered:
             if not block:
                 assert self._sock is not None
                 r, _, _ = select.select([self._sock], [], [], 0)
                 if not r:  # (an answer already in our buffer is read on a later call)
-                    return
+                    break
             obj = self._read_obj("live_cmd", self.timeout)
             if "event" in obj and "ok" not in obj:
                 continue
             self._unanswered -= 1
-            self.last_live = self._check("live_cmd", obj)
+            try:
+                self.last_live = self._check("live_cmd", obj)
+            except RequestRefused as exc:
+                refused = refused or exc
+        if refused is not None:
+            raise refused
 
     def flush_live(self) -> dict[str, Any] | None:
         """Wait for the answers of every command sent with ``wait=False``; the last one."""
