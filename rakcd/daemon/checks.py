@@ -51,11 +51,15 @@ class Checks:
         worst_j, worst = -1, 0.0
         for j, (a, b) in enumerate(zip(self._sent_q[i], fb.q)):
             d = abs(a - b)
-            if d > worst:
+            if d > worst and not self._absorbed_ok(j, d):   # an absorbed joint on its ramp (.stuck)
                 worst, worst_j = d, j
         if worst > math.radians(self.cfg.following_error_deg):
             self._fe_count += 1
+            self._fe_window(worst_j, fb.q[worst_j], self._fe_count == 1)
             if self._fe_count >= self.cfg.following_error_cycles:
+                if self._try_absorb(worst_j, fb.q[worst_j], worst):
+                    self._fe_count = 0
+                    return
                 self._fault(Cause.FOLLOWING_ERROR,
                             f"following error on joint {worst_j + 1}: "
                             f"{math.degrees(worst):.1f} deg > {self.cfg.following_error_deg:g} deg",

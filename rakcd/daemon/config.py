@@ -202,6 +202,10 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("following_error_cycles", int, 3,
             "consecutive cycles over the following-error threshold before the fault",
             check=_positive),
+    Setting("absorb_stuck_joint", bool, False,
+            "a joint that the following error finds stuck (it does not move) is absorbed with a "
+            "frozen-joint task at its measured angle, and a job run tracks on with the other "
+            "joints, where the arm stays redundant enough; off: the FOLLOWING_ERROR fault"),
     Setting("feedback_timeout_s", float, 0.1,
             "fault when no FEEDBACK arrived for this long (and for at least this many of our "
             "own periods, so a stall of this host is not blamed on the servo)", unit="s",
@@ -306,6 +310,7 @@ class Config:
     feedback_mode: str = "commanded"
     following_error_deg: float = 2.0
     following_error_cycles: int = 3
+    absorb_stuck_joint: bool = False
     feedback_timeout_s: float = 0.1
     connect_timeout_s: float = 1.0
     reconnect_interval_s: float = 0.5

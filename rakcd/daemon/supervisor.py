@@ -34,10 +34,11 @@ from .checks import Checks
 from .handshake import Handshake
 from .requests import Requests
 from .states import Cause, State
+from .stuck import StuckJoint, absorbed_detail
 
 log = logging.getLogger("rakcd")
 
-class Supervisor(Handshake, Checks, Requests):
+class Supervisor(Handshake, Checks, Requests, StuckJoint):
     """One arm's state machine. ``cfg`` has the loop's settings (see :mod:`.loop`)."""
 
     def __init__(self, cfg: Any, robot: Any, n_servo: int,
@@ -91,6 +92,7 @@ class Supervisor(Handshake, Checks, Requests):
         self._qd_out = self._qd_zero
         self.last_problem = ""
         self.estop_pending = False  # the loop sends ESTOP at once, besides the period's frame
+        self._stuck_reset()  # stuck joints absorbed (.stuck)
 
     # ================================================================== inbound
 
@@ -409,6 +411,9 @@ class Supervisor(Handshake, Checks, Requests):
         self._after_ramp = None
         self.rate = 0.0
         if run is not None:
+            absorbed = absorbed_detail(run)
+            if absorbed:
+                detail = f"{detail}; {absorbed}" if detail else absorbed
             close = getattr(run.motion, "close", None)
             if close is not None:
                 close()
