@@ -183,3 +183,35 @@ def test_live_joint_jog_and_pose_target(tmp_path: Path) -> None:
                 assert float(rows[-1][cols.index(f"xd_{k}")]) == pytest.approx(x[k - 1], abs=0.02e-3)
             c.stop()
             assert c.wait_idle()["cause"] == "STOPPED"
+
+
+def test_live_jog_stops_at_the_joint_bound_then_hold_resume_stop(tmp_path: Path) -> None:
+    """A jog of joint 5 toward its +100 deg limit slows (DECELERATE_FOR_JOINT_BOUND) and halts
+    2 deg before it (JOINT_BOUND), never a fault; hold / resume / stop act as on a job."""
+    with Testbed(sim_args=[START], base_dir=tmp_path) as tb:
+        with Client(tb.socket) as c:
+            c.live_start()
+            seen = set()
+            t_end = time.monotonic() + 3.0
+            try:
+                while time.monotonic() < t_end:
+                    seen.add(c.live(joints_deg_s=[0, 0, 0, 0, 40, 0])["status"])
+                    time.sleep(0.01)
+            except RequestRefused as exc:  # a fault mid-jog: say which
+                time.sleep(1.0)
+                raise AssertionError(f"{exc}; fault {tb.status()['fault']}; {seen}\n"
+                                     f"{tb.rakcd_log()[-1500:]}") from None
+            st = c.status()
+            assert st["state"] == "MOVING" and st["fault"] is None, st
+            assert {"DECELERATE_FOR_JOINT_BOUND", "JOINT_BOUND"} <= seen, seen
+            assert st["run"]["live"]["status"] in ("JOINT_BOUND", "COMMAND_TIMEOUT"), st["run"]
+            assert 97.0 < st["joints_deg"][4] <= 98.05, st["joints_deg"]
+            assert c.hold()["state"] == "HELD"
+            c.wait_state("HELD", timeout=2)
+            assert c.resume()["state"] == "MOVING"
+            c.live(joints_deg_s=[0, 0, 0, 0, -10, 0])  # away from the bound: allowed
+            time.sleep(0.05)
+            assert c.live(joints_deg_s=[0, 0, 0, 0, -10, 0])["status"] in ("NO_WARNING", "STOPPING")
+            c.stop()
+            st = c.wait_idle()
+            assert st["state"] == "IDLE" and st["cause"] == "STOPPED", st
