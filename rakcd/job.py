@@ -8,6 +8,7 @@ positive number, got -1``). The full format, every key with its unit and default
 from __future__ import annotations
 
 import csv
+import errno
 import io
 import math
 from dataclasses import dataclass, field
@@ -210,6 +211,12 @@ SEGMENT_KEYS = {
 }
 
 
+def _no_files(ref: str) -> str:
+    """The ``files`` reader of a job given without one: every reference is refused."""
+    raise FileNotFoundError(errno.ENOENT, "not given with the job (parse_job reads no file: pass files=, "
+                            "or load the job with rakcd.jobload.load_job)", ref)
+
+
 def _scale(units: list[str]) -> np.ndarray:
     """File unit -> SI factor per row: mm -> m, deg -> rad."""
     return np.array([1e-3 if u == "m" else math.pi / 180.0 for u in units])
@@ -219,10 +226,14 @@ def parse_job(text: str, source: str = "<job>", base_dir: Path | None = None,
               default_robot: str | None = None, files: Callable[[str], str] | None = None) -> Job:
     """Parse and validate a YAML job. Raises JobError naming the line and field.
 
-    ``files``: when given, every file the job refers to (``samples: file:``, a ``robot:`` DH
-    ``.yaml``, ``.urdf`` or ``joint_limits``) is read through it (reference as written in the job
-    -> text; raises OSError) instead of from disk: the daemon's uploads (rakcd/daemon/jobfiles.py).
+    Reads no file: every file the job refers to (``samples: file:``, a ``robot:`` DH ``.yaml``,
+    ``.urdf`` or ``joint_limits``) comes through ``files`` (reference as written in the job ->
+    text; raises OSError), the shells' reader: the daemon's uploads (rakcd/daemon/jobfiles.py)
+    or the disk beside the job file (:func:`rakcd.jobload.load_job`). Without ``files`` a
+    referenced file is refused. ``base_dir`` (the job file's folder) only names a URDF robot.
     """
+    if files is None:
+        files = _no_files
     if len(text.encode("utf-8", "replace")) > MAX_JOB_BYTES:
         raise JobError("", f"file too large ({len(text)} bytes > {MAX_JOB_BYTES})", source)
     ctx = _Ctx(source, text)        # refuses over-deep or alias-bomb documents first
@@ -254,8 +265,8 @@ def _parse_robot(doc: dict, ctx: "_Ctx", base_dir: Path | None, default_robot: s
         raise ctx.err("robot", "missing: name a robot (puma562, puma562_extra_link, puma562_dh, iiwa14, a DH .yaml, "
                       "a .urdf) or give {urdf: FILE, base: LINK, tip: LINK}")
     try:
-        if files is None or "robot" not in doc:
-            robot = load_robot(robot_spec, base_dir)
+        if "robot" not in doc:
+            robot = load_robot(robot_spec)               # the default robot: a built-in name
         else:
             from .jobrefs import robot_from_files
             robot = robot_from_files(robot_spec, files)
@@ -463,9 +474,9 @@ def _parse_doc(doc: Any, ctx: "_Ctx", text: str, source: str, base_dir: Path | N
             if "file" in s:
                 fpath = Path(str(s["file"]))
                 if base_dir is not None and not fpath.is_absolute():
-                    fpath = base_dir / fpath
+                    fpath = base_dir / fpath                 # names it in errors; files() reads it
                 try:
-                    ftext = fpath.read_text() if files is None else files(str(s["file"]))
+                    ftext = files(str(s["file"]))
                 except OSError as exc:
                     raise ctx.err(f"{path}.file", f"cannot read {str(s['file'])[:200]}: {exc.strerror or exc}") from None
                 times, vals = _read_samples_csv(ftext, str(fpath)[:200], len(rows))
@@ -603,18 +614,11 @@ def parse_samples_job(text: str, source: str = "<samples.csv>", robot: str = "pu
     return job
 
 
-def load_job(path: str | Path, default_robot: str | None = None) -> Job:
-    """Load a job from a .yaml/.yml file or a .csv of samples."""
-    path = Path(path)
-    try:
-        size = path.stat().st_size
-        if size > MAX_JOB_BYTES:
-            raise JobError("", f"file too large ({size} bytes > {MAX_JOB_BYTES})", str(path))
-        text = path.read_text()
-    except OSError as exc:
-        raise JobError("", f"cannot read: {exc.strerror}", str(path)) from None
-    except UnicodeDecodeError:
-        raise JobError("", "not a text file", str(path)) from None
-    if path.suffix.lower() == ".csv":
-        return parse_samples_job(text, str(path), robot=default_robot or "puma562_extra_link")
-    return parse_job(text, str(path), base_dir=path.parent, default_robot=default_robot)
+def __getattr__(name: str):
+    """``load_job`` moved to :mod:`rakcd.jobload` (reading files is the shells' work); this
+    name stays for its callers."""
+    if name == "load_job":
+        from .jobload import load_job
+
+        return load_job
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -3,21 +3,20 @@ building a job's robot from them without touching the disk (the daemon's uploads
 
 ``referenced_files`` lists ``samples: file:`` and the ``robot:`` files of a YAML job as written in
 it; ``robot_from_files`` is what :func:`rakcd.job.parse_job` uses, given a ``files`` reader
-(reference -> text, rakcd/daemon/jobfiles.py), for a ``robot:`` that names a file: a DH ``.yaml``
-is built from its text, a URDF (and its ``joint_limits``) through a private temporary directory
-(the URDF parser reads a path).
+(reference -> text: the daemon's uploads, rakcd/daemon/jobfiles.py, or the disk through
+rakcd/jobload.py), for a ``robot:`` that names a file: a DH ``.yaml`` or a URDF (and its
+``joint_limits``) is built from its text. Nothing here opens a file.
 """
 
 from __future__ import annotations
 
-import tempfile
 from pathlib import Path
 from typing import Callable
 
 import yaml
 
 from .robots import BUILTIN, DATA, FramedRobot, Robot, RobotError, frame_from_spec, load_robot
-from .robots.dh import dh_from_dict
+from .robots.dh import dh_from_text
 
 
 def referenced_files(text: str) -> list[str]:
@@ -61,25 +60,33 @@ def robot_from_files(spec: str | dict, files: Callable[[str], str]) -> Robot:
         tool = frame_from_spec(spec["tool"], "robot.tool") if "tool" in spec else None
         return inner if base is None and tool is None else FramedRobot(inner, base=base, tool=tool)
     if isinstance(spec, str) and Path(spec).suffix in (".yaml", ".yml"):
-        try:
-            doc = yaml.safe_load(files(spec))
-        except yaml.YAMLError as exc:
-            raise RobotError(f"{spec}: not a robot description: {getattr(exc, 'problem', None) or 'YAML error'}") from None
-        return dh_from_dict(doc, spec)
-    with tempfile.TemporaryDirectory(prefix="rakcd-robot-") as tmp:   # URDF: the parser reads a path
-        def local(ref: str, suffix: str) -> str:
-            p = Path(tmp) / f"f{len(list(Path(tmp).iterdir()))}{suffix}"
-            p.write_text(files(ref))
-            return str(p)
-        if isinstance(spec, str):
-            urdf, sep, links = spec.partition(".urdf:")
-            ref = urdf + ".urdf" if sep else spec
-            if Path(ref).suffix != ".urdf":
-                return load_robot(spec)                  # its error names the unknown robot
-            return load_robot(local(ref, ".urdf") + (":" + links if sep else ""))
-        spec = dict(spec)
-        if isinstance(spec.get("urdf"), str):
-            spec["urdf"] = local(spec["urdf"], ".urdf")
-        if isinstance(spec.get("joint_limits"), str):
-            spec["joint_limits"] = local(spec["joint_limits"], ".yaml")
-        return load_robot(spec)
+        return dh_from_text(files(spec), spec)
+    if isinstance(spec, str):
+        urdf, sep, links = spec.partition(".urdf:")
+        ref = urdf + ".urdf" if sep else spec
+        if Path(ref).suffix != ".urdf" or (sep and links.count(":") != 1):
+            return load_robot(spec)                      # its error names the unknown robot
+        base, _, tip = links.partition(":")
+        return _urdf(files, ref, base or None, tip or None, None)
+    if "urdf" not in spec or "name" in spec:
+        return load_robot(spec)                          # a built-in with frames, or the mapping's error
+    load_robot({k: v for k, v in spec.items() if k not in ("urdf", "base", "tip", "joint_limits")}
+               | {"name": "puma562"})                    # the mapping's own checks (keys, frames)
+    for key in ("urdf", "base", "tip", "joint_limits"):
+        if key in spec and not isinstance(spec[key], str):
+            raise RobotError(f"robot.{key}: must be a text, got {spec[key]!r}")
+    robot = _urdf(files, spec["urdf"], spec.get("base"), spec.get("tip"), spec.get("joint_limits"))
+    base = frame_from_spec(spec["base_frame"], "robot.base_frame") if "base_frame" in spec else None
+    tool = frame_from_spec(spec["tool"], "robot.tool") if "tool" in spec else None
+    return robot if base is None and tool is None else FramedRobot(robot, base=base, tool=tool)
+
+
+def _urdf(files: Callable[[str], str], ref: str, base: str | None, tip: str | None,
+          limits: str | None) -> Robot:
+    from .robots.urdf import urdf_from_text
+
+    try:
+        text = files(ref)
+    except FileNotFoundError:
+        raise RobotError(f"{ref}: no such URDF file") from None
+    return urdf_from_text(text, ref, base, tip, None if limits is None else files(limits), str(limits))

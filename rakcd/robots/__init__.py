@@ -16,11 +16,22 @@ from pathlib import Path
 
 from .base import Kinematics, Robot, RobotError
 from .chain import SerialChain
-from .dh import DHRobot, load_dh
+from .dh import DHRobot, dh_from_text
 from .frames import FramedRobot, frame_from_spec
 from .puma562 import Puma562, Puma562ExtraLink
 
 DATA = Path(__file__).parent / "data"
+
+
+def load_dh(path: str | Path) -> DHRobot:
+    """Read a DH robot description file (YAML, mm and deg) and build it
+    (:func:`rakcd.robots.dh.dh_from_text`, which takes the text)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RobotError(f"{path}: cannot read robot description: {exc}") from None
+    return dh_from_text(text, str(path))
 
 #: built-in model names; a name ending in .yaml is a DH description file.
 BUILTIN = {

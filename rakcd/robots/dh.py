@@ -81,16 +81,16 @@ class DHRobot(SerialChain):
         return (self.a, self.alpha, self.d, self.offset, dict(self.dh_points), self.end_frame)
 
 
-def load_dh(path: str | Path) -> DHRobot:
-    """Load a DH robot description (YAML, mm and deg); errors name the file and the field."""
+def dh_from_text(text: str, source: str = "<robot>") -> DHRobot:
+    """Build a :class:`DHRobot` from the text of a description (YAML, mm and deg); errors name
+    ``source`` and the field. Reads no file."""
     import yaml  # lazily: the real-time process imports the robot models, not YAML
 
-    path = Path(path)
     try:
-        doc = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise RobotError(f"{path}: cannot read robot description: {exc}") from None
-    return dh_from_dict(doc, str(path))
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise RobotError(f"{source}: not a robot description: {getattr(exc, 'problem', None) or 'YAML error'}") from None
+    return dh_from_dict(doc, source)
 
 
 def dh_from_dict(doc: object, source: str = "<robot>") -> DHRobot:

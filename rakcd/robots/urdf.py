@@ -36,21 +36,49 @@ CONTINUOUS_LIMIT = 2.0 * math.pi
 
 def load_urdf(path: str | Path, base: str | None = None, tip: str | None = None,
               joint_limits: str | Path | None = None, name: str | None = None) -> SerialChain:
-    """The chain from link ``base`` to link ``tip`` of a URDF file (see module docstring)."""
-    try:
-        import yourdfpy
-    except ImportError:
-        raise RobotError("URDF robots need the yourdfpy parser: pip install 'rakcd[urdf]'") from None
+    """The chain from link ``base`` to link ``tip`` of a URDF file (see module docstring): reads
+    the file (and ``joint_limits``) and builds it with :func:`urdf_from_text`."""
+    _yourdfpy()
     path = Path(path)
     if not path.is_file():
         raise RobotError(f"{path}: no such URDF file")
     try:
-        model = yourdfpy.URDF.load(str(path), build_scene_graph=False, build_collision_scene_graph=False,
-                                   load_meshes=False, load_collision_meshes=False)
-    except Exception as exc:  # yourdfpy raises ValueError, lxml errors, AttributeError on bad files
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
         raise RobotError(f"{path}: cannot read URDF: {exc}") from None
-    limits = _read_joint_limits(Path(joint_limits)) if joint_limits is not None else {}
-    return chain_from_urdf(model.robot, base, tip, str(path), limits, name)
+    limits_text = None
+    if joint_limits is not None:
+        try:
+            limits_text = Path(joint_limits).read_text()
+        except OSError as exc:
+            raise RobotError(f"{joint_limits}: cannot read joint limits: {exc.strerror}") from None
+    return urdf_from_text(text, str(path), base, tip, limits_text, str(joint_limits), name)
+
+
+def _yourdfpy():
+    try:
+        import yourdfpy
+    except ImportError:
+        raise RobotError("URDF robots need the yourdfpy parser: pip install 'rakcd[urdf]'") from None
+    return yourdfpy
+
+
+def urdf_from_text(text: str, source: str = "<urdf>", base: str | None = None, tip: str | None = None,
+                   joint_limits: str | None = None, limits_source: str = "<joint_limits>",
+                   name: str | None = None) -> SerialChain:
+    """The chain from link ``base`` to link ``tip`` of a URDF given as text (``joint_limits``: the
+    text of a ROS joint_limits.yaml, or None). Reads no file: meshes are not loaded."""
+    import io
+
+    yourdfpy = _yourdfpy()
+    try:
+        model = yourdfpy.URDF.load(io.BytesIO(text.encode("utf-8")), build_scene_graph=False,
+                                   build_collision_scene_graph=False, load_meshes=False,
+                                   load_collision_meshes=False)
+    except Exception as exc:  # yourdfpy raises ValueError, lxml errors, AttributeError on bad files
+        raise RobotError(f"{source}: cannot read URDF: {exc}") from None
+    limits = _joint_limits_from_text(joint_limits, limits_source) if joint_limits is not None else {}
+    return chain_from_urdf(model.robot, base, tip, source, limits, name)
 
 
 def _path_joints(robot, base: str | None, tip: str | None, source: str) -> tuple[list, str, str]:
@@ -144,14 +172,13 @@ def _urdf_limits(j, source: str) -> tuple[float, float, float]:
     return low, high, float(vel)
 
 
-def _read_joint_limits(path: Path) -> dict[str, dict[str, float]]:
-    """ROS joint_limits.yaml -> {joint: {max_velocity, max_acceleration, min_position, max_position}} (SI)."""
+def _joint_limits_from_text(text: str, path: str) -> dict[str, dict[str, float]]:
+    """ROS joint_limits.yaml text -> {joint: {max_velocity, max_acceleration, min_position,
+    max_position}} (SI); ``path`` names it in errors."""
     import yaml  # lazily, at load time only
 
     try:
-        doc = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise RobotError(f"{path}: cannot read joint limits: {exc.strerror}") from None
+        doc = yaml.safe_load(text)
     except (yaml.YAMLError, UnicodeDecodeError, ValueError) as exc:   # the problem and line, not the file's text
         mark = getattr(exc, "problem_mark", None)
         where = f" (line {mark.line + 1})" if mark is not None else ""

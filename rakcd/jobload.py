@@ -1,0 +1,47 @@
+"""Loading a job from disk: the shells' side of :mod:`rakcd.job` (the CLI, the benches, the tests).
+
+:func:`load_job` reads a ``.yaml`` / ``.yml`` job or a ``.csv`` of samples, and hands
+:func:`rakcd.job.parse_job` a reader of the files the job refers to (``samples: file:``, a
+``robot:`` DH ``.yaml`` or URDF and its ``joint_limits``), relative to the job file's folder. The
+parser itself reads nothing; the daemon gives it the files an upload carried instead
+(rakcd/daemon/jobfiles.py).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+from .job import MAX_JOB_BYTES, Job, JobError, parse_job, parse_samples_job
+
+
+def disk_reader(base_dir: Path | None) -> Callable[[str], str]:
+    """A ``files`` reader for :func:`rakcd.job.parse_job`: a reference as written in the job ->
+    the text of that file, relative to ``base_dir`` unless absolute (raises OSError)."""
+    def read(ref: str) -> str:
+        path = Path(ref)
+        if base_dir is not None and not path.is_absolute():
+            path = base_dir / path
+        try:
+            return path.read_text()
+        except UnicodeDecodeError:
+            raise OSError(f"{ref}: not a text file") from None
+    return read
+
+
+def load_job(path: str | Path, default_robot: str | None = None) -> Job:
+    """Load a job from a .yaml/.yml file or a .csv of samples (JobError names what is wrong)."""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        if size > MAX_JOB_BYTES:
+            raise JobError("", f"file too large ({size} bytes > {MAX_JOB_BYTES})", str(path))
+        text = path.read_text()
+    except OSError as exc:
+        raise JobError("", f"cannot read: {exc.strerror}", str(path)) from None
+    except UnicodeDecodeError:
+        raise JobError("", "not a text file", str(path)) from None
+    if path.suffix.lower() == ".csv":
+        return parse_samples_job(text, str(path), robot=default_robot or "puma562_extra_link")
+    return parse_job(text, str(path), base_dir=path.parent, default_robot=default_robot,
+                     files=disk_reader(path.parent))
