@@ -75,10 +75,12 @@ class LiveRun(SteppedRun):
     Never ``done``: it ends by ``stop`` (the daemon's stop ramp), ``estop`` or a fault.
     """
 
-    def __init__(self, plan: LivePlan, measured_filter_s: float = 0.05) -> None:
+    def __init__(self, plan: LivePlan, measured_filter_s: float = 0.05,
+                 clock: Any = time.monotonic_ns) -> None:
         from rakcd.controller import AdaptiveController
 
         self.plan = plan
+        self.clock = clock  # ns, the clock the service stamps commands with (tests: a fake)
         self.period = T = plan.period
         self.duration = math.inf
         self.posture = plan.posture
@@ -150,7 +152,7 @@ class LiveRun(SteppedRun):
                                        rotation_error(self.target[1], self.R_d)])
         if self.cycles % LOOKAHEAD_CYCLES == 0:
             self._look_ahead(jmap, pose_err)
-        out = core.step(time.monotonic_ns(), self.q_d if joint else self.q, jmap, self._w,
+        out = core.step(self.clock(), self.q_d if joint else self.q, jmap, self._w,
                         self._w_ahead, pose_err, rate)
         self.status, self.scale, self.seq = out.status, out.scale, out.cmd_seq
         if out.fresh and core.cmd is not None:
