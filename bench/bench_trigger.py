@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 from rakcd.job import load_job  # noqa: E402
 from rakcd.simulate import simulate  # noqa: E402
 
-#: the paper's maximum errors (section 4; ERRATA.md's table): mm for length rows, deg for angle rows.
+#: the paper's maximum errors (section 4; the table of docs/PAPER_NOTES.md): mm for length rows, deg for angle rows.
 #: Case B and Example 2 give one maximum over the position rows ("max 0.9 mm (x1)"): applied to each.
 PAPER = {
     "ex1_case_a_100ms": {"x": 1.0, "y": 0.7, "z": 0.6, "h": 1.05},

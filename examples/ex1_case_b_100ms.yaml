@@ -1,6 +1,6 @@
 # Example 1, Case B of Tarokh & Zuck (section 4.1.2): the same tip line and elbow height as Case A,
 # while wrist joint 4 is frozen at 45 deg (a failed motor). Both spare degrees of freedom are used
-# for augmentation (r_o = 0: no null-space criterion). Start joints per ERRATA.md (theta4 = 45 deg).
+# for augmentation (r_o = 0: no null-space criterion). Start joints per docs/PAPER_NOTES.md (theta4 = 45 deg).
 name: "Example 1, Case B (T_J = 100 ms)"
 robot: puma562_extra_link
 start_deg: [-45, -20, -5, 45, 50]

@@ -1,7 +1,7 @@
 # Example 2 of Tarokh & Zuck (section 4.2): the standard 6-joint PUMA tracks position and orientation
 # of its plate along a tilted spiral that becomes a 300 mm circle (eqs 45-47), holding an object
 # upward (final orientation (0, 0, 0)), and passes the wrist singularity repeatedly.
-# phi1 = -35 deg: the sign correction of ERRATA.md (as printed, the circle leaves the workspace).
+# phi1 = -35 deg: the sign correction of eq 45 (docs/PAPER_NOTES.md) (as printed, the circle leaves the workspace).
 name: "Example 2, spiral-circle with orientation (T_J = 100 ms)"
 robot: puma562
 start_deg: [0, 0, 0, 0, 30, 0]

@@ -1,7 +1,7 @@
 """The robust adaptive kinematic controller of Tarokh & Zuck (eqs 7, 10-14, 30-39).
 
 One call of :meth:`AdaptiveController.step` is one control cycle i (explicit reading of eq 33,
-ERRATA.md):
+docs/PAPER_NOTES.md):
 
 1. X_i = f(Theta_i) from this cycle's joints, E_i = X_d,i - X_i
 2. K_I,i = [(1 - sigma Tc/2) K_I,i-1 + alpha Tc/2 (E_i E_i^T + E_i-1 E_i-1^T)] / (1 + sigma Tc/2)   (32)

@@ -169,7 +169,7 @@ class JobRun(SteppedRun):
         """One cycle: X_d at the trajectory time, one controller step; returns the next joint set-point (rad).
 
         Measured mode: ``q_measured`` are the servo's measured joints. They arrive a cycle or two
-        late, and X computed from late joints destabilises the loop (ERRATA: a one-cycle lag doubles
+        late, and X computed from late joints destabilises the loop (docs/PAPER_NOTES.md: a one-cycle lag doubles
         the errors and makes T_J = never diverge). Give ``q_reference``, the set-point that
         measurement answers, and X is computed from Theta_i + D, D the measured deviation
         q_measured - q_reference low-passed with time constant ``measured_filter_s``: this cycle's

@@ -69,7 +69,7 @@ class SpiralCircle:
 
     p(t) = R2(phi2) R1(phi1) (r sin(2 pi t d / tau), r cos(2 pi t d / tau), 0),
     X_d(t) = X(0) + (p(t), q) g(4t) with g of eq 41 (tau = ``period``), q = X_o(inf) - X_o(0).
-    ``phi1`` carries the sign correction of ERRATA.md (default -35 deg).
+    ``phi1`` carries the sign correction of eq 45 (docs/PAPER_NOTES.md, Example 2; default -35 deg).
     """
 
     position_rows: list[int]

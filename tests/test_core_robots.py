@@ -1,4 +1,4 @@
-"""Robot models: the ERRATA reference values, the appendix vs the fast FK, the DH chain vs the appendix."""
+"""Robot models: the reference values of docs/PAPER_NOTES.md, the appendix vs the fast FK, the DH chain vs the appendix."""
 
 import math
 

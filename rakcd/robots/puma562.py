@@ -1,4 +1,4 @@
-"""PUMA 562 models of the paper's appendix (eqs 48-57, eq 49 corrected per ERRATA.md).
+"""PUMA 562 models of the paper's appendix (eqs 48-57, eq 49 corrected, docs/PAPER_NOTES.md).
 
 ``puma562``: the standard 6-joint arm, end frame = the mounting plate (eq 52, 54).
 ``puma562_extra_link``: Example 1's modified arm: joints 1-5 drive the tip of a 250 mm
@@ -72,7 +72,7 @@ def _puma_kinematics(q: np.ndarray, n: int, extra_link: bool) -> Kinematics:
     s4, c4 = math.sin(t3), math.cos(t3)
     s5, c5 = math.sin(t4), math.cos(t4)
     s6, c6 = math.sin(t5), math.cos(t5)
-    # R = Rz(t1) Ry(t23) Rz(t4) Ry(t5) Rz(t6) (ERRATA: equals eq 54); its columns give the axes.
+    # R = Rz(t1) Ry(t23) Rz(t4) Ry(t5) Rz(t6) (docs/PAPER_NOTES.md: equals eq 54); its columns give the axes.
     Rz1 = np.array([[c1, -s1, 0.0], [s1, c1, 0.0], [0.0, 0.0, 1.0]])
     Ry23 = np.array([[c23, 0.0, s23], [0.0, 1.0, 0.0], [-s23, 0.0, c23]])
     Rz4 = np.array([[c4, -s4, 0.0], [s4, c4, 0.0], [0.0, 0.0, 1.0]])

@@ -1,7 +1,7 @@
 """End-frame orientation task: the equivalent-axis vector phi = theta k (rad) of eqs 55-57.
 
 Jacobian: ``exact`` = d(phi)/dq = L(phi) J_w (L of :func:`rotvec_rate_matrix`), or ``geometric``
-= the angular-velocity Jacobian J_w itself (ERRATA: both track within 0.05 mm on Example 2).
+= the angular-velocity Jacobian J_w itself (docs/PAPER_NOTES.md: both track within 0.05 mm on Example 2).
 
 The paper's representation (job key ``representation: equivalent_axis``): the error phi_d - phi
 jumps by 2 pi where the rotation passes 180 deg and L(phi) is singular there, so a tool pointing
