@@ -23,7 +23,7 @@ _rakc() {
         words=("${COMP_WORDS[@]}"); cword=$COMP_CWORD
     fi
 
-    local commands="upload list jobs start stop estop hold resume reset movej status watch runs telemetry report sim demo jog teach"
+    local commands="upload list jobs start stop estop hold resume reset movej status watch runs telemetry report sim demo jog teach sweep"
     local common="--socket --instance -i --timeout --no-color --help -h"
 
     case "$prev" in
@@ -67,6 +67,8 @@ _rakc() {
         teach)     COMPREPLY=($(compgen -f -- "$cur" 2>/dev/null)); [[ "$cur" == -* ]] || return
                    opts="--force --move-speed-deg-s --min-leg-s --tool --speed-deg-s --speed-mm-s --hold" ;;
         sim)       COMPREPLY=($(compgen -f -- "$cur")); return ;;
+        sweep)     COMPREPLY=($(compgen -f -- "$cur" 2>/dev/null)); [[ "$cur" == -* ]] || return
+                   opts="--grid --mc --samples --seed --robot --workers --dask --out --json" ;;
         *)         opts="" ;;
     esac
 

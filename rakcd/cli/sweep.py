@@ -1,0 +1,244 @@
+"""`rakc sweep`: a grid or a Monte Carlo of offline runs of one job, on this machine or a Dask cluster.
+
+The points and the rows are rakcd/sweep.py (pure); here: the command line, the executors and the
+files. Each point is one ``rakcd.simulate.simulate`` of the job with the point's parameters
+(:func:`evaluate`, a module-level function, so a worker process imports it by name).
+
+- ``--workers N`` (default 1): joblib on this machine (loky processes; 1 runs in this process).
+- ``--dask ADDRESS``: the points go to a running Dask scheduler (``dask scheduler`` on one machine,
+  ``dask worker ADDRESS`` on each of the others, every one with rakcd installed), submitted as
+  futures and gathered as they complete; ``--dask local:N`` starts a local cluster of N worker
+  processes for the run (``local:0``: threads in this process).
+
+Progress (points done, failed, diverged, the elapsed time) goes to stderr while it runs. The
+table: CSV (``--out DIR``: sweep.csv, sweep.parquet when pyarrow is installed, summary.png) or
+JSON on stdout (``--json``); without either the CSV is printed. Exit status: 0 done (diverged
+points are results, not errors), 1 a local file, 2 usage (or the sweep extra missing), 5 every
+point failed to run.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator
+
+from rakcd.cli.common import ExitCode, LocalError, UsageError
+
+EXAMPLE = """\
+  $ rakc sweep examples/ex1_case_a_100ms.yaml --grid tj_ms=20,50,100,never --grid kp=0,10 --out sweep/
+  $ rakc sweep examples/ex1_case_a_100ms.yaml --mc perturb_deg=0:2 --mc start_offset_deg=0:5 --samples 40 \\
+        --workers 2 --out mc/
+  $ rakc sweep examples/ex1_case_a_100ms.yaml --grid tj_ms=50,100 --dask tcp://10.0.0.5:8786 --json
+  Axes (user units): kp k0 alpha sigma gamma tj_ms event_mm_s event_deg_s start_offset_deg
+  perturb_mm perturb_deg seed; --grid NAME=V1,V2,..., --mc NAME=LOW:HIGH with --samples N."""
+
+
+def register(add: Callable[..., argparse.ArgumentParser], parents: dict[str, argparse.ArgumentParser]) -> None:
+    sp = add("sweep", "run a grid or a Monte Carlo of offline simulations of a job (gains, T_J, "
+             "trigger thresholds, start poses, model error) and write one table", EXAMPLE, (), cmd_sweep)
+    sp.add_argument("job", metavar="JOB", help="job file (.yaml, or .csv of samples)")
+    sp.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...", help="a grid axis")
+    sp.add_argument("--mc", action="append", default=[], metavar="NAME=LOW:HIGH", help="a Monte Carlo axis (uniform)")
+    sp.add_argument("--samples", type=int, default=0, metavar="N", help="Monte Carlo draws (with --mc)")
+    sp.add_argument("--seed", type=int, default=0, help="seed of the Monte Carlo draws (default 0)")
+    sp.add_argument("--robot", help="robot for a CSV job (default puma562_extra_link)")
+    sp.add_argument("--workers", type=int, default=1, metavar="N", help="joblib processes on this machine (default 1)")
+    sp.add_argument("--dask", metavar="ADDRESS", help="a Dask scheduler (tcp://HOST:8786), or local:N")
+    sp.add_argument("--out", metavar="DIR", help="write sweep.csv, sweep.parquet (pyarrow) and summary.png to DIR")
+    sp.add_argument("--json", action="store_true", help="print the rows as JSON (a list) instead of CSV")
+
+
+def evaluate(job: Any, point: dict[str, float]) -> dict[str, Any]:
+    """One point of the sweep: its run offline, as a table row (rakcd.sweep.result_row)."""
+    import numpy as np
+
+    from rakcd.sweep import SweepError, failed_row, job_for, result_row
+    from rakcd.simulate import perturbed_robot, simulate
+
+    try:
+        pjob, theta0 = job_for(job, point)
+        plant = None
+        if point.get("perturb_mm") or point.get("perturb_deg"):
+            plant = perturbed_robot(job.robot, point.get("perturb_mm", 0.0), point.get("perturb_deg", 0.0),
+                                    int(point.get("seed", 0)))
+        with np.errstate(all="ignore"):           # a diverging point overflows on its way: a result
+            res = simulate(pjob, theta0, plant=plant)
+    except (SweepError, ValueError) as exc:
+        return failed_row(point, str(exc))
+    return result_row(point, res.summary)
+
+
+def run_local(job: Any, pts: list[dict], workers: int) -> Iterator[dict]:
+    """The rows as they complete, on this machine (joblib; ``workers`` 1: in this process)."""
+    if workers <= 1:
+        for p in pts:
+            yield evaluate(job, p)
+        return
+    from joblib import Parallel, delayed
+
+    try:
+        yield from Parallel(n_jobs=workers, return_as="generator_unordered")(delayed(evaluate)(job, p) for p in pts)
+    finally:                                       # loky keeps its workers for reuse: end them now
+        from joblib.externals.loky import get_reusable_executor
+        get_reusable_executor().shutdown(wait=True)
+
+
+def run_dask(job: Any, pts: list[dict], address: str) -> Iterator[dict]:
+    """The rows as they complete, on a Dask cluster (``local:N``: a local one for this run)."""
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if address.startswith("local:"):
+        n = int(address.split(":", 1)[1] or 1)
+        cluster = (LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None)
+                   if n == 0 else LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                               dashboard_address=None))
+        client = Client(cluster)
+    else:
+        client = Client(address)
+    try:
+        jf = client.scatter(job, broadcast=True)
+        futures = client.map(evaluate, [jf] * len(pts), pts, pure=False)
+        for fut in as_completed(futures):
+            yield fut.result()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _progress(rows: Iterable[dict], total: int, stream: Any = None) -> list[dict]:
+    """Collect the rows, one progress line per row on ``stream`` (stderr; redrawn on a terminal)."""
+    stream = sys.stderr if stream is None else stream
+    out: list[dict] = []
+    t0 = time.monotonic()
+    tty = stream.isatty()
+    for row in rows:
+        out.append(row)
+        bad = sum(1 for r in out if str(r.get("diverged_kind", "")).startswith("error"))
+        div = sum(1 for r in out if r.get("diverged")) - bad
+        line = (f"rakc sweep: {len(out)}/{total} points, {div} diverged, {bad} failed, "
+                f"{time.monotonic() - t0:.1f} s")
+        print(("\r" + line) if tty else line, end="" if tty else "\n", file=stream, flush=True)
+    if tty:
+        print(file=stream)
+    return out
+
+
+def _csv_text(rows: list[dict], cols: list[str]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=cols, extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: _fmt(r.get(k, "")) for k in cols})
+    return buf.getvalue()
+
+
+def _fmt(v: Any) -> Any:
+    if isinstance(v, float):
+        return "" if math.isnan(v) else f"{v:.6g}"
+    return v
+
+
+def write_out(rows: list[dict], cols: list[str], out: Path, axes: list[str]) -> list[Path]:
+    """sweep.csv, sweep.parquet (when pyarrow is installed) and summary.png in ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    files = [out / "sweep.csv"]
+    files[0].write_text(_csv_text(rows, cols))
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        pass
+    else:
+        table = pa.table({c: [_parquet_value(r.get(c)) for r in rows] for c in cols})
+        pq.write_table(table, out / "sweep.parquet")
+        files.append(out / "sweep.parquet")
+    fig = summary_plot(rows, axes, out / "summary.png")
+    if fig is not None:
+        files.append(fig)
+    return files
+
+
+def _parquet_value(v: Any) -> Any:
+    return None if v == "" else v
+
+
+def summary_plot(rows: list[dict], axes: list[str], path: Path) -> Path | None:
+    """The worst length error (mm, log scale) against each swept axis, diverged points in red."""
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    axes = [a for a in axes if a != "seed"] or ["point"]
+    fig, ax = plt.subplots(1, len(axes), figsize=(4.2 * len(axes), 3.6), squeeze=False)
+    for a, name in zip(ax[0], axes):
+        xs = [r.get(name, i) if name != "point" else i for i, r in enumerate(rows)]
+        ys = [r.get("max_mm", math.nan) for r in rows]
+        ok = [not r.get("diverged") for r in rows]
+        a.scatter([x for x, k in zip(xs, ok) if k], [y for y, k in zip(ys, ok) if k], s=18, label="tracked")
+        a.scatter([x for x, k in zip(xs, ok) if not k], [min(y, 1e4) if y == y else 1e4 for y, k in zip(ys, ok) if not k],
+                  s=18, c="tab:red", marker="x", label="diverged")
+        a.set_yscale("log")
+        a.set_xlabel(name + (" (0 = never)" if name == "tj_ms" else ""))
+        a.set_ylabel("max |e| of length rows (mm)")
+        a.grid(True, which="both", alpha=0.3)
+    ax[0][0].legend(fontsize=8)
+    fig.suptitle(f"rakc sweep: {len(rows)} points")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from rakcd.sweep import SweepError, columns, parse_axis, points
+
+    try:
+        grid = dict(parse_axis(s) for s in args.grid)
+        mc = dict(parse_axis(s, monte_carlo=True) for s in args.mc)
+        pts = points(grid, mc or None, args.samples, args.seed)
+    except SweepError as exc:
+        raise UsageError(str(exc)) from None
+    if args.workers < 1:
+        raise UsageError("--workers must be >= 1")
+    try:
+        if args.dask:
+            import dask.distributed  # noqa: F401
+        elif args.workers > 1:
+            import joblib  # noqa: F401
+    except ImportError as exc:
+        raise UsageError(f"{exc.name} is missing: install the sweep extra (pip install 'rakcd[sweep]')") from None
+    from rakcd.job import JobError, load_job
+
+    try:
+        job = load_job(args.job, default_robot=args.robot)
+    except (JobError, OSError) as exc:
+        raise LocalError(f"{args.job}: {exc}") from None
+    source = run_dask(job, pts, args.dask) if args.dask else run_local(job, pts, args.workers)
+    rows = _progress(source, len(pts))
+    order = {json.dumps(p, sort_keys=True): i for i, p in enumerate(pts)}
+    rows.sort(key=lambda r: order.get(json.dumps({k: r[k] for k in pts[0]}, sort_keys=True), 0) if pts[0] else 0)
+    cols = columns(rows)
+    if args.out:
+        try:
+            for f in write_out(rows, cols, Path(args.out), [a for a in cols if a in set(grid) | set(mc)]):
+                print(f, file=sys.stderr if args.json else sys.stdout)
+        except OSError as exc:
+            raise LocalError(f"cannot write {args.out}: {exc}") from None
+    if args.json:
+        print(json.dumps([{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()}
+                          for r in rows], indent=2))
+    elif not args.out:
+        sys.stdout.write(_csv_text(rows, cols))
+    if rows and all(str(r.get("diverged_kind", "")).startswith("error") for r in rows):
+        return ExitCode.FAULT
+    return ExitCode.OK
