@@ -14,20 +14,27 @@ from typing import Any
 from rakcd.cli.common import ExitCode, LocalError, _print_json
 
 EXAMPLE = """\
-  $ rakc replay last --state-dir /var/lib/rakcd/arm1
-  run r20261218T120000-001: 1762 cycles replayed (commanded feedback)
+  $ rakc replay last   # the newest job run (state dir: --state-dir, $RAKCD_STATE_DIR, -i NAME)
+  run r20261218T124153-004: 1500 cycles replayed (commanded feedback)
   set-points identical bit for bit
-  $ rakc -i arm1 replay r20261218T120000-001 --json | jq .identical
-  A record that differs names its first cycle (exit 1):
-  set-points differ: first at row 881 (cycle 7235), joint 2: recorded ... rad, replayed ... rad, diff -1e-09 rad (-5.73e-08 deg)
-  1 of 1762 cycles differ; max |diff| 1e-09 rad (5.73e-08 deg)"""
+  $ rakc replay last --json | jq .identical
+  true
+  # A record that differs names its first cycle and the difference (exit 1):
+  # set-points differ: first at row 881 (cycle 12721), joint 2: recorded 7.6452891007e-06 rad, ...
+  # 1 of 1762 cycles differ; max |diff| 1e-09 rad (5.73e-08 deg)"""
+
+
+#: the state directory when --state-dir is not given
+ENV_STATE_DIR = "RAKCD_STATE_DIR"
 
 
 def state_dir_of(args: argparse.Namespace) -> str:
-    """--state-dir, else the instance's (/var/lib/rakcd/NAME with -i NAME or $RAKCD_INSTANCE),
+    """--state-dir, else $RAKCD_STATE_DIR, else the instance's (/var/lib/rakcd/NAME with -i NAME or $RAKCD_INSTANCE),
     else the daemon's default ($STATE_DIRECTORY or /var/lib/rakcd)."""
     if getattr(args, "state_dir", None):
         return str(args.state_dir)
+    if os.environ.get(ENV_STATE_DIR):
+        return os.environ[ENV_STATE_DIR]
     inst = getattr(args, "instance", None) or os.environ.get("RAKCD_INSTANCE")
     if inst:
         return f"/var/lib/rakcd/{inst}"
@@ -61,5 +68,5 @@ def register(add: Any, parents: dict[str, argparse.ArgumentParser]) -> None:
     sp.add_argument("run_id", metavar="RUN", help="run id from 'rakc runs', or 'last' (the "
                     "newest job run)")
     sp.add_argument("--state-dir", metavar="DIR", default=None,
-                    help="the daemon's state directory (default /var/lib/rakcd/NAME with -i "
-                    "NAME, else $STATE_DIRECTORY or /var/lib/rakcd)")
+                    help="the daemon's state directory (default $RAKCD_STATE_DIR, else "
+                    "/var/lib/rakcd/NAME with -i NAME, else $STATE_DIRECTORY or /var/lib/rakcd)")
