@@ -98,9 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # argparse usage error / --help
         return int(exc.code or 0) if isinstance(exc.code, int) else EXIT_CONFIG
     if ns.check_config:
-        d = cfg.as_dict()
-        d.pop("config_file", None)
-        print(yaml.safe_dump(d, sort_keys=False), end="")
+        print(check_config_text(cfg), end="")
         return EXIT_OK
     listener = _setup_logging(cfg.log_level)
     log = logging.getLogger("rakcd")
@@ -108,6 +106,28 @@ def main(argv: list[str] | None = None) -> int:
         return _run(cfg, log)
     finally:
         listener.stop()
+
+
+class _OctalMode(int):
+    """A file mode, written as YAML's octal integer (0660), which reads back as the same number."""
+
+
+class _CheckDumper(yaml.SafeDumper):
+    pass
+
+
+_CheckDumper.add_representer(
+    _OctalMode, lambda dumper, v: dumper.represent_scalar("tag:yaml.org,2002:int", f"0{int(v):03o}"))
+
+
+def check_config_text(cfg) -> str:
+    """--check-config's output: the effective settings as YAML a config file can take back
+    (socket_mode in octal, 0660, not 432)."""
+    d = cfg.as_dict()
+    d.pop("config_file", None)
+    if isinstance(d.get("socket_mode"), int):
+        d["socket_mode"] = _OctalMode(d["socket_mode"])
+    return yaml.dump(d, Dumper=_CheckDumper, sort_keys=False)
 
 
 def _run(cfg, log: logging.Logger) -> int:
