@@ -16,7 +16,8 @@ Each cycle :meth:`LiveCore.step` turns the latest command into a target velocity
 command's space (n joint rates, or the 6 twist rows), then
 
 1. **timeout**: no new command for ``timeout_s`` -> ``u = 0`` (status ``COMMAND_TIMEOUT``);
-2. **singularity**: below ``w_slow`` the speed scales linearly down to 0 at ``w_halt``
+2. **singularity**: below ``w_slow`` the speed scales linearly down (to at least 10 %) toward
+   ``w_halt``, where it halts
    (``w`` the manipulability sqrt(det J J^T) the controller computes, eq 38), but only
    while the motion lowers it (``w_ahead < w``): moving out of a singularity is never slowed;
 3. **joint bounds**: each joint moving toward a limit may go at most sqrt(2 a_b d) (d its
@@ -44,6 +45,10 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 
 import numpy as np
+
+
+#: the smallest speed scale while decelerating for a singularity (then the halt at w_halt)
+SINGULAR_CREEP = 0.1
 
 
 class LiveStatus(IntEnum):
@@ -233,7 +238,9 @@ class LiveCore:
         if math.isfinite(w) and math.isfinite(w_ahead) and w_ahead < w and w < lim.w_slow:
             if w <= lim.w_halt:
                 return 0.0, LiveStatus.HALT_FOR_SINGULARITY
-            scale = (w - lim.w_halt) / (lim.w_slow - lim.w_halt)
+            # linear to w_halt, with a floor so that w_halt is reached (a scale going to 0
+            # with the distance would only approach it) and the halt is said
+            scale = max(SINGULAR_CREEP, (w - lim.w_halt) / (lim.w_slow - lim.w_halt))
             why = LiveStatus.DECELERATE_FOR_SINGULARITY
         if jmap is None:
             return scale, why
