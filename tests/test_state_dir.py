@@ -45,7 +45,8 @@ def _run(tb: Testbed, run_id: str) -> dict:
 
 def test_a_second_daemon_on_the_same_state_dir_is_refused(tmp_path: Path) -> None:
     with Testbed(sim_args=[START], base_dir=tmp_path) as tb:
-        run_id = tb.call("movej", joints_deg=[-40, -20, -5, 0, 50, 0], duration_s=2.0)["run_id"]
+        # 10 s: the second daemon's start-up must fall within the run on a loaded host too
+        run_id = tb.call("movej", joints_deg=[-40, -20, -5, 0, 50, 0], duration_s=10.0)["run_id"]
         p = subprocess.run([sys.executable, "-m", "rakcd.daemon.main", "--port",
                             str(tmp_path / "nope"), "--socket", str(tmp_path / "other.sock"),
                             "--state-dir", tb.state_dir], capture_output=True, text=True,
@@ -55,8 +56,10 @@ def test_a_second_daemon_on_the_same_state_dir_is_refused(tmp_path: Path) -> Non
         rec = Store.__new__(Store)      # read the record without taking the lock
         rec.runs_dir = Path(tb.state_dir) / "runs"
         assert rec.read_run_meta(run_id)["outcome"] == "running"   # not marked interrupted
+        assert tb.status()["run"]["run_id"] == run_id               # and still going
+        tb.call("stop")
         assert _wait_idle(tb)["state"] == "IDLE"
-        assert _run(tb, run_id)["outcome"] == "completed"
+        assert _run(tb, run_id)["outcome"] == "stopped"
 
 
 def test_planted_symlinks_are_not_followed_and_files_are_0640(tmp_path: Path) -> None:
