@@ -106,7 +106,7 @@ def test_a_7_joint_urdf_arm_runs_a_job_through_the_daemon_and_the_emulator(tmp_p
         from rakcd.client import Client
 
         with Client(tb.socket) as c:
-            c.live_start()
+            c.live_start(job_id=up["result"]["job_id"])  # the job's tasks and controller
             import time
 
             t_end = time.monotonic() + 1.0

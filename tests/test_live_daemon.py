@@ -18,18 +18,34 @@ from pathlib import Path
 import pytest
 
 from lineproxy import match_setpoints, read_record, sequence_faults, telemetry_q_cmd
+from sharedbench import SharedBench
 from rakcd.client import Client, RequestRefused
 from rakcd.testing.testbed import Testbed
 
 pytestmark = pytest.mark.e2e
 
 START = "--start-deg=-45,-20,-5,0,50,0"  # the paper's Case A start: far from singularities
+HOME = [-45.0, -20.0, -5.0, 0.0, 50.0, 0.0]
 #: the issue's 30 s stream; RAKCD_LIVE_TEST_S shortens it on a loaded machine (say so when used)
 STREAM_S = float(os.environ.get("RAKCD_LIVE_TEST_S", "30"))
 RATE_HZ = 100.0
 RADIUS_MM = 30.0
 LAP_S = 6.0
 PUMA_ACCEL = math.radians(1000.0)  # rad/s^2, joints 1-3 (the smallest of the PUMA's limits)
+
+
+@pytest.fixture(scope="module")
+def _live_bench(tmp_path_factory):
+    base = tmp_path_factory.mktemp("live-bench")
+    shared = SharedBench(lambda: Testbed(sim_args=[START], base_dir=base), HOME)
+    yield shared
+    shared.close()
+
+
+@pytest.fixture
+def bench(_live_bench: SharedBench) -> Testbed:
+    """The module's bench (no record), reset: IDLE, no job, the arm at HOME."""
+    return _live_bench.get()
 
 
 def _telemetry(tb: Testbed, run_id: str) -> tuple[list[str], list[list]]:
@@ -146,72 +162,91 @@ def test_live_stream_from_the_python_client_then_the_timeout_halts_smoothly(tmp_
           f"error at <= {math.degrees(crawl):.2f} deg/s after the halt")
 
 
-def test_live_joint_jog_and_pose_target(tmp_path: Path) -> None:
-    with Testbed(sim_args=[START], base_dir=tmp_path) as tb:
-        with Client(tb.socket) as c:
-            c.live_start()
-            q0 = c.status()["joints_deg"]
-            t_end = time.monotonic() + 1.0
-            while time.monotonic() < t_end:
-                c.live(joints_deg_s=[20, 0, 0, 0, 0, -20])
-                time.sleep(0.01)
-            st = c.wait_state("MOVING", timeout=1)
-            time.sleep(0.5)
-            q1 = c.status()["joints_deg"]
-            # 1 s of commands at 20 deg/s, and the timeout's 0.2 s before the halt
-            assert q1[0] - q0[0] == pytest.approx(24.0, abs=3.0)
-            assert q1[5] - q0[5] == pytest.approx(-24.0, abs=3.0)
-            assert abs(q1[1] - q0[1]) < 0.1
-            # a pose target 20 mm below the current tool position, same orientation
-            rid = st["run"]["run_id"]
-            cols, rows = _telemetry(tb, rid)
-            x = [float(rows[-1][cols.index(f"x_{k}")]) for k in range(1, 7)]
-            target = dict(position_mm=[x[0] * 1e3, x[1] * 1e3, x[2] * 1e3 - 20.0],
-                          rotvec_deg=[math.degrees(v) for v in x[3:]])
-            t_end = time.monotonic() + 2.5
+ELBOW_JOB = """\
+name: not a tool pose
+tasks:
+  - {type: position}
+  - {type: elbow_height}
+trajectory:
+  - {type: cycloidal, rows: [x], by: [10], duration_s: 1}
+duration_s: 1.5
+"""
+
+
+def test_live_joint_jog_and_pose_target(bench: Testbed) -> None:
+    tb = bench
+    with Client(tb.socket, timeout=60.0) as c:  # the upload's offline check (loaded host)
+        job = c.upload(content=ELBOW_JOB, name="elbow.yaml")
+        with pytest.raises(RequestRefused) as exc:  # live mode tracks the tool's pose
+            c.live_start(job_id=job["job_id"])
+        assert exc.value.code == "REJECTED" and "orientation" in exc.value.message
+        c.live_start()
+        q0 = c.status()["joints_deg"]
+        t_end = time.monotonic() + 1.0
+        while time.monotonic() < t_end:
+            c.live(joints_deg_s=[20, 0, 0, 0, 0, -20])
+            time.sleep(0.01)
+        st = c.wait_state("MOVING", timeout=1)
+        time.sleep(0.5)
+        q1 = c.status()["joints_deg"]
+        # 1 s of commands at 20 deg/s, and the timeout's 0.2 s before the halt
+        assert q1[0] - q0[0] == pytest.approx(24.0, abs=3.0)
+        assert q1[5] - q0[5] == pytest.approx(-24.0, abs=3.0)
+        assert abs(q1[1] - q0[1]) < 0.1
+        # a pose target 20 mm below the current tool position, same orientation
+        rid = st["run"]["run_id"]
+        cols, rows = _telemetry(tb, rid)
+        x = [float(rows[-1][cols.index(f"x_{k}")]) for k in range(1, 7)]
+        target = dict(position_mm=[x[0] * 1e3, x[1] * 1e3, x[2] * 1e3 - 20.0],
+                      rotvec_deg=[math.degrees(v) for v in x[3:]])
+        t_end = time.monotonic() + 2.5
+        try:
             while time.monotonic() < t_end:
                 res = c.live(**target)
                 time.sleep(0.01)
-            assert res["mode"] == "POSE" and res["status"] == "NO_WARNING", res
-            time.sleep(0.1)  # the last rows drained
-            cols, rows = _telemetry(tb, rid)
-            zd = float(rows[-1][cols.index("xd_3")])  # the desired pose reached the target,
-            z = float(rows[-1][cols.index("x_3")])    # the arm within its tracking error
-            assert zd == pytest.approx(x[2] - 0.020, abs=0.02e-3)
-            assert z == pytest.approx(x[2] - 0.020, abs=0.5e-3)
-            for k in (1, 2):
-                assert float(rows[-1][cols.index(f"xd_{k}")]) == pytest.approx(x[k - 1], abs=0.02e-3)
-            c.stop()
-            assert c.wait_idle()["cause"] == "STOPPED"
+        except RequestRefused as exc:  # a fault: say which
+            time.sleep(1.0)
+            raise AssertionError(f"{exc}; fault {tb.status()['fault']}") from None
+        assert res["mode"] == "POSE" and res["status"] == "NO_WARNING", res
+        time.sleep(0.1)  # the last rows drained
+        cols, rows = _telemetry(tb, rid)
+        zd = float(rows[-1][cols.index("xd_3")])  # the desired pose reached the target,
+        z = float(rows[-1][cols.index("x_3")])    # the arm within its tracking error
+        assert zd == pytest.approx(x[2] - 0.020, abs=0.02e-3)
+        assert z == pytest.approx(x[2] - 0.020, abs=0.5e-3)
+        for k in (1, 2):
+            assert float(rows[-1][cols.index(f"xd_{k}")]) == pytest.approx(x[k - 1], abs=0.02e-3)
+        c.stop()
+        assert c.wait_idle()["cause"] == "STOPPED"
 
 
-def test_live_jog_stops_at_the_joint_bound_then_hold_resume_stop(tmp_path: Path) -> None:
+def test_live_jog_stops_at_the_joint_bound_then_hold_resume_stop(bench: Testbed) -> None:
     """A jog of joint 5 toward its +100 deg limit slows (DECELERATE_FOR_JOINT_BOUND) and halts
     2 deg before it (JOINT_BOUND), never a fault; hold / resume / stop act as on a job."""
-    with Testbed(sim_args=[START], base_dir=tmp_path) as tb:
-        with Client(tb.socket) as c:
-            c.live_start()
-            seen = set()
-            t_end = time.monotonic() + 3.0
-            try:
-                while time.monotonic() < t_end:
-                    seen.add(c.live(joints_deg_s=[0, 0, 0, 0, 40, 0])["status"])
-                    time.sleep(0.01)
-            except RequestRefused as exc:  # a fault mid-jog: say which
-                time.sleep(1.0)
-                raise AssertionError(f"{exc}; fault {tb.status()['fault']}; {seen}\n"
-                                     f"{tb.rakcd_log()[-1500:]}") from None
-            st = c.status()
-            assert st["state"] == "MOVING" and st["fault"] is None, st
-            assert {"DECELERATE_FOR_JOINT_BOUND", "JOINT_BOUND"} <= seen, seen
-            assert st["run"]["live"]["status"] in ("JOINT_BOUND", "COMMAND_TIMEOUT"), st["run"]
-            assert 97.0 < st["joints_deg"][4] <= 98.05, st["joints_deg"]
-            assert c.hold()["state"] == "HELD"
-            c.wait_state("HELD", timeout=2)
-            assert c.resume()["state"] == "MOVING"
-            c.live(joints_deg_s=[0, 0, 0, 0, -10, 0])  # away from the bound: allowed
-            time.sleep(0.05)
-            assert c.live(joints_deg_s=[0, 0, 0, 0, -10, 0])["status"] in ("NO_WARNING", "STOPPING")
-            c.stop()
-            st = c.wait_idle()
-            assert st["state"] == "IDLE" and st["cause"] == "STOPPED", st
+    tb = bench
+    with Client(tb.socket) as c:
+        c.live_start()
+        seen = set()
+        t_end = time.monotonic() + 3.0
+        try:
+            while time.monotonic() < t_end:
+                seen.add(c.live(joints_deg_s=[0, 0, 0, 0, 40, 0])["status"])
+                time.sleep(0.01)
+        except RequestRefused as exc:  # a fault mid-jog: say which
+            time.sleep(1.0)
+            raise AssertionError(f"{exc}; fault {tb.status()['fault']}; {seen}\n"
+                                 f"{tb.rakcd_log()[-1500:]}") from None
+        st = c.status()
+        assert st["state"] == "MOVING" and st["fault"] is None, st
+        assert {"DECELERATE_FOR_JOINT_BOUND", "JOINT_BOUND"} <= seen, seen
+        assert st["run"]["live"]["status"] in ("JOINT_BOUND", "COMMAND_TIMEOUT"), st["run"]
+        assert 97.0 < st["joints_deg"][4] <= 98.05, st["joints_deg"]
+        assert c.hold()["state"] == "HELD"
+        c.wait_state("HELD", timeout=2)
+        assert c.resume()["state"] == "MOVING"
+        c.live(joints_deg_s=[0, 0, 0, 0, -10, 0])  # away from the bound: allowed
+        time.sleep(0.05)
+        assert c.live(joints_deg_s=[0, 0, 0, 0, -10, 0])["status"] in ("NO_WARNING", "STOPPING")
+        c.stop()
+        st = c.wait_idle()
+        assert st["state"] == "IDLE" and st["cause"] == "STOPPED", st
