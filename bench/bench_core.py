@@ -9,7 +9,8 @@
    count as the other cycles). A noise-floor row times a fixed pure-Python workload of about the same
    median in the same loop: what this machine adds to any code of that length.
 2. Offline (``JobRun.step``, X_d evaluated in blocks of 512): the paper's t2 / t100 / t_inf ratios,
-   the baseline, and ``rakc sim``'s cost (full diagnostics, numpy backend) with its real-time factor.
+   the baseline, and ``rakc sim``'s cost with full diagnostics next to the plain step: the compiled
+   whole run (rakcd/simfast.py), the numpy reference, and the whole ``rakc sim`` process.
 3. The update alone: the tasks' numpy Jacobian against rakcd/jacobian.py, numpy det + solve against
    a hand Cholesky on Python floats (the candidate not taken), and the compiled update kernel.
 
@@ -179,6 +180,35 @@ def offline(job, diagnostics: str, repeat: int) -> tuple[np.ndarray, float, int]
     return np.array(times) * 1e6, wall, cycles
 
 
+def rakc_sim_speed(job, repeat: int) -> list[tuple[str, float]]:
+    """``rakc sim``'s cost on ``job`` (full diagnostics): the compiled whole run (rakcd/simfast.py)
+    and the numpy reference stepped cycle by cycle, in this process (median of ``repeat`` + 2 runs,
+    the compiled code loaded by a first one), then the whole ``rakc sim`` process (import, job,
+    the compiled code's load from its cache, the run, the table; median of 3)."""
+    import statistics
+    import subprocess
+
+    rows = []
+    for label, fast in (("rakc sim, compiled whole run + diagnostics (in process)", True),
+                        ("rakc sim, numpy reference + diagnostics (in process)", False)):
+        simulate(job, fast=fast)
+        walls = []
+        for _ in range(repeat + 2 if fast else 1):
+            t0 = time.perf_counter()
+            simulate(job, fast=fast)
+            walls.append(time.perf_counter() - t0)
+        rows.append((label, statistics.median(walls)))
+    exe = Path(sys.executable).with_name("rakc")
+    walls = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        subprocess.run([str(exe), "sim", str(ROOT / "examples" / "ex1_case_a_100ms.yaml")], check=True,
+                       capture_output=True)
+        walls.append(time.perf_counter() - t0)
+    rows.append(("whole `rakc sim examples/ex1_case_a_100ms.yaml` process", statistics.median(walls)))
+    return rows
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeat", type=int, default=3, help="runs of 3 s (1500 cycles) per variant")
@@ -221,15 +251,16 @@ def main() -> int:
         us, wall, cyc = offline(job, diag, args.repeat)
         med[(diag, "baseline")] = np.median(us)
         print(f"{'baseline (K = kI, pinv/cycle), ' + diag:<42} {stats(us)} {cyc * period / wall:>9.1f}x")
-    t0 = time.perf_counter()
-    simulate(base)
-    sim_wall = time.perf_counter() - t0
-    print(f"rakc sim's simulate() on Case A (full diagnostics): {sim_wall:.3f} s = {base.duration / sim_wall:.1f}x real time")
+    sim_rows = rakc_sim_speed(base, args.repeat)
     print()
     print(f"ratios (median, diagnostics off): t2/t100 = {med[('off', 0.002)] / med[('off', 0.1)]:.2f}, "
           f"t_inf/t100 = {med[('off', None)] / med[('off', 0.1)]:.2f}, baseline/t100 = {med[('off', 'baseline')] / med[('off', 0.1)]:.2f}"
           f"  (paper, 1992 Sun: t2/t100 = 6.1, t_inf/t100 = 0.94)")
     print(f"full diagnostics cost: {med[('full', 0.1)] / med[('off', 0.1)]:.2f}x the plain step at T_J = 100 ms")
+    plain = med[('off', 0.1)] * 1e-6 * round(base.duration / period)
+    for label, wall in sim_rows:
+        print(f"  {label:<58} {wall * 1e3:>8.1f} ms  {base.duration / wall:>7.0f}x real time  "
+              f"({wall / plain:.2f}x the plain step's run)")
     print()
     update_variants()
     return 0
