@@ -123,8 +123,10 @@ def test_a_killed_gate_is_started_again_and_requests_are_served(tmp_path: Path) 
             time.sleep(0.1)
         assert new is not None and new != pid, "the gate was not started again"
         assert _ask(tb.socket, b'{"id": 1, "cmd": "stop"}\n')["ok"]
-        assert tb.status()["state"] == "IDLE"
+        st = tb.status()
+        assert st["state"] == "IDLE"
         assert "starting it again" in tb.rakcd_log()
+        assert st["gate"]["pid"] == new and st["gate"]["restarts"] == 1, st["gate"]
 
 
 def test_requests_on_a_gate_connection_go_on_to_the_service(tmp_path: Path) -> None:
@@ -138,6 +140,9 @@ def test_requests_on_a_gate_connection_go_on_to_the_service(tmp_path: Path) -> N
         assert second["id"] == 2 and second["ok"] and "state" in second["result"], second
         r = c.request("hold")
         assert not r["ok"] and r["error"]["code"] == "BAD_STATE", r   # nothing moves
+        gate = tb.wait_until(lambda s: s["gate"]["served"] >= 1, timeout=10,
+                             what="the gate's counters")["gate"]
+        assert gate["handed_over"] >= 1 and gate["scheduling"], gate
 
 
 def test_without_the_gate_the_service_serves_stop_itself(tmp_path: Path) -> None:
@@ -145,3 +150,4 @@ def test_without_the_gate_the_service_serves_stop_itself(tmp_path: Path) -> None
         assert _ask(tb.socket, b'{"id": 1, "cmd": "stop"}\n')["ok"]
         with pytest.raises(AssertionError):
             _gate_pid(tb.rakcd.pid)
+        assert tb.status()["gate"] is None

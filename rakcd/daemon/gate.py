@@ -46,6 +46,8 @@ PEEK_BYTES = 4096
 HANDOFF_S = 0.2
 #: the loop answers within a period or two; beyond this the service takes the request
 LOOP_REPLY_S = 2.0
+#: seconds between the counters sent to the service (when they changed)
+STATS_S = 1.0
 #: longest id echoed by the fast path (others: the service)
 MAX_ID_CHARS = 128
 
@@ -116,7 +118,12 @@ class Gate:
     # ------------------------------------------------------------------ the loop
 
     def run(self) -> None:
+        said, said_at = (0, 0), time.monotonic()
         while True:
+            now = time.monotonic()
+            if now - said_at >= STATS_S and (self.served, self.handed) != said:
+                said, said_at = (self.served, self.handed), now
+                self._tell({"op": "stats", "served": self.served, "handed": self.handed})
             for key, _ in self.sel.select(self._timeout()):
                 what = key.data
                 if what == "listen":
@@ -130,13 +137,19 @@ class Gate:
                     self._readable(what)
             self._expire(time.monotonic())
 
+    def _tell(self, msg: dict[str, Any]) -> None:
+        try:
+            self.service.send(pickle.dumps(msg))
+        except OSError:
+            pass                          # the service is gone: we exit on its EOF
+
     def _timeout(self) -> float:
         if not self.conns:
-            return 1.0
+            return STATS_S
         now = time.monotonic()
         nxt = min((c.ask[3] + LOOP_REPLY_S) if c.ask else (c.since + HANDOFF_S)
                   for c in self.conns.values())
-        return max(0.0, min(1.0, nxt - now))
+        return max(0.0, min(STATS_S, nxt - now))
 
     def _accept(self) -> None:
         for _ in range(64):

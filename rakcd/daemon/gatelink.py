@@ -44,6 +44,8 @@ class GateLink:
         self._lock = threading.Lock()
         self.cpus: list[int] = []
         self.info: dict[str, Any] = {}
+        self.served = self.handed = 0       # this gate's, reported once a second
+        self.restarts = 0
 
     # ------------------------------------------------------------------ the loop's pair
 
@@ -125,10 +127,19 @@ class GateLink:
             if self._chan is not None:
                 self._chan.close()
             self._chan, self.proc = None, None
+        self.restarts += 1
+        self.served = self.handed = 0
         try:
             self._spawn()
         except (OSError, RuntimeError) as exc:
             log.error("cannot start the gate again: %s", exc)
+
+    def status(self) -> dict[str, Any]:
+        """For ``status``: the gate's pid, scheduling and counters (docs/SOCKET.md)."""
+        p = self.proc
+        return {"pid": p.pid if p is not None and p.poll() is None else None,
+                "scheduling": self.info.get("rt"), "served": self.served,
+                "handed_over": self.handed, "restarts": self.restarts}
 
     def _receive(self) -> None:
         """Connections handed over by the gate -> ``adopt``."""
@@ -151,6 +162,8 @@ class GateLink:
                 self._closing.wait(0.1)
                 continue
             msg = pickle.loads(data)      # the gate: this program, a private socket pair
+            if msg.get("op") == "stats":
+                self.served, self.handed = int(msg["served"]), int(msg["handed"])
             if msg.get("op") == "conn" and fds:
                 conn = socket.socket(fileno=fds[0])
                 for fd in fds[1:]:

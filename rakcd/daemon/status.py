@@ -92,4 +92,6 @@ class StatusView:
         }
         if with_loop:
             out["loop"] = self.loop_stats()
+        gate = getattr(self, "gate", None)   # stop / hold / estop served apart (gatelink.py)
+        out["gate"] = gate.status() if gate is not None and gate.proc is not None else None
         return out
