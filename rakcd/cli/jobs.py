@@ -202,14 +202,18 @@ def cmd_jobs(args: argparse.Namespace) -> int:
     return ExitCode.OK
 
 
-def cmd_start(args: argparse.Namespace) -> int:
-    res = _request(args, "start", job_id=_job_id_arg(args.job_id))
+def _started(args: argparse.Namespace, res: dict[str, Any]) -> int:
+    """A run was started (start, movej): its id (or the answer as JSON), then --follow."""
     if args.json and not args.follow:
         _print_json(res)
         return ExitCode.OK
     if not args.json:
         print(res.get("run_id"))
     return _follow(args, res.get("run_id")) if args.follow else ExitCode.OK
+
+
+def cmd_start(args: argparse.Namespace) -> int:
+    return _started(args, _request(args, "start", job_id=_job_id_arg(args.job_id)))
 
 
 def _simple(cmd: str) -> Callable[[argparse.Namespace], int]:
@@ -228,12 +232,7 @@ def cmd_movej(args: argparse.Namespace) -> int:
             raise UsageError(f"movej: joint angle {v} is not a finite number of degrees")
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise UsageError(f"movej: --duration must be a positive number of seconds, not {args.duration}")
-    res = _request(args, "movej", joints_deg=list(args.joints_deg), duration_s=args.duration)
-    if args.json and not args.follow:
-        _print_json(res)
-        return ExitCode.OK
-    if not args.json:
-        print(res.get("run_id"))
-    return _follow(args, res.get("run_id")) if args.follow else ExitCode.OK
+    return _started(args, _request(args, "movej", joints_deg=list(args.joints_deg),
+                                   duration_s=args.duration))
 
 
