@@ -66,7 +66,10 @@ def run_once(ns: argparse.Namespace) -> tuple[dict, list[float], int]:
             try:
                 n = stream(c, ns.seconds, ns.rate)
             except RequestRefused:
-                st = c.status()
+                try:
+                    st = c.status()
+                except RequestRefused:  # the other pipelined answers, read: ask again
+                    st = c.status()
                 raise RuntimeError(f"fault during the stream: {st.get('fault')}") from None
             time.sleep(0.1)
             loop = c.status()["loop"]
