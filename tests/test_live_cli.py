@@ -16,8 +16,24 @@ import pytest
 
 from rakcd.cli.teach import teach_job
 from rakcd.testing.testbed import Testbed, stop_process
+from sharedbench import SharedBench
 
 START = "--start-deg=-45,-20,-5,0,50,0"
+HOME = [-45.0, -20.0, -5.0, 0.0, 50.0, 0.0]
+
+
+@pytest.fixture(scope="module")
+def _cli_bench(tmp_path_factory):
+    base = tmp_path_factory.mktemp("live-cli")
+    shared = SharedBench(lambda: Testbed(sim_args=[START], base_dir=base), HOME)
+    yield shared
+    shared.close()
+
+
+@pytest.fixture
+def bench(_cli_bench: SharedBench) -> Testbed:
+    """The module's bench, reset: IDLE, no job, the arm at HOME."""
+    return _cli_bench.get()
 
 
 class Terminal:
@@ -81,65 +97,67 @@ def _status_lines(text: str) -> list[str]:
     return [s for s in re.split(r"[\r\n]", text.replace("\x1b[K", "")) if s.startswith("jog ")]
 
 
-def test_jog_on_a_pty_moves_joint_1_and_shows_the_live_status(tmp_path: Path) -> None:
-    with Testbed(sim_args=[START], base_dir=tmp_path) as tb:
-        q0 = tb.status()["joints_deg"]
-        term = Terminal(tb.socket, "jog", "--speed-deg-s", "10")
-        try:
-            term.wait_for("live mode (run")
-            term.wait_for("NO_WARNING")
-            term.hold_key(b"q", 1.0)  # joint 1 + at 10 deg/s for ~1 s
-            text = term.read(1.0)     # released: the jog stops within --hold (0.6 s)
-            q1 = tb.status()["joints_deg"]
-            term.type(b"x")
-            code = term.close()
-        finally:
-            if term.proc.poll() is None:
-                stop_process(term.proc)
-        lines = _status_lines(term.out.decode(errors="replace"))
-        assert any("| j1+ |" in s and "NO_WARNING" in s for s in lines), lines[-5:]
-        assert code == 0, term.out[-1000:]
-        assert 6.0 < q1[0] - q0[0] < 17.0, (q0, q1)
-        assert all(abs(a - b) < 0.05 for a, b in zip(q1[1:], q0[1:]))
-        st = tb.status()
-        assert st["state"] == "IDLE" and st["cause"] == "STOPPED", st
-        assert "stopped: state IDLE" in text + term.out.decode(errors="replace")
+@pytest.mark.e2e
+def test_jog_on_a_pty_moves_joint_1_and_shows_the_live_status(bench: Testbed) -> None:
+    tb = bench
+    q0 = tb.status()["joints_deg"]
+    term = Terminal(tb.socket, "jog", "--speed-deg-s", "10")
+    try:
+        term.wait_for("live mode (run")
+        term.wait_for("NO_WARNING")
+        term.hold_key(b"q", 1.0)  # joint 1 + at 10 deg/s for ~1 s
+        text = term.read(1.0)     # released: the jog stops within --hold (0.6 s)
+        q1 = tb.status()["joints_deg"]
+        term.type(b"x")
+        code = term.close()
+    finally:
+        if term.proc.poll() is None:
+            stop_process(term.proc)
+    lines = _status_lines(term.out.decode(errors="replace"))
+    assert any("| j1+ |" in s and "NO_WARNING" in s for s in lines), lines[-5:]
+    assert code == 0, term.out[-1000:]
+    assert 8.0 < q1[0] - q0[0] < 20.0, (q0, q1)  # ~1 s of keys + the 0.6 s --hold at 10 deg/s
+    assert all(abs(a - b) < 0.05 for a, b in zip(q1[1:], q0[1:]))
+    st = tb.status()
+    assert st["state"] == "IDLE" and st["cause"] == "STOPPED", st
+    assert "stopped: state IDLE" in text + term.out.decode(errors="replace")
 
 
-def test_teach_on_a_pty_writes_a_job_that_uploads_and_runs(tmp_path: Path) -> None:
+@pytest.mark.e2e
+def test_teach_on_a_pty_writes_a_job_that_uploads_and_runs(bench: Testbed, tmp_path: Path) -> None:
     job = tmp_path / "taught.yaml"
-    with Testbed(sim_args=[START], base_dir=tmp_path) as tb:
-        term = Terminal(tb.socket, "teach", str(job), "--speed-deg-s", "20")
-        try:
-            term.wait_for("NO_WARNING")
-            term.hold_key(b"w", 0.8)   # joint 2 +
-            term.read(1.0)
-            term.type(b"p")
-            term.wait_for("waypoint 1")
-            term.hold_key(b"y", 0.8)   # joint 6 +
-            term.read(1.0)
-            term.type(b"p")
-            term.wait_for("waypoint 2")
-            taught = tb.status()["joints_deg"]
-            term.type(b"x")
-            code = term.close()
-        finally:
-            if term.proc.poll() is None:
-                stop_process(term.proc)
-        assert code == 0, term.out[-1000:]
-        text = job.read_text()
-        assert text.count("type: cycloidal") == 2, text
-        # back to the start, then run the taught job: it ends at the second waypoint
-        tb.call("movej", joints_deg=[-45, -20, -5, 0, 50, 0], duration_s=2.0)
-        tb.wait_state("IDLE", timeout=20)
-        up = tb.request("upload", name="taught.yaml", format="yaml", content=text)
-        assert up["ok"], up
-        tb.call("start", job_id=up["result"]["job_id"])
-        tb.wait_state("MOVING", "IDLE")
-        st = tb.wait_state("IDLE", "FAULT", timeout=60)
-        assert st["state"] == "IDLE" and st["cause"] == "MOTION_DONE", st
-        for a, b in zip(st["joints_deg"], taught):
-            assert a == pytest.approx(b, abs=0.05)
+    tb = bench
+    term = Terminal(tb.socket, "teach", str(job), "--speed-deg-s", "20")
+    try:
+        term.wait_for("NO_WARNING")
+        term.hold_key(b"w", 0.8)   # joint 2 +
+        term.read(1.0)
+        term.type(b"p")
+        term.wait_for("waypoint 1")
+        term.hold_key(b"y", 0.8)   # joint 6 +
+        term.read(1.0)
+        term.type(b"p")
+        term.wait_for("waypoint 2")
+        taught = tb.status()["joints_deg"]
+        term.type(b"x")
+        code = term.close()
+    finally:
+        if term.proc.poll() is None:
+            stop_process(term.proc)
+    assert code == 0, term.out[-1000:]
+    text = job.read_text()
+    assert text.count("type: cycloidal") == 2, text
+    # back to the start, then run the taught job: it ends at the second waypoint
+    tb.call("movej", joints_deg=[-45, -20, -5, 0, 50, 0], duration_s=2.0)
+    tb.wait_state("IDLE", timeout=20)
+    up = tb.request("upload", name="taught.yaml", format="yaml", content=text)
+    assert up["ok"], up
+    tb.call("start", job_id=up["result"]["job_id"])
+    tb.wait_state("MOVING", "IDLE")
+    st = tb.wait_state("IDLE", "FAULT", timeout=60)
+    assert st["state"] == "IDLE" and st["cause"] == "MOTION_DONE", st
+    for a, b in zip(st["joints_deg"], taught):
+        assert a == pytest.approx(b, abs=0.05)
 
 
 def test_teach_job_text_is_a_chain_of_joint_moves() -> None:
