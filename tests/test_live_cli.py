@@ -62,12 +62,14 @@ class Terminal:
                     break
         return self.out.decode(errors="replace")
 
-    def wait_for(self, text: str, timeout: float = 20.0) -> str:
+    def wait_for(self, text: str, timeout: float = 20.0, tb: Testbed | None = None) -> str:
         end = time.monotonic() + timeout
         while text not in self.out.decode(errors="replace"):
             if time.monotonic() > end or self.proc.poll() is not None:
-                raise AssertionError(f"{text!r} not shown; terminal: {self.out[-2000:]!r}; "
-                                     f"stderr: {self.proc.stderr.read() if self.proc.poll() is not None else ''}")
+                fault = tb.status()["fault"] if tb is not None else None
+                raise AssertionError(f"{text!r} not shown; terminal: {self.out[-600:]!r}; "
+                                     f"stderr: {self.proc.stderr.read() if self.proc.poll() is not None else ''}"
+                                     f"; fault: {fault}")
             self.read(0.05)
         return self.out.decode(errors="replace")
 
@@ -133,11 +135,11 @@ def test_teach_on_a_pty_writes_a_job_that_uploads_and_runs(bench: Testbed, tmp_p
         term.hold_key(b"w", 0.8)   # joint 2 +
         term.read(1.0)
         term.type(b"p")
-        term.wait_for("waypoint 1")
+        term.wait_for("waypoint 1", tb=tb)
         term.hold_key(b"y", 0.8)   # joint 6 +
         term.read(1.0)
         term.type(b"p")
-        term.wait_for("waypoint 2")
+        term.wait_for("waypoint 2", tb=tb)
         taught = tb.status()["joints_deg"]
         term.type(b"x")
         code = term.close()
@@ -152,7 +154,8 @@ def test_teach_on_a_pty_writes_a_job_that_uploads_and_runs(bench: Testbed, tmp_p
     tb.wait_state("IDLE", timeout=20)
     up = tb.request("upload", name="taught.yaml", format="yaml", content=text)
     assert up["ok"], up
-    tb.call("start", job_id=up["result"]["job_id"])
+    started = tb.request("start", job_id=up["result"]["job_id"])
+    assert started["ok"], (started, tb.status()["fault"])
     tb.wait_state("MOVING", "IDLE")
     st = tb.wait_state("IDLE", "FAULT", timeout=60)
     assert st["state"] == "IDLE" and st["cause"] == "MOTION_DONE", st
