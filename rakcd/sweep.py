@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from .errors import RakcdError
+
 #: axis name -> what it sets (user units)
 AXES: dict[str, str] = {
     "kp": "K_P diagonal (1/s)",
@@ -37,7 +39,7 @@ AXES: dict[str, str] = {
 }
 
 
-class SweepError(ValueError):
+class SweepError(RakcdError, ValueError):
     """A sweep specification that makes no sense (unknown axis, bad value)."""
 
 
