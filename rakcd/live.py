@@ -117,6 +117,11 @@ class LiveLimits:
         self.joint_cap = np.minimum(self.speed_share * self.qd_max, self.accel_share * a * k)
         self.linear_speed = min(self.linear_speed, self.linear_accel * k)
         self.angular_speed = min(self.angular_speed, self.angular_accel * k)
+        # plain-float copies for the per-cycle work
+        self.joint_cap_l = self.joint_cap.tolist()
+        self.q_min_l, self.q_max_l = self.q_min.tolist(), self.q_max.tolist()
+        self.brake_l = (0.5 * self.accel_share * a).tolist()  # rad/s^2: stopping before a bound
+        self.accel_room_l = (self.accel_share * a).tolist()   # rad/s^2: the rate limit
 
 
 @dataclass
@@ -203,37 +208,35 @@ class LiveCore:
         self.v = self._accelerate(self.v, scale * u, jmap)
         return LiveOutput(self.v, status, scale, self.mode, cmd.seq, fresh)
 
+    # The per-cycle work below is in plain floats: numpy's per-call overhead on 3- and
+    # 6-vectors cost ~0.2 ms a cycle in the loop (numpy path, a loaded host).
+
     def _target(self, cmd: LiveCommand, pose_error: np.ndarray | None) -> np.ndarray:
         lim = self.limits
-        vals = np.asarray(cmd.values, dtype=float)
+        vals = cmd.values
         if cmd.mode == Mode.JOINT:
-            cap = lim.joint_cap
-            return np.clip(vals[:self.n], -cap, cap)
+            cap = lim.joint_cap_l
+            return np.array([min(c, max(-c, float(x))) for x, c in zip(vals[:self.n], cap)])
         if cmd.mode == Mode.POSE:
             if pose_error is None:
                 return np.zeros(6)
-            e = np.asarray(pose_error, dtype=float)
-            u = lim.pose_gain * e
-            for s, a in ((slice(0, 3), lim.linear_accel), (slice(3, 6), lim.angular_accel)):
-                d = float(np.linalg.norm(e[s]))  # the speed from which a_b stops at the target
-                cap = math.sqrt(2.0 * 0.5 * a * d)
-                un = float(np.linalg.norm(u[s]))
-                if un > cap:
-                    u[s] *= cap / un
+            e = [float(x) for x in pose_error[:6]]
+            u = [lim.pose_gain * x for x in e]
+            for i0, a in ((0, lim.linear_accel), (3, lim.angular_accel)):
+                d = _norm3(e, i0)  # the speed from which half of a stops at the target
+                _cap3(u, i0, math.sqrt(2.0 * 0.5 * a * d))
         else:
-            u = vals[:6].copy()
-        for s, cap in ((slice(0, 3), lim.linear_speed), (slice(3, 6), lim.angular_speed)):
-            un = float(np.linalg.norm(u[s]))
-            if un > cap:
-                u[s] *= cap / un
-        return u
+            u = [float(x) for x in vals[:6]]
+        _cap3(u, 0, lim.linear_speed)
+        _cap3(u, 3, lim.angular_speed)
+        return np.array(u)
 
     def _scale(self, u: np.ndarray, q: np.ndarray, jmap: np.ndarray | None, w: float,
                w_ahead: float) -> tuple[float, LiveStatus | None]:
         """The factor on the target velocity for singularities and joint bounds, and why."""
         lim = self.limits
         scale, why = 1.0, None
-        if not np.any(u):
+        if not u.any():
             return scale, why
         if math.isfinite(w) and math.isfinite(w_ahead) and w_ahead < w and w < lim.w_slow:
             if w <= lim.w_halt:
@@ -244,44 +247,57 @@ class LiveCore:
             why = LiveStatus.DECELERATE_FOR_SINGULARITY
         if jmap is None:
             return scale, why
-        qd = jmap @ (scale * u)
-        a_b = 0.5 * lim.accel_share * lim.qdd_max
+        qd = (jmap @ u).tolist()
+        ql = q.tolist()
+        a_b, lo, hi, caps = lim.brake_l, lim.q_min_l, lim.q_max_l, lim.joint_cap_l
+        margin = lim.joint_margin_rad
         for j in range(min(self.n, len(qd))):
-            s = float(qd[j])
+            s = qd[j] * scale
             if s == 0.0:
                 continue
-            d = (lim.q_max[j] - q[j] if s > 0 else q[j] - lim.q_min[j]) - lim.joint_margin_rad
+            d = (hi[j] - ql[j] if s > 0 else ql[j] - lo[j]) - margin
             if d <= 0.0:
                 return 0.0, LiveStatus.JOINT_BOUND
             vmax = math.sqrt(2.0 * a_b[j] * d)
             if abs(s) > vmax:
-                f = vmax / abs(s)
-                scale *= f
-                qd *= f
+                scale *= vmax / abs(s)
+                s = qd[j] * scale
                 why = LiveStatus.DECELERATE_FOR_JOINT_BOUND
-            cap = lim.joint_cap[j]
-            if abs(float(qd[j])) > cap:  # a twist asking a joint for more than its speed
-                f = cap / abs(float(qd[j]))
-                scale *= f
-                qd *= f
+            if abs(s) > caps[j]:  # a twist asking a joint for more than its speed
+                scale *= caps[j] / abs(s)
         return scale, why
 
     def _accelerate(self, v: np.ndarray, target: np.ndarray, jmap: np.ndarray | None) -> np.ndarray:
         """v moved toward ``target`` by one uniformly scaled step within the acceleration limits."""
         lim, T = self.limits, self.period
         dv = target - v
-        if not np.any(dv):
+        if not dv.any():
             return target.copy()
         f = 1.0
         if self.mode != Mode.JOINT:
-            for s, a in ((slice(0, 3), lim.linear_accel), (slice(3, 6), lim.angular_accel)):
-                dn = float(np.linalg.norm(dv[s]))
+            dl = dv.tolist()
+            for i0, a in ((0, lim.linear_accel), (3, lim.angular_accel)):
+                dn = _norm3(dl, i0)
                 if dn > a * T:
                     f = min(f, a * T / dn)
         if jmap is not None:
-            dq = np.abs(jmap @ dv)
-            room = lim.accel_share * lim.qdd_max[:len(dq)] * T
-            with np.errstate(divide="ignore", invalid="ignore"):
-                ratios = np.where(dq > room, room / dq, 1.0)
-            f = min(f, float(ratios.min()) if len(ratios) else 1.0)
+            room = lim.accel_room_l
+            for j, x in enumerate((jmap @ dv).tolist()):
+                x = abs(x) / T
+                if x > room[j]:
+                    f = min(f, room[j] / x)
         return v + f * dv
+
+
+def _norm3(x: list[float], i0: int) -> float:
+    return math.sqrt(x[i0] * x[i0] + x[i0 + 1] * x[i0 + 1] + x[i0 + 2] * x[i0 + 2])
+
+
+def _cap3(x: list[float], i0: int, cap: float) -> None:
+    """Scale x[i0:i0+3] down to length ``cap`` if longer (in place)."""
+    n = _norm3(x, i0)
+    if n > cap:
+        f = cap / n
+        x[i0] *= f
+        x[i0 + 1] *= f
+        x[i0 + 2] *= f

@@ -111,3 +111,18 @@ def test_the_wrist_singularity_slows_then_halts_a_jog_toward_it_not_away() -> No
     drive(run, clock, 250, Mode.JOINT, (0, 0, 0, 0, math.radians(20), 0))
     assert run.status == LiveStatus.DECELERATE_FOR_SINGULARITY or run.status == LiveStatus.NO_WARNING
     assert math.degrees(run.q[4]) > th5 + 3.0  # moving away is not held back
+
+
+def test_the_float_rotation_helpers_match_the_matrix_ones() -> None:
+    from rakcd.daemon.liverun import _exp_so3, _inv_left_jacobian_times
+    from rakcd.rotations import left_jacobian
+
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        phi = rng.normal(size=3)
+        phi *= rng.uniform(0.0, math.pi) / np.linalg.norm(phi)  # rotation_vector's range
+        w = rng.normal(size=3)
+        assert np.allclose(_inv_left_jacobian_times(phi.tolist(), w.tolist()),
+                           np.linalg.solve(left_jacobian(phi), w), atol=1e-9)
+        v = rng.normal(size=3) * rng.choice([1e-8, 1e-3, 1.0])
+        assert np.allclose(_exp_so3(*v.tolist()), rotvec_to_matrix(v), atol=1e-12)
