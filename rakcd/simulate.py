@@ -194,7 +194,7 @@ def summarize(job: Job, tel: dict[str, np.ndarray], run: JobRun, wall: float, di
         "job": job.name,
         "robot": job.robot_name,
         "components": components,
-        "max_joint_speed_deg_s": float(np.degrees(np.max(np.abs(tel["qd"])))) if tel["qd"].size else 0.0,
+        "max_joint_speed_deg_s": float(np.degrees(np.nanmax(np.abs(tel["qd"])))) if tel["qd"].size else 0.0,
         "max_joint_speed_per_joint_deg_s": [float(v) for v in np.degrees(np.max(np.abs(tel["qd"]), axis=0))] if tel["qd"].size else [],
         "max_h_norm": float(np.max(h)) if h.size else None,
         "max_k_norm": float(np.nanmax(tel["k_norm"])) if cycles else None,

@@ -151,3 +151,15 @@ def test_stuck_joint_absorbed_through_the_daemon(tmp_path: Path) -> None:
     err = np.abs(xd[1:, :3] - np.array([post.x(q)[:3] for q in arm[:-1]])) * 1e3
     after = err[t[1:] > t_abs + 0.3]
     assert after.size and after.max() <= CASE_B_MM, after.max(axis=0)
+
+
+def test_a_later_run_is_checked_as_usual():
+    """After a run that absorbed a joint, the next run (a joint move: no controller) is checked as usual."""
+    from rakcd.run import JointMove
+    job = load_job(EX / "ex1_case_a_100ms.yaml")
+    sup = _Sup(True, JobRun(job))
+    sup._fe_window(3, 0.10, first=True)
+    assert sup._try_absorb(3, 0.10, math.radians(2.1))
+    sup.run = Run(serial=2, run_id="r2", kind="movej", motion=JointMove(np.zeros(6), np.ones(6), 1.0), n_model=6)
+    assert sup._absorbed_ok(3, math.radians(2.5)) is None
+    assert not sup._try_absorb(3, 0.10, math.radians(2.1))                      # a movej is not absorbed

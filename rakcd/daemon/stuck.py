@@ -141,7 +141,7 @@ class StuckJoint:
     cycles: int
 
     def _stuck_reset(self) -> None:
-        self._absorbed: dict[int, float] = {}       # servo joint -> deviation at absorption (rad)
+        self._absorbed: dict[int, tuple[int, float]] = {}   # servo joint -> (run serial, deviation at absorption, rad)
         self._fe_first: tuple[int, float] | None = None
 
     def _fe_window(self, j: int, q_meas: float, first: bool) -> None:
@@ -155,10 +155,12 @@ class StuckJoint:
         it; None for any other joint (checked as usual)."""
         if j not in self._absorbed:
             return None
-        ctrl = self.run.motion.controller if self.run is not None else None
-        if not isinstance(ctrl, FrozenJointController) or not _ramping(ctrl, j):
+        serial, dev0 = self._absorbed[j]
+        run = self.run
+        ctrl = getattr(run.motion, "controller", None) if run is not None else None  # a movej has none
+        if run.serial != serial or not isinstance(ctrl, FrozenJointController) or not _ramping(ctrl, j):
             return None
-        return dev <= self._absorbed[j] + RAMP_MARGIN_RAD
+        return dev <= dev0 + RAMP_MARGIN_RAD
 
     def _try_absorb(self, j: int, q_meas: float, dev: float) -> bool:
         """Joint ``j`` (servo, 0-based) faults FOLLOWING_ERROR now: absorb it instead when the
@@ -176,7 +178,7 @@ class StuckJoint:
             log.warning("joint %d looks stuck but is not absorbed: %s", j + 1, why)
             return False
         motion.controller = FrozenJointController(motion.controller, j, q_meas)
-        self._absorbed[j] = dev
+        self._absorbed[j] = (run.serial, dev)
         t = float(motion.t)
         text = (f"joint {j + 1} stuck at {math.degrees(q_meas):.2f} deg (following error "
                 f"{math.degrees(dev):.1f} deg) at t = {t:.3f} s: absorbed with a frozen-joint task "
