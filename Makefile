@@ -24,8 +24,16 @@ socat:
 	fi
 
 # A failure during a 20 ms watchdog fault of this VM's host stalls runs once more (tests/conftest.py).
+# TEST_JOBS=2 runs two test files at a time (pytest-xdist, each file in one worker so its shared
+# bench, tests/sharedbench.py, serves all its tests). Not the default: in one full run each way
+# on this loaded 2-core VM, -n 2 took 34 min against 40 serially but left 18 tests failing on
+# a second watchdog fault against 4 (bench/bench_parallel_benches.py: 5.5 vs 4.4 faults per 100
+# moves). PYTEST_ARGS adds options, e.g. PYTEST_ARGS="-m 'not e2e'" (the in-process tests only).
+TEST_JOBS ?= 0
+PYTEST_ARGS ?=
 test: $(STAMP) socat
-	$(PY) -m pytest -q -p no:cacheprovider --reruns 1 --only-rerun HostStallFault
+	$(PY) -m pytest -q -p no:cacheprovider -n $(TEST_JOBS) --dist loadfile \
+	  --reruns 1 --only-rerun HostStallFault $(PYTEST_ARGS)
 
 demo: $(STAMP)
 	$(VENV)/bin/rakc demo
