@@ -17,13 +17,11 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
-
 from rakcd.cli.common import ExitCode
 
 EXAMPLE = """examples:
   $ rakc sim examples/ex1_case_a_100ms.yaml
-  $ rakc sim examples/*.yaml                      # one table, a row per job
+  $ rakc sim examples/ex*.yaml                    # one table, a row per job
   $ rakc sim examples/ex1_case_a_100ms.yaml --baseline --out out/   # summary, CSV, figures
   $ rakc sim examples/ex2_spiral_circle.yaml --json | jq '.[0].components'
 """
@@ -89,6 +87,8 @@ def sim_main(argv: list[str] | None = None) -> int:
     if args.telemetry and (len(args.jobs) > 1 or args.baseline):
         _err("--telemetry writes one run: give one job without --baseline (or use --out DIR)")
         return ExitCode.USAGE
+    import numpy as np
+
     from rakcd.controller import ControllerError
     from rakcd.job import JobError, load_job
     from rakcd.run import RunError
@@ -206,6 +206,8 @@ def format_table(results: list) -> str:
 
 def write_telemetry(res, path: Path) -> None:
     """Every cycle, CSV (columns t_s, q1_rad.., xd_ROW_UNIT.., ...) or NPZ by suffix (SI)."""
+    import numpy as np
+
     tel = res.telemetry
     names = res.job.row_names
     if path.suffix == ".npz":
