@@ -169,9 +169,13 @@ def _compile_once() -> bool:
     return _compiled
 
 
-def make_plan(posture, criterion) -> Plan | None:
-    """A Plan for this posture and criterion, or None when the fast path does not apply."""
-    if not have_numba() or not _compile_once():
+def make_plan(posture, criterion, trial: bool = True) -> Plan | None:
+    """A Plan for this posture and criterion, or None when the fast path does not apply.
+
+    ``trial``: first load (or compile) the per-cycle kernels with a trial call (:func:`_compile_once`);
+    False for a caller that runs its own compiled loop over them and handles its failure
+    (rakcd/simfast.py: the loop carries its own copy of the kernels' machine code)."""
+    if not have_numba() or (trial and not _compile_once()):
         return None
     from .criteria import JointLimitAvoidance, MinimalMotion, NoCriterion
     from .tasks import ElbowHeightTask, JointTask, OrientationTask, PositionTask

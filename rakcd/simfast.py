@@ -36,11 +36,14 @@ def run_fast(run, steps: int) -> tuple[dict[str, np.ndarray], int, bool, float] 
     not apply (the caller then steps the numpy reference)."""
     from . import fastpath as fp
 
-    plan = fp.make_plan(run.posture, run.controller.criterion)
+    plan = fp.make_plan(run.posture, run.controller.criterion, trial=False)
     if plan is None:
         return None
     if not _LOADED:
-        _run(run, plan, 0)                            # loads the cached machine code (or compiles it)
+        try:
+            _run(run, plan, 0)                        # loads the cached machine code (or compiles it)
+        except Exception:  # noqa: BLE001 - the JIT failed here (LLVM, cache, memory): numpy instead
+            return None
         _LOADED.append(True)
     t0 = time.perf_counter()
     out = _run(run, plan, steps)
