@@ -143,7 +143,7 @@ def simulate(job: Job, theta0: np.ndarray | None = None, baseline: bool = False,
 
 
 def _simulate_fast(job: Job, run: JobRun, steps: int, baseline: bool) -> SimResult | None:
-    """The whole run compiled, diagnostics vectorised afterwards (:mod:`rakcd.simfast`)."""
+    """The whole run, full diagnostics included, in one compiled call (:mod:`rakcd.simfast`)."""
     from .simfast import run_fast
 
     out = run_fast(run, steps)
@@ -156,7 +156,7 @@ def _simulate_fast(job: Job, run: JobRun, steps: int, baseline: bool) -> SimResu
     res.summary = summarize(job, tel, run, wall, float(tel["t"][-1]) if diverged else None)
     res.summary["inversions"] = inversions
     res.summary["jacobian_update"] = job.params.jacobian_update
-    res.summary["path"] = "compiled run, vectorised diagnostics"
+    res.summary["path"] = "compiled whole run"
     return res
 
 

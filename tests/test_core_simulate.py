@@ -370,7 +370,7 @@ def test_compiled_whole_run_equals_the_numpy_reference(name):
         pytest.skip("numba unavailable here")
     job = load_job(EX / name)
     a, b = simulate(job), simulate(job, fast=False)
-    assert a.summary.get("path") == "compiled run, vectorised diagnostics" and "path" not in b.summary
+    assert a.summary.get("path") == "compiled whole run" and "path" not in b.summary
     ta, tb = a.telemetry, b.telemetry
     for k in ("t", "q", "qd", "xd", "x", "e"):
         np.testing.assert_allclose(ta[k], tb[k], rtol=0, atol=1e-9, err_msg=k)
