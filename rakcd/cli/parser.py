@@ -1,4 +1,11 @@
-"""The `rakc` argument parser: every command, its options and its example (docs/CLI.md)."""
+"""The `rakc` argument parser: every command, its options and its example (docs/CLI.md).
+
+Each command's epilog is an ``example:`` section that tests/test_cli_help.py runs against a
+daemon: ``  $ CMD  # comment`` lines are commands (``exit N`` in the comment: the exit status
+they must have, else 0), the lines after one its output, compared by shape (ids, times, paths,
+numbers and upper-case words are placeholders; ``...`` is any text, alone on a line any number
+of lines), ``  # text`` lines are prose. Write only what a real run prints.
+"""
 from __future__ import annotations
 
 import argparse
@@ -85,48 +92,68 @@ def build_parser() -> argparse.ArgumentParser:
         return sp
 
     sp = add("upload", "send a job file (YAML job or CSV of time-stamped samples) to the daemon",
-             "  $ rakc upload examples/ex1_case_a_100ms.yaml\n  1\n"
+             "  $ rakc upload examples/ex1_case_a_100ms.yaml\n  jc38b1ff1b9c\n"
              "  $ rakc upload examples/ex1_case_a_100ms.yaml --start --follow   # run it and watch\n"
-             "  The daemon validates the file; an error names the line and field:\n"
-             "  rakc: bad.yaml:7: tasks[0].gain: must be > 0\n"
-             "  Prints the job id (with --start: the run id). --follow implies --start.\n"
-             "  The files a YAML job refers to (samples: file:, robot: FILE) are sent with it.",
+             "  r20261218T124153-004\n  ...\n  run r20261218T124153-004 ended: completed, 1500 cycles\n"
+             "  $ rakc upload examples/rakcd.yaml   # not a job: the line and key (exit 4)\n"
+             "  rakc: examples/rakcd.yaml:4: baud: unknown key (allowed: controller, ...)\n"
+             "  # Prints the job id (the same file gives the same id; with --start: the run id).\n"
+             "  # --follow implies --start. The files a YAML job refers to (samples: file:,\n"
+             "  # robot: FILE) are sent with it.",
              (js, follow), cmd_upload)
     sp.add_argument("file", metavar="FILE", help="job file: .yaml/.yml (job) or .csv (samples)")
     sp.add_argument("--name", help="name of the job (default: the file name without extension)")
     sp.add_argument("--format", choices=("yaml", "csv"), help="file format (default: from the extension)")
     sp.add_argument("--start", action="store_true", help="start the job right after the upload")
 
-    sp = add("list", "list the uploaded jobs", "  $ rakc list\n  JOB  NAME              UPLOADED             DURATION  ROBOT\n"
-             "  1    ex1_case_a_100ms  2026-12-14 19:02:11  4.00 s    puma562\n  $ rakc list -q   # ids only",
+    sp = add("list", "list the uploaded jobs",
+             "  $ rakc list\n"
+             "  JOB           NAME              UPLOADED              DURATION  ROBOT\n"
+             "  jc38b1ff1b9c  ex1_case_a_100ms  2026-12-18T12:39:28Z  3.00 s    puma562_extra_link\n"
+             "  ...\n  $ rakc list -q   # ids only\n  jc38b1ff1b9c\n  ...",
              (js,), cmd_list)
     sp.add_argument("-q", "--quiet", action="store_true", help="print only the job ids")
 
     sp = add("jobs", "manage uploaded jobs: 'rakc jobs rm ID...' deletes them (runs keep their "
-             "records)", "  $ rakc jobs rm jc38b1ff1b9c\n  deleted jc38b1ff1b9c (ex1_case_a_100ms.yaml)",
+             "records)", "  $ rakc upload examples/ex1_case_a_never.yaml\n  jf971d1c9dd1\n"
+             "  $ rakc jobs rm jf971d1c9dd1\n  deleted jf971d1c9dd1 (ex1_case_a_never)",
              (js,), cmd_jobs)
     sp.add_argument("action", choices=("rm", "delete"), help="rm (or delete): remove the jobs")
     sp.add_argument("job_ids", metavar="JOB", nargs="+", help="job id from 'rakc list'")
 
     sp = add("start", "start an uploaded job (the arm moves)",
-             "  $ rakc start 1\n  1\n  $ rakc start 1 --follow    # and watch it to the end",
+             "  $ rakc start jc38b1ff1b9c --follow    # and watch it to the end\n"
+             "  r20261218T124153-004\n  ...\n  run r20261218T124153-004 ended: completed, 1500 cycles\n"
+             "  # Without --follow it prints the run id and returns.",
              (js, follow), cmd_start)
     sp.add_argument("job_id", metavar="JOB", help="job id from 'rakc upload' or 'rakc list'")
 
     add("stop", "end the running motion smoothly (the rate ramps to 0, then the run ends)",
-        "  $ rakc stop", (js,), _simple("stop"))
+        "  $ rakc stop   # nothing moving: nothing to do\n"
+        "  $ rakc start jc38b1ff1b9c && rakc stop   # the run ends 'stopped'\n  r20261218T124153-004",
+        (js,), _simple("stop"))
     add("estop", "emergency stop: ESTOP to the servo at once (its brakes stop the arm), a fault "
-        "latched until reset", "  $ rakc estop\n  $ rakc reset", (js,), _simple("estop"))
-    add("hold", "pause the running motion smoothly (resume continues it)", "  $ rakc hold\n  $ rakc resume",
+        "latched until reset", "  $ rakc estop\n  $ rakc status | head -1   # FAULT until reset\n"
+        "  state:      FAULT  (cause: ESTOP)\n  $ rakc reset", (js,), _simple("estop"))
+    add("hold", "pause the running motion smoothly (resume continues it)",
+        "  $ rakc hold   # nothing moving: refused (exit 4)\n"
+        "  rakc: hold refused (BAD_STATE): cannot hold: state is IDLE (nothing is moving)\n  ...\n"
+        "  $ rakc start jc38b1ff1b9c && rakc hold && rakc resume\n  r20261218T124153-004",
         (js,), _simple("hold"))
-    add("resume", "continue a held motion", "  $ rakc resume", (js,), _simple("resume"))
+    add("resume", "continue a held motion",
+        "  $ rakc resume   # only a held run resumes (exit 4)\n"
+        "  rakc: resume refused (BAD_STATE): cannot resume: state is IDLE (only a held run resumes)\n"
+        "  ...", (js,), _simple("resume"))
     add("reset", "clear a latched FAULT (the servo is reset and re-enabled; the daemon goes IDLE)",
-        "  $ rakc status\n  state:      FAULT  (cause: servo_fault)\n  ...\n  $ rakc reset",
+        "  $ rakc estop\n  $ rakc status   # exit 5\n  state:      FAULT  (cause: ESTOP)\n  ...\n"
+        "  $ rakc reset\n  $ rakc status | head -1\n  state:      IDLE  (cause: RESET)",
         (js,), _simple("reset"))
 
     sp = add("movej", "move the joints to DEG... (degrees) with a smooth (cycloidal) joint move",
-             "  $ rakc movej 0 -45 180 0 45 90 --duration 3\n  2\n"
-             "  $ rakc movej 0 0 0 0 0 0 --duration 3 --follow   # back home, watch it",
+             "  $ rakc movej -40 -20 -5 0 50 0 --duration 2 --follow   # watch it\n"
+             "  r20261218T124022-002\n  ...\n  run r20261218T124022-002 ended: completed, 1000 cycles\n"
+             "  $ rakc movej -45 -20 -5 0 50 0 --duration 2   # back; prints the run id\n"
+             "  r20261218T124147-003",
              (js, follow), cmd_movej)
     sp.add_argument("joints_deg", metavar="DEG", nargs="+", type=_finite_float,
                     help="target angle of each joint, degrees")
@@ -134,14 +161,19 @@ def build_parser() -> argparse.ArgumentParser:
                     help="duration of the move, seconds")
 
     add("status", "show the daemon's state, the arm's joints, the run and loop statistics",
-        "  $ rakc status\n  state:      IDLE  (cause: run_done)\n  link:       /dev/ttyUSB0  connected  servo: sim-puma\n"
-        "  ...\n  $ rakc status --json | jq .state\n  Exit status 5 when the daemon is in FAULT.",
+        "  $ rakc status\n  state:      IDLE  (cause: MOTION_DONE)\n"
+        "  link:       /dev/ttyUSB0  connected  servo: sim-puma 0.1 (PUMA 560 emulator)\n"
+        "  joints:       -45.00   -20.00    -5.00     0.00    50.00     0.00  deg\n  ...\n"
+        "  $ rakc status --json | jq .state\n  \"IDLE\"\n"
+        "  # Exit status 5 when the daemon is in FAULT.",
         (js,), cmd_status)
 
     sp = add("watch", "live view: state, progress bar, tracking error and loop statistics",
-             "  $ rakc watch                  # redraws in place; Ctrl-C to quit\n"
-             "  $ rakc watch --until-done     # quit when the current run ends (at once: none)\n"
-             "  $ rakc watch | tee log.txt    # plain key=value lines when piped",
+             "  $ rakc watch --until-done     # no run going: at once, the latest run's outcome\n"
+             "  12:50:01 state=IDLE cycles=53977 late_p99_us=303 late_max_us=13030 overruns_1ms=179 bad_frames=0\n"
+             "  rakc: no run is going; the latest, r20261218T124153-004, ended: completed\n"
+             "  # 'rakc watch' redraws in place until Ctrl-C; piped, it prints key=value lines;\n"
+             "  # --until-done during a run follows it to its end (exit 5 if it faults).",
              (), cmd_watch)
     sp.add_argument("--until-done", action="store_true",
                     help="exit when the current run ends, 5 if it faults; with no run going, "
@@ -151,14 +183,22 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--json", action="store_true", help="one JSON object per update")
 
     sp = add("runs", "list the runs (finished and current) with their outcome",
-             "  $ rakc runs\n  RUN  JOB  NAME              STARTED              CYCLES  OUTCOME\n"
-             "  1    1    ex1_case_a_100ms  2026-12-14 19:02:12  2000    done",
+             "  $ rakc runs\n"
+             "  RUN                   JOB           NAME              STARTED               CYCLES  OUTCOME\n"
+             "  r20261218T123948-001  jc38b1ff1b9c  ex1_case_a_100ms  2026-12-18T12:39:48Z  1500    completed\n"
+             "  ...",
              (js,), cmd_runs)
     sp.add_argument("-q", "--quiet", action="store_true", help="print only the run ids")
 
     sp = add("telemetry", "fetch a run's telemetry: a summary, or every row as CSV",
-             "  $ rakc telemetry 1               # summary with the tracking error per component\n"
-             "  $ rakc telemetry 1 --csv run1.csv\n  $ rakc telemetry 1 --csv - | head",
+             "  $ rakc telemetry last   # summary (a job run: the tracking error per component)\n"
+             "  run r20261218T124153-004: 1500 rows, 43 columns\n  time:    0.002 .. 3.000 s\n"
+             "  columns: wall_s, cycle, t, rate, q_cmd_1, ...\n  ...\n"
+             "  (write every row with: rakc telemetry r20261218T124153-004 --csv FILE)\n"
+             "  $ rakc telemetry last --csv run.csv\n"
+             "  $ rakc telemetry last --csv - | head -1 | cut -c1-30\n  wall_s,cycle,t,rate,q_cmd_1,q_\n"
+             "  $ rakc telemetry last --mcap run.mcap\n"
+             "  run.mcap: 1500 rows of run r20261218T124153-004 as MCAP (open it in Foxglove or PlotJuggler)",
              (js,), cmd_telemetry)
     sp.add_argument("run_id", metavar="RUN", help="run id from 'rakc runs', or 'last'")
     sp.add_argument("--csv", metavar="FILE", help="write every row as CSV to FILE ('-' for stdout)")
@@ -168,8 +208,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "and gives their units (mm, deg) in the summary")
 
     sp = add("report", "make the report figures of a run (the plots of 'rakc sim --plot')",
-             "  $ rakc report last --job examples/ex1_case_a_100ms.yaml --out report\n"
-             "  report/errors.png\n  report/desired_actual.png\n  ...",
+             "  $ rakc report last --out report\n"
+             "  report/desired_actual.png\n  report/errors.png\n  ...\n"
+             "  # A job run's figures name its posture rows (from the run record, or --job FILE);\n"
+             "  # the paper's runs also get report/paper/figNN.png (the paper's figures 3-17).",
              (), cmd_report)
     sp.add_argument("run_id", metavar="RUN", help="run id from 'rakc runs', or 'last'")
     sp.add_argument("--out", "-o", metavar="DIR", required=True, help="directory for the figures")
@@ -185,8 +227,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.set_defaults(func=cmd_sim)
 
     sp = add("demo", "start sim-puma and rakcd in a temporary directory, run an example job, report",
-             "  $ rakc demo\n  (what 'make demo' runs; prints the tracking error per posture component in mm\n"
-             "   and the loop statistics; exit status non-zero if the run fails)",
+             "  $ rakc demo\n  ...\n"
+             "  # What 'make demo' runs: prints the tracking error per posture component in mm\n"
+             "  # and the loop statistics; exit status non-zero if the run fails.",
              (), cmd_demo)
     sp.add_argument("--job", metavar="FILE", default=None,
                     help="job file to run (default: examples/ex1_case_a_100ms.yaml)")
