@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("yourdfpy")
-pin = pytest.importorskip("pinocchio")
-rtbdata = pytest.importorskip("rtbdata")
+pytest.importorskip("yourdfpy", reason="needs the 'urdf' extra: pip install 'rakcd[urdf]'")
+pin = pytest.importorskip("pinocchio", reason="needs the test extra's URDF reference (pin)")
+rtbdata = pytest.importorskip("rtbdata", reason="needs the test extra's URDF reference (rtb-data)")
 
 from rakcd.posture import Posture  # noqa: E402
 from rakcd.robots import FramedRobot, RobotError, SerialChain, load_robot  # noqa: E402

@@ -177,7 +177,7 @@ def test_a_telemetry_page_read_in_slices_equals_one_read(tmp_path: Path) -> None
 def test_a_urdf_robot_is_built_from_the_sent_text_only() -> None:
     import importlib.metadata
 
-    pytest.importorskip("yourdfpy")
+    pytest.importorskip("yourdfpy", reason="needs the 'urdf' extra: pip install 'rakcd[urdf]'")
     from rakcd.jobrefs import robot_from_files
     from rakcd.robots import load_robot
 

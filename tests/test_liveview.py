@@ -94,8 +94,8 @@ class _Client(threading.Thread):
 @pytest.mark.e2e
 def test_a_websocket_client_on_loopback_receives_the_channels_while_a_run_goes(
         tmp_path: Path) -> None:
-    pytest.importorskip("foxglove")
-    pytest.importorskip("websockets")
+    pytest.importorskip("foxglove", reason="needs the 'live-view' extra: pip install 'rakcd[live-view]'")
+    pytest.importorskip("websockets", reason="needs the test extra (a WebSocket client for the live view)")
     from rakcd.testing.testbed import Testbed
 
     port = _free_port()

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("mcap")
+pytest.importorskip("mcap", reason="needs the 'mcap' extra: pip install 'rakcd[mcap]'")
 from mcap.reader import make_reader  # noqa: E402
 
 from rakcd.daemon import mcapfile  # noqa: E402
@@ -161,7 +161,7 @@ def test_an_unfinished_file_reads_to_its_last_complete_chunk(tmp_path: Path) -> 
 
 
 def test_messages_validate_against_their_schemas(tmp_path: Path) -> None:
-    jsonschema = pytest.importorskip("jsonschema")
+    jsonschema = pytest.importorskip("jsonschema", reason="needs the test extra (jsonschema checks the MCAP channels' schemas)")
     cols, _ = columns_for(6, [f"{w}_1" for w in ("xd", "x", "e")]
                           + ["k_norm", "beta", "w", "h_norm", "det_j", "bound"])
     out = tmp_path / "a.mcap"

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-pytest.importorskip("prometheus_client")
+pytest.importorskip("prometheus_client", reason="needs the 'metrics' extra: pip install 'rakcd[metrics]'")
 from prometheus_client.parser import text_string_to_metric_families  # noqa: E402
 
 from rakcd.daemon.metrics import FAULT_CAUSES, histogram_buckets  # noqa: E402

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-pytest.importorskip("matplotlib")
+pytest.importorskip("matplotlib", reason="needs the 'plots' extra: pip install 'rakcd[plots]'")
 
 from rakcd import plots  # noqa: E402
 

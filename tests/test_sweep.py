@@ -66,14 +66,14 @@ def test_sweep_in_this_process_writes_the_table_and_the_plot(tmp_path, capsys):
     assert rows[3]["diverged"] == "True"                                     # (so does T_J never)
     assert nominal["inversions"] == "30" and rows[2]["inversions"] == "1"
     assert (out / "summary.png").stat().st_size > 10_000
-    pq = pytest.importorskip("pyarrow.parquet")
+    pq = pytest.importorskip("pyarrow.parquet", reason="needs the 'sweep' extra: pip install 'rakcd[sweep]'")
     t = pq.read_table(out / "sweep.parquet").to_pydict()
     assert t["tj_ms"] == [100.0, 100.0, 0.0, 0.0] and t["diverged"] == [r["diverged"] == "True" for r in rows]
 
 
 def test_sweep_on_a_local_dask_cluster(tmp_path, capsys):
     """Three Monte Carlo points through dask.distributed (a LocalCluster of threads), as JSON."""
-    pytest.importorskip("dask.distributed")
+    pytest.importorskip("dask.distributed", reason="needs the 'sweep' extra: pip install 'rakcd[sweep]'")
     assert main(["sweep", CASE_A, "--mc", "start_offset_deg=0:3", "--samples", "3", "--seed", "4",
                  "--dask", "local:0", "--json"]) == 0
     cap = capsys.readouterr()
