@@ -31,14 +31,18 @@ def eig_extremes_sym(a, v, b):
     of the next call; b is scratch). The matrices of consecutive cycles differ little, so b is
     nearly diagonal and one or two sweeps converge (quadratically)."""
     m = a.shape[0]
-    for r in range(m):                          # b = V^T a V
+    av = np.empty((m, m))
+    for k in range(m):                          # b = V^T (a V)
+        for c in range(m):
+            t = 0.0
+            for l in range(m):
+                t += a[k, l] * v[l, c]
+            av[k, c] = t
+    for r in range(m):
         for c in range(m):
             s = 0.0
             for k in range(m):
-                t = 0.0
-                for l in range(m):
-                    t += a[k, l] * v[l, c]
-                s += v[k, r] * t
+                s += v[k, r] * av[k, c]
             b[r, c] = s
     for sweep in range(MAX_SWEEPS):
         off, tot = 0.0, 0.0
