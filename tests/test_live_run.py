@@ -126,3 +126,15 @@ def test_the_float_rotation_helpers_match_the_matrix_ones() -> None:
                            np.linalg.solve(left_jacobian(phi), w), atol=1e-9)
         v = rng.normal(size=3) * rng.choice([1e-8, 1e-3, 1.0])
         assert np.allclose(_exp_so3(*v.tolist()), rotvec_to_matrix(v), atol=1e-12)
+
+
+def test_a_joint_jog_on_a_7_joint_arm_moves_that_joint_not_the_others() -> None:
+    """The tool pose leaves the 7th degree of freedom free: with no criterion of the job's,
+    the live runner's null-space pull (JogPull) makes the free joints follow the jog."""
+    theta0 = np.radians([0, 30, 0, -60, 0, 90, 0])
+    run, clock = make_run("iiwa14", theta0)
+    assert run.pull is not None
+    drive(run, clock, 500, Mode.JOINT, (0, 0, math.radians(15), 0, 0, 0, 0))
+    dq = np.degrees(run.q - theta0)
+    assert 12.0 < dq[2] < 16.0, dq  # 1 s at 15 deg/s, the free joints' pull lags 0.1 s
+    assert np.all(np.abs(np.delete(dq, 2)) < 1.0), dq

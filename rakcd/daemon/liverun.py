@@ -69,6 +69,39 @@ def manipulability(jac: np.ndarray) -> float:
     return math.sqrt(d) if d > 0 else 0.0
 
 
+#: 1/s: how fast the joints a tool pose leaves free follow a joint jog (null space, eq 7)
+JOG_PULL_GAIN = 10.0
+
+
+class JogPull:
+    """The live runner's null-space criterion on a redundant arm without a criterion of its own:
+    while jogging joints, Psi = -k |q_d - q|^2 / 2 and Z = k (q_d - q) (eq 7's r_o), so the
+    joints the tracked tool pose leaves free follow the jogged joints q_d; else Z = 0."""
+
+    name = "jog_pull"
+    every_cycle = True
+
+    def __init__(self, gain: float = JOG_PULL_GAIN) -> None:
+        self.gain = gain
+        self.q_d: np.ndarray | None = None
+
+    def bind(self, robot: Any, q0: np.ndarray) -> None:
+        """Nothing to fix."""
+
+    def value(self, q: np.ndarray) -> float:
+        if self.q_d is None:
+            return 0.0
+        e = self.q_d - q
+        return -0.5 * self.gain * float(e @ e)
+
+    def gradient(self, q: np.ndarray, out: np.ndarray) -> None:
+        if self.q_d is None:
+            out[:] = 0.0
+        else:
+            np.subtract(self.q_d, q, out=out)
+            out *= self.gain
+
+
 class LiveRun(SteppedRun):
     """The loop's runner of a :class:`LivePlan` (the interface of :class:`rakcd.run.JobRun`).
 
@@ -86,9 +119,12 @@ class LiveRun(SteppedRun):
         self.posture = plan.posture
         self.robot = plan.posture.robot
         self.m = m = plan.m
-        self.controller = AdaptiveController(plan.posture, plan.params, plan.theta0,
-                                             plan.criterion)
         n = self.robot.n
+        criterion = plan.criterion
+        self.pull: JogPull | None = None
+        if n > plan.m and type(criterion).__name__ == "NoCriterion":
+            criterion = self.pull = JogPull()  # a joint jog moves the free joints too
+        self.controller = AdaptiveController(plan.posture, plan.params, plan.theta0, criterion)
         self.core = LiveCore(plan.limits, T, n)
         x0 = self.controller.x0
         self.p_d = np.array(x0[:3], dtype=float)
@@ -177,6 +213,8 @@ class LiveRun(SteppedRun):
             vel = v
         else:
             vel = np.zeros(6)
+        if self.pull is not None:
+            self.pull.q_d = self.q_d if out.mode == Mode.JOINT else None
         phi = rotation_vector(self.R_d)
         self.xd[:3], self.xd[3:6] = self.p_d, phi
         self.xd_dot[:3] = vel[:3]
