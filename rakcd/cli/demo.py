@@ -65,7 +65,8 @@ def run_demo(args: argparse.Namespace) -> int:
     from rakcd.cli.runs import (fetch_telemetry,
                                 telemetry_arrays, tracking_components, tracking_summary)
     from rakcd.client import Client
-    from rakcd.job import JobError, load_job
+    from rakcd.job import JobError
+    from rakcd.jobload import load_job
     from rakcd.testing.testbed import Testbed, TestbedError
 
     job_path = _find_job(args.job)

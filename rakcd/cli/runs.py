@@ -147,7 +147,8 @@ def _job_rows(job_file: str | None) -> tuple[list[str], list[str]]:
     if not job_file:
         return [], []
     try:
-        from rakcd.job import JobError, load_job
+        from rakcd.job import JobError
+        from rakcd.jobload import load_job
     except ImportError as exc:
         raise LocalError(f"reading {job_file} needs rakcd.job: {exc}") from None
     try:

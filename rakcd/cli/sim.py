@@ -90,7 +90,8 @@ def sim_main(argv: list[str] | None = None) -> int:
     import numpy as np
 
     from rakcd.controller import ControllerError
-    from rakcd.job import JobError, load_job
+    from rakcd.job import JobError
+    from rakcd.jobload import load_job
     from rakcd.run import RunError
     from rakcd.simulate import perturbed_robot, simulate
 
