@@ -10,7 +10,9 @@ and emulator share one. :meth:`SharedBench.get` resets it explicitly before each
 - the arm at the bench's home joints (a joint move back, at the servo's limits' pace).
 
 A bench that cannot be brought back is closed and a new one started, so one broken test does not
-fail the next. Tests that need their own daemon options, a fault of the emulator from its start,
+fail the next. One shared bench is open at a time (taking one closes the others): an idle bench
+costs ~0.5 CPU s per second on this VM, so a test file puts each bench's tests together, after
+the tests that bring up their own. Tests that need their own daemon options, a fault of the emulator from its start,
 or a first connect keep their own bench.
 """
 
@@ -68,6 +70,10 @@ def reset(tb: Testbed, home_deg: Sequence[float], timeout: float = 20.0) -> None
             raise TestbedError(f"the move home ended {st['cause']}: {st['fault']}")
 
 
+#: the shared benches open now (at most one)
+OPEN: list[SharedBench] = []
+
+
 class SharedBench:
     """A bench made by ``factory`` on first use, reset before each later use."""
 
@@ -77,7 +83,9 @@ class SharedBench:
         self.tb: Testbed | None = None
 
     def get(self) -> Testbed:
-        """The bench, reset (a new one if the old cannot be brought back)."""
+        """The bench, reset (a new one if the old cannot be brought back); closes the others."""
+        for other in [b for b in OPEN if b is not self]:
+            other.close()
         if self.tb is not None:
             try:
                 reset(self.tb, self.home_deg)
@@ -89,9 +97,12 @@ class SharedBench:
         tb = self.factory()
         tb.__enter__()
         self.tb = tb
+        OPEN.append(self)
         return tb
 
     def close(self) -> None:
+        if self in OPEN:
+            OPEN.remove(self)
         if self.tb is not None:
             tb, self.tb = self.tb, None
             tb.close()

@@ -99,6 +99,27 @@ def rakc(tb: Testbed, *argv: str, timeout: float = 60) -> subprocess.CompletedPr
 
 
 @pytest.mark.e2e
+def test_watch_until_done_returns_at_once_when_no_run_is_going(tmp_path: Path) -> None:
+    with Testbed(sim_args=["--start-deg=10,-20,30,5,-5,15"], base_dir=tmp_path) as tb:
+        r = rakc(tb, "watch", "--until-done", "--interval", "0.2")
+        assert r.returncode == 0 and "none has run yet" in r.stderr, r.stderr
+        assert "state=IDLE" in r.stdout
+        _idle(tb)
+        run_id = tb.call("movej", joints_deg=[12, -20, 30, 5, -5, 15], duration_s=1.0)["run_id"]
+        r = rakc(tb, "watch", "--until-done", "--interval", "0.2")   # follows the move
+        assert r.stdout.count("state=") >= 1
+        st = tb.wait_state("IDLE", "FAULT", timeout=30)
+        time.sleep(0.5)
+        r = rakc(tb, "watch", "--until-done", "--interval", "0.2")   # after it: at once
+        outcome = next(x for x in tb.call("runs")["runs"] if x["run_id"] == run_id)["outcome"]
+        assert f"the latest, {run_id}, ended: {outcome}" in r.stderr, (r.stderr, st)
+        assert r.returncode == (5 if outcome == "fault" else 0)
+
+
+# the shared bench's tests last: no idle bench beside the one above
+
+
+@pytest.mark.e2e
 def test_jobs_rm_deletes_a_job_keeps_its_runs_and_refuses_a_running_one(tb_case_a: Testbed) -> None:
     tb = tb_case_a
     job_id = tb.upload_file(CASE_A)["result"]["job_id"]
@@ -185,21 +206,3 @@ def test_watch_on_an_80_column_terminal_shows_the_current_and_max_error(tb_case_
     assert maxes == sorted(maxes) and maxes[-1] > 0.1          # a running maximum
     assert len({now for now, _ in errs}) > 2                   # the current error moves
     assert any(now < mx - 0.05 for now, mx in errs)            # and is not the maximum
-
-
-@pytest.mark.e2e
-def test_watch_until_done_returns_at_once_when_no_run_is_going(tmp_path: Path) -> None:
-    with Testbed(sim_args=["--start-deg=10,-20,30,5,-5,15"], base_dir=tmp_path) as tb:
-        r = rakc(tb, "watch", "--until-done", "--interval", "0.2")
-        assert r.returncode == 0 and "none has run yet" in r.stderr, r.stderr
-        assert "state=IDLE" in r.stdout
-        _idle(tb)
-        run_id = tb.call("movej", joints_deg=[12, -20, 30, 5, -5, 15], duration_s=1.0)["run_id"]
-        r = rakc(tb, "watch", "--until-done", "--interval", "0.2")   # follows the move
-        assert r.stdout.count("state=") >= 1
-        st = tb.wait_state("IDLE", "FAULT", timeout=30)
-        time.sleep(0.5)
-        r = rakc(tb, "watch", "--until-done", "--interval", "0.2")   # after it: at once
-        outcome = next(x for x in tb.call("runs")["runs"] if x["run_id"] == run_id)["outcome"]
-        assert f"the latest, {run_id}, ended: {outcome}" in r.stderr, (r.stderr, st)
-        assert r.returncode == (5 if outcome == "fault" else 0)
