@@ -68,20 +68,26 @@ class _Client(threading.Thread):
             with connect(self.url, subprotocols=["foxglove.sdk.v1"]) as ws:
                 self.connected.set()
                 subs: dict[int, str] = {}
+                pending: list[dict[str, Any]] = []
                 while not self.stop.is_set():
                     try:
-                        msg = ws.recv(timeout=0.2)
+                        msg = ws.recv(timeout=0.05)
                     except TimeoutError:
+                        # subscribe once a burst of advertisements is over, as a viewer does
+                        # (foxglove-sdk 0.30.3 lost, 1 run in 3, a subscription sent while it
+                        # was still advertising the run's next channels)
+                        if pending:
+                            ws.send(json.dumps({"op": "subscribe", "subscriptions": pending}))
+                            pending = []
                         continue
                     if isinstance(msg, str):
                         doc = json.loads(msg)
                         if doc.get("op") == "advertise":
-                            new = [{"id": len(subs) + 1 + i, "channelId": ch["id"]}
-                                   for i, ch in enumerate(doc["channels"])]
-                            for s, ch in zip(new, doc["channels"]):
-                                subs[s["id"]] = ch["topic"]
+                            for ch in doc["channels"]:
+                                sid = len(subs) + 1
+                                subs[sid] = ch["topic"]
                                 self.schemas[ch["topic"]] = ch.get("schemaName", "")
-                            ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+                                pending.append({"id": sid, "channelId": ch["id"]})
                     elif msg[0] == 0x01:                     # message data
                         sub, _t = struct.unpack_from("<IQ", msg, 1)
                         topic = subs.get(sub, "?")
