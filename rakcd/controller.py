@@ -218,12 +218,13 @@ class AdaptiveController:
         self.x0 = posture.x(theta0)
         self._jacobian = PostureJacobian(posture)   # J (eq 5) in plain floats for the numpy path
         # compiled fast path of the per-cycle work (same equations), unless full diagnostics or numpy are asked for
-        from .fastpath import JIT_UNAVAILABLE, make_plan
+        from . import fastpath   # its JIT probe (numba's import) runs only when a plan is asked for
         use_plan = params.backend == "compiled" or (params.backend == "auto" and params.diagnostics != "full")
-        self._plan = make_plan(posture, self.criterion) if use_plan else None
+        self._plan = fastpath.make_plan(posture, self.criterion) if use_plan else None
         if params.backend == "compiled" and self._plan is None:
+            why = fastpath.jit_unavailable()
             raise ControllerError("backend compiled is not available for this posture or host"
-                                  f"{': ' + JIT_UNAVAILABLE if JIT_UNAVAILABLE else ''}")
+                                  f"{': ' + why if why else ''}")
         self.inversions = 0
         self._last_update = 0
         self._nu = params.nu

@@ -119,15 +119,19 @@ class JobRun(SteppedRun):
     BLOCK = 512
 
     def __init__(self, job, theta0: np.ndarray | None = None, period: float | None = None,
-                 diagnostics: str | None = None, measured_filter_s: float = 0.05) -> None:
+                 diagnostics: str | None = None, measured_filter_s: float = 0.05,
+                 backend: str | None = None) -> None:
+        from dataclasses import replace
+
         from .controller import AdaptiveController
 
         params = job.params
         if period is not None and abs(period - params.period) > 1e-9:
             raise RunError(f"job {job.name!r} is written for a {params.period * 1e3:g} ms period, the loop runs at {period * 1e3:g} ms")
         if diagnostics is not None:
-            from dataclasses import replace
             params = replace(params, diagnostics=diagnostics)
+        if backend is not None:          # the loop's backend (the daemon's trial run)
+            params = replace(params, backend=backend)
         theta0 = job.theta0 if theta0 is None else np.asarray(theta0, dtype=float)
         if theta0 is None:
             raise RunError(f"job {job.name!r} has no start_deg: give the start joints")

@@ -322,8 +322,11 @@ class Commands:
         n = int(job.robot.n)
         th = np.asarray(theta0[:n], dtype=float)
         period = self.cfg.period_s
-        try:  # the same construction the loop does, and three steps (errors surface here)
-            trial = JobRun(job, theta0=th, period=period)
+        try:  # the same construction the loop does, and three steps (errors surface here);
+            # the loop's backend: with loop_backend numpy the loop never loads numba
+            # (RAKCD_NO_JIT), and the job's "auto" would load it into the service (seconds)
+            trial = JobRun(job, theta0=th, period=period,
+                           backend="numpy" if self.cfg.loop_backend == "numpy" else None)
             for _ in range(3):
                 trial.step(None, 1.0)
         except Exception as exc:  # RunError and friends: the job cannot run from here
