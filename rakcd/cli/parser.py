@@ -91,6 +91,17 @@ def build_parser() -> argparse.ArgumentParser:
         sp.set_defaults(func=func)
         return sp
 
+    _job_commands(add, js, follow)
+    _view_commands(add, sub, js)
+
+    parents = {"common": common, "json": js, "follow": follow}
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(add, parents)
+    return p
+
+
+def _job_commands(add: AddFn, js: argparse.ArgumentParser, follow: argparse.ArgumentParser) -> None:
+    """Jobs and motion: upload, list, jobs, start, stop, estop, hold, resume, reset, movej."""
     sp = add("upload", "send a job file (YAML job or CSV of time-stamped samples) to the daemon",
              "  $ rakc upload examples/ex1_case_a_100ms.yaml\n  jc38b1ff1b9c\n"
              "  $ rakc upload examples/ex1_case_a_100ms.yaml --start --follow   # run it and watch\n"
@@ -160,6 +171,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--duration", "-d", metavar="S", type=_positive_float, required=True,
                     help="duration of the move, seconds")
 
+
+def _view_commands(add: AddFn, sub: Any, js: argparse.ArgumentParser) -> None:
+    """What the daemon knows and offline tools: status, watch, runs, telemetry, report, sim, demo."""
     add("status", "show the daemon's state, the arm's joints, the run and loop statistics",
         "  $ rakc status\n  state:      IDLE  (cause: MOTION_DONE)\n"
         "  link:       /dev/ttyUSB0  connected  servo: sim-puma 0.1 (PUMA 560 emulator)\n"
@@ -236,8 +250,3 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--keep", metavar="DIR", default=None,
                     help="keep the daemon's state (uploads, telemetry, logs) in DIR")
     sp.add_argument("--json", action="store_true", help="print the summary as JSON")
-
-    parents = {"common": common, "json": js, "follow": follow}
-    for name in COMMAND_MODULES:
-        importlib.import_module(name).register(add, parents)
-    return p
