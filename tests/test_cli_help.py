@@ -221,7 +221,7 @@ def _motion(tb, cmd: str, **args: object) -> None:
 def _prepare(tb, cwd: Path) -> None:
     """IDLE, a job run recorded, the arm at Example 1's start, the Case A job stored (not part
     of the examples)."""
-    job_id = tb.upload_file(CASE_A)["result"]["job_id"]
+    job_id = tb.upload_file(CASE_A, name=CASE_A.stem)["result"]["job_id"]   # as rakc upload names it
     if not any(r.get("kind") == "job" for r in tb.call("runs").get("runs") or []):
         _motion(tb, "start", job_id=job_id)   # 'last' in an example needs a job run to exist
     q = _idle(tb).get("joints_deg") or []
