@@ -25,10 +25,10 @@ socat:
 
 # A failure during a 20 ms watchdog fault of this VM's host stalls runs once more (tests/conftest.py).
 # TEST_JOBS=2 runs two test files at a time (pytest-xdist, each file in one worker so its shared
-# bench, tests/sharedbench.py, serves all its tests). Not the default: in one full run each way
-# on this loaded 2-core VM, -n 2 took 34 min against 40 serially but left 18 tests failing on
-# a second watchdog fault against 4 (bench/bench_parallel_benches.py: 5.5 vs 4.4 faults per 100
-# moves). PYTEST_ARGS adds options, e.g. PYTEST_ARGS="-m 'not e2e'" (the in-process tests only).
+# bench, tests/sharedbench.py, serves all its tests). Quiet machine (load 1-2), 947 tests: -n 2
+# 7 min 34 s, serially 12 min 41 s; 2 watchdog reruns (both passed) against none. Not the default:
+# under other suites' load (10-17) -n 2 left 18 tests failing on a second watchdog fault, 4 serially.
+# PYTEST_ARGS adds options, e.g. PYTEST_ARGS="-m 'not e2e'" (the in-process tests only).
 TEST_JOBS ?= 0
 PYTEST_ARGS ?=
 test: $(STAMP) socat
