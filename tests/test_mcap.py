@@ -267,9 +267,11 @@ def test_a_daemon_run_is_an_mcap_file_the_mcap_reader_opens(tmp_path: Path) -> N
         assert {t: xcounts[t] for t in DATA_TOPICS} == {t: cycles for t in DATA_TOPICS}
         assert xcounts["/rakcd/events"] == 2   # an export knows the record: start and end
         assert [m for _, m in xmsgs["/rakcd/setpoint"]] == [m for _, m in msgs["/rakcd/setpoint"]]
-        # whole seconds from the record's 'started' for an export
+        # whole seconds from the record's 'started' for an export; the live file starts at the
+        # loop's MOVING, which comes after 'started' by the start's preparation (any length)
         shift = msgs["/rakcd/timing"][0][0] - xmsgs["/rakcd/timing"][0][0]
-        assert 0 <= shift < 1_000_000_000
+        lead = moving - meta["started_unix_ns"]
+        assert lead <= shift < lead + 1_000_000_000, (shift, lead)
 
 
 def test_without_mcap_a_daemon_records_csv_and_says_once_why(tmp_path: Path) -> None:
