@@ -38,8 +38,10 @@ import sys
 import time
 from typing import Any
 
+from .states import PRIORITY_COMMANDS
+
 #: the commands served here (the service serves them too, on connections it holds)
-PRIORITY = ("stop", "hold", "estop")
+PRIORITY = PRIORITY_COMMANDS
 #: bytes read before deciding; a priority request is far shorter
 PEEK_BYTES = 4096
 #: a connection with no complete line for this long goes to the service

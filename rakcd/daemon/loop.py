@@ -250,22 +250,28 @@ class Loop(LinkIO, GateCommands):
             self.service_gone = True
             return
         for msg, fds in got:
-            op = msg.get("op")
-            try:
-                result = self._command(op, msg, fds, now)
-                if op == "live_cmd":
-                    continue  # streamed: answered by the service, never by the loop
-                reply = {"op": "reply", "id": msg.get("id"), "ok": True, "result": result}
-            except RequestError as exc:
-                _close_all(fds)  # a refused run never took the samples' descriptor
-                reply = {"op": "reply", "id": msg.get("id"), "ok": False, "error": exc.as_dict()}
-            except Exception as exc:  # never let a command kill the loop
-                _close_all(fds)
-                log.exception("command %s failed in the loop", op)
-                reply = {"op": "reply", "id": msg.get("id"), "ok": False,
-                         "error": {"code": ErrorCode.INTERNAL.name,
-                                   "message": f"internal error: {exc}"}}
-            self.sup.events.append(reply)
+            reply = self._answer(msg, fds, now)
+            if reply is not None:
+                self.sup.events.append(reply)
+
+    def _answer(self, msg: dict[str, Any], fds: list[int], now: int) -> dict[str, Any] | None:
+        """Carry out one command; its reply (None for a streamed ``live_cmd`` that succeeded:
+        the service answers those). Never raises: the loop outlives any command."""
+        op = msg.get("op")
+        try:
+            result = self._command(op, msg, fds, now)
+            if op == "live_cmd":
+                return None
+            return {"op": "reply", "id": msg.get("id"), "ok": True, "result": result}
+        except RequestError as exc:
+            _close_all(fds)  # a refused run never took the samples' descriptor
+            return {"op": "reply", "id": msg.get("id"), "ok": False, "error": exc.as_dict()}
+        except Exception as exc:  # never let a command kill the loop
+            _close_all(fds)
+            log.exception("command %s failed in the loop", op)
+            return {"op": "reply", "id": msg.get("id"), "ok": False,
+                    "error": {"code": ErrorCode.INTERNAL.name,
+                              "message": f"internal error: {exc}"}}
 
     def _command(self, op: str, msg: dict[str, Any], fds: list[int], now: int) -> Any:
         sup = self.sup

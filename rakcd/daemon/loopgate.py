@@ -7,21 +7,17 @@ channel at once (never queued behind the service's events). Anything else is ref
 
 from __future__ import annotations
 
-import logging
 import os
-from typing import Any
 
 from .channel import Channel, ChannelClosed
-from .states import ErrorCode, RequestError
-
-log = logging.getLogger("rakcd.loop")
+from .states import PRIORITY_COMMANDS, ErrorCode, RequestError
 
 #: what the gate may ask for
-GATE_OPS = ("stop", "hold", "estop")
+GATE_OPS = PRIORITY_COMMANDS
 
 
 class GateCommands:
-    """Mixin of :class:`rakcd.daemon.loop.Loop`; needs its ``_command(op, msg, fds, now)``."""
+    """Mixin of :class:`rakcd.daemon.loop.Loop`; needs its ``_answer(msg, fds, now)``."""
 
     gate_chan: Channel | None = None
 
@@ -36,24 +32,14 @@ class GateCommands:
             self.gate_chan = None
             return
         for msg, fds in got:
-            for fd in fds:
-                os.close(fd)
-            op = msg.get("op")
-            reply: dict[str, Any]
-            try:
-                if op not in GATE_OPS:
-                    raise RequestError(ErrorCode.UNKNOWN_COMMAND,
-                                       f"the gate may not ask for {op!r}")
-                result = self._command(op, msg, [], now)  # type: ignore[attr-defined]
-                reply = {"op": "reply", "id": msg.get("id"), "ok": True, "result": result}
-            except RequestError as exc:
+            if msg.get("op") in GATE_OPS:
+                reply = self._answer(msg, fds, now)  # type: ignore[attr-defined]
+            else:
+                for fd in fds:
+                    os.close(fd)
                 reply = {"op": "reply", "id": msg.get("id"), "ok": False,
-                         "error": exc.as_dict()}
-            except Exception as exc:  # never let a command kill the loop
-                log.exception("gate command %s failed in the loop", op)
-                reply = {"op": "reply", "id": msg.get("id"), "ok": False,
-                         "error": {"code": ErrorCode.INTERNAL.name,
-                                   "message": f"internal error: {exc}"}}
+                         "error": RequestError(ErrorCode.UNKNOWN_COMMAND, "the gate may not ask "
+                                               f"for {msg.get('op')!r}").as_dict()}
             try:
                 ch.send(reply)
             except ChannelClosed:

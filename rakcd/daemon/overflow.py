@@ -19,10 +19,12 @@ import threading
 import time
 from typing import Any, Callable
 
+from .states import PRIORITY_COMMANDS
+
 log = logging.getLogger("rakcd.server")
 
 #: commands a connection over the limit may still send
-PRIORITY = ("stop", "hold", "estop")
+PRIORITY = PRIORITY_COMMANDS
 #: time an over-limit connection has to send its whole first request line (s)
 WAIT_S = 1.0
 #: over-limit connections waiting at once

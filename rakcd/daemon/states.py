@@ -56,6 +56,11 @@ class Cause(IntEnum):
     LIVE_STARTED = 27  # live mode (servo mode) started: live_cmd targets are tracked
 
 
+#: the motion commands that always get through: over the client limit (overflow.py), and
+#: served by the gate apart from the service (gate.py, loopgate.py)
+PRIORITY_COMMANDS = ("stop", "hold", "estop")
+
+
 class ErrorCode(IntEnum):
     """Error codes of control-socket responses (sent as names)."""
 
