@@ -41,7 +41,7 @@ def test_the_five_paper_runs_ship_and_load():
 def test_units_at_the_edge_si_inside():
     job = parse_job(GOOD)
     seg = job.segment_specs[0]
-    np.testing.assert_allclose(seg["goal"], [0.5, 0.5, 0.5])
+    np.testing.assert_allclose(seg.goal, [0.5, 0.5, 0.5])
     np.testing.assert_allclose(job.theta0, np.radians([-45, -20, -5, 0, 50]))
     assert job.params.alpha == 1e9 and job.params.period == 0.002 and job.params.jacobian_period == 0.1
     assert job.row_names == ["x", "y", "z", "h"]
@@ -102,7 +102,7 @@ def test_samples_csv_job(tmp_path):
     csv = "t_s,x_mm,y_mm,z_mm\n0,0,0,0\n1,10,0,0\n2,20,0,-5\n"
     job = parse_samples_job(csv, "line.csv")
     assert job.row_names == ["x", "y", "z"] and job.duration == pytest.approx(3.0)
-    np.testing.assert_allclose(job.segment_specs[0]["values"][2], [0.02, 0.0, -0.005])
+    np.testing.assert_allclose(job.segment_specs[0].values[2], [0.02, 0.0, -0.005])
     p = tmp_path / "bad.csv"
     p.write_text("t_s,x_mm,y_mm,z_mm\n0,0,0,0\n1,10,zero,0\n")
     with pytest.raises(JobError, match=r"bad.csv:3: not a number"):
@@ -117,7 +117,7 @@ def test_sample_file_reference(tmp_path):
     (tmp_path / "job.yaml").write_text(GOOD.split("trajectory:")[0]
                                        + "trajectory:\n  - {type: samples, rows: [x], file: path.csv}\n")
     job = load_job(tmp_path / "job.yaml")
-    assert job.segment_specs[0]["values"][1] == [pytest.approx(0.005)]
+    assert list(job.segment_specs[0].values[1]) == [pytest.approx(0.005)]
 
 
 # -- orientation representation ------------------------------------------------------------------
@@ -133,7 +133,7 @@ tasks:
 def test_new_jobs_get_the_rotation_vector_orientation_by_default():
     from rakcd.tasks import OrientationTask, RotationVectorTask
     job = parse_job(ORI, "job.yaml")
-    assert job.task_specs[1]["representation"] == "rotation_vector"
+    assert job.task_specs[1].representation == "rotation_vector"
     assert isinstance(job.posture().tasks[1], RotationVectorTask)
     paper = parse_job(ORI.replace("{type: orientation}", "{type: orientation, representation: equivalent_axis, jacobian: geometric}"))
     assert type(paper.posture().tasks[1]) is OrientationTask and paper.posture().tasks[1].mode == "geometric"
@@ -144,8 +144,8 @@ def test_shipped_examples_name_the_papers_representation():
     seen = 0
     for p in EXAMPLES:
         for spec in load_job(p).task_specs:
-            if spec["type"] == "orientation":
-                assert spec["representation"] == "equivalent_axis", p.name
+            if spec.type == "orientation":
+                assert spec.representation == "equivalent_axis", p.name
                 assert "representation: equivalent_axis" in p.read_text()
                 seen += 1
     assert seen >= 1
@@ -174,7 +174,7 @@ tasks:
 
 def test_a_robot_mapping_gives_tool_and_base_frames():
     job = parse_job(FRAMED, "job.yaml")
-    assert job.task_specs[0]["point"] == "tool" and job.row_names[:3] == ["x", "y", "z"]
+    assert job.task_specs[0].point == "tool" and job.row_names[:3] == ["x", "y", "z"]
     assert job.robot_name == "iiwa14"
     x = job.posture().x(job.theta0)
     # iiwa14 flange at (610, 0, 597.7) mm pointing down; tool 150 mm further down; base turned 180 deg about z

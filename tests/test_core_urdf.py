@@ -285,7 +285,7 @@ def test_a_panda_job_from_its_urdf_runs_offline(tmp_path):
     (tmp_path / "job.yaml").write_text(PANDA_JOB.format(urdf="panda.urdf"))       # relative to the job file
     job = load_job(tmp_path / "job.yaml")
     assert job.robot.n == 7 and job.row_names == ["x", "y", "z", "rx", "ry", "rz"]
-    assert job.task_specs[0]["point"] == "tool"
+    assert job.task_specs[0].point == "tool"
     assert job.robot_name == f"{link.resolve()}:panda_link0:panda_link8"     # load_robot takes it back
     back = load_robot(job.robot_name)
     np.testing.assert_array_equal(back.kinematics(job.theta0).point("tip"), load(PANDA, "panda_link0", "panda_link8").kinematics(job.theta0).point("tip"))

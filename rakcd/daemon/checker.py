@@ -115,7 +115,7 @@ def parse(name: str, fmt: str, content: str, default_robot: str,
     """
     import yaml
 
-    from rakcd.job import MAX_JOB_BYTES, JobError, _Ctx, parse_job, parse_samples_job
+    from rakcd.job import MAX_JOB_BYTES, JobError, JobLines, parse_document, parse_job, parse_samples_job
 
     from .jobfiles import StoredFiles
     from .ranges import check_job_ranges, check_sample_ranges
@@ -128,33 +128,27 @@ def parse(name: str, fmt: str, content: str, default_robot: str,
         size = len(content.encode("utf-8", "replace"))
         if size > MAX_JOB_BYTES:
             raise JobError("", f"file too large ({size} bytes > {MAX_JOB_BYTES})", name)
-        ctx = _Ctx(name, content)          # refuses alias bombs and deep nesting first
+        lines = JobLines(name, content)    # refuses alias bombs and deep nesting first
         try:
             doc = yaml.safe_load(content)
         except Exception:                  # parse_job names the YAML error and its line
             doc = None
         bad = check_job_ranges(doc)
         if bad is not None:
-            raise ctx.err(*bad)
+            raise lines.err(*bad)
         job = parse_job(content, source=name, default_robot=default_robot, files=files)
         if controller_defaults:
-            ctl = dict(controller_defaults)
-            ctl.update(doc.get("controller") or {})
-            doc["controller"] = ctl
+            doc["controller"] = {**controller_defaults, **(doc.get("controller") or {})}
             try:
-                merged = parse_job(yaml.safe_dump(doc, sort_keys=False), source=name,
-                                   default_robot=default_robot, files=files)
+                job = parse_document(doc, JobLines(name, ""), content, default_robot=default_robot, files=files)
             except JobError as exc:
                 raise JobError("controller", f"with the daemon's controller defaults: "
                                f"{exc.message}", name) from None
-            merged.text = content
-            job = merged
     scale = {"m": 1e3}
     for i, seg in enumerate(job.segment_specs):
-        if seg.get("type") == "samples":
-            k = [scale.get(job.row_units[r], 180.0 / math.pi) for r in seg["rows"]]
-            bad_s = check_sample_ranges(seg["times"], np.asarray(seg["values"]) * k,
-                                        f"trajectory[{i}]")
+        if seg.type == "samples":
+            k = [scale.get(job.row_units[r], 180.0 / math.pi) for r in seg.rows]
+            bad_s = check_sample_ranges(seg.times, seg.values * k, f"trajectory[{i}]")
             if bad_s is not None:
                 raise JobError("", bad_s, name)
     return job
