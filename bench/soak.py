@@ -146,91 +146,127 @@ def _movej(tb: Testbed, target: list[float], duration: float) -> str:
         raise
 
 
+class _Rounds:
+    """The soak's work, one round at a time: upload a job under a new name, ``movej`` to its
+    start, run it to the end; counts uploads, runs and outcomes, times the uploads' checks."""
+
+    def __init__(self, tb: Testbed) -> None:
+        self.tb = tb
+        self.jobs = [(p, yaml.safe_load(p.read_text())) for p in JOBS]
+        self.counts: dict[str, Any] = {"uploads": 0, "job_runs": 0, "movej_runs": 0, "outcomes": {}}
+        self.upload_s: list[float] = []
+
+    def one(self, i: int) -> None:
+        tb, counts = self.tb, self.counts
+        path, doc = self.jobs[i % len(self.jobs)]
+        t0 = time.monotonic()
+        res = tb.call("upload", name=f"soak-{i:04d}-{path.name}", format="yaml",
+                      content=path.read_text())
+        self.upload_s.append(time.monotonic() - t0)
+        counts["uploads"] += 1
+        start = list(doc["start_deg"]) + [0.0] * (6 - len(doc["start_deg"]))
+        _movej(tb, start, 2.0)
+        tb.wait_state("IDLE", "FAULT", timeout=60)
+        counts["movej_runs"] += 1
+        tb.call("start", job_id=res["job_id"])
+        st = tb.wait_state("IDLE", "FAULT", timeout=120)
+        counts["job_runs"] += 1
+        counts["outcomes"][st["cause"]] = counts["outcomes"].get(st["cause"], 0) + 1
+        if st["state"] != "IDLE":
+            raise RuntimeError(f"round {i}: {st['state']} {st['fault']}")
+
+
 def run_soak(seconds: float, base_dir: str | Path | None = None, keep: bool = False,
              log: Callable[[str], None] = print) -> dict[str, Any]:
     """Run the soak for ``seconds`` (after a first warm-up round) and return the summary."""
     base = Path(base_dir) if base_dir else Path(tempfile.mkdtemp(prefix="rakcd-soak-"))
     rec = base / "record.jsonl"
-    jobs = [(p, yaml.safe_load(p.read_text())) for p in JOBS]
     summary: dict[str, Any] = {"seconds_requested": seconds}
     load_start = tuple(round(x, 2) for x in os.getloadavg())
     with Testbed(sim_args=["--start-deg=-45,-20,-5,0,50,0", "--record", str(rec)],
                  base_dir=base, keep=keep) as tb:
         assert tb.rakcd is not None
         pid = tb.rakcd.pid
-        status = StatusClient(tb)
-        sub = Subscriber(tb)
-        rss: list[tuple[float, int]] = []
-        rounds = {"uploads": 0, "job_runs": 0, "movej_runs": 0, "outcomes": {}}
-        upload_s: list[float] = []
-
-        def one_round(i: int) -> None:
-            path, doc = jobs[i % len(jobs)]
-            t0 = time.monotonic()
-            res = tb.call("upload", name=f"soak-{i:04d}-{path.name}", format="yaml",
-                          content=path.read_text())
-            upload_s.append(time.monotonic() - t0)
-            rounds["uploads"] += 1
-            start = list(doc["start_deg"]) + [0.0] * (6 - len(doc["start_deg"]))
-            _movej(tb, start, 2.0)
-            tb.wait_state("IDLE", "FAULT", timeout=60)
-            rounds["movej_runs"] += 1
-            tb.call("start", job_id=res["job_id"])
-            st = tb.wait_state("IDLE", "FAULT", timeout=120)
-            rounds["job_runs"] += 1
-            rounds["outcomes"][st["cause"]] = rounds["outcomes"].get(st["cause"], 0) + 1
-            if st["state"] != "IDLE":
-                raise RuntimeError(f"round {i}: {st['state']} {st['fault']}")
-
+        status, sub, rounds = StatusClient(tb), Subscriber(tb), _Rounds(tb)
         rss_boot = rss_kib(pid)
-        one_round(0)  # warm-up: first imports, checker process, first run
+        rounds.one(0)  # warm-up: first imports, checker process, first run
         tb.call("reset_stats")
-        rss_start = rss_kib(pid)
-        rss.append((0.0, rss_start))
         status.start()
         sub.start()
-        t_start = time.monotonic()
-        i = 1
-        next_rss = 5.0
-        error = ""
-        try:
-            while time.monotonic() - t_start < seconds:
-                one_round(i)
-                i += 1
-                el = time.monotonic() - t_start
-                if el >= next_rss:
-                    rss.append((round(el, 1), rss_kib(pid)))
-                    next_rss = el + 5.0
-                if i % 10 == 0:
-                    log(f"soak: {el:.0f} s, {i} rounds, RSS {rss[-1][1] / 1024:.1f} MiB")
-        except Exception as exc:  # noqa: BLE001 - reported in the summary
-            error = f"{type(exc).__name__}: {exc}"
-        elapsed = time.monotonic() - t_start
-        rss_end = rss_kib(pid)
-        rss.append((round(elapsed, 1), rss_end))
+        soak = _soak_rounds(rounds, pid, seconds, log)
         final = tb.status()
-        status.stop.set()
-        sub.stop.set()
+        for t in (status, sub):
+            t.stop.set()
         status.join(5)
         sub.join(5)
         runs = tb.call("runs")["runs"]
         both = {r["run_id"]: _run_rows(tb, r["run_id"]) for r in runs}
-        run_rows = {k: v[0] for k, v in both.items()}
-        meas_rows = [q for v in both.values() for q in v[1]]
         log_text = tb.rakcd_log()  # before the servo is stopped (that is a link loss)
         tb.kill_sim(signal.SIGTERM)  # flushes and closes the record
         rx, tx = read_record(rec)
+    summary.update({"elapsed_s": soak["elapsed_s"], "rounds": soak["rounds"], **rounds.counts,
+                    "upload_check_s": _median_max(rounds.upload_s)})
+    summary.update(_record_checks(runs, both, rx, tx))
+    summary.update({"rss_kib_boot": rss_boot, **soak["rss"]})
+    summary.update(_observers(final, status, sub, log_text))
+    summary.update({"loadavg_start": load_start, "loadavg_end": os.getloadavg(),
+                    "error": soak["error"]})
+    summary["ok"] = bool(
+        not summary["error"] and summary["lost"] == 0 and summary["duplicated"] == 0
+        and summary["reordered"] == 0 and summary["setpoints_never_sent"] == 0
+        and summary["runs_not_found_in_record"] == 0 and summary["feedback_taken_never_sent"] == 0
+        and not summary["runs_rows_differ_from_cycles"] and not status.errors and not status.faults
+        and final["state"] == "IDLE" and sub.decreasing == 0 and not sub.error)
+    return summary
 
+
+def _soak_rounds(rounds: _Rounds, pid: int, seconds: float,
+                 log: Callable[[str], None]) -> dict[str, Any]:
+    """Rounds 1, 2, ... until ``seconds`` have passed (or one fails: its error is kept), sampling
+    the daemon's RSS every 5 s: elapsed time, round count, the RSS figures (KiB), the error."""
+    rss_start = rss_kib(pid)
+    rss: list[tuple[float, int]] = [(0.0, rss_start)]
+    t_start = time.monotonic()
+    i = 1
+    next_rss = 5.0
+    error = ""
+    try:
+        while time.monotonic() - t_start < seconds:
+            rounds.one(i)
+            i += 1
+            el = time.monotonic() - t_start
+            if el >= next_rss:
+                rss.append((round(el, 1), rss_kib(pid)))
+                next_rss = el + 5.0
+            if i % 10 == 0:
+                log(f"soak: {el:.0f} s, {i} rounds, RSS {rss[-1][1] / 1024:.1f} MiB")
+    except Exception as exc:  # noqa: BLE001 - reported in the summary
+        error = f"{type(exc).__name__}: {exc}"
+    elapsed = time.monotonic() - t_start
+    rss_end = rss_kib(pid)
+    rss.append((round(elapsed, 1), rss_end))
+    return {"elapsed_s": round(elapsed, 1), "rounds": i - 1, "error": error,
+            "rss": {"rss_kib_start": rss_start, "rss_kib_end": rss_end,
+                    "rss_kib_max": max(v for _, v in rss), "rss_samples": rss}}
+
+
+def _median_max(values: list[float]) -> dict[str, float] | None:
+    """{median, max} of the upload times (s, to the ms), None without any."""
+    if not values:
+        return None
+    return {"median": round(sorted(values)[len(values) // 2], 3), "max": round(max(values), 3)}
+
+
+def _record_checks(runs: list[dict], both: dict[str, tuple[list, list]], rx: list[dict],
+                   tx: list[dict]) -> dict[str, Any]:
+    """The servo's record against the daemon's runs: set-points lost, duplicated, reordered or
+    never sent (each must be a run's row for its cycle, or the hold), telemetry rows per run
+    against its cycles, feedback the daemon took that the servo never sent."""
+    run_rows = {k: v[0] for k, v in both.items()}
+    meas_rows = [q for v in both.values() for q in v[1]]
     seq = sequence_faults([r["cycle"] for r in rx])
     m = match_setpoints(rx, list(run_rows.values()))
-    fb_unsent = feedback_not_sent(tx, meas_rows)
-    rows_vs_cycles = [r["run_id"] for r in runs if len(run_rows[r["run_id"]]) != r["cycles"]]
-    lp = final["loop"]
-    summary.update({
-        "elapsed_s": round(elapsed, 1),
-        "rounds": i - 1, **{k: v for k, v in rounds.items()},
-        "upload_check_s": {"median": round(sorted(upload_s)[len(upload_s) // 2], 3),
-                           "max": round(max(upload_s), 3)} if upload_s else None,
+    return {
         "runs_total": len(runs),
         "run_outcomes": _count(r["outcome"] for r in runs),
         "setpoints_at_servo": seq["setpoints"],
@@ -243,14 +279,18 @@ def run_soak(seconds: float, base_dir: str | Path | None = None, keep: bool = Fa
         "setpoints_never_sent": len(m["unmatched"]),
         "runs_not_found_in_record": sum(1 for o in m["offsets"] if o is None),
         "telemetry_rows": sum(len(v) for v in run_rows.values()),
-        "runs_rows_differ_from_cycles": rows_vs_cycles,
+        "runs_rows_differ_from_cycles": [r["run_id"] for r in runs
+                                         if len(run_rows[r["run_id"]]) != r["cycles"]],
         "feedback_at_servo": len(tx),
-        "feedback_taken_never_sent": len(fb_unsent),
-        "rss_kib_boot": rss_boot,
-        "rss_kib_start": rss_start,
-        "rss_kib_end": rss_end,
-        "rss_kib_max": max(v for _, v in rss),
-        "rss_samples": rss,
+        "feedback_taken_never_sent": len(feedback_not_sent(tx, meas_rows)),
+    }
+
+
+def _observers(final: dict, status: StatusClient, sub: Subscriber, log_text: str) -> dict[str, Any]:
+    """The loop statistics at the end, what the status client and the subscriber saw, the final
+    state and the daemon log's last warnings."""
+    lp = final["loop"]
+    return {
         "loop": {k: lp.get(k) for k in ("cycles", "lateness_us", "overruns_over_0_5ms",
                                         "overruns_over_1ms", "deadlines_skipped", "compute_us",
                                         "cycle_us", "rtt_us", "frames_sent", "feedback_received",
@@ -264,16 +304,7 @@ def run_soak(seconds: float, base_dir: str | Path | None = None, keep: bool = Fa
         "final_state": final["state"],
         "log_warnings": [ln for ln in log_text.splitlines()
                          if " WARNING " in ln or " ERROR " in ln][-20:],
-        "loadavg_start": load_start,
-        "loadavg_end": os.getloadavg(),
-        "error": error,
-    })
-    summary["ok"] = bool(
-        not error and summary["lost"] == 0 and seq["duplicated"] == 0 and seq["reordered"] == 0
-        and not m["unmatched"] and summary["runs_not_found_in_record"] == 0 and not fb_unsent
-        and not rows_vs_cycles and not status.errors and not status.faults
-        and final["state"] == "IDLE" and sub.decreasing == 0 and not sub.error)
-    return summary
+    }
 
 
 def _count(it) -> dict[str, int]:

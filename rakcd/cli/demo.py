@@ -14,7 +14,7 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from rakcd.cli import render
 
@@ -60,25 +60,57 @@ def _start_deg(job: Any, servo_joints: int) -> list[float]:
 
 def run_demo(args: argparse.Namespace) -> int:
     """Set up the bench, run the job, report; returns the exit code (see module docstring)."""
-    from rakcd.cli.common import ExitCode, LocalError
+    from rakcd.cli.common import ExitCode
     from rakcd.cli.follow import _follow, _Screen
-    from rakcd.cli.runs import (fetch_telemetry,
-                                telemetry_arrays, tracking_components, tracking_summary)
     from rakcd.client import Client
-    from rakcd.job import JobError
-    from rakcd.jobload import load_job
-    from rakcd.testing.testbed import Testbed, TestbedError
 
-    job_path = _find_job(args.job)
-    try:
-        job = load_job(job_path)
-    except JobError as exc:
-        raise LocalError(str(exc)) from None
-    servo_joints = int(getattr(job.robot, "servo_joints", job.robot.n))
-    start = _start_deg(job, servo_joints)
+    job_path, job = _load(args.job)
     quiet = bool(args.json)
     say = (lambda *a: print(*a, file=sys.stderr)) if quiet else print
+    tb = _bench(args, job_path, job, say)
+    try:
+        ns = argparse.Namespace(socket=tb.socket, instance=None, timeout=30.0,
+                                json=False, interval=None, no_color=getattr(args, "no_color", False))
+        job_id, run_id = _upload_and_start(tb.socket, job_path, say)
+        code = _follow(ns, run_id, _Screen(ns, sys.stderr if quiet else sys.stdout))
+        with Client(tb.socket, timeout=30.0) as c:
+            status = c.request("status")
+            runs = c.request("runs").get("runs") or []
+        entry = next((r for r in runs if r.get("run_id") == run_id), {})
+        report = _json_report if quiet else _text_report
+        report(ns, job_path, job, job_id, run_id, entry, status)
+        if not quiet and args.keep is not None:
+            print(f"bench kept in {tb.dir} (state/, rakcd.log, sim-puma-1.log)")
+        if code == ExitCode.OK and entry.get("outcome") != "completed":
+            code = ExitCode.OTHER            # stopped or interrupted: the demo did not run through
+        if code != ExitCode.OK:
+            say(f"demo: the run did not finish: {render.fault_text(status.get('fault')) or entry.get('outcome')}")
+            say(f"--- rakcd log (last lines) ---\n{tb.rakcd_log()[-2000:]}")
+        return int(code)
+    finally:
+        tb.close()
 
+
+def _load(arg: str | None) -> tuple[Path, Any]:
+    """The job file (``--job`` or the default) and its parsed job; LocalError when either fails."""
+    from rakcd.cli.common import LocalError
+    from rakcd.job import JobError
+    from rakcd.jobload import load_job
+
+    job_path = _find_job(arg)
+    try:
+        return job_path, load_job(job_path)
+    except JobError as exc:
+        raise LocalError(str(exc)) from None
+
+
+def _bench(args: argparse.Namespace, job_path: Path, job: Any, say: Callable[..., None]) -> Any:
+    """sim-puma (arm at the job's start joints, the protocol's miss limit) and rakcd on a pty in a
+    temporary directory (``--keep DIR``: in DIR, kept): an entered Testbed; LocalError if not."""
+    from rakcd.cli.common import LocalError
+    from rakcd.testing.testbed import Testbed, TestbedError
+
+    start = _start_deg(job, int(getattr(job.robot, "servo_joints", job.robot.n)))
     keep = args.keep is not None
     if keep:
         Path(args.keep).mkdir(parents=True, exist_ok=True)
@@ -92,57 +124,65 @@ def run_demo(args: argparse.Namespace) -> int:
         tb.__enter__()
     except TestbedError as exc:
         raise LocalError(f"the demo bench did not come up: {exc}") from None
-    try:
-        ns = argparse.Namespace(socket=tb.socket, instance=None, timeout=30.0,
-                                json=False, interval=None, no_color=getattr(args, "no_color", False))
-        with Client(tb.socket, timeout=60.0) as c:
-            up = c.request("upload", name=job_path.stem, format="yaml", content=job_path.read_text())
-            say(f"demo: rakc upload {job_path.name} -> job {up['job_id']} (checked offline by the daemon)")
-            _clear_idle_watchdog_fault(c, say)
-            run_id = c.request("start", job_id=up["job_id"])["run_id"]
-            say(f"demo: rakc start {up['job_id']} -> run {run_id}")
-        screen = _Screen(ns, sys.stderr if quiet else sys.stdout)
-        code = _follow(ns, run_id, screen)
-        with Client(tb.socket, timeout=30.0) as c:
-            status = c.request("status")
-            runs = c.request("runs").get("runs") or []
-        entry = next((r for r in runs if r.get("run_id") == run_id), {})
-        columns, rows, _ = fetch_telemetry(ns, run_id)
-        arrays = telemetry_arrays(columns, rows)
-        names, units = list(job.row_names), list(job.row_units)
-        loop = status.get("loop") or {}
-        if quiet:
-            print(json.dumps({"job": str(job_path), "job_id": up["job_id"], "run_id": run_id,
-                              "outcome": entry.get("outcome"), "cycles": entry.get("cycles"),
-                              "rows": len(rows),
-                              "tracking": tracking_components(arrays, names, units),
-                              "loop": loop, "state": render.state_name(status),
-                              "fault": status.get("fault")}, indent=2, sort_keys=True))
-        else:
-            print()
-            print(f"run {run_id}: {entry.get('outcome', 'unknown')}, {entry.get('cycles', '-')} cycles, "
-                  f"{len(rows)} telemetry rows")
-            for line in tracking_summary(arrays, names, units):
-                print(line)
-            print("loop statistics (this machine, this run's daemon):")
-            for line in render.loop_lines(loop):
-                print("  " + line)
-            rt = loop.get("realtime") or {}
-            if rt:
-                print(f"  real time: SCHED_FIFO {'on' if rt.get('sched_fifo') else 'off'}"
-                      f"{' (priority %s)' % rt.get('fifo_priority') if rt.get('sched_fifo') else ''}, "
-                      f"mlockall {'on' if rt.get('mlockall') else 'off'}, "
-                      f"CPU {rt.get('cpu', '-')}")
-            if keep:
-                print(f"bench kept in {tb.dir} (state/, rakcd.log, sim-puma-1.log)")
-        if code == ExitCode.OK and entry.get("outcome") != "completed":
-            code = ExitCode.OTHER            # stopped or interrupted: the demo did not run through
-        if code != ExitCode.OK:
-            say(f"demo: the run did not finish: {render.fault_text(status.get('fault')) or entry.get('outcome')}")
-            say(f"--- rakcd log (last lines) ---\n{tb.rakcd_log()[-2000:]}")
-        return int(code)
-    finally:
-        tb.close()
+    return tb
+
+
+def _upload_and_start(socket: str, job_path: Path, say: Callable[..., None]) -> tuple[str, str]:
+    """``rakc upload`` then ``rakc start`` on the bench's socket: (job id, run id)."""
+    from rakcd.client import Client
+
+    with Client(socket, timeout=60.0) as c:
+        up = c.request("upload", name=job_path.stem, format="yaml", content=job_path.read_text())
+        say(f"demo: rakc upload {job_path.name} -> job {up['job_id']} (checked offline by the daemon)")
+        _clear_idle_watchdog_fault(c, say)
+        run_id = c.request("start", job_id=up["job_id"])["run_id"]
+        say(f"demo: rakc start {up['job_id']} -> run {run_id}")
+    return up["job_id"], run_id
+
+
+def _tracking(ns: argparse.Namespace, run_id: str, job: Any) -> tuple[int, Any]:
+    """The run's telemetry from the daemon: (row count, arrays by column)."""
+    from rakcd.cli.runs import fetch_telemetry, telemetry_arrays
+
+    columns, rows, _ = fetch_telemetry(ns, run_id)
+    return len(rows), telemetry_arrays(columns, rows)
+
+
+def _json_report(ns: argparse.Namespace, job_path: Path, job: Any, job_id: str, run_id: str,
+                 entry: dict, status: dict) -> None:
+    """``--json``: the run, its tracking error per component and the loop statistics."""
+    from rakcd.cli.runs import tracking_components
+
+    n_rows, arrays = _tracking(ns, run_id, job)
+    print(json.dumps({"job": str(job_path), "job_id": job_id, "run_id": run_id,
+                      "outcome": entry.get("outcome"), "cycles": entry.get("cycles"),
+                      "rows": n_rows,
+                      "tracking": tracking_components(arrays, list(job.row_names), list(job.row_units)),
+                      "loop": status.get("loop") or {}, "state": render.state_name(status),
+                      "fault": status.get("fault")}, indent=2, sort_keys=True))
+
+
+def _text_report(ns: argparse.Namespace, job_path: Path, job: Any, job_id: str, run_id: str,
+                 entry: dict, status: dict) -> None:
+    """The summary a user reads: outcome, tracking error per component (mm / deg), loop figures."""
+    from rakcd.cli.runs import tracking_summary
+
+    n_rows, arrays = _tracking(ns, run_id, job)
+    loop = status.get("loop") or {}
+    print()
+    print(f"run {run_id}: {entry.get('outcome', 'unknown')}, {entry.get('cycles', '-')} cycles, "
+          f"{n_rows} telemetry rows")
+    for line in tracking_summary(arrays, list(job.row_names), list(job.row_units)):
+        print(line)
+    print("loop statistics (this machine, this run's daemon):")
+    for line in render.loop_lines(loop):
+        print("  " + line)
+    rt = loop.get("realtime") or {}
+    if rt:
+        print(f"  real time: SCHED_FIFO {'on' if rt.get('sched_fifo') else 'off'}"
+              f"{' (priority %s)' % rt.get('fifo_priority') if rt.get('sched_fifo') else ''}, "
+              f"mlockall {'on' if rt.get('mlockall') else 'off'}, "
+              f"CPU {rt.get('cpu', '-')}")
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
