@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from rakcd.fastpath import HAVE_NUMBA  # noqa: E402
-from rakcd.job import load_job  # noqa: E402
+from rakcd.jobload import load_job  # noqa: E402
 from rakcd.run import JobRun  # noqa: E402
 from rakcd.simulate import simulate  # noqa: E402
 

@@ -22,7 +22,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rakcd.job import load_job  # noqa: E402
+from rakcd.jobload import load_job  # noqa: E402
 from rakcd.simulate import perturbed_robot, simulate  # noqa: E402
 
 #: (label, link length tolerance mm, joint offset tolerance deg)

@@ -22,7 +22,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rakcd.job import load_job  # noqa: E402
+from rakcd.jobload import load_job  # noqa: E402
 from rakcd.simulate import simulate  # noqa: E402
 
 #: the paper's maximum errors (section 4; the table of docs/PAPER_NOTES.md): mm for length rows, deg for angle rows.

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from rakcd.cli import render
-from rakcd.cli.client import RequestRefused, resolve_socket
+from rakcd.client import RequestRefused, resolve_socket
 from rakcd.cli.main import (ExitCode, _job_error_text, _yaml_line_of, build_parser, main,
                             telemetry_arrays, tracking_summary)
 

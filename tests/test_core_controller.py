@@ -281,7 +281,7 @@ def test_bad_event_and_backend_parameters_are_refused(field, value):
 
 def test_staged_numpy_update_is_bit_for_bit_the_one_shot_update():
     """The numpy backend spreads a delayed update over 3 cycles: the set-points do not change at all."""
-    from rakcd.job import load_job
+    from rakcd.jobload import load_job
     from rakcd.run import JobRun
     from dataclasses import replace
     from pathlib import Path

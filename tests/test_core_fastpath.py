@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from rakcd.fastpath import HAVE_NUMBA
-from rakcd.job import load_job, parse_job
+from rakcd.job import parse_job
+from rakcd.jobload import load_job
 from rakcd.run import JobRun
 
 EX = Path(__file__).resolve().parents[1] / "examples"
@@ -81,7 +82,7 @@ libc = ctypes.CDLL(None, use_errno=True)
 if libc.prctl(65, 1, 0, 0, 0) != 0:          # PR_SET_MDWE, PR_MDWE_REFUSE_EXEC_GAIN
     print("NO_MDWE"); sys.exit(0)
 from rakcd import fastpath
-from rakcd.job import load_job
+from rakcd.jobload import load_job
 from rakcd.run import JobRun
 run = JobRun(load_job(sys.argv[1]), diagnostics="basic")
 for _ in range(100):

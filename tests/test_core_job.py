@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rakcd.job import MAX_JOB_BYTES, JobError, load_job, parse_job, parse_samples_job
+from rakcd.job import MAX_JOB_BYTES, JobError, parse_job, parse_samples_job
+from rakcd.jobload import load_job
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = sorted((ROOT / "examples").glob("ex*.yaml"))

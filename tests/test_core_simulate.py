@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rakcd.job import load_job, parse_job
+from rakcd.job import parse_job
+from rakcd.jobload import load_job
 from rakcd.run import JobRun, JointMove, check_job
 from rakcd.cli.sim import sim_main
 from rakcd.simulate import simulate

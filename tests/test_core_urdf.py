@@ -278,7 +278,7 @@ duration_s: 2.5
 
 
 def test_a_panda_job_from_its_urdf_runs_offline(tmp_path):
-    from rakcd.job import load_job
+    from rakcd.jobload import load_job
     from rakcd.simulate import simulate
     link = tmp_path / "panda.urdf"
     link.symlink_to(PANDA)

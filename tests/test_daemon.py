@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 import yaml
 
-from rakcd.job import load_job
+from rakcd.jobload import load_job
 from rakcd.testing.testbed import Testbed
 from sharedbench import SharedBench
 

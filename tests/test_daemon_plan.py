@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from rakcd.daemon.plan import BLOCK, JobPlan, PlanRun, samples_needed, write_samples
-from rakcd.job import load_job
+from rakcd.jobload import load_job
 from rakcd.run import JobRun
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"

@@ -21,15 +21,12 @@ from rakcd.errors import RakcdError
 from sim_puma.errors import SimPumaError
 
 ROOTS = {"rakcd": RakcdError, "protocol": ProtocolError, "sim_puma": SimPumaError}
-#: modules left out of the walk: they need an extra (the walk must not depend on it) or replace
-#: themselves in sys.modules (the testbed alias)
-SKIP = ("rakcd.testbed",)
 
 
 def _modules(pkg: ModuleType) -> list[ModuleType]:
     out = [pkg]
     for info in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):
-        if info.name in SKIP or info.name.endswith("__main__"):
+        if info.name.endswith("__main__"):
             continue
         try:
             out.append(importlib.import_module(info.name))

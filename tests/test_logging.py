@@ -2,7 +2,7 @@
 timestamp when it is not, one line per event.
 
 Unit tests of the formatter and of the ``$JOURNAL_STREAM`` check; then the real path: rakcd +
-sim-puma (rakcd.testbed) logs timestamped lines to a plain file, then, restarted with
+sim-puma (rakcd.testing.testbed) logs timestamped lines to a plain file, then, restarted with
 ``$JOURNAL_STREAM`` naming that file (as systemd names the journal's socket), ``<N>``-prefixed
 lines, including the ERROR of a fault the real-time loop raised (sim-puma killed) as ``<3>``.
 """

@@ -1,7 +1,7 @@
 """MCAP telemetry (issue 15): every run's ``runs/RUN/telemetry.mcap`` and ``rakc telemetry RUN
 --mcap FILE``, read back with the ``mcap`` package's own reader.
 
-The real path: rakcd + sim-puma on a pty (rakcd.testbed) run the paper's Example 1 Case A; the
+The real path: rakcd + sim-puma on a pty (rakcd.testing.testbed) run the paper's Example 1 Case A; the
 file the service wrote holds one channel per kind with a JSON schema, one message per cycle on
 each (= the run record's cycles and the CSV's rows), absolute nanosecond timestamps within the
 wall-clock window of the run and never decreasing, the posture rows named with their units, and

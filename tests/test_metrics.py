@@ -1,7 +1,7 @@
 """Prometheus metrics (issue 15): the ``metrics`` socket command and the ``metrics_file``
 textfile, parsed with ``prometheus_client``'s own text parser.
 
-The real path: rakcd + sim-puma on a pty (rakcd.testbed) with ``metrics_file`` set; while a
+The real path: rakcd + sim-puma on a pty (rakcd.testing.testbed) with ``metrics_file`` set; while a
 joint move runs the file is rewritten (its cycle and frame counters grow, the state reads
 MOVING, then IDLE), every histogram is cumulative and ends at its count, and the socket command
 answers the same families. A FAULT (sim-puma killed) counts under its cause. Unit test: the

@@ -26,10 +26,7 @@ import pytest
 from rakcd.daemon import replay as R
 from rakcd.daemon.telemetry import BINARY_NAME, read_header
 
-try:
-    from rakcd.testing.testbed import Testbed
-except ImportError:  # before the bench moved to rakcd.testing
-    from rakcd.testbed import Testbed  # type: ignore[no-redef]
+from rakcd.testing.testbed import Testbed
 
 REPO = Path(__file__).resolve().parents[1]
 CASE_A = REPO / "examples" / "ex1_case_a_100ms.yaml"

@@ -14,7 +14,7 @@ import pytest
 
 from rakcd.daemon.arm import Run
 from rakcd.daemon.stuck import FrozenJointController, StuckJoint, absorbed_detail, can_absorb
-from rakcd.job import load_job
+from rakcd.jobload import load_job
 from rakcd.run import JobRun
 
 REPO = Path(__file__).resolve().parents[1]

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from rakcd.cli.main import main
-from rakcd.job import load_job
+from rakcd.jobload import load_job
 from rakcd.sweep import SweepError, columns, job_for, parse_axis, points
 
 EX = Path(__file__).resolve().parents[1] / "examples"

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pytest
 
-from rakcd.cli.client import resolve_socket
+from rakcd.client import resolve_socket
 
 REPO = Path(__file__).resolve().parents[1]
 UNIT = REPO / "systemd" / "rakcd@.service"

@@ -217,7 +217,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             import joblib  # noqa: F401
     except ImportError as exc:
         raise UsageError(f"{exc.name} is missing: install the sweep extra (pip install 'rakcd[sweep]')") from None
-    from rakcd.job import JobError, load_job
+    from rakcd.job import JobError
+    from rakcd.jobload import load_job
 
     try:
         job = load_job(args.job, default_robot=args.robot)
