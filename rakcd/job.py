@@ -126,10 +126,15 @@ class JobLines:
 
     def __init__(self, source: str, text: str) -> None:
         self.source = source
-        self.lines = _line_map(text, source)
+        self.lines = _line_map(text, source) if text else {}
+        #: path prefix as reported -> as written (a single trajectory mapping is trajectory[0])
+        self.aliases: dict[str, str] = {}
 
     def line_of(self, path: str) -> int | None:
         """The line of ``path``, else of the nearest enclosing field that has one."""
+        for alias, written in self.aliases.items():
+            if path == alias or path.startswith((alias + ".", alias + "[")):
+                path = written + path[len(alias):]
         p = path
         while p:
             if p in self.lines:
@@ -180,6 +185,8 @@ def parse_document(doc: Any, lines: JobLines, text: str = "", base_dir: Path | N
     source = lines.source
     if not isinstance(doc, dict):
         raise lines.err("", "a job file must be a YAML mapping (key: value lines)")
+    if isinstance(doc.get("trajectory"), dict):
+        lines.aliases["trajectory[0]"] = "trajectory"
     try:
         model = JobFile.model_validate(doc)
     except ValidationError as exc:

@@ -26,7 +26,7 @@ AddFn = Callable[..., argparse.ArgumentParser]
 #: Modules that declare commands of their own: each has `register(add, parents)` where
 #: `parents` maps "common", "json" and "follow" to the shared option parsers. Add a command by
 #: writing `rakcd/cli/NAME.py` with `register` and `cmd_NAME`, and naming it here.
-COMMAND_MODULES: tuple[str, ...] = ("rakcd.cli.replay", "rakcd.cli.jog", "rakcd.cli.teach", "rakcd.cli.sweep")
+COMMAND_MODULES: tuple[str, ...] = ("rakcd.cli.replay", "rakcd.cli.jog", "rakcd.cli.teach", "rakcd.cli.sweep", "rakcd.cli.schema")
 
 _DESCRIPTION = """\
 Drive the rakcd robot controller: upload jobs, start and stop runs, watch the arm, fetch

@@ -43,12 +43,12 @@ def start_joints(start_deg: list[float] | None, robot: Robot) -> np.ndarray | No
 
 def _task_spec(t: s.PositionTask | s.OrientationTask | s.ElbowHeightTask | s.JointTask, robot: Robot) -> TaskSpec:
     if isinstance(t, s.PositionTask):
-        point = t.point or next((p for p in ("tool", "tip") if p in robot.point_names), robot.point_names[-1])
+        point = t.point if t.point is not None else next((p for p in ("tool", "tip") if p in robot.point_names), robot.point_names[-1])
         return PositionSpec(point=point, name=t.name)
     if isinstance(t, s.OrientationTask):
         return OrientationSpec(representation=t.representation, jacobian=t.jacobian, name=t.name)
     if isinstance(t, s.ElbowHeightTask):
-        return ElbowHeightSpec(point=t.point or "elbow", name=t.name)
+        return ElbowHeightSpec(point="elbow" if t.point is None else t.point, name=t.name)
     return JointSpec(joint=t.joint, name=t.name)
 
 
@@ -97,7 +97,7 @@ def rows_of(value: list, names: list[str], path: str) -> tuple[int, ...]:
     """Posture rows as written (names, ``x1``..., or numbers from 1) -> 0-based indices."""
     out = []
     for i, r in enumerate(value):
-        if isinstance(r, int) and 1 <= r <= len(names):
+        if isinstance(r, int) and not isinstance(r, bool) and 1 <= r <= len(names):
             out.append(r - 1)
         elif isinstance(r, str) and r in names:
             out.append(names.index(r))

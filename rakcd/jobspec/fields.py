@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Callable, Literal
 
-from pydantic import AfterValidator, BeforeValidator, Field
+from pydantic import AfterValidator, BeforeValidator, Field, WithJsonSchema
 from pydantic_core import PydanticCustomError
 
 _NOT_NUMBERS = ("nan", "inf", "-inf", "+inf", "infinity")
@@ -115,23 +115,19 @@ def row_list(value: Any) -> list:
     """Posture rows: names (``x``, ``h``, ``theta4``) or numbers from 1; which exist depends on the tasks."""
     if not isinstance(value, list) or not value:
         raise fail("must be a non-empty list of posture rows (row names such as x, h, theta4, or numbers from 1)")
-    for i, r in enumerate(value):
-        if isinstance(r, bool) or not isinstance(r, (str, int)):
-            raise fail(f"unknown posture row {r!r}", f"[{i}]")
-    if len(set(value)) != len(value):
-        raise fail("a row is listed twice")
-    return value
+    return value              # which entries name rows depends on the tasks: rakcd.jobspec.build.rows_of
 
 
 Number = Annotated[float, BeforeValidator(number)]
-Positive = Annotated[float, BeforeValidator(positive), Field(gt=0)]
-NonNeg = Annotated[float, BeforeValidator(nonneg), Field(ge=0)]
+Positive = Annotated[float, Field(gt=0), BeforeValidator(positive)]
+NonNeg = Annotated[float, Field(ge=0), BeforeValidator(nonneg)]
 Numbers = Annotated[list[Number], BeforeValidator(numbers_list)]
 Text = Annotated[str, BeforeValidator(text)]
-Name = Annotated[str, BeforeValidator(nonempty_text), Field(min_length=1)]
+Name = Annotated[str, Field(min_length=1), BeforeValidator(nonempty_text)]
 Flag = Annotated[bool, BeforeValidator(flag)]
-Vec3 = Annotated[list[float], BeforeValidator(vec3), Field(min_length=3, max_length=3)]
-Rows = Annotated[list[str | Annotated[int, Field(ge=1)]], BeforeValidator(row_list), Field(min_length=1)]
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3), BeforeValidator(vec3)]
+Rows = Annotated[list[Any], BeforeValidator(row_list), Field(min_length=1), WithJsonSchema(
+    {"type": "array", "minItems": 1, "items": {"anyOf": [{"type": "string"}, {"type": "integer", "minimum": 1}]}})]
 
 
 def one_of(*options: Any, message: str) -> Any:

@@ -47,7 +47,7 @@ def _tagged(*members: type[_Model]) -> Any:
         return TAG + str(v.get("type") if isinstance(v, dict) else getattr(v, "type", ""))
     union: Any = None
     for m in members:
-        member = Annotated[m, Tag(TAG + m.model_fields["type"].default)]
+        member = Annotated[m, Tag(TAG + m.model_fields["type"].annotation.__args__[0])]
         union = member if union is None else union | member
     return Annotated[union, Discriminator(tag)]
 
@@ -55,9 +55,9 @@ def _tagged(*members: type[_Model]) -> Any:
 def _typed(kinds: tuple[str, ...], missing: str, at_type: bool, unknown: str) -> BeforeValidator:
     """Each entry a mapping with a known ``type`` (refused in our words before the union)."""
     def check(v: Any) -> Any:
-        if not isinstance(v, dict) or "type" not in v or not isinstance(v["type"], str):
+        if not isinstance(v, dict) or "type" not in v:
             raise fail(missing, ".type" if at_type else "")
-        if v["type"] not in kinds:
+        if not isinstance(v["type"], str) or v["type"] not in kinds:
             raise fail(unknown.format(got=repr(v["type"])), ".type")
         return v
     return BeforeValidator(check)
@@ -74,16 +74,16 @@ class Frame(_Model):
 class RobotMapping(_Model):
     """A robot with a tool or base frame, or a URDF chain (docs/JOBS.md "Robots")."""
 
-    urdf: Text | None = Field(None, description="a URDF file, relative to the job file (read with yourdfpy: "
+    urdf: Text = Field(None, description="a URDF file, relative to the job file (read with yourdfpy: "
                               "pip install 'rakcd[urdf]'); the joints on the path from base to tip become the model's joints")
-    name: Text | None = Field(None, description="instead of urdf: a built-in or DH robot (to give it a tool or a base frame)")
-    base: Text | None = Field(None, description="URDF link the chain runs from (default: the root link)")
-    tip: Text | None = Field(None, description="URDF link the chain runs to (default: the end of an unbranched chain)")
-    joint_limits: Text | None = Field(None, description="a ROS joint_limits.yaml (SI): acceleration limits; its velocity "
+    name: Text = Field(None, description="instead of urdf: a built-in or DH robot (to give it a tool or a base frame)")
+    base: Text = Field(None, description="URDF link the chain runs from (default: the root link)")
+    tip: Text = Field(None, description="URDF link the chain runs to (default: the end of an unbranched chain)")
+    joint_limits: Text = Field(None, description="a ROS joint_limits.yaml (SI): acceleration limits; its velocity "
                                       "and position limits apply only where tighter than the URDF's")
-    tool: Frame | None = Field(None, description="the tool frame relative to the tip: adds the point 'tool'; orientation "
+    tool: Frame = Field(None, description="the tool frame relative to the tip: adds the point 'tool'; orientation "
                                "tasks track it and position tasks default to it")
-    base_frame: Frame | None = Field(None, description="the pose of the robot's base in the frame the tasks are written in")
+    base_frame: Frame = Field(None, description="the pose of the robot's base in the frame the tasks are written in")
 
     @model_validator(mode="after")
     def _one_robot(self) -> "RobotMapping":
@@ -116,8 +116,8 @@ RobotField = Annotated[
 class PositionTask(_Model):
     """Rows x, y, z (mm): the world position of a named point (eqs 52, 53)."""
 
-    type: Literal["position"] = "position"
-    point: Text | None = Field(None, description="a named point (default: tool when the robot has a tool, else tip, "
+    type: Literal["position"]
+    point: Text = Field(None, description="a named point (default: tool when the robot has a tool, else tip, "
                                "else the last named point)")
     name: Text | None = Field(None, description="prefixes the rows: NAME.x, NAME.y, NAME.z")
 
@@ -125,12 +125,12 @@ class PositionTask(_Model):
 class OrientationTask(_Model):
     """Rows rx, ry, rz (deg): the rotation vector theta k of the end frame."""
 
-    type: Literal["orientation"] = "orientation"
+    type: Literal["orientation"]
     representation: one_of("rotation_vector", "equivalent_axis",
                            message="unknown orientation representation {got} (known: rotation_vector, equivalent_axis)") = \
         Field("rotation_vector", description="rotation_vector (every pose; the default) or equivalent_axis (the paper's "
               "eqs 55-57: rotations below 180 deg)")
-    jacobian: one_of("exact", "geometric", message="must be exact or geometric, got {got}") | None = Field(
+    jacobian: one_of("exact", "geometric", message="must be exact or geometric, got {got}") = Field(
         None, description="with equivalent_axis only: exact (default: d(phi)/dq) or geometric (angular velocity)")
     name: Text | None = Field(None, description="prefixes the rows: NAME.rx, ...")
 
@@ -145,16 +145,16 @@ class OrientationTask(_Model):
 class ElbowHeightTask(_Model):
     """Row h (mm): world z of the elbow joint axis, h = -l2 s2 on the PUMA."""
 
-    type: Literal["elbow_height"] = "elbow_height"
-    point: Text | None = Field(None, description="the named point whose height is tracked (default elbow)")
+    type: Literal["elbow_height"]
+    point: Text = Field(None, description="the named point whose height is tracked (default elbow)")
     name: Text | None = Field(None, description="the row's name (default h)")
 
 
 class JointTask(_Model):
     """Row thetaJ (deg): a joint angle, tracked or frozen (Case B)."""
 
-    type: Literal["joint"] = "joint"
-    joint: Annotated[int, BeforeValidator(whole(1)), Field(ge=1)] = Field(
+    type: Literal["joint"]
+    joint: Annotated[int, Field(ge=1), BeforeValidator(whole(1))] = Field(
         ..., description="the joint, counted from 1")
     name: Text | None = Field(None, description="the row's name (default thetaJ)")
 
@@ -230,7 +230,7 @@ class Controller(_Model):
     event_threshold_mm_s: Positive = Field(35.0, description="event trigger: threshold for length rows (mm/s)")
     event_threshold_deg_s: Positive = Field(math.degrees(0.05), description="event trigger: threshold for angle "
                                             "rows (deg/s; 0.05 rad/s)")
-    event_min_cycles: Annotated[int, BeforeValidator(whole(1)), Field(ge=1)] = Field(
+    event_min_cycles: Annotated[int, Field(ge=1), BeforeValidator(whole(1))] = Field(
         1, description="event trigger: least spacing of two updates (cycles)")
 
     @model_validator(mode="after")
@@ -248,10 +248,10 @@ class Controller(_Model):
 class Cycloidal(_Model):
     """A point-to-point cycloidal move (eqs 40-42); segments on one row chain."""
 
-    type: Literal["cycloidal"] = "cycloidal"
+    type: Literal["cycloidal"]
     rows: Rows = Field(..., description="the rows it moves: names (x, h, theta4, ...) or numbers from 1")
-    to: Numbers | None = Field(None, description="absolute target, one per row: mm for lengths, deg for angles")
-    by: Numbers | None = Field(None, description="displacement, one per row: mm for lengths, deg for angles")
+    to: Numbers = Field(None, description="absolute target, one per row: mm for lengths, deg for angles")
+    by: Numbers = Field(None, description="displacement, one per row: mm for lengths, deg for angles")
     duration_s: Positive = Field(..., description="tau of eq 41 (s)")
     start_s: NonNeg = Field(0.0, description="start time (s)")
 
@@ -268,15 +268,15 @@ class Cycloidal(_Model):
 class SpiralCircle(_Model):
     """The tilted spiral-circle of Example 2 (eqs 45-47)."""
 
-    type: Literal["spiral_circle"] = "spiral_circle"
-    position_rows: Rows | None = Field(None, description="the 3 position rows (default x, y, z)")
-    orientation_rows: Rows | None = Field(None, description="the orientation rows (default rx, ry, rz)")
+    type: Literal["spiral_circle"]
+    position_rows: Rows = Field(None, description="the 3 position rows (default x, y, z)")
+    orientation_rows: Rows = Field(None, description="the orientation rows (default rx, ry, rz)")
     radius_mm: Positive = Field(300.0, description="radius r (mm)")
     period_s: Positive = Field(5.0, description="tau (s)")
     phi1_deg: Number = Field(-35.0, description="tilt phi1 (deg; the sign of docs/PAPER_NOTES.md)")
     phi2_deg: Number = Field(20.0, description="tilt phi2 (deg)")
     direction: one_of(1, -1, message="must be 1 or -1, got {got}") = Field(-1, description="d = -1 or 1")
-    orientation_to_deg: Numbers | None = Field(None, description="X_o(inf), absolute (deg); omitted = keep X_o(0)")
+    orientation_to_deg: Numbers = Field(None, description="X_o(inf), absolute (deg); omitted = keep X_o(0)")
     spiral_speed: Positive = Field(4.0, description="the 4 of g(4t)")
     start_s: NonNeg = Field(0.0, description="start time (s)")
 
@@ -298,11 +298,11 @@ def _sample_rows(v: Any) -> Any:
 class Samples(_Model):
     """Time-stamped samples interpolated by a clamped C2 cubic spline (rakcd/spline.py)."""
 
-    type: Literal["samples"] = "samples"
+    type: Literal["samples"]
     rows: Rows = Field(..., description="the rows it drives: names or numbers from 1")
-    file: Text | None = Field(None, description="a CSV: t_s then one column per row (mm or deg), # comments and one "
+    file: Text = Field(None, description="a CSV: t_s then one column per row (mm or deg), # comments and one "
                               "header line allowed; relative to the job file")
-    samples: Annotated[list[Numbers], BeforeValidator(_sample_rows)] | None = Field(
+    samples: Annotated[list[Numbers], BeforeValidator(_sample_rows)] = Field(
         None, description="inline rows [t_s, v1, ...] (s, then mm or deg)")
     absolute: Flag = Field(False, description="values are absolute (else displacements from X(0))")
 
@@ -345,7 +345,7 @@ class JobFile(_Model):
 
     model_config = ConfigDict(title="rakcd job")
 
-    name: Name | None = Field(None, description="shown in listings and reports (default: the file stem)")
+    name: Name = Field(None, description="shown in listings and reports (default: the file stem)")
     description: Text | None = Field(None, description="free text")
     robot: RobotField | None = Field(None, description="puma562, puma562_extra_link, puma562_dh, iiwa14, a DH "
                                      "description .yaml, a .urdf (FILE.urdf:BASE:TIP), or a mapping (urdf or name, "
@@ -362,13 +362,27 @@ class JobFile(_Model):
     trajectory: Annotated[list[SegmentItem], BeforeValidator(
         _segments, json_schema_input_type=list[SegmentItem] | SegmentItem | None)] = Field(
         [], description="desired motion: segments (one mapping = a one-segment list); rows not driven hold X(0)")
-    duration_s: Positive | None = Field(None, description="length of the run (s; default: the end of the trajectory "
+    duration_s: Positive = Field(None, description="length of the run (s; default: the end of the trajectory "
                                         f"+ 1 s; at most {MAX_DURATION_S:g} s)")
     limits: Annotated[Limits, BeforeValidator(lambda v: {} if v is None else v)] = Field(
         Limits(), description="divergence limits")
 
 
+def _no_null_defaults(node: Any) -> Any:
+    """Drop ``"default": null`` where null is not a valid value (an optional key that must not be
+    null: absent means the default, which the description tells)."""
+    if isinstance(node, dict):
+        out = {k: _no_null_defaults(v) for k, v in node.items()}
+        nullable = any(a.get("type") == "null" for a in out.get("anyOf", ()) if isinstance(a, dict))
+        if "default" in out and out["default"] is None and not nullable:
+            del out["default"]
+        return out
+    if isinstance(node, list):
+        return [_no_null_defaults(v) for v in node]
+    return node
+
+
 def json_schema() -> dict[str, Any]:
     """The JSON Schema (draft 2020-12) of a job file, for editors (``rakc schema``)."""
-    schema = JobFile.model_json_schema(mode="validation")
+    schema = _no_null_defaults(JobFile.model_json_schema(mode="validation"))
     return {"$schema": "https://json-schema.org/draft/2020-12/schema", **schema}
