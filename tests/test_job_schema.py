@@ -217,3 +217,14 @@ def test_no_module_over_500_lines_no_function_over_80(path: str) -> None:
     for node in ast.walk(ast.parse(text)):
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
             assert node.end_lineno - node.lineno + 1 <= 80, f"{path}: {node.name}"
+
+
+def test_the_schemas_words_are_the_cores_registries() -> None:
+    from rakcd.criteria import CRITERIA
+    from rakcd.jobspec import schema
+    from rakcd.tasks import ORIENTATION_REPRESENTATIONS, TASK_TYPES
+
+    assert set(schema.CRITERION_KINDS) == set(CRITERIA)
+    assert set(schema.TASK_KINDS) == set(TASK_TYPES)
+    assert set(schema.OrientationTask.model_json_schema()["properties"]["representation"]["enum"]) == \
+        set(ORIENTATION_REPRESENTATIONS)

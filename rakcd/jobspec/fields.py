@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Callable, Literal
 
-from pydantic import AfterValidator, BeforeValidator, Field, WithJsonSchema
+from pydantic import BeforeValidator, Field, WithJsonSchema
 from pydantic_core import PydanticCustomError
 
 _NOT_NUMBERS = ("nan", "inf", "-inf", "+inf", "infinity")
@@ -136,4 +136,4 @@ def one_of(*options: Any, message: str) -> Any:
 
 
 __all__ = ["fail", "number", "positive", "nonneg", "whole", "Number", "Positive", "NonNeg", "Numbers",
-           "Text", "Name", "Flag", "Vec3", "Rows", "one_of", "AfterValidator"]
+           "Text", "Name", "Flag", "Vec3", "Rows", "one_of"]

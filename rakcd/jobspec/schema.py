@@ -63,6 +63,17 @@ def _typed(kinds: tuple[str, ...], missing: str, at_type: bool, unknown: str) ->
     return BeforeValidator(check)
 
 
+#: the keys that take one of a few words (or numbers), each refusing others in its own words
+Representation = one_of("rotation_vector", "equivalent_axis",
+                        message="unknown orientation representation {got} (known: rotation_vector, equivalent_axis)")
+OriJacobian = one_of("exact", "geometric", message="must be exact or geometric, got {got}")
+Damping = one_of("manipulability", "singular_value", "none",
+                 message="must be manipulability, singular_value or none, got {got}")
+Diagnostics = one_of("full", "basic", "off", message="must be full, basic or off, got {got}")
+JacobianUpdate = one_of("periodic", "event", message="must be periodic or event, got {got}")
+Direction = one_of(1, -1, message="must be 1 or -1, got {got}")
+
+
 # ----------------------------------------------------------------------------- robot
 class Frame(_Model):
     """A frame: translation then roll-pitch-yaw (URDF's, R = Rz(yaw) Ry(pitch) Rx(roll))."""
@@ -95,10 +106,6 @@ class RobotMapping(_Model):
         return self
 
 
-ROBOT_HELP = ("name a robot (puma562, puma562_extra_link, puma562_dh, iiwa14, a DH .yaml, "
-              "a .urdf) or give {urdf: FILE, base: LINK, tip: LINK}")
-
-
 def _robot(v: Any) -> Any:
     if not isinstance(v, (str, dict)):
         raise fail("must be a robot name or file (puma562, puma562_extra_link, puma562_dh, iiwa14, a DH .yaml, "
@@ -126,11 +133,10 @@ class OrientationTask(_Model):
     """Rows rx, ry, rz (deg): the rotation vector theta k of the end frame."""
 
     type: Literal["orientation"]
-    representation: one_of("rotation_vector", "equivalent_axis",
-                           message="unknown orientation representation {got} (known: rotation_vector, equivalent_axis)") = \
+    representation: Representation = \
         Field("rotation_vector", description="rotation_vector (every pose; the default) or equivalent_axis (the paper's "
               "eqs 55-57: rotations below 180 deg)")
-    jacobian: one_of("exact", "geometric", message="must be exact or geometric, got {got}") = Field(
+    jacobian: OriJacobian = Field(
         None, description="with equivalent_axis only: exact (default: d(phi)/dq) or geometric (angular velocity)")
     name: Text | None = Field(None, description="prefixes the rows: NAME.rx, ...")
 
@@ -173,12 +179,13 @@ def _tasks(v: Any) -> Any:
 
 # ----------------------------------------------------------------------------- criterion
 CRITERION_KINDS = ("none", "joint_limits", "manipulability", "minimal_motion")
+CriterionKind = one_of(*CRITERION_KINDS, message="unknown criterion {got} (known: " + ", ".join(CRITERION_KINDS) + ")")
 
 
 class Criterion(_Model):
     """The null-space criterion Psi: Z = dPsi/dtheta (eqs 6-7)."""
 
-    type: one_of(*CRITERION_KINDS, message="unknown criterion {got} (known: " + ", ".join(CRITERION_KINDS) + ")") = \
+    type: CriterionKind = \
         Field("none", description="joint_limits (eq 44, the robot's limits), manipulability (w = sqrt(det J J^T), "
               "gradient refreshed every T_J), minimal_motion (stay near the start joints), none")
     gamma: NonNeg = Field(1.0, description="null-space weight gamma of eq 7")
@@ -212,18 +219,17 @@ class Controller(_Model):
     k0: Gains = Field(0.0, description="diagonal of K_0 (eq 13), 1/s: a number or a list of m")
     beta0: NonNeg = Field(0.007, description="damping beta0 of eq 38")
     w0: Positive = Field(0.015, description="manipulability threshold w0 of eq 38")
-    damping: one_of("manipulability", "singular_value", "none",
-                    message="must be manipulability, singular_value or none, got {got}") = Field(
+    damping: Damping = Field(
         "manipulability", description="manipulability (eq 38), singular_value (beta = beta0 (1 - (s_min/sv0)^2) "
         "below sv0), none (eq 35)")
     sv0: Positive = Field(0.05, description="threshold of the singular-value damping")
-    diagnostics: one_of("full", "basic", "off", message="must be full, basic or off, got {got}") = Field(
+    diagnostics: Diagnostics = Field(
         "basic", description="in the daemon: basic (E, beta, w, ||K||: the compiled fast path), full (also ||H||, "
         "det J, the bound q/k every cycle, ~20x the compute), off. rakc sim always computes full")
     baseline: Flag = Field(False, description="run the comparison law instead: fixed K = baseline_k I, exact "
                            "pseudoinverse every cycle")
     baseline_k: Positive = Field(200.0, description="the baseline gain (1/s)")
-    jacobian_update: one_of("periodic", "event", message="must be periodic or event, got {got}") = Field(
+    jacobian_update: JacobianUpdate = Field(
         "periodic", description="periodic: J-hat and G-hat every T_J, used one T_J late (eq 39); event: recomputed "
         "when the task motion J-hat failed to predict reaches a threshold, used at once; jacobian_period_ms is "
         "then the longest interval")
@@ -275,7 +281,7 @@ class SpiralCircle(_Model):
     period_s: Positive = Field(5.0, description="tau (s)")
     phi1_deg: Number = Field(-35.0, description="tilt phi1 (deg; the sign of docs/PAPER_NOTES.md)")
     phi2_deg: Number = Field(20.0, description="tilt phi2 (deg)")
-    direction: one_of(1, -1, message="must be 1 or -1, got {got}") = Field(-1, description="d = -1 or 1")
+    direction: Direction = Field(-1, description="d = -1 or 1")
     orientation_to_deg: Numbers = Field(None, description="X_o(inf), absolute (deg); omitted = keep X_o(0)")
     spiral_speed: Positive = Field(4.0, description="the 4 of g(4t)")
     start_s: NonNeg = Field(0.0, description="start time (s)")
@@ -355,7 +361,7 @@ class JobFile(_Model):
     tasks: Annotated[list[TaskItem], BeforeValidator(_tasks), Field(min_length=1)] = Field(
         ..., description="the posture tasks that make up X (eq 4), in order")
     criterion: Annotated[Criterion, BeforeValidator(
-        _criterion, json_schema_input_type=Criterion | one_of(*CRITERION_KINDS, message="") | None)] = Field(
+        _criterion, json_schema_input_type=Criterion | Literal[CRITERION_KINDS] | None)] = Field(
         Criterion(), description="the null-space criterion: a mapping or its type's name")
     controller: Annotated[Controller, BeforeValidator(lambda v: {} if v is None else v)] = Field(
         Controller(), description="controller parameters")
