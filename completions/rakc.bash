@@ -23,7 +23,7 @@ _rakc() {
         words=("${COMP_WORDS[@]}"); cword=$COMP_CWORD
     fi
 
-    local commands="upload list jobs start stop estop hold resume reset movej status watch runs telemetry report sim demo jog teach sweep replay"
+    local commands="upload list jobs start stop estop hold resume reset movej status watch runs telemetry report sim demo jog teach sweep replay schema"
     local common="--socket --instance -i --timeout --no-color --help -h"
 
     case "$prev" in
@@ -63,6 +63,7 @@ _rakc() {
         jobs)      opts="--json" ;;
         report)    opts="--out -o" ;;
         replay)    opts="--state-dir --json" ;;
+        schema)    opts="--out" ;;
         demo)      opts="--job --keep --json" ;;
         jog)       opts="--tool --speed-deg-s --speed-mm-s --hold" ;;
         teach)     COMPREPLY=($(compgen -f -- "$cur" 2>/dev/null)); [[ "$cur" == -* ]] || return

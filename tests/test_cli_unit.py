@@ -20,7 +20,7 @@ from rakcd.cli.main import (ExitCode, _job_error_text, _yaml_line_of, build_pars
 
 REPO = Path(__file__).resolve().parents[1]
 COMMANDS = ("upload", "list", "jobs", "start", "stop", "estop", "hold", "resume", "reset", "movej", "status",
-            "watch", "runs", "telemetry", "report", "sim", "demo", "replay", "jog", "teach", "sweep")
+            "watch", "runs", "telemetry", "report", "sim", "demo", "replay", "jog", "teach", "sweep", "schema")
 
 
 # -- socket choice ----------------------------------------------------------------------------
