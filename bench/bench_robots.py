@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from rakcd.job import parse_job  # noqa: E402
-from rakcd.robots import load_robot  # noqa: E402
+from rakcd.robotload import load_robot  # noqa: E402
 from rakcd.run import JobRun  # noqa: E402
 
 

@@ -214,7 +214,7 @@ def _robot(doc: dict, base_dir: Path | None, default_robot: str | None,
                       "a .urdf) or give {urdf: FILE, base: LINK, tip: LINK}")
     try:
         if "robot" not in doc:
-            robot = load_robot(robot_spec)               # the default robot: a built-in name
+            robot = load_robot(robot_spec, files)        # the default robot: a name, or its files through the reader
         else:
             from .jobrefs import robot_from_files
             robot = robot_from_files(robot_spec, files)
@@ -294,7 +294,7 @@ CSV_COLUMNS = {"x_mm": "x", "y_mm": "y", "z_mm": "z", "h_mm": "h", "rx_deg": "rx
 
 
 def parse_samples_job(text: str, source: str = "<samples.csv>", robot: str = "puma562_extra_link",
-                      defaults: dict | None = None) -> Job:
+                      defaults: dict | None = None, files: Callable[[str], str] | None = None) -> Job:
     """A job from a CSV of time-stamped samples: header ``t_s`` then posture columns.
 
     Columns: x_mm, y_mm, z_mm (tip/plate position), h_mm (elbow height), rx_deg, ry_deg, rz_deg
@@ -340,7 +340,7 @@ def parse_samples_job(text: str, source: str = "<samples.csv>", robot: str = "pu
         doc.update(defaults)
     # validated as a document directly: a YAML round trip of 30k samples took 12 s (pure-Python
     # PyYAML), the CSV's own errors already name their lines
-    return parse_document(doc, JobLines(source, ""), text)
+    return parse_document(doc, JobLines(source, ""), text, files=files)   # files: a robot that names a file
 
 
 def __getattr__(name: str):

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Callable
 
 from .job import MAX_JOB_BYTES, Job, JobError, parse_job, parse_samples_job
+from .robotload import with_robot_files
 
 
 def disk_reader(base_dir: Path | None) -> Callable[[str], str]:
@@ -41,7 +42,8 @@ def load_job(path: str | Path, default_robot: str | None = None) -> Job:
         raise JobError("", f"cannot read: {exc.strerror}", str(path)) from None
     except UnicodeDecodeError:
         raise JobError("", "not a text file", str(path)) from None
+    # a default robot (rakc sim --robot FILE) naming a file is read relative to the working directory
+    files = with_robot_files(default_robot, disk_reader(path.parent))
     if path.suffix.lower() == ".csv":
-        return parse_samples_job(text, str(path), robot=default_robot or "puma562_extra_link")
-    return parse_job(text, str(path), base_dir=path.parent, default_robot=default_robot,
-                     files=disk_reader(path.parent))
+        return parse_samples_job(text, str(path), robot=default_robot or "puma562_extra_link", files=files)
+    return parse_job(text, str(path), base_dir=path.parent, default_robot=default_robot, files=files)

@@ -97,6 +97,41 @@ def test_unknown_robot_names_the_choices():
         load_robot("puma999")
 
 
+def test_the_shipped_names_are_the_data_folder():
+    from pathlib import Path
+
+    from rakcd.robots import SHIPPED
+    data = Path(__file__).resolve().parents[1] / "rakcd" / "robots" / "data"
+    assert sorted(SHIPPED) == sorted(p.stem for p in data.glob("*.yaml"))
+
+
+def test_the_models_read_a_file_only_through_the_reader_they_are_given(tmp_path):
+    """The core takes text (issue 17): a file reference without ``files`` is refused naming the
+    shell that reads files; with ``files`` its text comes from the reader, as written."""
+    from rakcd.robotload import load_robot as load_from_disk
+    from rakcd.robots import robot_references, shipped_text
+
+    text = shipped_text("puma562_dh")
+    (tmp_path / "arm.yaml").write_text(text)
+    with pytest.raises(RobotError, match="rakcd.robotload"):
+        load_robot(str(tmp_path / "arm.yaml"))
+    asked: list[str] = []
+
+    def files(ref: str) -> str:
+        asked.append(ref)
+        return text
+
+    framed = {"name": "sent/arm.yaml", "tool": {"xyz_mm": [0, 0, 100]}}
+    assert load_robot(framed, files).n == 6 and asked == ["sent/arm.yaml"]
+    assert robot_references(framed) == ["sent/arm.yaml"] and robot_references("iiwa14") == []
+    assert robot_references("a/b.urdf:base:tip") == ["a/b.urdf"]
+    q = np.radians([10, -20, 30, 0, 40, 0])
+    np.testing.assert_allclose(load_from_disk("arm.yaml", base_dir=tmp_path).kinematics(q).point("tip"),
+                               load_robot("puma562_dh").kinematics(q).point("tip"), atol=1e-12)
+    with pytest.raises(RobotError, match="nothing.yaml: cannot read"):
+        load_from_disk(str(tmp_path / "nothing.yaml"))
+
+
 # -- one chain type under DH and URDF; tool and base frames on any robot ---------------------------
 import pickle  # noqa: E402
 

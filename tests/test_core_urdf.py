@@ -18,7 +18,8 @@ pin = pytest.importorskip("pinocchio", reason="needs the test extra's URDF refer
 rtbdata = pytest.importorskip("rtbdata", reason="needs the test extra's URDF reference (rtb-data)")
 
 from rakcd.posture import Posture  # noqa: E402
-from rakcd.robots import FramedRobot, RobotError, SerialChain, load_robot  # noqa: E402
+from rakcd.robotload import load_robot  # noqa: E402 (reads the URDF files of the tests)
+from rakcd.robots import FramedRobot, RobotError, SerialChain  # noqa: E402
 from rakcd.robots.frames import frame_from_spec  # noqa: E402
 from rakcd.rotations import equivalent_axis, rotvec_to_matrix  # noqa: E402
 from rakcd.tasks import ElbowHeightTask, JointTask, OrientationTask, PositionTask, RotationVectorTask  # noqa: E402

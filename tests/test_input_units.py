@@ -179,7 +179,7 @@ def test_a_urdf_robot_is_built_from_the_sent_text_only() -> None:
 
     pytest.importorskip("yourdfpy", reason="needs the 'urdf' extra: pip install 'rakcd[urdf]'")
     from rakcd.jobrefs import robot_from_files
-    from rakcd.robots import load_robot
+    from rakcd.robotload import load_robot
 
     try:
         erd = Path(importlib.metadata.distribution("example-robot-data").locate_file(

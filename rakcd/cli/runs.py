@@ -295,7 +295,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     robot = None
     if info.get("robot"):
         try:
-            from rakcd.robots import RobotError, load_robot
+            from rakcd.robotload import load_robot
+            from rakcd.robots import RobotError
             robot = load_robot(str(info["robot"]))
         except (RobotError, OSError):
             robot = None                      # no arm trace, the other figures still

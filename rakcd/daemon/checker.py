@@ -120,10 +120,13 @@ def parse(name: str, fmt: str, content: str, default_robot: str,
     from .jobfiles import StoredFiles
     from .ranges import check_job_ranges, check_sample_ranges
 
-    files = files if files is not None else StoredFiles({})
+    from rakcd.robotload import with_robot_files
+
+    # the daemon's own robot (its setting, read from its disk) for a job that names none
+    files = with_robot_files(default_robot, files if files is not None else StoredFiles({}))
     if fmt == "csv":
         extra = {"controller": dict(controller_defaults)} if controller_defaults else None
-        job = parse_samples_job(content, source=name, robot=default_robot, defaults=extra)
+        job = parse_samples_job(content, source=name, robot=default_robot, defaults=extra, files=files)
     else:
         size = len(content.encode("utf-8", "replace"))
         if size > MAX_JOB_BYTES:

@@ -193,7 +193,7 @@ def _settings_of_file(path: Path) -> dict[str, Any]:
 def validate_semantics(cfg: Config, sources: dict[str, str] | None = None) -> None:
     """Checks across settings: robot exists, baud vs link budget, paths usable."""
     sources = sources or {}
-    from rakcd.robots import load_robot
+    from rakcd.robotload import load_robot
 
     try:
         robot = load_robot(cfg.robot)

@@ -70,7 +70,7 @@ class Service(Commands, LiveCommands, StatusView, MetricsView, JobRemoval):
 
     def __init__(self, cfg: Config, notifier: Notifier | None = None,
                  loop_nice: int | None = None) -> None:
-        from rakcd.robots import load_robot
+        from rakcd.robotload import load_robot
 
         self.cfg = cfg
         self.loop_nice = loop_nice

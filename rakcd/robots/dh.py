@@ -20,7 +20,6 @@ its DH form. File format (lengths in mm, angles in deg)::
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 

@@ -1,8 +1,10 @@
-"""Serial chains from URDF files (base link to tip link), through the maintained parser yourdfpy.
+"""Serial chains from URDF (base link to tip link), through the maintained parser yourdfpy.
 
-``load_urdf(FILE, base=LINK, tip=LINK)`` reads the file with yourdfpy (the ``urdf`` extra,
-imported here lazily: the real-time process imports the robot models, never the parser) and
-returns a plain numpy :class:`~rakcd.robots.chain.SerialChain`:
+``urdf_from_text(TEXT, SOURCE, base=LINK, tip=LINK)`` parses the URDF's text with yourdfpy (the
+``urdf`` extra, imported here lazily: the real-time process imports the robot models, never the
+parser) and returns a plain numpy :class:`~rakcd.robots.chain.SerialChain`. It reads no file
+(meshes are not loaded): ``rakcd.robotload.load_urdf`` reads a file from disk for the shells, a
+job's URDF comes through its ``files`` reader (:func:`rakcd.robots.load_robot`).
 
 - the joints on the path from ``base`` to ``tip``: ``revolute`` (limits from ``<limit lower upper
   velocity>``) and ``continuous`` (position limits +-2 pi); ``fixed`` joints are folded into the
@@ -13,7 +15,7 @@ returns a plain numpy :class:`~rakcd.robots.chain.SerialChain`:
 - named points: the origin of every link on the path (by link name) and ``tip``; the end frame
   (the orientation task's) is the tip link's frame;
 - acceleration limits: URDF has no field for them; where a ROS ``joint_limits.yaml`` is given
-  (``joint_limits: FILE``, SI: ``max_acceleration`` in rad/s^2) they are read from it, and its
+  (its text, ``joint_limits``; SI: ``max_acceleration`` in rad/s^2) they are read from it, and its
   ``max_velocity`` / ``min_position`` / ``max_position`` apply where they are tighter than the
   URDF's (they never widen a limit).
 
@@ -32,27 +34,6 @@ from .chain import SerialChain
 
 #: position limits given to a continuous joint (rad)
 CONTINUOUS_LIMIT = 2.0 * math.pi
-
-
-def load_urdf(path: str | Path, base: str | None = None, tip: str | None = None,
-              joint_limits: str | Path | None = None, name: str | None = None) -> SerialChain:
-    """The chain from link ``base`` to link ``tip`` of a URDF file (see module docstring): reads
-    the file (and ``joint_limits``) and builds it with :func:`urdf_from_text`."""
-    _yourdfpy()
-    path = Path(path)
-    if not path.is_file():
-        raise RobotError(f"{path}: no such URDF file")
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RobotError(f"{path}: cannot read URDF: {exc}") from None
-    limits_text = None
-    if joint_limits is not None:
-        try:
-            limits_text = Path(joint_limits).read_text()
-        except OSError as exc:
-            raise RobotError(f"{joint_limits}: cannot read joint limits: {exc.strerror}") from None
-    return urdf_from_text(text, str(path), base, tip, limits_text, str(joint_limits), name)
 
 
 def _yourdfpy():
