@@ -57,6 +57,9 @@ def _parse(text: str, tmp: Path) -> None:
     except JobError as exc:
         assert str(exc)  # a message, naming the file
         assert "fuzz.yaml" in str(exc)
+        # in our words: no pydantic wording, no union-member or tag names in the field's path
+        assert "Input should" not in str(exc) and "pydantic" not in str(exc), str(exc)
+        assert "@" not in exc.path and "function-" not in exc.path, str(exc)
 
 
 def _paths(node: Any, prefix: tuple = ()) -> list[tuple]:

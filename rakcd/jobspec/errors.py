@@ -47,6 +47,11 @@ def path_of(loc: tuple, at: str = "") -> str:
     return out
 
 
+#: pydantic's type errors (our validators refuse first; kept for a field typed without one)
+_WORDS = {"string_type": "a text", "bool_type": "true or false", "int_type": "a whole number",
+          "float_type": "a number", "list_type": "a list"}
+
+
 def _message(err: dict[str, Any]) -> tuple[str, str]:
     """(message, at) of one error."""
     kind, ctx, got = err["type"], err.get("ctx") or {}, err.get("input")
@@ -58,11 +63,10 @@ def _message(err: dict[str, Any]) -> tuple[str, str]:
         return "unknown key", ""
     if kind in ("model_type", "model_attributes_type", "dict_type"):
         return f"must be a mapping, got {type(got).__name__}", ""
-    if kind == "list_type":
-        return f"must be a list, got {got!r}", ""
-    if kind in ("string_type", "bool_type", "int_type", "float_type", "literal_error"):
-        return f"must be {kind.split('_')[0] if kind != 'literal_error' else 'one of ' + str(ctx.get('expected'))}, " \
-               f"got {got!r}", ""
+    if kind in _WORDS:
+        return f"must be {_WORDS[kind]}, got {got!r}", ""
+    if kind == "literal_error":
+        return f"must be one of {ctx.get('expected')}, got {got!r}", ""
     return f"{err.get('msg', 'invalid')} (got {got!r})", ""
 
 
