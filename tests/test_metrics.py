@@ -4,8 +4,10 @@ textfile, parsed with ``prometheus_client``'s own text parser.
 The real path: rakcd + sim-puma on a pty (rakcd.testing.testbed) with ``metrics_file`` set; while a
 joint move runs the file is rewritten (its cycle and frame counters grow, the state reads
 MOVING, then IDLE), every histogram is cumulative and ends at its count, and the socket command
-answers the same families. A FAULT (sim-puma killed) counts under its cause. Unit test: the
-bucket bounds against the loop's 1 us / 16 us bins.
+answers the same families; a short live session's commands are counted in the live latency
+histogram as ``status`` counts them, and a ``stop`` the gate served in its counter. A FAULT
+(sim-puma killed) counts under its cause. Unit tests: the bucket bounds against the loop's
+1 us / 16 us bins; the gate's families from its status (and all 0 without a gate).
 """
 
 from __future__ import annotations
@@ -26,7 +28,8 @@ from rakcd.testing.testbed import Testbed  # noqa: E402
 START = [10.0, -20.0, 30.0, 5.0, -5.0, 15.0]
 START_ARG = "--start-deg=" + ",".join(f"{x:g}" for x in START)
 HISTS = ("rakcd_loop_lateness_seconds", "rakcd_loop_compute_seconds", "rakcd_loop_cycle_seconds",
-         "rakcd_servo_round_trip_seconds")
+         "rakcd_servo_round_trip_seconds", "rakcd_live_command_latency_seconds")
+GATE = ("rakcd_gate_requests_served", "rakcd_gate_connections_handed_over", "rakcd_gate_restarts")
 
 
 def _parse(text: str) -> dict[str, dict[tuple, float]]:
@@ -64,6 +67,77 @@ def test_buckets_follow_the_loop_histogram_bins() -> None:
     assert b["0.02"] == 7 and b["+Inf"] == 8   # 30 ms: the overflow bin, only in +Inf
     assert list(b.values()) == sorted(b.values())
     assert set(dict(histogram_buckets(Histogram()._bins, 0)).values()) == {0.0}
+
+
+def _check_live_latency(tb: Testbed) -> None:
+    """A few live commands: the histogram counts those with a set-point of their own, as
+    ``status`` ``loop.live_latency_us`` does."""
+    from rakcd.client import Client
+
+    name = "rakcd_live_command_latency_seconds"
+    before = _value(_parse(tb.call("metrics")["text"]), name, name + "_count")
+    with Client(tb.socket) as c:
+        c.live_start()
+        for _ in range(10):
+            c.live(linear_mm_s=[2.0, 0.0, 0.0])
+            time.sleep(0.02)
+        c.stop()
+        c.wait_idle()
+    m = _parse(tb.call("metrics")["text"])
+    count = _value(m, name, name + "_count")
+    assert count == tb.status()["loop"]["live_latency_us"]["count"]
+    assert before < count <= before + 10
+    assert 0 < _value(m, name, name + "_sum") / count < 1.0            # seconds, not us
+
+
+def _check_gate(tb: Testbed) -> None:
+    """A stop the gate serves on a fresh connection is counted; the families agree with status."""
+    c = tb.connect()
+    try:
+        assert c.request("stop")["ok"]
+    finally:
+        c.close()
+    served = "rakcd_gate_requests_served"
+    deadline = time.monotonic() + 10            # the gate reports its counters once a second
+    while True:
+        m = _parse(tb.call("metrics")["text"])
+        if _value(m, served, served + "_total") >= 1 or time.monotonic() > deadline:
+            break
+        time.sleep(0.2)
+    gate = tb.status()["gate"]
+    assert 1 <= _value(m, served, served + "_total") <= gate["served"]
+    hand = "rakcd_gate_connections_handed_over"
+    assert 1 <= _value(m, hand, hand + "_total") <= gate["handed_over"]
+    assert _value(m, "rakcd_gate_restarts", "rakcd_gate_restarts_total") == gate["restarts"] == 0
+    assert _value(m, "rakcd_gate_up") == 1.0
+    fifo = "SCHED_FIFO" in gate["scheduling"] and "no SCHED_FIFO" not in gate["scheduling"]
+    assert _value(m, "rakcd_gate_sched_fifo") == (1.0 if fifo else 0.0)
+
+
+def test_the_gate_families_come_from_its_status() -> None:
+    from rakcd.daemon.metrics import gate_metrics
+
+    class Gate:
+        def __init__(self, **st) -> None:
+            self.st = st
+
+        def status(self) -> dict:
+            return self.st
+
+    def parsed(gate) -> dict:
+        return {f.name: {s.name: s.value for s in f.samples} for f in gate_metrics(gate)}
+
+    up = parsed(Gate(pid=42, scheduling="CPUs 1, SCHED_FIFO 10", served=7, handed_over=3, restarts=1))
+    assert up["rakcd_gate_requests_served"] == {"rakcd_gate_requests_served_total": 7.0}
+    assert up["rakcd_gate_connections_handed_over"]["rakcd_gate_connections_handed_over_total"] == 3.0
+    assert up["rakcd_gate_restarts"]["rakcd_gate_restarts_total"] == 1.0
+    assert up["rakcd_gate_up"]["rakcd_gate_up"] == 1.0 and up["rakcd_gate_sched_fifo"]["rakcd_gate_sched_fifo"] == 1.0
+    normal = parsed(Gate(pid=None, scheduling="no SCHED_FIFO (Operation not permitted)", served=0,
+                         handed_over=0, restarts=2))
+    assert normal["rakcd_gate_up"]["rakcd_gate_up"] == 0.0 and normal["rakcd_gate_sched_fifo"]["rakcd_gate_sched_fifo"] == 0.0
+    off = parsed(None)                                          # gate: false
+    assert set(off) == set(up) == set(GATE) | {"rakcd_gate_up", "rakcd_gate_sched_fifo"}
+    assert all(v == 0.0 for fam in off.values() for v in fam.values())
 
 
 def test_metrics_file_parses_and_changes_while_a_run_goes(tmp_path: Path) -> None:
@@ -114,6 +188,8 @@ def test_metrics_file_parses_and_changes_while_a_run_goes(tmp_path: Path) -> Non
         assert set(sock) == set(b)
         assert _value(sock, "rakcd_state", state="IDLE") == 1.0
         assert _value(sock, "rakcd_bad_frames", "rakcd_bad_frames_total", receiver="rakcd") == 0
+        _check_live_latency(tb)
+        _check_gate(tb)
         # a fault counts under its cause
         tb.kill_sim()
         cause = tb.wait_state("FAULT", timeout=30)["cause"]

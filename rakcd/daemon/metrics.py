@@ -12,9 +12,12 @@ and from the state events the service keeps; nothing is formatted by hand.
 Metrics (SI units: seconds):
 
 - ``rakcd_loop_lateness_seconds``, ``rakcd_loop_compute_seconds``, ``rakcd_loop_cycle_seconds``,
-  ``rakcd_servo_round_trip_seconds``: histograms of the loop's wake-up lateness, controller
-  compute, whole cycle, and SETPOINT-to-FEEDBACK time, from the loop's own 1 us / 16 us bin
-  histograms (so a bucket's bound is exact to 1 us below 1 ms, 16 us above);
+  ``rakcd_servo_round_trip_seconds``, ``rakcd_live_command_latency_seconds``: histograms of the
+  loop's wake-up lateness, controller compute, whole cycle, SETPOINT-to-FEEDBACK time, and the
+  live mode's latency (the service reading a ``live_cmd`` to the write of the first SETPOINT
+  computed with it: ``status`` ``loop.live_latency_us``; a command replaced before the loop's
+  next cycle has no set-point of its own and is not counted), from the loop's own 1 us / 16 us
+  bin histograms (so a bucket's bound is exact to 1 us below 1 ms, 16 us above);
 - counters (``_total``): ``rakcd_cycles``, ``rakcd_frames_sent``, ``rakcd_feedback_received``,
   ``rakcd_bad_frames{receiver="rakcd"|"servo"}``, ``rakcd_missed_feedback``,
   ``rakcd_servo_missed_setpoints``, ``rakcd_loop_overruns{over="0.5ms"|"1ms"}``,
@@ -25,7 +28,13 @@ Metrics (SI units: seconds):
 - gauges: ``rakcd_state{state}`` (1 for the current state, 0 for the others),
   ``rakcd_loop_up``, ``rakcd_servo_connected``, ``rakcd_run_active``, ``rakcd_run_progress``
   (0..1), ``rakcd_run_error_meters`` and ``rakcd_run_error_max_meters`` (the current run's
-  position error now, at most 20 ms old, and its maximum so far; 0 without a run).
+  position error now, at most 20 ms old, and its maximum so far; 0 without a run);
+- the gate (the process serving stop / hold / estop, ``status`` ``gate``): counters
+  ``rakcd_gate_requests_served_total`` and ``rakcd_gate_connections_handed_over_total`` (the
+  running gate's, reported by it once a second: they restart from 0 with the gate, which
+  Prometheus reads as a counter reset), ``rakcd_gate_restarts_total`` (gates started again by the
+  service); gauges ``rakcd_gate_up`` (a gate process runs) and ``rakcd_gate_sched_fifo`` (it runs
+  under SCHED_FIFO). All 0 with ``gate: false``.
 """
 
 from __future__ import annotations
@@ -46,7 +55,9 @@ BUCKETS_US = (10, 25, 50, 100, 200, 250, 500, 1000, 2000, 5000, 10000, 20000)
 HISTOGRAMS = (("late", "rakcd_loop_lateness_seconds", "wake-up of the loop after its deadline"),
               ("comp", "rakcd_loop_compute_seconds", "controller step and supervisor per cycle"),
               ("cycle", "rakcd_loop_cycle_seconds", "whole loop cycle, deadline to done"),
-              ("rtt", "rakcd_servo_round_trip_seconds", "SETPOINT sent to its FEEDBACK received"))
+              ("rtt", "rakcd_servo_round_trip_seconds", "SETPOINT sent to its FEEDBACK received"),
+              ("live", "rakcd_live_command_latency_seconds", "live mode: the service reading a "
+               "live_cmd to the write of the first SETPOINT computed with it"))
 COUNTERS = (("cycles", "rakcd_cycles", "control cycles run", {}),
             ("frames_sent", "rakcd_frames_sent", "frames sent to the servo", {}),
             ("feedback_received", "rakcd_feedback_received", "FEEDBACK frames received", {}),
@@ -144,6 +155,28 @@ class DaemonCollector:
         yield GaugeMetricFamily("rakcd_run_error_meters", "the current run's position error "
                                 "in the latest drained telemetry row (max |e| of the position "
                                 "rows)", value=float(run.get("error_mm") or 0.0) / 1000.0)
+        yield from gate_metrics(getattr(svc, "gate", None))
+
+
+def gate_metrics(gate: Any) -> Iterator[Any]:
+    """The gate's families (:class:`.gatelink.GateLink` ``status()``; all 0 without a gate)."""
+    from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
+
+    st = gate.status() if gate is not None else {}
+    scheduling = str(st.get("scheduling") or "")
+    fifo = "SCHED_FIFO" in scheduling and "no SCHED_FIFO" not in scheduling
+    yield CounterMetricFamily("rakcd_gate_requests_served", "stop / hold / estop requests the "
+                              "running gate answered itself (reported once a second)",
+                              value=float(st.get("served") or 0))
+    yield CounterMetricFamily("rakcd_gate_connections_handed_over", "connections the running "
+                              "gate passed to the service (reported once a second)",
+                              value=float(st.get("handed_over") or 0))
+    yield CounterMetricFamily("rakcd_gate_restarts", "gate processes the service started again "
+                              "after one ended", value=float(st.get("restarts") or 0))
+    yield GaugeMetricFamily("rakcd_gate_up", "a gate process runs (0 with gate: false)",
+                            value=1.0 if st.get("pid") else 0.0)
+    yield GaugeMetricFamily("rakcd_gate_sched_fifo", "the gate runs under SCHED_FIFO "
+                            "(gate_rt_priority, when permitted)", value=1.0 if fifo else 0.0)
 
 
 def registry_for(service: Any) -> Any:
