@@ -24,7 +24,7 @@ pytest.importorskip("importlinter", reason="the test extra (pip install -e '.[te
 
 REPO = Path(__file__).resolve().parent.parent
 #: the shells: packages and modules of rakcd that may do I/O, spawn, listen and thread
-SHELLS = ("rakcd.daemon", "rakcd.cli", "rakcd.client", "rakcd.jobload", "rakcd.robotload", "rakcd.testing", "rakcd.simulate")
+SHELLS = ("rakcd.daemon", "rakcd.cli", "rakcd.client", "rakcd.jobload", "rakcd.robotload", "rakcd.testing")
 
 
 def _contracts() -> dict[str, dict]:
