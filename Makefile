@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: test demo bench soak socat clean
+.PHONY: test test-full demo bench soak socat clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -23,17 +23,21 @@ socat:
 	  (apt-get update -qq || true) && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; \
 	fi
 
-# A failure during a 20 ms watchdog fault of this VM's host stalls runs once more (tests/conftest.py).
-# TEST_JOBS=2 runs two test files at a time (pytest-xdist, each file in one worker so its shared
-# bench, tests/sharedbench.py, serves all its tests). Quiet machine (load 1-2), 947 tests: -n 2
-# 7 min 34 s, serially 12 min 41 s; 2 watchdog reruns (both passed) against none. Not the default:
-# under other suites' load (10-17) -n 2 left 18 tests failing on a second watchdog fault, 4 serially.
-# PYTEST_ARGS adds options, e.g. PYTEST_ARGS="-m 'not e2e'" (the in-process tests only).
-TEST_JOBS ?= 0
+# Two tiers (tests/tiers.py): `make test` (CI) runs all but the `extended` tests, two test files at a
+# time (pytest-xdist, each file in one worker so its shared bench, tests/sharedbench.py, serves all
+# its tests); `make test-full` runs every test, serially. A failure during a 20 ms watchdog fault of
+# this VM's host stalls runs once more (tests/conftest.py). Bytecode is cached for the test run
+# (this machine sets PYTHONDONTWRITEBYTECODE): every worker and every daemon the tests start would
+# otherwise compile the same sources again.
+# TEST_JOBS=0 runs serially; PYTEST_ARGS adds options, e.g. PYTEST_ARGS="-m 'not e2e'".
+TEST_JOBS ?= 2
 PYTEST_ARGS ?=
+PYTEST := PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -q -p no:cacheprovider --reruns 1 --only-rerun HostStallFault
 test: $(STAMP) socat
-	$(PY) -m pytest -q -p no:cacheprovider -n $(TEST_JOBS) --dist loadfile \
-	  --reruns 1 --only-rerun HostStallFault $(PYTEST_ARGS)
+	$(PYTEST) -n $(TEST_JOBS) --dist loadfile -m 'not extended' $(PYTEST_ARGS)
+
+test-full: $(STAMP) socat
+	RAKCD_FUZZ_S=20 $(PYTEST) -n 0 $(PYTEST_ARGS)
 
 demo: $(STAMP)
 	$(VENV)/bin/rakc demo

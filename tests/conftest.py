@@ -29,6 +29,18 @@ import pytest
 
 from rakcd.testing import testbed as _testbed
 
+from tiers import extended_reason, unmatched
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """Mark the full tier's tests ``extended`` (tests/tiers.py says which and why)."""
+    left = unmatched([item.nodeid for item in items])
+    if left:
+        raise pytest.UsageError("tests/tiers.py names tests that were not collected: " + ", ".join(left))
+    for item in items:
+        if extended_reason(item.nodeid):
+            item.add_marker(pytest.mark.extended)
+
 MARK = "RAKCD_TEST_SESSION"
 GRACE_S = 10.0
 

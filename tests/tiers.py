@@ -1,0 +1,110 @@
+"""The suite's two tiers (issue 17): what ``make test`` leaves to ``make test-full``, and why.
+
+``make test`` (CI, under 2 minutes on a 2-core machine) runs every in-process test and at least
+one real-path test of each feature: rakcd + sim-puma over a kernel pty (or socat), the real
+socket, at the default limits. The tests below are marked ``extended`` here, in one list, by
+tests/conftest.py: longer runs, repeats of a path at other parameters, and real-time streams whose
+behaviour a shorter fast-tier test (named in the reason) already checks. ``make test-full`` runs
+them all (about 12 minutes serially); run it before a release and after changing the loop, the
+link or the service's process structure.
+
+An entry that no longer names a collected test fails the collection (a renamed test must not drop
+out of both tiers' sight unnoticed).
+"""
+
+from __future__ import annotations
+
+#: test node id (a whole file: its path) -> why it is in the full tier only
+EXTENDED: dict[str, str] = {
+    # ---- CLI
+    "tests/test_cli_help.py::test_every_help_example_runs_as_documented":
+        "59 s: every help example against a real bench; the parser accepting every example and "
+        "each command's help having one stay in test_cli_unit",
+    "tests/test_cli_daemon.py::test_upload_start_follow_runs_telemetry_report":
+        "16 s: a full Case A plus a report; test_demo runs upload/start/follow on the real path, "
+        "test_plots the figures",
+    "tests/test_cli_daemon.py::test_demo_json_keep": "the --json --keep variant of test_demo",
+    "tests/test_cli_daemon.py::test_lost_servo_fault_reset":
+        "test_daemon's servo-killed test covers the fault and reset; test_followed_run_that_faults_exits_5 "
+        "the CLI's exit code",
+    "tests/test_cli_daemon.py::test_wrong_state_hold_resume_stop":
+        "test_daemon::test_hold_and_resume and test_movej_refusals cover the states; CLI exit codes in "
+        "test_cli_unit",
+    "tests/test_cli_jobs_watch.py::test_watch_until_done_returns_at_once_when_no_run_is_going":
+        "a variant of the 80-column watch test's bench",
+    "tests/test_live_cli.py::test_teach_on_a_pty_writes_a_job_that_uploads_and_runs":
+        "12 s; rakc jog on a pty stays (test_jog_on_a_pty_moves_joint_1_and_shows_the_live_status)",
+    # ---- daemon runs
+    "tests/test_daemon.py::test_example2_which_ends_at_speed_completes_through_the_servo":
+        "12 s real time; Example 2 is checked offline against the paper in test_core_simulate",
+    "tests/test_daemon.py::test_measured_feedback_mode_runs_case_a_within_bounds":
+        "measured mode through the daemon stays in test_replay[measured]",
+    "tests/test_daemon_urdf.py::test_a_urdf_arm_runs_a_job_through_the_daemon_and_the_emulator":
+        "the 7-joint URDF arm's run stays",
+    "tests/test_controller_daemon.py::test_event_triggered_case_a_through_the_daemon_is_the_offline_run[compiled]":
+        "the numpy backend's run stays; compiled = numpy per cycle in test_core_fastpath",
+    "tests/test_two_process.py::test_a_motion_under_full_client_load_completes_with_every_row_on_disk":
+        "13 s at a widened miss limit; the fuzz (test_socket_fuzz) loads the socket at the defaults "
+        "and asserts the loop's lateness",
+    "tests/test_live_daemon.py::test_live_stream_from_the_python_client_then_the_timeout_halts_smoothly":
+        "35 s stream; test_live_joint_jog_and_pose_target and the jog-to-bound test stay, the timeout "
+        "deceleration is unit-tested on a fake clock in test_live_core",
+    "tests/test_liveview.py": "32 s: the live-view extra's WebSocket stream (foxglove-sdk)",
+    "tests/test_reliability_soak.py": "23 s; bench/soak.py is the soak",
+    "tests/test_systemd_notify.py::test_ready_status_watchdog_and_clean_stop":
+        "11 s (two watchdog intervals); test_daemon::test_notify_ready_status_and_watchdog stays",
+    # ---- the link's faults: one of each kind stays
+    "tests/test_reliability_line.py::test_a_50ms_stall_of_the_servo_itself_rides_through":
+        "the 50 ms stall of the line stays",
+    "tests/test_reliability_line.py::test_corruption_rides_through_and_corrupt_frames_are_never_acted_on[0.0001]":
+        "the 1e-3 rate stays",
+    "tests/test_reliability_line.py::test_corruption_rides_through_and_corrupt_frames_are_never_acted_on[0.003]":
+        "the 1e-3 rate stays",
+    "tests/test_reliability_line.py::test_corruption_injected_by_sim_puma_itself_is_never_acted_on":
+        "corruption on the line stays (the 1e-3 run)",
+    "tests/test_reliability_line.py::test_servo_side_port_closed_and_reopened_faults_then_recovers":
+        "the controller side's close and reopen stays",
+    "tests/test_hil_socat.py::test_full_uploaded_run_then_link_loss_and_recovery":
+        "11 s; the unit files' socat bench stays, link loss stays in test_reliability_line",
+    "tests/test_hil_socat.py::test_servo_on_another_host_through_socket_url":
+        "the socket:// URL link; the socat bench from the unit files stays",
+    "tests/test_reliability_process.py::test_rakcd_sigterm_mid_run_then_restart":
+        "SIGKILL mid-run stays; SIGTERM mid-run stays in test_daemon",
+    "tests/test_sim_puma_safety.py::test_gap_backlog_acts_only_on_the_newest_setpoint[2.0]":
+        "the 0.5 s gap stays",
+    "tests/test_sim_puma_safety.py::test_gap_beyond_the_miss_limit_is_a_timeout_and_moves_nothing[2.0]":
+        "the 0.5 s gap stays",
+    "tests/test_sim_puma_safety.py::test_gap_with_hold_in_the_backlog_moves_nothing[2.0]":
+        "the 0.5 s gap stays",
+    # ---- second round: variants and paths another fast-tier test takes
+    "tests/test_daemon.py::test_a_client_that_never_reads_blocks_nothing":
+        "test_reliability_input's never-reading clients stay",
+    "tests/test_daemon.py::test_idle_clients_are_disconnected_and_open_modes_refused":
+        "the idle timeout stays in test_socket_slots, the socket's modes in test_reliability_access",
+    "tests/test_daemon.py::test_testbed_client_survives_an_idle_disconnect": "the test bench's own client",
+    "tests/test_daemon.py::test_realtime_measures_are_options_and_logged":
+        "the options' parsing stays in test_daemon_unit; test_daemon's runs use the defaults",
+    "tests/test_daemon.py::test_velocity_feed_forward_stream_is_accepted_by_the_servo":
+        "the feed-forward frames are in the protocol's vectors and test_sim_puma",
+    "tests/test_cli_daemon.py::test_upload_csv_samples_and_watch_until_done":
+        "a CSV upload stays in test_input_surface, watch in the piped and terminal watch tests",
+    "tests/test_live_daemon.py::test_live_jog_stops_at_the_joint_bound_then_hold_resume_stop":
+        "the bound is unit-tested in test_live_core; the live jog and pose target through the daemon stay",
+    "tests/test_replay.py::test_a_daemon_run_replays_bit_for_bit_and_a_doctored_record_is_caught[commanded]":
+        "the measured-feedback run's replay stays (it also covers measured mode through the daemon)",
+    "tests/test_state_dir.py::test_checker_tracker_and_loop_die_with_a_killed_service[replaced]":
+        "the first checker's case stays",
+}
+
+
+def extended_reason(nodeid: str) -> str | None:
+    """The reason ``nodeid`` is in the full tier only, or None (it is in both)."""
+    return EXTENDED.get(nodeid) or EXTENDED.get(nodeid.split("::", 1)[0])
+
+
+def unmatched(nodeids: list[str]) -> list[str]:
+    """Entries of EXTENDED whose file was collected but which name no collected test."""
+    files = {n.split("::", 1)[0] for n in nodeids}
+    ids = set(nodeids)
+    return [key for key in EXTENDED if key.split("::", 1)[0] in files
+            and "::" in key and key not in ids]
