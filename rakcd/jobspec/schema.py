@@ -308,7 +308,7 @@ class Samples(_Model):
     rows: Rows = Field(..., description="the rows it drives: names or numbers from 1")
     file: Text = Field(None, description="a CSV: t_s then one column per row (mm or deg), # comments and one "
                               "header line allowed; relative to the job file")
-    samples: Annotated[list[Numbers], BeforeValidator(_sample_rows)] = Field(
+    samples: Annotated[list[Numbers], Field(min_length=2, max_length=MAX_SAMPLES), BeforeValidator(_sample_rows)] = Field(
         None, description="inline rows [t_s, v1, ...] (s, then mm or deg)")
     absolute: Flag = Field(False, description="values are absolute (else displacements from X(0))")
 
@@ -369,7 +369,7 @@ class JobFile(_Model):
         _segments, json_schema_input_type=list[SegmentItem] | SegmentItem | None)] = Field(
         [], description="desired motion: segments (one mapping = a one-segment list); rows not driven hold X(0)")
     duration_s: Positive = Field(None, description="length of the run (s; default: the end of the trajectory "
-                                        f"+ 1 s; at most {MAX_DURATION_S:g} s)")
+                                 f"+ 1 s; at most {MAX_DURATION_S:g} s)", json_schema_extra={"maximum": MAX_DURATION_S})
     limits: Annotated[Limits, BeforeValidator(lambda v: {} if v is None else v)] = Field(
         Limits(), description="divergence limits")
 
