@@ -228,3 +228,32 @@ def test_the_schemas_words_are_the_cores_registries() -> None:
     assert set(schema.TASK_KINDS) == set(TASK_TYPES)
     assert set(schema.OrientationTask.model_json_schema()["properties"]["representation"]["enum"]) == \
         set(ORIENTATION_REPRESENTATIONS)
+
+
+NUMERIC = ["period_ms", "alpha", "sigma", "kp", "k0", "beta0", "w0", "sv0", "baseline_k",
+           "event_threshold_mm_s", "event_threshold_deg_s", "event_min_cycles"]
+
+
+@pytest.mark.parametrize("key", NUMERIC)
+@pytest.mark.parametrize("value", [-1e9, -1, -1e-9, 0, 1e-9, 1, 2, 2.5, 1e9, math.nan, math.inf, True])
+def test_the_schema_accepts_what_controller_params_accepts(key: str, value: float) -> None:
+    """Over a spread of values, a job's controller key is accepted exactly when ControllerParams
+    (SI) is (period_ms with its T_J: 'never', so the whole-multiple rule stays out of it)."""
+    from rakcd.job import JobLines, parse_document
+
+    doc = {"robot": "puma562", "tasks": [{"type": "position"}],
+           "controller": {key: value, "jacobian_period_ms": "never"}}
+    try:
+        parse_document(doc, JobLines("t.yaml", ""))
+        schema_ok = True
+    except JobError as exc:
+        assert f"controller.{key}" in str(exc)
+        schema_ok = False
+    field, k = SI.get(key, (key, 1.0))
+    si = value * k if k != 1.0 and not isinstance(value, bool) else value
+    try:
+        ControllerParams(**{field: si, "jacobian_period": None}).validate()
+        core_ok = True
+    except ControllerError:
+        core_ok = False
+    assert schema_ok == core_ok, (key, value)
