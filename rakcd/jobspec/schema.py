@@ -1,8 +1,8 @@
 """The job file's schema, declared once: every key, its unit (in its name), default and range.
 
-File units (mm, deg, s, ms as the key says); :mod:`rakcd.jobspec.specs` turns a validated
-document into SI specs and :mod:`rakcd.job` adds the checks that need the robot (joint count
-and limits, row names). Each field's description is docs/JOBS.md's text, so the JSON Schema
+File units (mm, deg, s, ms as the key says); :mod:`rakcd.jobspec.build` adds the checks that
+need the robot (joint count and limits, row names, sample files) and turns a validated document
+into the SI specs of :mod:`rakcd.jobspec.specs`. Each field's description is docs/JOBS.md's text, so the JSON Schema
 (:func:`json_schema`, ``rakc schema``, docs/job.schema.json) completes and explains job files
 in an editor. Unknown keys are refused (``extra="forbid"``, in our words by :func:`_known_keys`).
 """
