@@ -67,6 +67,8 @@ class Bench:
             return
         if isinstance(f, P.Enable):
             self.status = int(P.Status.ENABLED)
+        if isinstance(f, P.Reset):                 # PROTOCOL.md: RESET clears and disables
+            self.status = 0
         if isinstance(f, P.Setpoint):
             q = list(f.q)
             if self.stuck is not None:
@@ -309,3 +311,123 @@ def test_a_motion_ending_at_speed_brakes_within_the_acceleration_limit() -> None
     assert 0 < overshoot <= (math.radians(32.5) ** 2) / (2 * 0.8 * a_max) + 1e-6  # v^2 / 2a
     assert b.sup.state == State.IDLE and b.sup.cause == Cause.MOTION_DONE
     assert [e["outcome"] for e in b.sup.events if e["op"] == "run_finished"] == ["completed"]
+
+
+# ----------------------------------------------------------------------------- the requests
+# (requests.py) on the fake clock: what the daemon tests check through rakcd + sim-puma, here
+# period by period
+
+
+def _outcomes(b: Bench) -> list[str]:
+    return [e["outcome"] for e in b.sup.events if e["op"] == "run_finished"]
+
+
+def test_hold_ramps_to_rest_resume_goes_on_and_the_motion_completes() -> None:
+    b = Bench()
+    b.to_idle()
+    b.movej(dq=0.2, duration=1.0)
+    for _ in range(100):
+        b.step()
+    assert b.sup.hold() == {"state": "HELD"} and b.sup.hold() == {"state": "HELD"}  # idempotent
+    for _ in range(300):                      # stop_time_s (0.5 s) and more
+        b.step()
+    held = [f.q[0] for f in b.sent[-20:]]
+    assert b.sup.state == State.HELD and b.sup.current_rate() == 0.0
+    assert max(held) - min(held) < 1e-12      # at rest, not drifting
+    assert Q0[0] < held[-1] < Q0[0] + 0.2     # part of the way
+    assert b.sup.resume() == {"state": "MOVING"}
+    for _ in range(1000):
+        b.step()
+        if b.sup.state == State.IDLE:
+            break
+    assert b.sup.cause == Cause.MOTION_DONE and _outcomes(b) == ["completed"]
+    assert b.sent[-1].q[0] == pytest.approx(Q0[0] + 0.2, abs=1e-9)
+
+
+def test_hold_resume_and_reset_are_refused_in_the_wrong_state_saying_why() -> None:
+    b = Bench()
+    b.to_idle()
+    for call, words in ((b.sup.hold, "nothing is moving"), (b.sup.resume, "only a held run"),
+                        (lambda: b.sup.reset(b.now), "nothing to reset")):
+        with pytest.raises(RequestError) as exc:
+            call()
+        assert exc.value.code.name == "BAD_STATE" and words in str(exc.value)
+    assert b.sup.stop() == {"state": "IDLE"}  # stop when idle: nothing to do, not an error
+    b.movej()
+    b.step()
+    with pytest.raises(RequestError) as exc:  # a second run while one moves
+        b.movej()
+    assert exc.value.code.name == "BAD_STATE" and "MOVING" in str(exc.value)
+
+
+def test_a_run_prepared_for_other_joints_is_refused() -> None:
+    b = Bench()
+    b.to_idle()
+    q_then = tuple(b.q)                        # the joints the job was compiled from ...
+    b.q[1] += math.radians(1.0)                # ... and the arm 1 deg away when it is installed
+    b.sup.on_message(P.Feedback(applied_cycle=b.applied, q=tuple(b.q), status=b.status), b.now)
+    b.step()
+    run = Run(serial=1, run_id="r1", kind="movej",
+              motion=JointMove(np.asarray(q_then), np.asarray(q_then) + 0.1, 1.0), n_model=N)
+    with pytest.raises(RequestError) as exc:
+        b.sup.install_run(run, Cause.MOVEJ_STARTED, q_then, b.now)
+    assert "moved while the run was being prepared" in str(exc.value)
+    assert b.sup.state == State.IDLE and b.sup.run is None
+
+
+def test_stop_while_held_at_rest_ends_the_run_at_once() -> None:
+    b = Bench()
+    b.to_idle()
+    b.movej(dq=0.2, duration=1.0)
+    for _ in range(50):
+        b.step()
+    b.sup.hold()
+    for _ in range(300):
+        b.step()
+    n = len(b.sent)
+    assert b.sup.stop() == {"state": "IDLE"}
+    assert b.sup.cause == Cause.STOPPED and _outcomes(b) == ["stopped"] and len(b.sent) == n
+
+
+def test_reset_waits_for_the_link_then_handshakes_without_moving_the_arm() -> None:
+    b = Bench()
+    b.to_idle()
+    b.movej()
+    b.step()
+    b.sup.link_lost("EIO")
+    with pytest.raises(RequestError) as exc:
+        b.sup.reset(b.now)
+    assert exc.value.code.name == "NOT_CONNECTED" and "waiting to reconnect" in str(exc.value)
+    b.sup.link_opened(b.now)
+    b._servo(P.Hello())
+    for _ in range(5):
+        b.step()
+    assert b.sup.state == State.FAULT                      # latched until the reset
+    q_fault = tuple(b.q)
+    assert b.sup.reset(b.now) == {"state": "CONNECTING"}
+    kinds = []
+    for _ in range(20):
+        f = b.step()
+        kinds.append(type(f).__name__ if f is not None else None)
+        if b.sup.state == State.IDLE:
+            break
+    assert b.sup.state == State.IDLE and b.sup.cause == Cause.RESET, b.sup.cause  # FAULT -> IDLE
+    assert kinds[0] == "Reset", kinds
+    assert tuple(b.q) == pytest.approx(q_fault)            # the arm holds where it stopped
+    assert b.sup.run is None and _outcomes(b) == ["fault"]
+
+
+def test_shutdown_mid_run_ramps_down_and_the_last_frame_is_hold() -> None:
+    b = Bench()
+    b.to_idle()
+    b.movej(dq=0.5, duration=2.0)
+    for _ in range(100):
+        b.step()
+    b.sup.begin_shutdown()
+    assert b.sup.state == State.STOPPING and b.sup.cause == Cause.SHUTDOWN
+    for _ in range(400):
+        b.step()
+        if b.sup.run is None:
+            break
+    assert b.sup.run is None and _outcomes(b) == ["stopped"]
+    assert isinstance(b.sup.end_shutdown(), P.Hold)
