@@ -77,12 +77,12 @@ EXTENDED: dict[str, str] = {
     "tests/test_sim_puma_safety.py::test_gap_with_hold_in_the_backlog_moves_nothing[2.0]":
         "the 0.5 s gap stays",
     # ---- second round: variants and paths another fast-tier test takes
-    "tests/test_daemon.py::test_a_client_that_never_reads_blocks_nothing":
+    "tests/test_daemon_motion.py::test_a_client_that_never_reads_blocks_nothing":
         "test_reliability_input's never-reading clients stay",
     "tests/test_daemon.py::test_idle_clients_are_disconnected_and_open_modes_refused":
         "the idle timeout stays in test_socket_slots, the socket's modes in test_reliability_access",
     "tests/test_daemon.py::test_testbed_client_survives_an_idle_disconnect": "the test bench's own client",
-    "tests/test_daemon.py::test_realtime_measures_are_options_and_logged":
+    "tests/test_daemon_motion.py::test_realtime_measures_are_options_and_logged":
         "the options' parsing stays in test_daemon_unit; test_daemon's runs use the defaults",
     "tests/test_daemon.py::test_velocity_feed_forward_stream_is_accepted_by_the_servo":
         "the feed-forward frames are in the protocol's vectors and test_sim_puma",
