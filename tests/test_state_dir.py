@@ -1,7 +1,7 @@
 """Issue 13, defects 4, 5 and 6: the state directory, a full disk, orphaned processes.
 
 Real daemons on real directories: a second rakcd on the same state directory, symlinks planted
-at the paths a job and a run will take, a 1 MiB tmpfs that fills during a run (root only: it
+at the paths a job and a run will take, a 256 KiB tmpfs that fills during a run (root only: it
 mounts one), a telemetry file deleted mid-run, and a SIGKILL of the service with its checker,
 multiprocessing's resource tracker and the real-time loop watched.
 """
@@ -95,12 +95,13 @@ def test_planted_symlinks_are_not_followed_and_files_are_0640(tmp_path: Path) ->
 
 @pytest.fixture
 def tiny_fs(tmp_path: Path):
-    """A 1 MiB tmpfs (root only)."""
+    """A 256 KiB tmpfs (root only): a run's record takes ~450 bytes per 2 ms cycle (telemetry.csv,
+    .f64, .idx, .mcap), so a 2 s run fills it after about 1.1 s."""
     mnt = tmp_path / "tiny"
     mnt.mkdir()
     if os.geteuid() != 0:
         pytest.skip("mounting a tmpfs needs root")
-    p = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m,mode=0755", "tmpfs", str(mnt)],
+    p = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k,mode=0755", "tmpfs", str(mnt)],
                        capture_output=True, text=True)
     if p.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs: {p.stderr.strip()}")
@@ -117,14 +118,14 @@ def test_a_full_disk_keeps_the_run_record_true_and_refuses_new_work(tmp_path: Pa
                  rakcd_args=["--state-dir", str(state)]) as tb:
         # policy: the motion goes on (the arm's safety does not depend on the disk), the rows
         # that could not be written are counted, the record stays true
-        run_id = tb.call("movej", joints_deg=[-35, -20, -5, 0, 50, 0], duration_s=8.0)["run_id"]
+        run_id = tb.call("movej", joints_deg=[-35, -20, -5, 0, 50, 0], duration_s=2.0)["run_id"]
         assert _wait_idle(tb, 40)["state"] == "IDLE"
         run = _run(tb, run_id)
         print("run on a full disk:", run)
         assert run["outcome"] == "completed", run
         assert run["rows_lost"] and run["rows_lost"] > 0 and run["cycles"] > 0, run
         assert "No space" in (run["telemetry_error"] or ""), run
-        assert run["cycles"] + run["rows_lost"] >= 3900                 # 8 s at 2 ms
+        assert run["cycles"] + run["rows_lost"] >= 975                  # 2 s at 2 ms
         for cmd, args in (("movej", {"joints_deg": HOME, "duration_s": 1.0}),
                           ("upload", {"name": "s.yaml", "format": "yaml", "content": SMALL})):
             r = tb.request(cmd, **args)
@@ -134,7 +135,7 @@ def test_a_full_disk_keeps_the_run_record_true_and_refuses_new_work(tmp_path: Pa
         for f in (state / "runs" / run_id).iterdir():                 # free the space
             if f.name != "meta.json":
                 f.unlink()
-        r = tb.request("movej", joints_deg=HOME, duration_s=1.0)
+        r = tb.request("movej", joints_deg=HOME, duration_s=0.5)
         assert r["ok"], r
         assert _wait_idle(tb)["state"] == "IDLE"
     assert "Traceback" not in tb.rakcd_log()
@@ -142,7 +143,7 @@ def test_a_full_disk_keeps_the_run_record_true_and_refuses_new_work(tmp_path: Pa
 
 def test_a_telemetry_file_deleted_mid_run_is_logged_and_shown(tmp_path: Path) -> None:
     with Testbed(sim_args=[START], base_dir=tmp_path) as tb:
-        run_id = tb.call("movej", joints_deg=[-40, -20, -5, 0, 50, 0], duration_s=2.0)["run_id"]
+        run_id = tb.call("movej", joints_deg=[-40, -20, -5, 0, 50, 0], duration_s=1.0)["run_id"]
         path = Path(tb.state_dir) / "runs" / run_id / "telemetry.csv"
         deadline = time.monotonic() + 10
         while not path.exists():
