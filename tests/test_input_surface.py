@@ -36,7 +36,7 @@ def samples_job(ref: str, robot: str = "puma562") -> str:
             f"trajectory: [{{type: samples, rows: [x, y, z], file: {json.dumps(ref)}}}]\n")
 
 
-HARMLESS = "t_s,x,y,z\n0,0,0,0\n1,10,0,0\n"        # 10 mm in 1 s: the job lasts 2 s
+HARMLESS = "t_s,x,y,z\n0,0,0,0\n0.25,2.5,0,0\n"    # 2.5 mm in 0.25 s: the job lasts 1.25 s
 FAST = "t_s,x,y,z\n0,0,0,0\n0.5,200,0,0\n"          # 200 mm in 0.5 s: would last 1.5 s
 
 
@@ -91,7 +91,7 @@ def _run_to_end(tb: Testbed, job_id: str) -> dict:
 
 def _home(tb: Testbed) -> None:
     if max(abs(a - b) for a, b in zip(tb.status()["joints_deg"], HOME)) > 0.05:
-        tb.call("movej", joints_deg=HOME, duration_s=1.0)
+        tb.call("movej", joints_deg=HOME, duration_s=0.5)
         st = tb.wait_until(lambda s: s["state"] in ("IDLE", "FAULT") and s["run"] is None,
                            timeout=20)
         assert st["state"] == "IDLE", (st["fault"], tb.rakcd_log()[-1500:])
@@ -167,9 +167,9 @@ def test_the_run_uses_the_files_sent_with_the_upload(tb: Testbed) -> None:
     _home(tb)
     up = tb.call("upload", name="sent.yaml", format="yaml", content=samples_job("line.csv"),
                  files={"line.csv": HARMLESS})
-    assert up["duration"] == pytest.approx(2.0)
+    assert up["duration"] == pytest.approx(1.25)
     run = _run_to_end(tb, up["job_id"])
-    assert run["outcome"] == "completed" and run["duration"] == pytest.approx(2.0), run
+    assert run["outcome"] == "completed" and run["duration"] == pytest.approx(1.25), run
 
 
 def test_start_runs_the_checked_bytes_after_the_file_is_replaced(tb: Testbed,
@@ -177,14 +177,14 @@ def test_start_runs_the_checked_bytes_after_the_file_is_replaced(tb: Testbed,
     _home(tb)
     (jobs / "swap.csv").write_text(HARMLESS)
     up = tb.call("upload", name="swap.yaml", format="yaml", content=samples_job("swap.csv"))
-    assert up["duration"] == pytest.approx(2.0)
+    assert up["duration"] == pytest.approx(1.25)
     (jobs / "swap.csv").write_text(FAST)          # the hostile client's swap
     run = _run_to_end(tb, up["job_id"])
-    assert run["outcome"] == "completed" and run["duration"] == pytest.approx(2.0), run
-    # the arm is now 10 mm away from where the job was checked: start checks it again, from
+    assert run["outcome"] == "completed" and run["duration"] == pytest.approx(1.25), run
+    # the arm is now 2.5 mm away from where the job was checked: start checks it again, from
     # the stored bytes, not from the replaced file
     run = _run_to_end(tb, up["job_id"])
-    assert run["outcome"] == "completed" and run["duration"] == pytest.approx(2.0), run
+    assert run["outcome"] == "completed" and run["duration"] == pytest.approx(1.25), run
     _home(tb)
 
 
@@ -313,7 +313,7 @@ def test_a_check_over_its_time_is_stopped_and_the_checker_replaced(tmp_path: Pat
 
         t = threading.Thread(target=long_upload)
         t.start()
-        time.sleep(1.0)                  # the long check runs; this upload queues behind it
+        time.sleep(0.5)                  # the long check runs; this upload queues behind it
         ok = tb.request("upload", name="after.yaml", format="yaml", content=SMALL)
         t.join(60)
         r = got["r"]
