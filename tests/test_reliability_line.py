@@ -97,7 +97,9 @@ def test_corruption_rides_through_and_corrupt_frames_are_never_acted_on(tmp_path
         c0 = _loop(tb)
         p0 = tb.proxy.stats()["dirs"]
         tb.proxy.set("both", corrupt=rate)
-        run_id = tb.call("movej", joints_deg=[30, -10, 20, 0, 0, 0], duration_s=3.0)["run_id"]
+        # long enough for > 4 expected flips each way: 3 s at 1e-4 per byte, 1.5 s from 1e-3
+        duration = 3.0 if rate < 1e-3 else 1.5
+        run_id = tb.call("movej", joints_deg=[30, -10, 20, 0, 0, 0], duration_s=duration)["run_id"]
         st = tb.wait_state("IDLE", "FAULT", timeout=30)
         time.sleep(0.3)  # a few more cycles at the hold position, still corrupted
         tb.proxy.set("both", corrupt=0.0)
@@ -172,8 +174,8 @@ def test_dropped_frames_ride_through_and_the_gaps_are_exactly_the_drops(tmp_path
     with _bench(tmp_path, miss_limit=50) as tb:  # wider on purpose: see the comment above
         c0 = _loop(tb)
         tb.proxy.set("both", drop=0.05)
-        run_id = tb.call("movej", joints_deg=[-25, 10, 0, 15, 0, 0], duration_s=3.0)["run_id"]
-        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 1.0, what="t > 1 s")
+        run_id = tb.call("movej", joints_deg=[-25, 10, 0, 15, 0, 0], duration_s=2.0)["run_id"]
+        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.6, what="t > 0.6 s")
         tb.proxy.request("drop_next", dir="both", frames=10)  # and a burst of 20 ms
         st = tb.wait_state("IDLE", "FAULT", timeout=30)
         tb.proxy.set("both", drop=0.0)
@@ -211,14 +213,17 @@ def test_a_50ms_stall_rides_through_with_the_counters_showing_it(tmp_path: Path)
     # out with exact counters; at the default the servo faults COMM_TIMEOUT, as
     # test_a_1s_stall_faults_safely_and_reset_recovers shows.
     with _bench(tmp_path, miss_limit=50) as tb:  # wider on purpose: see the comment above
-        run_id = tb.call("movej", joints_deg=[0, 0, 0, 40, 0, 0], duration_s=2.5)["run_id"]
-        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.8, what="t > 0.8 s")
+        # 20 deg in 1.25 s, the stall at t > 0.4 s: joint 4 moves ~23 deg/s then, as it did in
+        # the 40 deg, 2.5 s move stalled at 0.8 s this replaced (the servo holds through the
+        # stall: 1.1 deg behind, within the 2 deg following error)
+        run_id = tb.call("movej", joints_deg=[0, 0, 0, 20, 0, 0], duration_s=1.25)["run_id"]
+        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.4, what="t > 0.4 s")
         c0 = _loop(tb)
         tb.proxy.request("stall", dir="both", seconds=0.05, mode="hold")
         st = tb.wait_state("IDLE", "FAULT", timeout=30)
         c1 = _loop(tb)
         assert st["state"] == "IDLE" and st["cause"] == "MOTION_DONE", st
-        assert st["joints_deg"][3] == pytest.approx(40, abs=0.05)
+        assert st["joints_deg"][3] == pytest.approx(20, abs=0.05)
         d = _delta(c0, c1)
         # ~25 periods without FEEDBACK on our side; the servo saw ~25 periods without a set-point
         assert d["missed_feedback"] >= 10, d
@@ -257,8 +262,8 @@ def test_a_50ms_stall_of_the_servo_itself_rides_through(tmp_path: Path) -> None:
 @pytest.mark.e2e
 def test_a_1s_stall_faults_safely_and_reset_recovers(tmp_path: Path) -> None:
     with _bench(tmp_path) as tb:
-        run_id = tb.call("movej", joints_deg=[35, 0, 0, 0, 0, 0], duration_s=3.0)["run_id"]
-        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.8, what="t > 0.8 s")
+        run_id = tb.call("movej", joints_deg=[35, 0, 0, 0, 0, 0], duration_s=2.0)["run_id"]
+        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.5, what="t > 0.5 s")
         tb.proxy.request("stall", dir="both", seconds=1.0, mode="drop")
         st = tb.wait_state("FAULT", timeout=10)
         assert st["fault"]["code"] == "FEEDBACK_TIMEOUT" and "no FEEDBACK" in st["fault"]["message"]
@@ -273,7 +278,7 @@ def test_a_1s_stall_faults_safely_and_reset_recovers(tmp_path: Path) -> None:
         assert tb.call("reset")
         st = tb.wait_state("IDLE", timeout=15)
         hold = [x * 3.141592653589793 / 180 for x in st["commanded_deg"]]
-        run2 = tb.call("movej", joints_deg=[10, 0, 0, 0, 0, 0], duration_s=1.0)["run_id"]
+        run2 = tb.call("movej", joints_deg=[10, 0, 0, 0, 0, 0], duration_s=0.5)["run_id"]
         st = tb.wait_state("IDLE", "FAULT", timeout=15)
         assert st["state"] == "IDLE" and st["joints_deg"][0] == pytest.approx(10, abs=0.05)
         rows1, rows2 = _run_rows(tb, run_id), _run_rows(tb, run2)
@@ -287,7 +292,7 @@ def test_a_1s_stall_faults_safely_and_reset_recovers(tmp_path: Path) -> None:
         gap, after = max(gaps)
         assert gap >= 1.0, gap
         assert max(abs(a - b) for a, b in zip(rx[after]["q"], hold)) <= 1.5e-6
-        assert len(rows1) < 1500  # the first run ended at the fault, not at its 3 s end
+        assert len(rows1) < 1000  # the first run ended at the fault, not at its 2 s end
         # and the arm stood still from the end of the stall until that hold: the FEEDBACK the
         # servo sent in between (answering heartbeats) all read the same joints
         t_back, t_hold = rx[after - 1]["t"] + 1.0, rx[after]["t"]
@@ -306,8 +311,8 @@ def test_a_1s_stall_faults_safely_and_reset_recovers(tmp_path: Path) -> None:
 @pytest.mark.e2e
 def test_port_closed_and_reopened_faults_then_reconnects_and_recovers(tmp_path: Path) -> None:
     with _bench(tmp_path) as tb:
-        run_id = tb.call("movej", joints_deg=[0, -30, 0, 0, 0, 0], duration_s=3.0)["run_id"]
-        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.8, what="t > 0.8 s")
+        run_id = tb.call("movej", joints_deg=[0, -30, 0, 0, 0, 0], duration_s=2.0)["run_id"]
+        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.5, what="t > 0.5 s")
         tb.proxy.request("close", side="a", seconds=0.7)
         st = tb.wait_state("FAULT", timeout=10)
         assert st["fault"]["code"] == "LINK_LOST", st["fault"]
@@ -322,7 +327,7 @@ def test_port_closed_and_reopened_faults_then_reconnects_and_recovers(tmp_path: 
         st = tb.wait_state("IDLE", timeout=15)
         assert st["fault"] is None
         hold = [x * 3.141592653589793 / 180 for x in st["commanded_deg"]]
-        run2 = tb.call("movej", joints_deg=[0, -10, 0, 0, 0, 0], duration_s=1.0)["run_id"]
+        run2 = tb.call("movej", joints_deg=[0, -10, 0, 0, 0, 0], duration_s=0.5)["run_id"]
         st = tb.wait_state("IDLE", "FAULT", timeout=15)
         assert st["state"] == "IDLE" and st["joints_deg"][1] == pytest.approx(-10, abs=0.05)
         rows1, rows2 = _run_rows(tb, run_id), _run_rows(tb, run2)
@@ -371,8 +376,8 @@ def test_the_checks_catch_a_forged_frame_end_to_end(tmp_path: Path) -> None:
     be; 20 urad for the SETPOINT, 1 mrad for the FEEDBACKs). Both sides act on them, and the
     record checks must name exactly those frames."""
     with _bench(tmp_path) as tb:
-        run_id = tb.call("movej", joints_deg=[20, 0, 0, 0, 0, 0], duration_s=2.0)["run_id"]
-        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.8, what="t > 0.8 s")
+        run_id = tb.call("movej", joints_deg=[20, 0, 0, 0, 0, 0], duration_s=1.5)["run_id"]
+        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.5, what="t > 0.5 s")
         # 20 urad: within the servo's acceleration check (1 mrad in one period is 250 rad/s^2,
         # which the protocol-2 servo refuses as ACCEL_LIMIT), far above the wire's 1 urad
         tb.proxy.request("forge", dir="a2b", frames=1, delta=2e-5)

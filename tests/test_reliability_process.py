@@ -115,12 +115,12 @@ def test_rakcd_sigkill_mid_run_then_restart(tmp_path: Path) -> None:
         assert runs[run_id]["outcome"] == "interrupted" and runs[run_id]["cycles"] == len(rows)
         assert st["run"] is None
         held = st["joints_deg"]
-        time.sleep(1.0)
+        time.sleep(0.6)
         st2 = tb.status()
         assert st2["state"] == "IDLE" and st2["run"] is None
         for a, b in zip(st2["joints_deg"], held):
             assert a == pytest.approx(b, abs=1e-3)  # not moved until commanded
-        tb.call("movej", joints_deg=[-40, -20, -5, 0, 50, 0], duration_s=1.5)
+        tb.call("movej", joints_deg=[-40, -20, -5, 0, 50, 0], duration_s=0.75)
         st = tb.wait_state("IDLE", "FAULT", timeout=15)
         assert st["state"] == "IDLE" and st["joints_deg"][0] == pytest.approx(-40, abs=0.05)
         tb.kill_sim(signal.SIGTERM)
@@ -154,7 +154,7 @@ def test_rakcd_sigkill_mid_run_then_restart(tmp_path: Path) -> None:
     hold = after[0]["q"]
     assert _same(first[-1]["q"], hold, 2e-4)
     moved = next(i for i, r in enumerate(second) if not _same(r["q"], hold, 2e-5))
-    assert moved > 200  # ~1 s of set-points at the hold position came first
+    assert moved > 120  # ~0.6 s of set-points at the hold position came first
     assert all(_same(r["q"], hold, 2e-5) for r in second[:moved])
     print(f"[reliability] SIGKILL of the service: {seen} rows seen, {len(rows)} on disk; "
           f"{len(m['unmatched'])} set-points of the loop's smooth stop after it; servo "
@@ -211,8 +211,8 @@ def test_rakcd_sigterm_mid_run_then_restart(tmp_path: Path) -> None:
 def test_servo_crash_and_restart_arm_not_moved_until_reset(tmp_path: Path) -> None:
     rec1, rec2 = tmp_path / "record1.jsonl", tmp_path / "record2.jsonl"
     with Testbed(sim_args=["--record", str(rec1)], base_dir=tmp_path) as tb:
-        run_id = tb.call("movej", joints_deg=[0, 0, 50, 0, 0, 0], duration_s=3.0)["run_id"]
-        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.8, what="t > 0.8 s")
+        run_id = tb.call("movej", joints_deg=[0, 0, 50, 0, 0, 0], duration_s=1.5)["run_id"]
+        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.4, what="t > 0.4 s")
         tb.kill_sim(signal.SIGKILL)
         st = tb.wait_state("FAULT", timeout=10)
         assert st["fault"]["code"] == "LINK_LOST"
@@ -232,7 +232,7 @@ def test_servo_crash_and_restart_arm_not_moved_until_reset(tmp_path: Path) -> No
         st = tb.wait_state("IDLE", timeout=15)
         hold = _deg_to_rad(st["commanded_deg"])
         time.sleep(0.3)
-        tb.call("movej", joints_deg=[0, 0, 10, 0, 0, 0], duration_s=1.5)
+        tb.call("movej", joints_deg=[0, 0, 10, 0, 0, 0], duration_s=0.75)
         st = tb.wait_state("IDLE", "FAULT", timeout=15)
         assert st["state"] == "IDLE" and st["joints_deg"][2] == pytest.approx(10, abs=0.05)
         tb.kill_sim(signal.SIGTERM)
