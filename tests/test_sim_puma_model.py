@@ -1,7 +1,7 @@
 """Unit tests of the pure parts of sim_puma: servo model, state machine, fault decisions, config.
 
 No processes, no clock: time is passed in. The same behaviours are tested through a real pty
-in tests/test_sim_puma.py.
+in tests/test_sim_puma.py, test_sim_puma_faults.py and test_sim_puma_line.py.
 """
 
 from __future__ import annotations
