@@ -19,7 +19,7 @@ EXAMPLE = """\
   {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
   ...
-  $ rakc schema --out job.schema.json   # the file docs/job.schema.json is
+  $ rakc schema --out job.schema.json   # what docs/job.schema.json holds
   # Point an editor at it from a job file's first line:
   # yaml-language-server: $schema=../docs/job.schema.json"""
 
