@@ -99,6 +99,12 @@ def test_each_kind_of_field_is_refused_with_its_line(old: str, new: str, expecte
     assert refusal(JOB.replace(old, new, 1)).startswith(expected)
 
 
+def test_yaml_1_1_off_is_the_word_off() -> None:
+    """PyYAML reads an unquoted ``off`` as false (YAML 1.1); editors (1.2) read the word: both mean off."""
+    assert parse_job(JOB.replace("alpha: 1e9", "diagnostics: off"), "job.yaml").params.diagnostics == "off"
+    assert "must be full, basic or off, got True" in refusal(JOB.replace("alpha: 1e9", "diagnostics: on"))
+
+
 def test_one_refusal_the_first_in_document_order() -> None:
     text = JOB.replace("alpha: 1e9", "alpha: -1").replace("duration_s: 3", "duration_s: soon")
     assert refusal(text).startswith("job.yaml:10: controller.alpha:")

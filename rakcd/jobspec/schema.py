@@ -69,7 +69,9 @@ Representation = one_of("rotation_vector", "equivalent_axis",
 OriJacobian = one_of("exact", "geometric", message="must be exact or geometric, got {got}")
 Damping = one_of("manipulability", "singular_value", "none",
                  message="must be manipulability, singular_value or none, got {got}")
-Diagnostics = one_of("full", "basic", "off", message="must be full, basic or off, got {got}")
+#: YAML 1.1 (PyYAML) reads an unquoted ``off`` as false; accept it as the word it plainly is (as 1e9)
+Diagnostics = Annotated[one_of("full", "basic", "off", message="must be full, basic or off, got {got}"),
+                        BeforeValidator(lambda v: "off" if v is False else v)]
 JacobianUpdate = one_of("periodic", "event", message="must be periodic or event, got {got}")
 Direction = one_of(1, -1, message="must be 1 or -1, got {got}")
 
