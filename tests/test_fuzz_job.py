@@ -169,7 +169,9 @@ def test_alias_expansion_bomb_is_refused_quickly() -> None:
     text = ("name: bomb\nrobot: puma562\ntasks: [{type: position}]\n"
             "description: {" + ", ".join(levels) + "}\n")
     assert len(text) < 1500
-    ctx = multiprocessing.get_context("fork")
+    # spawn, not fork: a fork of a pytest-xdist worker (threads) can inherit a held lock, e.g. the
+    # import lock while parse_job's lazy imports run in the child, and hang it
+    ctx = multiprocessing.get_context("spawn")
     q = ctx.Queue()
     p = ctx.Process(target=_parse_limited, args=(text, q))
     p.start()
