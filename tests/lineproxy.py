@@ -27,8 +27,11 @@ socket, one request per connection: ``{"cmd": "stats"}``, ``{"cmd": "set", "dir"
 by delta rad and a valid CRC: an undetectable corruption, to show the record checks catch
 it), ``{"cmd": "quit"}``.
 
-From tests use :class:`LineProxy` (starts and stops the process) and :class:`ProxiedTestbed`
-(sim-puma -- proxy -- rakcd, a :class:`rakcd.testing.testbed.Testbed` with the proxy in the line).
+From tests use tests/proxybench.py: :class:`LineProxy` (starts and stops this process) and
+:class:`ProxiedTestbed` (sim-puma -- proxy -- rakcd, a :class:`rakcd.testing.testbed.Testbed`
+with the proxy in the line); the checks of sim-puma's ``--record`` against what the daemon sent
+are in tests/recordchecks.py. Both modules' names are importable from here as before (loaded on
+first use: this process itself imports neither rakcd nor numpy).
 """
 
 from __future__ import annotations
@@ -42,14 +45,11 @@ import random
 import select
 import signal
 import socket
-import subprocess
 import sys
 import time
 import tty
 from pathlib import Path
 from typing import Any, Sequence
-
-from rakcd.testing.testbed import stop_process
 
 DIRS = ("a2b", "b2a")
 SIDES = ("a", "b")
@@ -475,320 +475,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-# ============================================================================== test helpers
+# ============================================================================== moved names
 
-
-class LineProxyError(RuntimeError):
-    pass
-
-
-class LineProxy:
-    """Start the proxy process in ``directory``; ``a`` / ``b`` are the two link paths."""
-
-    def __init__(self, directory: str | Path, seed: int = 0, timeout: float = 15.0) -> None:
-        d = Path(directory)
-        self.a = str(d / "line-a")
-        self.b = str(d / "line-b")
-        self.control = str(d / "lineproxy.sock")
-        self.log_path = d / "lineproxy.log"
-        self._log = open(self.log_path, "wb")
-        self.proc = subprocess.Popen(
-            [sys.executable, str(Path(__file__).resolve()), "--a", self.a, "--b", self.b,
-             "--control", self.control, "--seed", str(seed)],
-            stdout=subprocess.PIPE, stderr=self._log, start_new_session=True)
-        assert self.proc.stdout is not None
-        fd = self.proc.stdout.fileno()
-        deadline = time.monotonic() + timeout
-        buf = b""
-        while READY_LINE.encode() not in buf:
-            left = deadline - time.monotonic()
-            if left <= 0 or self.proc.poll() is not None:
-                self.stop()
-                raise LineProxyError(f"lineproxy did not start: {buf!r} "
-                                     f"{self.log_path.read_text(errors='replace')}")
-            r, _, _ = select.select([fd], [], [], left)
-            if r:
-                chunk = os.read(fd, 4096)
-                if not chunk:
-                    continue
-                buf += chunk
-
-    def request(self, cmd: str, **args: Any) -> dict[str, Any]:
-        s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        s.settimeout(5.0)
-        try:
-            s.connect(self.control)
-            s.sendall((json.dumps({"cmd": cmd, **args}) + "\n").encode())
-            buf = b""
-            while not buf.endswith(b"\n"):
-                chunk = s.recv(65536)
-                if not chunk:
-                    break
-                buf += chunk
-        finally:
-            s.close()
-        resp = json.loads(buf)
-        if not resp.get("ok"):
-            raise LineProxyError(f"{cmd}: {resp.get('error')}")
-        return resp["result"]
-
-    def stats(self) -> dict[str, Any]:
-        return self.request("stats")
-
-    def set(self, dir: str = "both", **kw: float) -> None:  # noqa: A002
-        self.request("set", dir=dir, **kw)
-
-    def clear(self) -> None:
-        """No corruption, no drops, no stall, both sides open."""
-        self.request("set", dir="both", corrupt=0.0, drop=0.0)
-        for s in SIDES:
-            self.request("open", side=s)
-
-    def stop(self) -> None:
-        try:
-            stop_process(self.proc)
-        finally:
-            if self.proc.stdout is not None:
-                self.proc.stdout.close()
-            self._log.close()
-
-    def __enter__(self) -> "LineProxy":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
-
-
-def _make_proxied_testbed():  # imported lazily: the proxy process itself needs no rakcd
-    from rakcd.testing.testbed import READY_LINE as SIM_READY
-    from rakcd.testing.testbed import Testbed, TestbedError, _python_env
-
-    class ProxiedTestbed(Testbed):
-        """sim-puma (``--port B``) -- lineproxy -- rakcd (``--port A``), in one temp dir.
-
-        ``tb.proxy`` is the :class:`LineProxy`; everything else is a :class:`Testbed`.
-        """
-
-        def __init__(self, *args: Any, proxy_seed: int = 0, **kw: Any) -> None:
-            super().__init__(*args, **kw)
-            self.proxy_seed = proxy_seed
-            self.proxy: LineProxy | None = None
-
-        def __enter__(self) -> "ProxiedTestbed":
-            import tempfile
-
-            self.dir = Path(tempfile.mkdtemp(prefix="rakcd-px-", dir=self.base_dir))
-            self.socket = str(self.dir / "rakcd.sock")
-            self.state_dir = str(self.dir / "state")
-            try:
-                self.proxy = LineProxy(self.dir, seed=self.proxy_seed)
-                self.link = self.proxy.a  # rakcd's port
-                if self.start_sim_on_enter:
-                    self.start_sim()
-                self.start_rakcd()
-            except BaseException:
-                self.close()
-                raise
-            return self
-
-        def start_sim(self, extra_args: Sequence[str] | None = None) -> subprocess.Popen:
-            if self.sim is not None and self.sim.poll() is None:
-                raise TestbedError("sim-puma is already running")
-            assert self.proxy is not None
-            self._sim_count += 1
-            log = self.dir / f"sim-puma-{self._sim_count}.log"
-            self._sim_logs.append(log)
-            args = self.sim_args if extra_args is None else list(extra_args)
-            cmd = [sys.executable, "-m", "sim_puma.main", "--port", self.proxy.b, *args]
-            with open(log, "wb") as errf:
-                proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=errf,
-                                        env=_python_env(self.env), start_new_session=True)
-            self.sim = proc
-            assert proc.stdout is not None
-            fd = proc.stdout.fileno()
-            deadline = time.monotonic() + self.timeout
-            buf = b""
-            while SIM_READY.encode() not in buf:
-                if proc.poll() is not None:
-                    raise TestbedError(f"sim-puma exited with {proc.returncode}: "
-                                       f"{log.read_text(errors='replace')[-2000:]}")
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    self.kill_sim()
-                    raise TestbedError("sim-puma printed no ready line")
-                r, _, _ = select.select([fd], [], [], min(left, 0.2))
-                if r:
-                    buf += os.read(fd, 4096)
-            import threading
-
-            def drain() -> None:  # keep its stdout pipe from ever filling up
-                try:
-                    while os.read(fd, 65536):
-                        pass
-                except OSError:
-                    pass
-
-            threading.Thread(target=drain, daemon=True).start()
-            return proc
-
-        def close(self) -> None:
-            super_keep = self.keep
-            self.keep = True  # remove the directory only after the proxy is gone
-            try:
-                super().close()
-            finally:
-                self.keep = super_keep
-                if self.proxy is not None:
-                    self.proxy.stop()
-                    self.proxy = None
-                if not self.keep and self.dir and self.dir.exists():
-                    import shutil
-
-                    shutil.rmtree(self.dir, ignore_errors=True)
-
-    return ProxiedTestbed
-
-
-# ============================================================================== record checks
-
-
-def read_record(path: str | Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    """(rx, tx) lines of a ``sim-puma --record`` file, in file order (a torn last line is skipped)."""
-    rx: list[dict[str, Any]] = []
-    tx: list[dict[str, Any]] = []
-    with open(path, encoding="utf-8") as f:
-        for line in f:
-            if not line.endswith("\n"):
-                break
-            o = json.loads(line)
-            (rx if o["dir"] == "rx" else tx).append(o)
-    return rx, tx
-
-
-def sequence_faults(cycles: Sequence[int]) -> dict[str, int]:
-    """Lost, duplicated and reordered set-points in a series of SETPOINT cycle numbers."""
-    lost = dup = reord = 0
-    for a, b in zip(cycles, cycles[1:]):
-        if b == a:
-            dup += 1
-        elif b < a:
-            reord += 1
-        else:
-            lost += b - a - 1
-    return {"setpoints": len(cycles), "lost": lost, "duplicated": dup, "reordered": reord}
-
-
-def telemetry_q_cmd(columns: Sequence[str], rows: Sequence[Sequence[Any]],
-                    prefix: str = "q_cmd_") -> list[tuple[float, ...]]:
-    """The q_cmd_1..N (or another ``prefix``) columns of telemetry rows (rad)."""
-    idx = [i for i, c in enumerate(columns) if c.startswith(prefix)]
-    return [tuple(float(r[i]) for i in idx) for r in rows if all(r[i] is not None for i in idx)]
-
-
-def feedback_not_sent(tx: Sequence[dict[str, Any]], q_meas: Sequence[Sequence[float]]) -> list[int]:
-    """Rows of telemetry whose measured joints equal no FEEDBACK the servo sent (its record).
-
-    The daemon's ``q_meas_*`` is the joints of the last FEEDBACK it accepted; a corrupt
-    FEEDBACK it acted on would carry joints the servo never reported. Compared on the wire's
-    1 urad grid.
-    """
-    sent = {tuple(int(round(x * 1e6)) for x in t["q"]) for t in tx}
-    return [k for k, q in enumerate(q_meas) if tuple(int(round(x * 1e6)) for x in q) not in sent]
-
-
-def match_setpoints(rx: Sequence[dict[str, Any]], runs: Sequence[Sequence[Sequence[float]]],
-                    holds: Sequence[Sequence[float]] = (), tol: float = 1.5e-6) -> dict[str, Any]:
-    """Check that every set-point the servo received is one the daemon sent.
-
-    ``rx``: record rx lines of one daemon lifetime (cycle numbers from one counter).
-    ``runs``: the q_cmd rows (rad) of each run's telemetry, in the order the runs were
-    started: each run's rows were sent as consecutive SETPOINT cycles after the previous run's,
-    so a run maps to one cycle offset (the most common ``cycle - row`` among approximate
-    matches after the previous run, then checked row by row).
-    ``holds``: positions the daemon held between runs besides the first set-point and the
-    last row of each run (e.g. the measured joints after a reset).
-
-    A set-point outside every run must equal the last row of the run before it, the first
-    set-point, or one of ``holds``.
-
-    Returns counts: ``matched_run`` (set-points equal to their run's row), ``matched_hold``,
-    ``unmatched`` (cycles of set-points equal to nothing the daemon recorded sending), and
-    ``offsets`` (cycle of row 0 per run, None when the run was not found).
-    """
-    import bisect
-
-    import numpy as np
-
-    if not rx:
-        return {"matched_run": 0, "matched_hold": 0, "unmatched": [], "offsets": []}
-    cyc = np.array([r["cycle"] for r in rx], dtype=np.int64)
-    q = np.array([r["q"] for r in rx], dtype=float)
-    by_cycle = {int(c): i for i, c in enumerate(cyc)}
-    keys: dict[bytes, list[int]] = {}
-    for i, row in enumerate(np.round(q / 1e-5).astype(np.int64)):
-        keys.setdefault(row.tobytes(), []).append(i)
-    start = 0  # rx index where the next run may begin
-    covered = np.zeros(len(rx), dtype=bool)
-    bad = np.zeros(len(rx), dtype=bool)
-    offsets: list[int | None] = []
-    ends: list[tuple[int, tuple[float, ...]]] = []
-    for rows in runs:
-        if not rows:
-            offsets.append(None)
-            continue
-        R = np.asarray(rows, dtype=float)
-        votes: dict[int, int] = {}
-        for k, row in enumerate(np.round(R / 1e-5).astype(np.int64)):
-            lst = keys.get(row.tobytes(), ())
-            j = bisect.bisect_left(lst, start)
-            for i in lst[j:j + 4]:
-                off = int(cyc[i]) - k
-                votes[off] = votes.get(off, 0) + 1
-        if not votes:
-            offsets.append(None)
-            continue
-        off = max(votes.items(), key=lambda kv: kv[1])[0]
-        offsets.append(off)
-        ends.append((off + len(R) - 1, tuple(R[-1])))
-        idx = [by_cycle.get(off + k, -1) for k in range(len(R))]
-        have = np.array([k for k, i in enumerate(idx) if i >= 0], dtype=np.int64)
-        if len(have):
-            ii = np.array([idx[k] for k in have], dtype=np.int64)
-            covered[ii] = True
-            err = np.max(np.abs(q[ii] - R[have]), axis=1)
-            bad[ii[err > tol]] = True
-            start = int(ii.max()) + 1
-    ends.sort()
-    end_cycles = [e[0] for e in ends]
-    H = np.asarray([tuple(q[0])] + [tuple(h) for h in holds], dtype=float)
-    matched_hold = 0
-    for i in np.nonzero(~covered)[0]:
-        j = bisect.bisect_left(end_cycles, int(cyc[i])) - 1
-        if j >= 0 and np.max(np.abs(q[i] - np.asarray(ends[j][1]))) <= tol:
-            matched_hold += 1
-        elif np.min(np.max(np.abs(H - q[i]), axis=1)) <= tol:
-            matched_hold += 1
-        else:
-            bad[i] = True
-    return {"matched_run": int(np.sum(covered & ~bad)), "matched_hold": matched_hold,
-            "unmatched": [int(c) for c in cyc[bad]], "offsets": offsets}
-
-
-def rss_kib(pid: int) -> int:
-    """Resident set size of a process (KiB), from /proc/PID/status."""
-    with open(f"/proc/{pid}/status") as f:
-        for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1])
-    raise LineProxyError(f"no VmRSS for pid {pid}")
+#: the test helpers that lived here, importable from this module as before
+MOVED = {"LineProxy": "proxybench", "LineProxyError": "proxybench",
+         "ProxiedTestbed": "proxybench", "read_record": "recordchecks",
+         "sequence_faults": "recordchecks", "telemetry_q_cmd": "recordchecks",
+         "feedback_not_sent": "recordchecks", "match_setpoints": "recordchecks",
+         "rss_kib": "recordchecks"}
 
 
 def __getattr__(name: str) -> Any:
-    if name == "ProxiedTestbed":
-        cls = _make_proxied_testbed()
-        globals()["ProxiedTestbed"] = cls
-        return cls
-    raise AttributeError(name)
+    if name not in MOVED:
+        raise AttributeError(name)
+    import importlib
+
+    return getattr(importlib.import_module(MOVED[name]), name)
 
 
 if __name__ == "__main__":

@@ -1,8 +1,8 @@
 """Line faults through real processes: sim-puma -- lineproxy -- rakcd over kernel ptys.
 
-Every test builds its own bench (tests/lineproxy.py: ProxiedTestbed), injects one kind of
-fault with the byte-level proxy (bit flips per byte, dropped frames, a stall, a closed and
-reopened port), and then checks:
+Every test builds its own bench (tests/proxybench.py: ProxiedTestbed), injects one kind of
+fault with the byte-level proxy (tests/lineproxy.py: bit flips per byte, dropped frames, a
+stall, a closed and reopened port), and then checks:
 
 - what the servo acted on: sim-puma's ``--record`` lists every SETPOINT it accepted; each one
   must be a set-point the daemon sent (its run telemetry row for that cycle, or the position
@@ -25,8 +25,9 @@ import pytest
 
 from protocol import FaultCode
 
-from lineproxy import ProxiedTestbed, feedback_not_sent, match_setpoints, read_record, \
-    sequence_faults, telemetry_q_cmd
+from proxybench import ProxiedTestbed
+from recordchecks import feedback_not_sent, match_setpoints, read_record, sequence_faults, \
+    telemetry_q_cmd
 
 LOOP_KEYS = ("frames_sent", "feedback_received", "bad_frames", "servo_bad_frames",
              "missed_feedback", "servo_missed")

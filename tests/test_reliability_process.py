@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from lineproxy import match_setpoints, read_record, sequence_faults
+from recordchecks import match_setpoints, read_record, sequence_faults
 from protocol import FaultCode, Status
 from rakcd.testing.testbed import Testbed
 
