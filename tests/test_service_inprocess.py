@@ -68,6 +68,7 @@ class InProcess:
         self.svc._close_pool()
         if self.svc.shm is not None:
             self.svc.shm.close()
+        self.svc.store.close()
 
 
 def _commands(svc: Service) -> dict:
@@ -77,13 +78,25 @@ def _commands(svc: Service) -> dict:
     return {n: getattr(svc, f"cmd_{n}") for n in names}
 
 
-@pytest.fixture
-def ip(tmp_path: Path):
-    bench = InProcess(tmp_path)
+@pytest.fixture(scope="module")
+def _service(tmp_path_factory: pytest.TempPathFactory):
+    bench = InProcess(tmp_path_factory.mktemp("inprocess"))
     try:
         yield bench
     finally:
         bench.close()
+
+
+@pytest.fixture
+def ip(_service: InProcess) -> InProcess:
+    """The module's service (one checker process for all), back to no servo and no job."""
+    for job in _service.svc.store.list_jobs():
+        assert _service.request("delete_job", job_id=job["job_id"])["ok"]
+    if _service.svc.shm is not None:
+        _service.svc.shm.close()
+        _service.svc.shm = None
+    _service.svc._set_view(State.DISCONNECTED, Cause.STARTUP, None)
+    return _service
 
 
 def _error(reply: dict) -> tuple[str, str]:
