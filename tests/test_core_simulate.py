@@ -63,33 +63,40 @@ def test_rakc_sim_through_the_console_script(tmp_path):
     assert {"errors.png", "joints.png", "joint_speeds.png", "norms.png", "trace.png"} <= {f.name for f in d.iterdir()}
 
 
-def test_rakc_sim_several_jobs_one_table_and_exit_codes(tmp_path):
+def test_rakc_sim_several_jobs_one_table_and_exit_codes(tmp_path, capsys):
     """Several jobs: one table, a row per run; --json a list; a diverged run exits 5 naming its
-    cause (the iiwa14 tool-down job with the paper's orientation rows); a bad file exits 1."""
-    exe = Path(sys.executable).with_name("rakc")
+    cause (the iiwa14 tool-down job with the paper's orientation rows); a bad file exits 1.
+    In process (rakcd.cli.main.main, what the console script calls; the script itself is run
+    by the test above)."""
+    from rakcd.cli.main import main
+
+    def rakc(*args: str) -> tuple[int, str, str]:
+        code = main(["sim", *args])
+        out = capsys.readouterr()
+        return code, out.out, out.err
+
     jobs = [str(EX / "ex1_case_a_100ms.yaml"), str(EX / "ex1_case_b_100ms.yaml")]
-    p = subprocess.run([str(exe), "sim", *jobs, "--baseline"], capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr
-    rows = [ln for ln in p.stdout.splitlines() if ln.startswith("ex1_case_")]
+    code, out, err = rakc(*jobs, "--baseline")
+    assert code == 0, err
+    rows = [ln for ln in out.splitlines() if ln.startswith("ex1_case_")]
     assert len(rows) == 4 and "adaptive" in rows[0] and "baseline" in rows[1]
-    assert "max|e| mm (row)" in p.stdout.splitlines()[0]
-    p = subprocess.run([str(exe), "sim", *jobs, "--json"], capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0 and [s["file"] for s in json.loads(p.stdout)] == jobs
+    assert "max|e| mm (row)" in out.splitlines()[0]
+    code, out, err = rakc(*jobs, "--json")
+    assert code == 0 and [s["file"] for s in json.loads(out)] == jobs
     with np.errstate(all="ignore"):
-        p = subprocess.run([str(exe), "sim", str(EX / "iiwa14_tool_down_paper.yaml"), jobs[0]],
-                           capture_output=True, text=True, timeout=300)
-    assert p.returncode == 5, p.stderr
-    assert "iiwa14_tool_down_paper [adaptive] diverged at t = " in p.stdout
-    assert "equivalent-axis vector, which wraps at a 180 deg rotation" in p.stdout
-    assert "use representation: rotation_vector" in p.stdout
+        code, out, err = rakc(str(EX / "iiwa14_tool_down_paper.yaml"), jobs[0])
+    assert code == 5, err
+    assert "iiwa14_tool_down_paper [adaptive] diverged at t = " in out
+    assert "equivalent-axis vector, which wraps at a 180 deg rotation" in out
+    assert "use representation: rotation_vector" in out
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: [unclosed\n")
-    p = subprocess.run([str(exe), "sim", str(bad)], capture_output=True, text=True, timeout=120)
-    assert p.returncode == 1 and "bad.yaml" in p.stderr and "Traceback" not in p.stderr
-    p = subprocess.run([str(exe), "sim", str(tmp_path / "missing.yaml")], capture_output=True, text=True, timeout=120)
-    assert p.returncode == 1 and "missing.yaml" in p.stderr
-    p = subprocess.run([str(exe), "sim"], capture_output=True, text=True, timeout=120)
-    assert p.returncode == 2
+    code, out, err = rakc(str(bad))
+    assert code == 1 and "bad.yaml" in err and "Traceback" not in err
+    code, out, err = rakc(str(tmp_path / "missing.yaml"))
+    assert code == 1 and "missing.yaml" in err
+    code, out, err = rakc()
+    assert code == 2
 
 
 def test_divergence_reasons_name_the_row_the_limit_and_the_singularity():
