@@ -87,12 +87,12 @@ def test_stop_is_answered_and_obeyed_while_the_service_is_frozen(tmp_path: Path)
     with Testbed(sim_args=[START_ARG], base_dir=tmp_path) as tb:
         target = [START[0] + 40, *START[1:]]
         run_id = tb.call("movej", joints_deg=target, duration_s=4.0)["run_id"]
-        time.sleep(0.8)
+        time.sleep(0.4)
         os.kill(tb.rakcd.pid, signal.SIGSTOP)       # the service's interpreter: frozen
         try:
             resp = _ask(tb.socket, b'{"id": 5, "cmd": "stop"}\n', timeout=5.0)
             still_frozen = open(f"/proc/{tb.rakcd.pid}/stat").read().rsplit(")", 1)[1].split()[0]
-            time.sleep(1.2)                          # the stop ramp (stop_time_s 0.5) ends
+            time.sleep(0.7)                          # the stop ramp (stop_time_s 0.5) ends
         finally:
             os.kill(tb.rakcd.pid, signal.SIGCONT)
         assert resp["id"] == 5 and resp["ok"], resp
@@ -101,7 +101,7 @@ def test_stop_is_answered_and_obeyed_while_the_service_is_frozen(tmp_path: Path)
         st = tb.wait_state("IDLE", timeout=20)
         run = next(r for r in tb.call("runs")["runs"] if r["run_id"] == run_id)
         assert run["outcome"] == "stopped", run
-        assert run["cycles"] < 1200, run             # 4 s would be 2000; it ended near 1.3 s
+        assert run["cycles"] < 1200, run             # 4 s would be 2000; it ended near 0.9 s
         q1 = st["joints_deg"][0] if "joints_deg" in st else None
         if q1 is not None:
             assert q1 < target[0] - 10, st           # it did not go on to the target

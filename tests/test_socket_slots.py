@@ -118,7 +118,7 @@ def test_slow_clients_in_every_slot_do_not_keep_out_stop_hold_and_estop(tb: Test
 
 def test_the_idle_timeout_counts_to_a_complete_request(tmp_path: Path) -> None:
     with Testbed(sim_args=[START], base_dir=tmp_path,
-                 rakcd_args=["--client-idle-timeout-s", "2"]) as tb:
+                 rakcd_args=["--client-idle-timeout-s", "1"]) as tb:
         d = Dribbler(tb.socket, every=0.3)          # a byte every 0.3 s: never idle per recv
         try:
             deadline = time.monotonic() + 30
@@ -126,7 +126,7 @@ def test_the_idle_timeout_counts_to_a_complete_request(tmp_path: Path) -> None:
                 time.sleep(0.1)
             assert d.closed_at is not None, "a client sending a byte every 0.3 s kept its slot"
             held = d.closed_at - d.t0
-            print(f"dribbling client closed after {held:.1f} s (client_idle_timeout_s = 2)")
+            print(f"dribbling client closed after {held:.1f} s (client_idle_timeout_s = 1)")
             assert b"client_idle_timeout_s" in d.got and b"no complete request" in d.got
         finally:
             d.close()

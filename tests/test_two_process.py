@@ -101,8 +101,8 @@ def test_the_loop_process_killed_is_reported_and_reset_starts_a_new_one(tmp_path
     (FAULT, LOOP_DIED) and refuses motion; ``reset`` starts a new loop, which holds the arm where
     the servo stopped it."""
     with Testbed(sim_args=[START_ARG], base_dir=tmp_path) as tb:
-        run_id = tb.call("movej", joints_deg=[START[0] + 20, *START[1:]], duration_s=3.0)["run_id"]
-        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 1.0, what="t > 1 s")
+        run_id = tb.call("movej", joints_deg=[START[0] + 20, *START[1:]], duration_s=1.5)["run_id"]
+        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.5, what="t > 0.5 s")
         os.kill(_loop_pid(tb), signal.SIGKILL)
         st = tb.wait_state("FAULT", timeout=10)
         assert st["cause"] == "LOOP_DIED" and "signal 9" in st["fault"]["message"], st
@@ -110,16 +110,16 @@ def test_the_loop_process_killed_is_reported_and_reset_starts_a_new_one(tmp_path
         r = tb.request("movej", joints_deg=START, duration_s=2.0)
         assert r["ok"] is False
         meta = {x["run_id"]: x for x in tb.call("runs")["runs"]}[run_id]
-        assert meta["outcome"] == "fault" and meta["cycles"] > 400
+        assert meta["outcome"] == "fault" and meta["cycles"] > 200  # killed after 0.5 s
         time.sleep(0.5)  # the servo's watchdog has braked the arm meanwhile
         tb.call("reset")
         st = tb.wait_state("IDLE", timeout=20)
         held = st["joints_deg"]
         assert START[0] < held[0] < START[0] + 20  # stopped part-way, where the servo braked
-        time.sleep(0.5)
+        time.sleep(0.3)
         for a, b in zip(tb.status()["joints_deg"], held):
             assert a == pytest.approx(b, abs=1e-3)  # held: the new loop did not move it
-        tb.call("movej", joints_deg=START, duration_s=2.0)
+        tb.call("movej", joints_deg=START, duration_s=0.75)
         st = tb.wait_state("IDLE", "FAULT", timeout=20)
         assert st["state"] == "IDLE" and st["joints_deg"][0] == pytest.approx(START[0], abs=0.05)
         assert "the real-time loop was killed by signal 9" in tb.rakcd_log()
