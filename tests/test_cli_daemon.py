@@ -329,11 +329,28 @@ def test_followed_run_that_faults_exits_5(tmp_path: Path) -> None:
         assert "ended: fault" in r.stderr
 
 
+def short_case_a(tmp_path: Path) -> Path:
+    """Case A's job with its motions shortened to 0.8 s (30 mm along x, y, z in 0.6 s, the
+    elbow 20 mm down in 0.4 s; the offline run tracks within 0.9 mm): the demo's path, not the
+    paper's figures (Case A runs whole in test_daemon_motion and test_demo_json_keep)."""
+    text = EXAMPLE.read_text()
+    for old, new in (("rows: [x, y, z], to: [500, 500, 500], duration_s: 2",
+                      "rows: [x, y, z], by: [30, 30, 30], duration_s: 0.6"),
+                     ("rows: [h], to: [0], duration_s: 1", "rows: [h], by: [-20], duration_s: 0.4"),
+                     ("\nduration_s: 3\n", "\nduration_s: 0.8\n")):
+        assert old in text, old
+        text = text.replace(old, new)
+    path = tmp_path / "short_case_a.yaml"
+    path.write_text(text)
+    return path
+
+
 def test_demo(tmp_path: Path) -> None:
     env = {k: v for k, v in os.environ.items() if k != "RAKCD_SOCKET"}
     env["TMPDIR"] = str(tmp_path)
-    r = subprocess.run([str(BIN / "rakc"), "demo"], capture_output=True, text=True, timeout=180,
-                       env=env, cwd=tmp_path)
+    job = short_case_a(tmp_path)
+    r = subprocess.run([str(BIN / "rakc"), "demo", "--job", str(job)], capture_output=True,
+                       text=True, timeout=180, env=env, cwd=tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
     assert re.search(r"run \S+: completed, \d+ cycles", r.stdout)
     comps = {ln.split()[0]: float(ln.split()[2]) for ln in r.stdout.splitlines()
