@@ -83,6 +83,20 @@ def _gate_pid(rakcd_pid: int) -> int:
     raise AssertionError("no gate process under rakcd")
 
 
+def _proc_state(pid: int) -> str:
+    """The state letter of ``pid`` in /proc (R running, S sleeping, T stopped...)."""
+    return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0]
+
+
+def _wait_stopped(pid: int, timeout: float = 5.0) -> None:
+    """Wait until ``pid`` shows T after a SIGSTOP: each thread stops once it next runs, so on a
+    loaded host a runnable thread shows R for a while (the test then asked too early)."""
+    deadline = time.monotonic() + timeout
+    while _proc_state(pid) != "T":
+        assert time.monotonic() < deadline, f"pid {pid} not stopped {timeout:g} s after SIGSTOP"
+        time.sleep(0.005)
+
+
 def test_stop_is_answered_and_obeyed_while_the_service_is_frozen(tmp_path: Path) -> None:
     with Testbed(sim_args=[START_ARG], base_dir=tmp_path) as tb:
         target = [START[0] + 40, *START[1:]]
@@ -90,8 +104,9 @@ def test_stop_is_answered_and_obeyed_while_the_service_is_frozen(tmp_path: Path)
         time.sleep(0.4)
         os.kill(tb.rakcd.pid, signal.SIGSTOP)       # the service's interpreter: frozen
         try:
+            _wait_stopped(tb.rakcd.pid)
             resp = _ask(tb.socket, b'{"id": 5, "cmd": "stop"}\n', timeout=5.0)
-            still_frozen = open(f"/proc/{tb.rakcd.pid}/stat").read().rsplit(")", 1)[1].split()[0]
+            still_frozen = _proc_state(tb.rakcd.pid)
             time.sleep(0.7)                          # the stop ramp (stop_time_s 0.5) ends
         finally:
             os.kill(tb.rakcd.pid, signal.SIGCONT)
