@@ -325,21 +325,23 @@ def test_perturbed_plant_differs_and_stays_bounded(name):
     assert np.all(np.abs(p.telemetry["e"][-1]) * 1e3 < 2.0)
 
 
-def test_rakc_sim_perturb_and_event_options(tmp_path):
-    """Through the console script: a perturbed plant, the event trigger, the figures in the JSON."""
-    exe = Path(sys.executable).with_name("rakc")
-    args = [str(exe), "sim", str(EX / "ex1_case_a_100ms.yaml"), "--perturb-mm", "0.5", "--perturb-deg", "0.2",
+def test_rakc_sim_perturb_and_event_options(capsys):
+    """rakc sim's options (in process, through rakcd.cli.main.main): a perturbed plant, the event
+    trigger, the figures in the JSON, a bad tolerance a usage error."""
+    from rakcd.cli.main import main
+
+    args = ["sim", str(EX / "ex1_case_a_100ms.yaml"), "--perturb-mm", "0.5", "--perturb-deg", "0.2",
             "--seed", "2", "--jacobian-update", "event", "--event-threshold-mm-s", "40"]
-    p = subprocess.run(args, capture_output=True, text=True, timeout=120)
-    assert p.returncode == 0, p.stderr
-    assert "pseudoinverse updates" in p.stdout and "plant" in p.stdout
-    p = subprocess.run(args + ["--json"], capture_output=True, text=True, timeout=120)
-    (s,) = json.loads(p.stdout)
+    code = main(args)
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    assert "pseudoinverse updates" in out.out and "plant" in out.out
+    assert main(args + ["--json"]) == 0
+    (s,) = json.loads(capsys.readouterr().out)
     assert s["plant"].endswith("(plant: 0.5 mm, 0.2 deg, seed 2)") and s["jacobian_update"] == "event"
     assert 0 < s["inversions"] < 100 and not s["diverged"]
-    bad = subprocess.run([str(exe), "sim", str(EX / "ex1_case_a_100ms.yaml"), "--perturb-mm", "-1"],
-                         capture_output=True, text=True, timeout=120)
-    assert bad.returncode == 2 and "tolerances" in bad.stderr
+    code = main(["sim", str(EX / "ex1_case_a_100ms.yaml"), "--perturb-mm", "-1"])
+    assert code == 2 and "tolerances" in capsys.readouterr().err
 
 
 def test_inversions_in_the_summary():
