@@ -221,3 +221,43 @@ def test_metrics_without_a_loop_parse_and_name_the_state(ip: InProcess) -> None:
     text = text["text"] if isinstance(text, dict) else text
     names = {f.name for f in parser.text_string_to_metric_families(text)}
     assert any(n.startswith("rakcd_") for n in names), names
+
+
+# ----------------------------------------------------------------------------- the input matrix
+# tests/test_reliability_input.py's cases, here without a daemon (make test runs these; the
+# daemon's run of the same lists is in make test-full, tests/tiers.py)
+
+from test_reliability_input import CSV_CASES, JOB_CASES, SOCKET_CASES  # noqa: E402
+
+#: cases whose answer comes from the loop (its state): refused by the supervisor on the fake
+#: clock in tests/test_supervisor.py
+LOOP_ANSWERS = {"resume when idle", "reset when idle"}
+BENCH_START = (-45.0, -20.0, -5.0, 0.0, 50.0, 0.0)
+
+
+@pytest.mark.parametrize("name,content,code,words", JOB_CASES, ids=[c[0] for c in JOB_CASES])
+def test_every_bad_job_of_the_input_matrix(ip: InProcess, name: str, content: str,
+                                           code: str | None, words: str) -> None:
+    ip.ready(BENCH_START)
+    got, message = _error(ip.request("upload", name=f"{name}.yaml", format="yaml", content=content))
+    assert got == code if code else got in ("INVALID_JOB", "REJECTED"), (got, message)
+    assert words in message and "Traceback" not in message, message
+    assert ip.request("list")["result"]["jobs"] == []
+
+
+@pytest.mark.parametrize("name,content", CSV_CASES, ids=[c[0] for c in CSV_CASES])
+def test_every_bad_csv_of_the_input_matrix(ip: InProcess, name: str, content: str) -> None:
+    ip.ready(BENCH_START)
+    got, message = _error(ip.request("upload", name=f"{name}.csv", format="csv", content=content))
+    assert got in ("INVALID_JOB", "REJECTED") and (f"{name}.csv" in message or got == "REJECTED")
+    assert ip.request("list")["result"]["jobs"] == []
+
+
+@pytest.mark.parametrize("name,line,code", [c for c in SOCKET_CASES if c[0] not in LOOP_ANSWERS],
+                         ids=[c[0] for c in SOCKET_CASES if c[0] not in LOOP_ANSWERS])
+def test_every_bad_request_of_the_input_matrix(ip: InProcess, name: str, line: bytes,
+                                               code: str) -> None:
+    ip.ready(BENCH_START)
+    got, message = _error(ip.request(raw=line))
+    assert got == code and message, (got, message)
+    assert ip.request("status")["ok"]

@@ -431,3 +431,22 @@ def test_shutdown_mid_run_ramps_down_and_the_last_frame_is_hold() -> None:
             break
     assert b.sup.run is None and _outcomes(b) == ["stopped"]
     assert isinstance(b.sup.end_shutdown(), P.Hold)
+
+
+def test_feedback_gaps_within_the_miss_limit_ride_through_and_the_run_completes() -> None:
+    """Dropped FEEDBACKs (every 7th, and two bursts of 8 periods, 16 ms, under the servo's miss
+    limit of 10): no fault, the motion completes, the misses are counted (a burst of 12 faults:
+    test_silent_servo_holds_within_the_miss_limit_plus_one_periods)."""
+    b = Bench()
+    b.to_idle()
+    b.movej(dq=0.2, duration=1.0)
+    for k in range(600):
+        b.answer = not (k % 7 == 3 or 200 <= k < 208 or 400 <= k < 408)
+        b.step()
+        if b.sup.state != State.MOVING:
+            break
+    b.answer = True
+    for _ in range(20):
+        b.step()
+    assert b.sup.state == State.IDLE and b.sup.cause == Cause.MOTION_DONE, b.sup.fault
+    assert _outcomes(b) == ["completed"] and b.sup.missed_feedback >= 80

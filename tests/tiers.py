@@ -14,7 +14,8 @@ out of both tiers' sight unnoticed).
 
 from __future__ import annotations
 
-#: test node id (a whole file: its path) -> why it is in the full tier only
+#: test node id (a test function: all its parameters; a whole file: its path) -> why it is in
+#: the full tier only
 EXTENDED: dict[str, str] = {
     # ---- CLI
     "tests/test_cli_help.py::test_every_help_example_runs_as_documented":
@@ -94,17 +95,43 @@ EXTENDED: dict[str, str] = {
         "the measured-feedback run's replay stays (it also covers measured mode through the daemon)",
     "tests/test_state_dir.py::test_checker_tracker_and_loop_die_with_a_killed_service[replaced]":
         "the first checker's case stays",
+    # ---- third round: the input matrix in process, and more repeats
+    "tests/test_reliability_input.py::test_bad_job_upload_gets_a_clear_error":
+        "every case in process: test_service_inprocess::test_every_bad_job_of_the_input_matrix",
+    "tests/test_reliability_input.py::test_bad_csv_upload_gets_a_clear_error":
+        "every case in process: test_service_inprocess::test_every_bad_csv_of_the_input_matrix",
+    "tests/test_reliability_input.py::test_malformed_request_gets_a_clear_error_and_the_connection_stays_usable":
+        "every case in process (test_every_bad_request_of_the_input_matrix; resume/reset when idle "
+        "in test_supervisor); the daemon's oversized, pipelined and deaf-client tests stay",
+    "tests/test_daemon_urdf.py::test_a_7_joint_urdf_arm_runs_a_job_through_the_daemon_and_the_emulator":
+        "14 s; URDF chains against Pinocchio in test_core_urdf, a 7-joint servo session in "
+        "test_sim_puma_arms, the daemon's runs on the PUMA in the fast tier",
+    "tests/test_cli_jobs_watch.py::test_jobs_rm_deletes_a_job_keeps_its_runs_and_refuses_a_running_one":
+        "delete_job in process (test_service_inprocess); the file's watch test keeps its bench",
+    "tests/test_mcap.py::test_without_mcap_a_daemon_records_csv_and_says_once_why":
+        "the same without the daemon: test_without_the_mcap_package_runs_are_csv_only_and_the_log_says_so_once",
+    "tests/test_reliability_line.py::test_dropped_frames_ride_through_and_the_gaps_are_exactly_the_drops":
+        "missed FEEDBACKs within the miss limit on the fake clock (test_supervisor); corruption on "
+        "the line stays",
+    "tests/test_reliability_line.py::test_a_50ms_stall_rides_through_with_the_counters_showing_it":
+        "a silent servo within the miss limit on the fake clock (test_supervisor); the 1 s stall's "
+        "fault on the line stays",
+    "tests/test_core_simulate.py::test_perturbed_plant_differs_and_stays_bounded[ex2_spiral_circle.yaml]":
+        "Case A's perturbed plant stays",
+    "tests/test_core_fastpath.py::test_fast_path_equals_reference_over_whole_runs[ex2_spiral_circle.yaml]":
+        "Case A and B (both T_J) stay",
 }
 
 
 def extended_reason(nodeid: str) -> str | None:
     """The reason ``nodeid`` is in the full tier only, or None (it is in both)."""
-    return EXTENDED.get(nodeid) or EXTENDED.get(nodeid.split("::", 1)[0])
+    return (EXTENDED.get(nodeid) or EXTENDED.get(nodeid.split("[", 1)[0])
+            or EXTENDED.get(nodeid.split("::", 1)[0]))
 
 
 def unmatched(nodeids: list[str]) -> list[str]:
     """Entries of EXTENDED whose file was collected but which name no collected test."""
     files = {n.split("::", 1)[0] for n in nodeids}
-    ids = set(nodeids)
+    ids = set(nodeids) | {n.split("[", 1)[0] for n in nodeids}
     return [key for key in EXTENDED if key.split("::", 1)[0] in files
             and "::" in key and key not in ids]
