@@ -73,7 +73,9 @@ Damping = one_of("manipulability", "singular_value", "none",
 Diagnostics = Annotated[one_of("full", "basic", "off", message="must be full, basic or off, got {got}"),
                         BeforeValidator(lambda v: "off" if v is False else v)]
 JacobianUpdate = one_of("periodic", "event", message="must be periodic or event, got {got}")
-Direction = one_of(1, -1, message="must be 1 or -1, got {got}")
+#: 1.0 and -1.0 are the numbers 1 and -1 (as the JSON Schema's enum reads them; accepted before the schema)
+Direction = Annotated[one_of(1, -1, message="must be 1 or -1, got {got}"),
+                      BeforeValidator(lambda v: int(v) if isinstance(v, float) and v in (1.0, -1.0) else v)]
 
 
 # ----------------------------------------------------------------------------- robot
