@@ -367,14 +367,15 @@ class JobFile(_Model):
     criterion: Annotated[Criterion, BeforeValidator(
         _criterion, json_schema_input_type=Criterion | Literal[CRITERION_KINDS] | None)] = Field(
         Criterion(), description="the null-space criterion: a mapping or its type's name")
-    controller: Annotated[Controller, BeforeValidator(lambda v: {} if v is None else v)] = Field(
+    controller: Annotated[Controller, BeforeValidator(lambda v: {} if v is None else v,
+                                                        json_schema_input_type=Controller | None)] = Field(
         Controller(), description="controller parameters")
     trajectory: Annotated[list[SegmentItem], BeforeValidator(
         _segments, json_schema_input_type=list[SegmentItem] | SegmentItem | None)] = Field(
         [], description="desired motion: segments (one mapping = a one-segment list); rows not driven hold X(0)")
     duration_s: Positive = Field(None, description="length of the run (s; default: the end of the trajectory "
                                  f"+ 1 s; at most {MAX_DURATION_S:g} s)", json_schema_extra={"maximum": MAX_DURATION_S})
-    limits: Annotated[Limits, BeforeValidator(lambda v: {} if v is None else v)] = Field(
+    limits: Annotated[Limits, BeforeValidator(lambda v: {} if v is None else v, json_schema_input_type=Limits | None)] = Field(
         Limits(), description="divergence limits")
 
 
