@@ -30,7 +30,7 @@ from .jobspec.errors import JobError, Refusal, refusals
 from .jobspec.schema import MAX_DURATION_S, MAX_SAMPLES, Controller, JobFile, Limits
 from .jobspec.specs import CriterionSpec, SegmentSpec, TaskSpec
 from .posture import Posture
-from .robots import Robot, RobotError, describe_robot, load_robot
+from .robots import Robot, RobotError, describe_robot, load_robot, robot_references
 from .trajectory import Trajectory
 
 __all__ = ["Job", "JobError", "JobLines", "parse_job", "parse_document", "parse_samples_job", "MAX_JOB_BYTES",
@@ -219,7 +219,9 @@ def _robot(doc: dict, base_dir: Path | None, default_robot: str | None,
             from .jobrefs import robot_from_files
             robot = robot_from_files(robot_spec, files)
     except OSError as exc:
-        raise Refusal("robot", f"cannot read the robot's file: {exc.strerror or exc}") from None
+        refs = robot_references(robot_spec)       # named as written in the job (not the reader's path)
+        ref = next((r for r in refs if str(exc.filename or "").endswith(r)), " / ".join(refs))
+        raise Refusal("robot", f"cannot read the robot's file {ref[:200]}: {exc.strerror or exc}") from None
     except RobotError as exc:
         field_, _, rest = str(exc).partition(": ")
         if field_.startswith("robot.") and " " not in field_:     # "robot.tool.xyz_mm: ..." names its field
