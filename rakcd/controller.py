@@ -84,15 +84,10 @@ class ControllerParams:
     backend: str = "auto"
 
     def validate(self) -> None:
-        """Refuse parameters the controller cannot run with (raises ControllerError).
-
-        For programmatic callers (parameters set in code: ``rakc sim``'s and the sweeps'
-        overrides of a parsed job, live mode's plan, the tests). A job file's ``controller:``
-        keys are checked by the job schema first (:class:`rakcd.jobspec.schema.Controller`: the
-        same ranges in file units, refused with the file's line), so for a parsed job this is
-        the last word only on what a file cannot set (``backend``); tests/test_job_schema.py
-        holds the two to the same defaults and ranges.
-        """
+        """Refuse parameters the controller cannot run with (raises ControllerError): for values
+        set in code (rakc sim's and the sweeps' overrides, live mode, tests). A job file's keys are
+        checked first by :class:`rakcd.jobspec.schema.Controller` (the same ranges, file units,
+        with the line); tests/test_job_schema.py holds the two to the same defaults and ranges."""
         def pos(name: str, v: float, strict: bool = True) -> None:
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0 or (strict and v == 0):
                 raise ControllerError(f"{name} must be a {'positive' if strict else 'non-negative'} finite number, got {v!r}")
