@@ -357,7 +357,7 @@ class JobFile(_Model):
 
     name: Name = Field(None, description="shown in listings and reports (default: the file stem)")
     description: Text | None = Field(None, description="free text")
-    robot: RobotField | None = Field(None, description="puma562, puma562_extra_link, puma562_dh, iiwa14, a DH "
+    robot: RobotField = Field(None, description="puma562, puma562_extra_link, puma562_dh, iiwa14, a DH "
                                      "description .yaml, a .urdf (FILE.urdf:BASE:TIP), or a mapping (urdf or name, "
                                      "tool, base_frame); required unless the daemon's robot is meant")
     start_deg: Numbers | None = Field(None, description="start joints for offline simulation (deg), one per joint; "
