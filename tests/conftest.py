@@ -29,17 +29,21 @@ import pytest
 
 from rakcd.testing import testbed as _testbed
 
-from tiers import extended_reason, unmatched
+from tiers import extended_reason, file_order, unmatched
 
 
+@pytest.hookimpl(tryfirst=True)       # before -m / -k deselect: every collected test is seen
 def pytest_collection_modifyitems(session, config, items):
-    """Mark the full tier's tests ``extended`` (tests/tiers.py says which and why)."""
-    left = unmatched([item.nodeid for item in items])
+    """Mark the full tier's tests ``extended`` (tests/tiers.py says which and why); the longest
+    files first (tiers.SLOW_FIRST; a stable sort: each file's tests keep their order)."""
+    whole_files = not any("::" in str(a) for a in config.args)   # not when tests are named
+    left = unmatched([item.nodeid for item in items]) if whole_files else []
     if left:
         raise pytest.UsageError("tests/tiers.py names tests that were not collected: " + ", ".join(left))
     for item in items:
         if extended_reason(item.nodeid):
             item.add_marker(pytest.mark.extended)
+    items.sort(key=lambda item: file_order(item.nodeid))
 
 MARK = "RAKCD_TEST_SESSION"
 GRACE_S = 10.0

@@ -178,7 +178,8 @@ def test_servo_killed_mid_run_faults_then_reconnects_and_resets(tb: Testbed) -> 
     assert r["error"]["code"] == "NOT_CONNECTED"
     # the servo comes back (a fresh process, a fresh pty behind the same link name)
     tb.start_sim()
-    st = tb.wait_until(lambda s: s["link"]["connected"], timeout=15, what="link back")
+    st = tb.wait_until(lambda s: s["link"]["connected"] and s["cause"] != "LINK_LOST", timeout=15,
+                       what="link back (the cause follows the link's flag by an event)")
     assert st["state"] == "FAULT" and st["cause"] == "RECONNECTED"
     time.sleep(0.3)
     assert tb.status()["state"] == "FAULT"  # latched: never moves until told to

@@ -318,7 +318,8 @@ def test_port_closed_and_reopened_faults_then_reconnects_and_recovers(tmp_path: 
         st = tb.wait_state("FAULT", timeout=10)
         assert st["fault"]["code"] == "LINK_LOST", st["fault"]
         assert _wait_outcome(tb, run_id)["outcome"] == "fault"
-        st = tb.wait_until(lambda s: s["link"]["connected"], timeout=15, what="link back")
+        st = tb.wait_until(lambda s: s["link"]["connected"] and s["cause"] != "LINK_LOST", timeout=15,
+                           what="link back (the cause follows the link's flag by an event)")
         assert st["state"] == "FAULT" and st["cause"] == "RECONNECTED"
         assert st["link"]["link_losses"] >= 1
         assert tb.proxy.stats()["sides"]["a"]["opens"] == 2

@@ -224,7 +224,8 @@ def test_servo_crash_and_restart_arm_not_moved_until_reset(tmp_path: Path) -> No
         # miss limit 50 for the restarted servo only: it must not latch COMM_TIMEOUT from a host
         # stall before the test checks that it was not moved (the default is held elsewhere)
         tb.start_sim(extra_args=[start, "--record", str(rec2), "--miss-limit=50"])
-        st = tb.wait_until(lambda s: s["link"]["connected"], timeout=15, what="link back")
+        st = tb.wait_until(lambda s: s["link"]["connected"] and s["cause"] != "LINK_LOST", timeout=15,
+                           what="link back (the cause follows the link's flag by an event)")
         assert st["state"] == "FAULT" and st["cause"] == "RECONNECTED"
         time.sleep(0.5)
         assert tb.status()["state"] == "FAULT"

@@ -135,3 +135,44 @@ def unmatched(nodeids: list[str]) -> list[str]:
     ids = set(nodeids) | {n.split("[", 1)[0] for n in nodeids}
     return [key for key in EXTENDED if key.split("::", 1)[0] in files
             and "::" in key and key not in ids]
+
+
+#: the fast tier's longest files, longest first (seconds, measured with -n 2 at load 3-4 on
+#: 2026-12-18). ``make test`` hands whole files to its two workers one at a time in collection
+#: order (``--dist loadfile --no-loadscope-reorder``), so starting with the long ones keeps a worker
+#: from being left with one long file at the end (longest-processing-time-first). Only the order
+#: depends on this list; a file missing from it runs after these.
+SLOW_FIRST: tuple[str, ...] = (
+    "tests/test_daemon_motion.py",          # 31.6
+    "tests/test_reliability_line.py",       # 28.8
+    "tests/test_cli_daemon.py",             # 23.8
+    "tests/test_core_simulate.py",          # 20
+    "tests/test_input_surface.py",          # 17.7
+    "tests/test_state_dir.py",              # 16.1
+    "tests/test_reliability_process.py",    # 16.1
+    "tests/test_socket_fuzz.py",            # 16.0
+    "tests/test_core_fastpath.py",          # 14.2
+    "tests/test_daemon.py",                 # 13.7
+    "tests/test_protocol_properties.py",    # 13.0
+    "tests/test_cli_jobs_watch.py",         # 13.1
+    "tests/test_plots.py",                  # 11.5
+    "tests/test_mcap.py",                   # 11.5
+    "tests/test_fuzz_job.py",               # 10.8
+    "tests/test_core_orientation_poses.py", # 10.5
+    "tests/test_replay.py",                 # 10.0
+    "tests/test_reliability_input.py",      # 9
+    "tests/test_hil_socat.py",              # 8.7
+    "tests/test_live_daemon.py",            # 8.4
+    "tests/test_metrics.py",                # 8.3
+    "tests/test_stuck_joint.py",            # 8.1
+    "tests/test_sim_puma_safety.py",        # 8.1
+    "tests/test_gate.py",                   # 7.4
+    "tests/test_socket_slots.py",           # 7.4
+    "tests/test_cli_upload_files.py",       # 7.4
+)
+
+
+def file_order(nodeid: str) -> int:
+    """Sort key of a test's file: its place in SLOW_FIRST, after them all if not listed."""
+    path = nodeid.split("::", 1)[0]
+    return SLOW_FIRST.index(path) if path in SLOW_FIRST else len(SLOW_FIRST)
