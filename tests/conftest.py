@@ -45,6 +45,18 @@ def pytest_collection_modifyitems(session, config, items):
             item.add_marker(pytest.mark.extended)
     items.sort(key=lambda item: file_order(item.nodeid))
 
+def _spread_loops_over_cpus() -> None:
+    """Under pytest-xdist, worker k's daemons pin their loop to CPU (last - k): by default every
+    loop takes the last CPU and every service avoids it, so two workers' real-time loops shared one
+    CPU and their services the other (rakcd/testing/testbed.py reads RAKCD_TESTBED_CPU)."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    if worker.startswith("gw") and worker[2:].isdigit() and "RAKCD_TESTBED_CPU" not in os.environ:
+        cpus = sorted(os.sched_getaffinity(0))
+        os.environ["RAKCD_TESTBED_CPU"] = str(cpus[-1 - int(worker[2:]) % len(cpus)])
+
+
+_spread_loops_over_cpus()
+
 MARK = "RAKCD_TEST_SESSION"
 GRACE_S = 10.0
 

@@ -198,6 +198,10 @@ class Testbed:
         if following_error_deg is not None and not any(
                 a.startswith("--following-error-deg") for a in rakcd_args):
             self.rakcd_args += [f"--following-error-deg={following_error_deg:g}"]
+        cpu = os.environ.get("RAKCD_TESTBED_CPU")
+        if cpu and not any(a.startswith("--cpu") for a in self.rakcd_args):
+            # parallel test workers: each worker's loops on a CPU of its own (tests/conftest.py)
+            self.rakcd_args += [f"--cpu={cpu}"]
         self.env = dict(env or {})
         self.rakcd_env = dict(rakcd_env or {})
         self.config = config
