@@ -172,7 +172,7 @@ SETTINGS: tuple[Setting, ...] = (
             "UART baud rate; refused when the protocol's link budget says it cannot carry the "
             "set-point stream (ptys and URLs excepted)", unit="bit/s", check=_positive),
     Setting("robot", str, "puma562",
-            "robot model the servo drives (rakcd.robots name or a DH YAML path); its "
+            "robot model the servo drives (a rakcd.robots name, a DH .yaml or FILE.urdf[:BASE:TIP] path); its "
             "servo_joints must match the servo's joint count"),
     Setting("period_s", float, 0.002, "control period", unit="s", check=_period),
     Setting("controller", dict, dict,
