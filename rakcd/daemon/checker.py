@@ -122,11 +122,14 @@ def parse(name: str, fmt: str, content: str, default_robot: str,
 
     from rakcd.robotload import with_robot_files
 
-    # the daemon's own robot (its setting, read from its disk) for a job that names none
-    files = with_robot_files(default_robot, files if files is not None else StoredFiles({}))
+    given = files if files is not None else StoredFiles({})
+    # the daemon's own robot (its setting, read from its disk) for a job that names none; a job
+    # that names its robot reads every file through the upload's reader (even one named as the
+    # daemon's robot file is)
+    own = with_robot_files(default_robot, given)
     if fmt == "csv":
         extra = {"controller": dict(controller_defaults)} if controller_defaults else None
-        job = parse_samples_job(content, source=name, robot=default_robot, defaults=extra, files=files)
+        job = parse_samples_job(content, source=name, robot=default_robot, defaults=extra, files=own)
     else:
         size = len(content.encode("utf-8", "replace"))
         if size > MAX_JOB_BYTES:
@@ -139,6 +142,7 @@ def parse(name: str, fmt: str, content: str, default_robot: str,
         bad = check_job_ranges(doc)
         if bad is not None:
             raise lines.err(*bad)
+        files = given if isinstance(doc, dict) and "robot" in doc else own
         job = parse_job(content, source=name, default_robot=default_robot, files=files)
         if controller_defaults:
             doc["controller"] = {**controller_defaults, **(doc.get("controller") or {})}
