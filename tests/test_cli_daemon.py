@@ -322,7 +322,7 @@ def test_followed_run_that_faults_exits_5(tmp_path: Path) -> None:
     """Joint 1 of the emulated arm sticks mid-run: following error -> FAULT -> exit 5."""
     with Testbed(sim_args=[*SIM_ARGS, "--stuck-joint", "1", "--stuck-at", "0.5"],
                  config=RAKCD_CONFIG, base_dir=tmp_path) as bench:
-        r = rakc(bench, "movej", "-10", "-20", "-5", "0", "50", "0", "--duration", "3",
+        r = rakc(bench, "movej", "-10", "-20", "-5", "0", "50", "0", "--duration", "1.5",
                  "--follow", "--interval", "0.2")
         assert r.returncode == 5, (r.stdout, r.stderr)
         assert "fault:" in r.stderr and "rakc reset" in r.stderr
