@@ -51,6 +51,7 @@ def test_defaults_and_flags_override_yaml(tmp_path: Path) -> None:
     ("robot: nosuchbot\n", "robot", "cannot load robot"),
     ("- a\n- b\n", "config", "mapping"),
     ("port: [unclosed\n", "config", "not valid YAML"),
+    ("socket_mode: 0777\n", "socket_mode", "every local user"),   # the socket open to all
 ])
 def test_bad_config_names_the_setting(tmp_path: Path, text: str, setting: str,
                                       words: str) -> None:

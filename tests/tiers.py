@@ -5,7 +5,7 @@ one real-path test of each feature: rakcd + sim-puma over a kernel pty (or socat
 socket, at the default limits. The tests below are marked ``extended`` here, in one list, by
 tests/conftest.py: longer runs, repeats of a path at other parameters, and real-time streams whose
 behaviour a shorter fast-tier test (named in the reason) already checks. ``make test-full`` runs
-them all (about 12 minutes serially); run it before a release and after changing the loop, the
+them all (about 14 minutes serially); run it before a release and after changing the loop, the
 link or the service's process structure.
 
 An entry that no longer names a collected test fails the collection (a renamed test must not drop
@@ -24,13 +24,15 @@ EXTENDED: dict[str, str] = {
     "tests/test_cli_daemon.py::test_upload_start_follow_runs_telemetry_report":
         "16 s: a full Case A plus a report; test_demo runs upload/start/follow on the real path, "
         "test_plots the figures",
-    "tests/test_cli_daemon.py::test_demo_json_keep": "the --json --keep variant of test_demo",
+    "tests/test_cli_daemon.py::test_demo_json_keep":
+        "the --json --keep variant of test_demo (and the only run of the default, whole Case A "
+        "demo: make demo runs it; test_demo runs the demo's path with shorter motions)",
     "tests/test_cli_daemon.py::test_lost_servo_fault_reset":
-        "test_daemon's servo-killed test covers the fault and reset; test_followed_run_that_faults_exits_5 "
-        "the CLI's exit code",
+        "test_daemon_motion's servo-killed test covers the fault and reset; "
+        "test_followed_run_that_faults_exits_5 the CLI's exit code",
     "tests/test_cli_daemon.py::test_wrong_state_hold_resume_stop":
-        "test_daemon::test_hold_and_resume and test_movej_refusals cover the states; CLI exit codes in "
-        "test_cli_unit",
+        "test_daemon_motion::test_hold_and_resume and test_movej_refusals_name_the_problem cover the "
+        "states; CLI exit codes in test_cli_unit",
     "tests/test_cli_jobs_watch.py::test_watch_until_done_returns_at_once_when_no_run_is_going":
         "a variant of the 80-column watch test's bench",
     "tests/test_live_cli.py::test_teach_on_a_pty_writes_a_job_that_uploads_and_runs":
@@ -40,23 +42,22 @@ EXTENDED: dict[str, str] = {
         "12 s real time; Example 2 is checked offline against the paper in test_core_simulate",
     "tests/test_daemon.py::test_measured_feedback_mode_runs_case_a_within_bounds":
         "measured mode through the daemon stays in test_replay[measured]",
-    "tests/test_daemon_urdf.py::test_a_urdf_arm_runs_a_job_through_the_daemon_and_the_emulator":
-        "the 7-joint URDF arm's run stays",
     "tests/test_controller_daemon.py::test_event_triggered_case_a_through_the_daemon_is_the_offline_run[compiled]":
         "the numpy backend's run stays; compiled = numpy per cycle in test_core_fastpath",
     "tests/test_two_process.py::test_a_motion_under_full_client_load_completes_with_every_row_on_disk":
         "13 s at a widened miss limit; the fuzz (test_socket_fuzz) loads the socket at the defaults "
         "and asserts the loop's lateness",
     "tests/test_live_daemon.py::test_live_stream_from_the_python_client_then_the_timeout_halts_smoothly":
-        "35 s stream; test_live_joint_jog_and_pose_target and the jog-to-bound test stay, the timeout "
-        "deceleration is unit-tested on a fake clock in test_live_core",
+        "35 s stream; test_live_joint_jog_and_pose_target stays, the bound and the timeout's "
+        "deceleration are unit-tested on a fake clock in test_live_core",
     "tests/test_liveview.py": "32 s: the live-view extra's WebSocket stream (foxglove-sdk)",
     "tests/test_reliability_soak.py": "23 s; bench/soak.py is the soak",
     "tests/test_systemd_notify.py::test_ready_status_watchdog_and_clean_stop":
-        "11 s (two watchdog intervals); test_daemon::test_notify_ready_status_and_watchdog stays",
+        "11 s (two watchdog intervals); test_daemon_motion's notify test (READY, STATUS, WATCHDOG) stays",
     # ---- the link's faults: one of each kind stays
     "tests/test_reliability_line.py::test_a_50ms_stall_of_the_servo_itself_rides_through":
-        "the 50 ms stall of the line stays",
+        "gaps under the miss limit on the fake clock (test_supervisor); the servo's backlog after a "
+        "gap in test_sim_puma_safety's 0.5 s gap tests",
     "tests/test_reliability_line.py::test_corruption_rides_through_and_corrupt_frames_are_never_acted_on[0.0001]":
         "the 1e-3 rate stays",
     "tests/test_reliability_line.py::test_corruption_rides_through_and_corrupt_frames_are_never_acted_on[0.003]":
@@ -70,7 +71,7 @@ EXTENDED: dict[str, str] = {
     "tests/test_hil_socat.py::test_servo_on_another_host_through_socket_url":
         "the socket:// URL link; the socat bench from the unit files stays",
     "tests/test_reliability_process.py::test_rakcd_sigterm_mid_run_then_restart":
-        "SIGKILL mid-run stays; SIGTERM mid-run stays in test_daemon",
+        "SIGKILL mid-run stays; SIGTERM mid-run stays in test_daemon_motion",
     "tests/test_sim_puma_safety.py::test_gap_backlog_acts_only_on_the_newest_setpoint[2.0]":
         "the 0.5 s gap stays",
     "tests/test_sim_puma_safety.py::test_gap_beyond_the_miss_limit_is_a_timeout_and_moves_nothing[2.0]":
@@ -81,14 +82,13 @@ EXTENDED: dict[str, str] = {
     "tests/test_daemon_motion.py::test_a_client_that_never_reads_blocks_nothing":
         "test_reliability_input's never-reading clients stay",
     "tests/test_daemon.py::test_idle_clients_are_disconnected_and_open_modes_refused":
-        "the idle timeout stays in test_socket_slots, the socket's modes in test_reliability_access",
+        "the idle timeout stays in test_socket_slots, the open socket mode's refusal in "
+        "test_daemon_unit::test_bad_config_names_the_setting",
     "tests/test_daemon.py::test_testbed_client_survives_an_idle_disconnect": "the test bench's own client",
     "tests/test_daemon_motion.py::test_realtime_measures_are_options_and_logged":
         "the options' parsing stays in test_daemon_unit; test_daemon's runs use the defaults",
     "tests/test_daemon.py::test_velocity_feed_forward_stream_is_accepted_by_the_servo":
         "the feed-forward frames are in the protocol's vectors and test_sim_puma",
-    "tests/test_cli_daemon.py::test_upload_csv_samples_and_watch_until_done":
-        "a CSV upload stays in test_input_surface, watch in the piped and terminal watch tests",
     "tests/test_live_daemon.py::test_live_jog_stops_at_the_joint_bound_then_hold_resume_stop":
         "the bound is unit-tested in test_live_core; the live jog and pose target through the daemon stay",
     "tests/test_replay.py::test_a_daemon_run_replays_bit_for_bit_and_a_doctored_record_is_caught[commanded]":
@@ -104,18 +104,16 @@ EXTENDED: dict[str, str] = {
         "every case in process (test_every_bad_request_of_the_input_matrix; resume/reset when idle "
         "in test_supervisor); the daemon's oversized, pipelined and deaf-client tests stay",
     "tests/test_daemon_urdf.py::test_a_7_joint_urdf_arm_runs_a_job_through_the_daemon_and_the_emulator":
-        "14 s; URDF chains against Pinocchio in test_core_urdf, a 7-joint servo session in "
-        "test_sim_puma_arms, the daemon's runs on the PUMA in the fast tier",
-    "tests/test_cli_jobs_watch.py::test_jobs_rm_deletes_a_job_keeps_its_runs_and_refuses_a_running_one":
-        "delete_job in process (test_service_inprocess); the file's watch test keeps its bench",
+        "14 s; a 6-joint URDF arm's run through the daemon stays, URDF chains against Pinocchio in "
+        "test_core_urdf, a 7-joint servo session in test_sim_puma_arms",
     "tests/test_mcap.py::test_without_mcap_a_daemon_records_csv_and_says_once_why":
         "the same without the daemon: test_without_the_mcap_package_runs_are_csv_only_and_the_log_says_so_once",
     "tests/test_reliability_line.py::test_dropped_frames_ride_through_and_the_gaps_are_exactly_the_drops":
         "missed FEEDBACKs within the miss limit on the fake clock (test_supervisor); corruption on "
         "the line stays",
     "tests/test_reliability_line.py::test_a_50ms_stall_rides_through_with_the_counters_showing_it":
-        "a silent servo within the miss limit on the fake clock (test_supervisor); the 1 s stall's "
-        "fault on the line stays",
+        "gaps under the miss limit on the fake clock (test_supervisor); the servo's backlog after a "
+        "gap in test_sim_puma_safety's 0.5 s gap tests; the 1 s stall's fault on the line stays",
     "tests/test_core_simulate.py::test_perturbed_plant_differs_and_stays_bounded[ex2_spiral_circle.yaml]":
         "Case A's perturbed plant stays",
     "tests/test_core_fastpath.py::test_fast_path_equals_reference_over_whole_runs[ex2_spiral_circle.yaml]":
@@ -166,6 +164,8 @@ SLOW_FIRST: tuple[str, ...] = (
     "tests/test_metrics.py",                # 8.3
     "tests/test_stuck_joint.py",            # 8.1
     "tests/test_sim_puma_safety.py",        # 8.1
+    "tests/test_sim_puma_line.py",          # 6.8
+    "tests/test_sim_puma_faults.py",        # 6.0
     "tests/test_gate.py",                   # 7.4
     "tests/test_socket_slots.py",           # 7.4
     "tests/test_cli_upload_files.py",       # 7.4
