@@ -31,13 +31,10 @@ REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 EXAMPLE = REPO / "examples" / "ex1_case_a_100ms.yaml"
 START = "--start-deg=-45,-20,-5,0,50,0"          # the example's start joints (+ joint 6 at 0)
-# This shared VM stalls for 5-130 ms now and then; the servo's default miss limit (10 periods)
-# would fault on a stall of the host rather than of rakcd. 50 periods = 100 ms.
-SIM_ARGS = [START, "--miss-limit", "50"]
-# Likewise the following-error fault (default 2 deg for 3 cycles): the emulated servo lags ~1 deg
-# at the example's joint speeds, and a 10 ms stall of this VM adds more. These tests are about
-# the CLI, so the bench allows 5 deg for 10 cycles; a stuck joint still faults (see below).
-RAKCD_CONFIG = {"following_error_deg": 5.0, "following_error_cycles": 10}
+# The protocol's and the daemon's default limits (miss limit 10, following error 2 deg for 3
+# cycles; the bench widened them until 2026-12-18): a host stall that trips them is a
+# HostStallFault, run once more (tests/conftest.py).
+SIM_ARGS = [START]
 HOME = ["-45", "-20", "-5", "0", "50", "0"]
 
 
@@ -51,7 +48,7 @@ def rakc(tb: Testbed, *argv: str, timeout: float = 120, **kw) -> subprocess.Comp
 
 @pytest.fixture(scope="module")
 def tb() -> Iterator[Testbed]:
-    with Testbed(sim_args=SIM_ARGS, config=RAKCD_CONFIG) as bench:
+    with Testbed(sim_args=SIM_ARGS) as bench:
         yield bench
 
 
@@ -297,7 +294,7 @@ def test_watch_piped_plain_and_json(idle: Testbed) -> None:
 
 
 def test_lost_servo_fault_reset(tmp_path: Path) -> None:
-    with Testbed(sim_args=SIM_ARGS, config=RAKCD_CONFIG, base_dir=tmp_path) as bench:
+    with Testbed(sim_args=SIM_ARGS, base_dir=tmp_path) as bench:
         r = rakc(bench, "movej", "-40", "-25", "0", "5", "45", "0", "--duration", "10")
         assert r.returncode == 0, r.stderr
         bench.wait_state("MOVING")
@@ -321,7 +318,7 @@ def test_lost_servo_fault_reset(tmp_path: Path) -> None:
 def test_followed_run_that_faults_exits_5(tmp_path: Path) -> None:
     """Joint 1 of the emulated arm sticks mid-run: following error -> FAULT -> exit 5."""
     with Testbed(sim_args=[*SIM_ARGS, "--stuck-joint", "1", "--stuck-at", "0.5"],
-                 config=RAKCD_CONFIG, base_dir=tmp_path) as bench:
+                 base_dir=tmp_path) as bench:
         r = rakc(bench, "movej", "-10", "-20", "-5", "0", "50", "0", "--duration", "1.5",
                  "--follow", "--interval", "0.2")
         assert r.returncode == 5, (r.stdout, r.stderr)
