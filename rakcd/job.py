@@ -153,7 +153,8 @@ def _no_files(ref: str) -> str:
 
 
 def parse_job(text: str, source: str = "<job>", base_dir: Path | None = None,
-              default_robot: str | None = None, files: Callable[[str], str] | None = None) -> Job:
+              default_robot: str | None = None, files: Callable[[str], str] | None = None,
+              default_files: Callable[[str], str] | None = None) -> Job:
     """Parse and validate a YAML job. Raises JobError naming the line and field.
 
     Reads no file: every file the job refers to (``samples: file:``, a ``robot:`` DH ``.yaml``,
@@ -161,6 +162,8 @@ def parse_job(text: str, source: str = "<job>", base_dir: Path | None = None,
     text; raises OSError), the shells' reader: the daemon's uploads (rakcd/daemon/jobfiles.py)
     or the disk beside the job file (:func:`rakcd.jobload.load_job`). Without ``files`` a
     referenced file is refused. ``base_dir`` (the job file's folder) only names a URDF robot.
+    ``default_files`` reads the files of ``default_robot`` (the robot of a job that names none;
+    default: ``files``): a job's own ``robot:`` file is never read through it.
     """
     if len(text.encode("utf-8", "replace")) > MAX_JOB_BYTES:
         raise JobError("", f"file too large ({len(text)} bytes > {MAX_JOB_BYTES})", source)
@@ -176,11 +179,12 @@ def parse_job(text: str, source: str = "<job>", base_dir: Path | None = None,
     except (ValueError, TypeError, IndexError, OverflowError, AttributeError) as exc:
         # PyYAML's constructors raise these on some malformed scalars (e.g. an empty tagged float)
         raise JobError("", f"not valid YAML: {exc}", source) from None
-    return parse_document(doc, lines, text, base_dir, default_robot, files)
+    return parse_document(doc, lines, text, base_dir, default_robot, files, default_files)
 
 
 def parse_document(doc: Any, lines: JobLines, text: str = "", base_dir: Path | None = None,
-                   default_robot: str | None = None, files: Callable[[str], str] | None = None) -> Job:
+                   default_robot: str | None = None, files: Callable[[str], str] | None = None,
+                   default_files: Callable[[str], str] | None = None) -> Job:
     """Validate a loaded job document (see :func:`parse_job`): the schema, then the robot's checks."""
     source = lines.source
     if not isinstance(doc, dict):
@@ -195,7 +199,8 @@ def parse_document(doc: Any, lines: JobLines, text: str = "", base_dir: Path | N
     except RecursionError:
         raise JobError("", "YAML nested too deeply", source) from None
     try:
-        return _build(model, doc, lines, text, base_dir, default_robot, files or _no_files)
+        files = files or _no_files
+        return _build(model, doc, lines, text, base_dir, default_robot, files, default_files or files)
     except Refusal as r:
         raise lines.err(r.path, r.message) from None
     except JobError:
@@ -206,7 +211,7 @@ def parse_document(doc: Any, lines: JobLines, text: str = "", base_dir: Path | N
 
 
 def _robot(doc: dict, base_dir: Path | None, default_robot: str | None,
-           files: Callable[[str], str]) -> tuple[Robot, str]:
+           files: Callable[[str], str], default_files: Callable[[str], str]) -> tuple[Robot, str]:
     """``robot:`` (a name, a file or a mapping, see docs/JOBS.md "Robots") -> (model, robot_name)."""
     robot_spec = doc.get("robot", default_robot)
     if not isinstance(robot_spec, (str, dict)):
@@ -214,7 +219,7 @@ def _robot(doc: dict, base_dir: Path | None, default_robot: str | None,
                       "a .urdf) or give {urdf: FILE, base: LINK, tip: LINK}")
     try:
         if "robot" not in doc:
-            robot = load_robot(robot_spec, files)        # the default robot: a name, or its files through the reader
+            robot = load_robot(robot_spec, default_files)  # the default robot: a name, or its files
         else:
             from .jobrefs import robot_from_files
             robot = robot_from_files(robot_spec, files)
@@ -241,9 +246,10 @@ def _params(model: JobFile, m: int) -> ControllerParams:
 
 
 def _build(model: JobFile, doc: dict, lines: JobLines, text: str, base_dir: Path | None,
-           default_robot: str | None, files: Callable[[str], str]) -> Job:
+           default_robot: str | None, files: Callable[[str], str],
+           default_files: Callable[[str], str]) -> Job:
     """The checks that need the robot, on the validated document, and the Job they give."""
-    robot, robot_name = _robot(doc, base_dir, default_robot, files)
+    robot, robot_name = _robot(doc, base_dir, default_robot, files, default_files)
     theta0 = build.start_joints(model.start_deg, robot)
     task_specs, posture = build.task_specs(model.tasks, robot)
     params = _params(model, posture.m)

@@ -42,8 +42,11 @@ def load_job(path: str | Path, default_robot: str | None = None) -> Job:
         raise JobError("", f"cannot read: {exc.strerror}", str(path)) from None
     except UnicodeDecodeError:
         raise JobError("", "not a text file", str(path)) from None
-    # a default robot (rakc sim --robot FILE) naming a file is read relative to the working directory
-    files = with_robot_files(default_robot, disk_reader(path.parent))
+    beside = disk_reader(path.parent)
+    # a default robot (rakc sim --robot FILE) naming a file is read relative to the working
+    # directory, for a job that names no robot; a job's own robot: FILE is read beside the job
+    own = with_robot_files(default_robot, beside)
     if path.suffix.lower() == ".csv":
-        return parse_samples_job(text, str(path), robot=default_robot or "puma562_extra_link", files=files)
-    return parse_job(text, str(path), base_dir=path.parent, default_robot=default_robot, files=files)
+        return parse_samples_job(text, str(path), robot=default_robot or "puma562_extra_link", files=own)
+    return parse_job(text, str(path), base_dir=path.parent, default_robot=default_robot, files=beside,
+                     default_files=own)

@@ -74,3 +74,24 @@ def test_rakc_sim_robot_file_is_taken_from_the_working_directory(tmp_path: Path,
     monkeypatch.chdir(tmp_path)
     job = load_job(job_dir / "line.csv", default_robot=os.path.join("arms", "arm.yaml"))
     assert job.robot.n == 6
+
+
+def test_a_jobs_own_robot_file_is_read_beside_the_job_not_the_default_robots(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """rakc sim --robot arm.yaml from a folder whose arm.yaml is a PUMA, on a job elsewhere that
+    names its own arm.yaml (a 7-joint iiwa14): the job's file is the one read (review, issue 17);
+    a job that names no robot takes the default robot's file from the working directory."""
+    from rakcd.jobload import load_job
+
+    jobs, cwd = tmp_path / "jobs", tmp_path / "cwd"
+    jobs.mkdir()
+    cwd.mkdir()
+    (jobs / "arm.yaml").write_text(shipped_text("iiwa14"))
+    (cwd / "arm.yaml").write_text(shipped_text("puma562_dh"))
+    body = ("tasks: [{type: position}]\n"
+            "trajectory: [{type: cycloidal, rows: [x], by: [10], duration_s: 0.5}]\n")
+    (jobs / "own.yaml").write_text("robot: arm.yaml\n" + body)
+    (jobs / "none.yaml").write_text(body)
+    monkeypatch.chdir(cwd)
+    assert load_job(jobs / "own.yaml", default_robot="arm.yaml").robot.n == 7
+    assert load_job(jobs / "none.yaml", default_robot="arm.yaml").robot.n == 6
