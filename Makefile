@@ -38,7 +38,7 @@ test: $(STAMP) socat
 	$(PYTEST) -n $(TEST_JOBS) --dist loadfile --no-loadscope-reorder -m 'not extended' $(PYTEST_ARGS)
 
 test-full: $(STAMP) socat
-	RAKCD_FUZZ_S=20 $(PYTEST) -n 0 $(PYTEST_ARGS)
+	RAKCD_FUZZ_S=20 RAKCD_FUZZ_EXAMPLES=1 $(PYTEST) -n 0 $(PYTEST_ARGS)
 
 demo: $(STAMP)
 	$(VENV)/bin/rakc demo

@@ -16,6 +16,8 @@ from __future__ import annotations
 import time
 
 from hypothesis import HealthCheck, given, settings
+
+from fuzzscale import examples
 from hypothesis import strategies as st
 
 from protocol import (
@@ -32,7 +34,7 @@ from protocol import (
     encode_frame,
 )
 
-FUZZ = settings(max_examples=300, deadline=2000, suppress_health_check=[HealthCheck.too_slow])
+FUZZ = settings(max_examples=examples(300), deadline=2000, suppress_health_check=[HealthCheck.too_slow])
 
 FRAMES = [
     encode_frame(Setpoint(seq=7, stamp_us=1234, cycle=42, q=(0.1, -0.2, 0.3, 0.0, 1.5, -3.0), qd=None)),

@@ -24,6 +24,8 @@ from typing import Any
 import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
+
+from fuzzscale import examples
 from hypothesis import strategies as st
 
 from rakcd.job import JobError, parse_job, parse_samples_job
@@ -31,7 +33,7 @@ from rakcd.job import JobError, parse_job, parse_samples_job
 REPO = Path(__file__).resolve().parent.parent
 EXAMPLES = sorted((REPO / "examples").glob("ex*.yaml"))
 DOCS = [yaml.safe_load(p.read_text()) for p in EXAMPLES]
-FUZZ = settings(max_examples=150, deadline=5000,
+FUZZ = settings(max_examples=examples(150), deadline=5000,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 
 KEYS = ["name", "description", "robot", "start_deg", "tasks", "criterion", "controller",

@@ -16,6 +16,8 @@ from binascii import crc_hqx
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
+
+from fuzzscale import examples
 from hypothesis import strategies as st
 
 from protocol import (
@@ -96,7 +98,7 @@ STREAM_MSG = st.one_of(
     EMPTY, FAULTS,
 )
 
-FAST = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FAST = settings(max_examples=examples(150), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 def _feed_all(d: Decoder, chunks: list[bytes]) -> list[Message]:
@@ -142,7 +144,7 @@ def test_stream_byte_by_byte(msgs: list[Message]) -> None:
 # ----------------------------------------------------------------------------- bad input
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(st.binary(max_size=2000), st.lists(st.integers(0, 10**6), max_size=10))
 def test_garbage_never_raises_nor_yields(garbage: bytes, cuts: list[int]) -> None:
     d = Decoder()
@@ -182,7 +184,7 @@ def test_truncated_frames_are_dropped_and_the_rest_decoded(msgs: list[Message], 
     assert Decoder().feed(stream) == expect
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(st.lists(STREAM_MSG, min_size=1, max_size=12), st.lists(st.integers(0, 10**7), min_size=1, max_size=30),
        st.lists(st.integers(0, 10**6), max_size=10))
 def test_bit_flips_never_raise_nor_yield_unsent(msgs: list[Message], flips: list[int], cuts: list[int]) -> None:
@@ -195,7 +197,7 @@ def test_bit_flips_never_raise_nor_yield_unsent(msgs: list[Message], flips: list
     assert all(encode_frame(m) in sent for m in out)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(st.lists(STREAM_MSG, min_size=1, max_size=5), st.integers(0, 10**6), st.integers(1, 16), st.integers(0, 2**16))
 def test_one_burst_on_the_wire_kills_only_its_frame(msgs: list[Message], pos: int, length: int, pattern: int) -> None:
     frames = [encode_frame(m) for m in msgs]
