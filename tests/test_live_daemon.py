@@ -146,7 +146,18 @@ def test_live_stream_from_the_python_client_then_the_timeout_halts_smoothly(tmp_
     speed = [max(abs(a - b) for a, b in zip(q[k + 1], q[k])) / T for k in range(len(q) - 1)]
     crawl = max(speed[k_rest:])
     assert crawl < math.radians(1.0), f"{math.degrees(crawl):.2f} deg/s after the halt"
-    # the servo's record: every set-point it received is the daemon's, none lost, no jump
+    acc = _record_is_the_daemons(rec, q, T)
+    print(f"[live] halt: COMMAND_TIMEOUT {(k_timeout - k_last) * T * 1e3:.0f} ms after the last "
+          f"command, the tool's desired motion at rest {(k_rest - k_last) * T * 1e3:.0f} ms after "
+          f"it (limit "
+          f"{(timeout_s + 0.5) * 1e3:.0f} ms); largest joint acceleration the servo received "
+          f"{math.degrees(acc):.0f} deg/s^2 (limit 1000); joints settling the residual "
+          f"error at <= {math.degrees(crawl):.2f} deg/s after the halt")
+
+
+def _record_is_the_daemons(rec: Path, q: list, T: float) -> float:
+    """The servo's record: every set-point it received is the daemon's, none lost, no jump;
+    returns the largest joint acceleration it received (rad/s^2)."""
     rx, _tx = read_record(rec)
     m = match_setpoints(rx, [q])
     assert m["offsets"][0] is not None
@@ -154,12 +165,7 @@ def test_live_stream_from_the_python_client_then_the_timeout_halts_smoothly(tmp_
     steps = [[b - a for a, b in zip(p["q"], r["q"])] for p, r in zip(rx, rx[1:])]
     acc = max(max(abs(b - a) for a, b in zip(s1, s2)) for s1, s2 in zip(steps, steps[1:])) / T ** 2
     assert acc <= PUMA_ACCEL, f"{math.degrees(acc):.0f} deg/s^2"
-    print(f"[live] halt: COMMAND_TIMEOUT {(k_timeout - k_last) * T * 1e3:.0f} ms after the last "
-          f"command, the tool's desired motion at rest {(k_rest - k_last) * T * 1e3:.0f} ms after "
-          f"it (limit "
-          f"{(timeout_s + 0.5) * 1e3:.0f} ms); largest joint acceleration the servo received "
-          f"{math.degrees(acc):.0f} deg/s^2 (limit 1000); joints settling the residual "
-          f"error at <= {math.degrees(crawl):.2f} deg/s after the halt")
+    return acc
 
 
 ELBOW_JOB = """\

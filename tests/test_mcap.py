@@ -255,23 +255,27 @@ def test_a_daemon_run_is_an_mcap_file_the_mcap_reader_opens(tmp_path: Path) -> N
             assert events[-1][1]["level"] == 4 and meta["detail"] in texts[-1], texts
         assert all(before <= t <= after for t, _ in events)
         assert events[-1][0] >= msgs["/rakcd/setpoint"][-1][0]          # the end comes last
-        # rakc telemetry RUN --mcap FILE: the same rows exported from the CSV
-        out = tmp_path / "export.mcap"
-        env = {k: v for k, v in os.environ.items() if k != "RAKCD_SOCKET"}
-        r = subprocess.run([str(Path(sys.executable).parent / "rakc"), "--socket", tb.socket,
-                            "telemetry", run_id, "--mcap", str(out)], capture_output=True,
-                           text=True, timeout=120, env=env)
-        assert r.returncode == 0, r.stderr
-        assert f"{cycles} rows" in r.stdout
-        xmsgs, _, xcounts = _read(out)
-        assert {t: xcounts[t] for t in DATA_TOPICS} == {t: cycles for t in DATA_TOPICS}
-        assert xcounts["/rakcd/events"] == 2   # an export knows the record: start and end
-        assert [m for _, m in xmsgs["/rakcd/setpoint"]] == [m for _, m in msgs["/rakcd/setpoint"]]
-        # whole seconds from the record's 'started' for an export; the live file starts at the
-        # loop's MOVING, which comes after 'started' by the start's preparation (any length)
-        shift = msgs["/rakcd/timing"][0][0] - xmsgs["/rakcd/timing"][0][0]
-        lead = moving - meta["started_unix_ns"]
-        assert lead <= shift < lead + 1_000_000_000, (shift, lead)
+        _check_export(tb, tmp_path / "export.mcap", run_id, msgs, moving - meta["started_unix_ns"])
+
+
+def _check_export(tb: Testbed, out: Path, run_id: str, msgs: dict, lead: int) -> None:
+    """``rakc telemetry RUN --mcap FILE``: the same rows exported from the CSV; ``lead`` is how
+    long after the record's 'started' the loop's MOVING came (ns)."""
+    cycles = len(msgs["/rakcd/setpoint"])
+    env = {k: v for k, v in os.environ.items() if k != "RAKCD_SOCKET"}
+    r = subprocess.run([str(Path(sys.executable).parent / "rakc"), "--socket", tb.socket,
+                        "telemetry", run_id, "--mcap", str(out)], capture_output=True,
+                       text=True, timeout=120, env=env)
+    assert r.returncode == 0, r.stderr
+    assert f"{cycles} rows" in r.stdout
+    xmsgs, _, xcounts = _read(out)
+    assert {t: xcounts[t] for t in DATA_TOPICS} == {t: cycles for t in DATA_TOPICS}
+    assert xcounts["/rakcd/events"] == 2   # an export knows the record: start and end
+    assert [m for _, m in xmsgs["/rakcd/setpoint"]] == [m for _, m in msgs["/rakcd/setpoint"]]
+    # whole seconds from the record's 'started' for an export; the live file starts at the
+    # loop's MOVING, which comes after 'started' by the start's preparation (any length)
+    shift = msgs["/rakcd/timing"][0][0] - xmsgs["/rakcd/timing"][0][0]
+    assert lead <= shift < lead + 1_000_000_000, (shift, lead)
 
 
 def test_without_mcap_a_daemon_records_csv_and_says_once_why(tmp_path: Path) -> None:
