@@ -19,6 +19,7 @@ engineers' runs on this machine) carry another id and are not touched.
 
 from __future__ import annotations
 
+import inspect
 import os
 import signal
 import time
@@ -29,7 +30,29 @@ import pytest
 
 from rakcd.testing import testbed as _testbed
 
-from tiers import extended_reason, file_order, unmatched
+from tiers import extended_reason, file_order, in_smoke, unmatched
+
+#: what a test's (or its fixtures') source says when it brings up a daemon or an emulator
+REAL_PATH_WORDS = ("Testbed(", "SimPuma(", "ProxiedTestbed(", "SharedBench(", "Bench(",
+                   "rakcd.daemon.main", "sim-puma", "sim_puma.main")
+
+
+def _real_path(item) -> bool:
+    """A test through real processes: marked e2e, or its source or a fixture's brings up a bench."""
+    if item.get_closest_marker("e2e") is not None:
+        return True
+    funcs = [getattr(item, "function", None)]
+    info = getattr(item, "_fixtureinfo", None)
+    for defs in (info.name2fixturedefs.values() if info is not None else ()):
+        funcs += [d.func for d in defs]
+    for fn in funcs:
+        try:
+            src = inspect.getsource(fn)
+        except (TypeError, OSError):
+            continue
+        if any(w in src for w in REAL_PATH_WORDS):
+            return True
+    return False
 
 
 @pytest.hookimpl(tryfirst=True)       # before -m / -k deselect: every collected test is seen
@@ -41,7 +64,7 @@ def pytest_collection_modifyitems(session, config, items):
     if left:
         raise pytest.UsageError("tests/tiers.py names tests that were not collected: " + ", ".join(left))
     for item in items:
-        if extended_reason(item.nodeid):
+        if extended_reason(item.nodeid) or (_real_path(item) and not in_smoke(item.nodeid)):
             item.add_marker(pytest.mark.extended)
     items.sort(key=lambda item: file_order(item.nodeid))
 
