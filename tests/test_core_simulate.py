@@ -2,6 +2,7 @@
 
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -49,8 +50,11 @@ def test_rakc_sim_through_the_console_script(tmp_path):
     exe = Path(sys.executable).with_name("rakc")
     if not exe.exists():
         pytest.fail("the rakc console script is not installed in this venv (pip install -e .)")
+    # the numpy path (RAKCD_NO_JIT): the console script, its table and files are what is tested;
+    # the compiled whole run equals the numpy one in test_compiled_whole_run_equals_the_numpy_reference
+    # (a cold numba cache costs this subprocess ~36 CPU s to compile, beside the other worker)
     p = subprocess.run([str(exe), "sim", str(EX / "ex1_case_a_100ms.yaml"), "--out", str(tmp_path / "out")],
-                       capture_output=True, text=True, timeout=120)
+                       capture_output=True, text=True, timeout=120, env={**os.environ, "RAKCD_NO_JIT": "1"})
     assert p.returncode == 0, p.stderr
     assert "x (mm)" in p.stdout and "real-time factor" in p.stdout
     d = tmp_path / "out" / "ex1_case_a_100ms"

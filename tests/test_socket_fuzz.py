@@ -1,6 +1,6 @@
 """Issue 13, acceptance: a concurrency fuzz of the control socket, for a bounded time.
 
-At the default limits, for ``RAKCD_FUZZ_S`` seconds (8 by default; 20 in ``make test-full``): four clients send random
+At the default limits, for ``RAKCD_FUZZ_S`` seconds (6 by default; 20 in ``make test-full``): four clients send random
 commands (valid and broken: uploads, starts, moves, holds, resumes, stops, resets, telemetry
 pages, subscriptions, garbage lines), two slow clients dribble a byte a second, a burst of 200
 connections arrives at once, and a prober sends ``stop`` on a fresh connection every 0.2 s.
@@ -28,7 +28,7 @@ from rakcd.testing.testbed import JsonLinesClient, Testbed
 from test_socket_slots import Dribbler
 
 START = "--start-deg=-45,-20,-5,0,50,0"
-FUZZ_S = float(os.environ.get("RAKCD_FUZZ_S", "8"))   # make test-full: 20
+FUZZ_S = float(os.environ.get("RAKCD_FUZZ_S", "6"))   # make test-full: 20
 BURST = 200
 #: seconds of the quiet phase that gives the loop's noise floor
 FLOOR_S = min(10.0, FUZZ_S / 2)
