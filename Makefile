@@ -25,7 +25,7 @@ socat:
 
 # Two tiers (tests/tiers.py): `make test` (CI) runs all but the `extended` tests, two test files at a
 # time (pytest-xdist, each file in one worker so its shared bench, tests/sharedbench.py, serves all
-# its tests; the longest files first, tests/tiers.py SLOW_FIRST); `make test-full` runs every test,
+# its tests, the files that compile numba's cache in one; the longest first, tests/tiers.py); `make test-full` runs every test,
 # serially. A failure during a 20 ms watchdog fault of this VM's host stalls runs once more
 # (tests/conftest.py). Bytecode is cached for the test run (this machine sets
 # PYTHONDONTWRITEBYTECODE): every worker and every daemon the tests start would otherwise compile
@@ -35,7 +35,7 @@ TEST_JOBS ?= 2
 PYTEST_ARGS ?=
 PYTEST := PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -q -p no:cacheprovider --reruns 1 --only-rerun HostStallFault
 test: $(STAMP) socat
-	$(PYTEST) -n $(TEST_JOBS) --dist loadfile --no-loadscope-reorder -m 'not extended' $(PYTEST_ARGS)
+	$(PYTEST) -n $(TEST_JOBS) --dist loadgroup --no-loadscope-reorder -m 'not extended' $(PYTEST_ARGS)
 
 test-full: $(STAMP) socat
 	RAKCD_FUZZ_S=20 RAKCD_FUZZ_EXAMPLES=1 $(PYTEST) -n 0 $(PYTEST_ARGS)

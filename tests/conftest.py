@@ -30,7 +30,7 @@ import pytest
 
 from rakcd.testing import testbed as _testbed
 
-from tiers import extended_reason, file_order, in_smoke, unmatched
+from tiers import extended_reason, file_order, in_smoke, unmatched, xdist_group
 
 #: what a test's (or its fixtures') source says when it brings up a daemon or an emulator
 REAL_PATH_WORDS = ("Testbed(", "SimPuma(", "ProxiedTestbed(", "SharedBench(", "Bench(",
@@ -57,8 +57,9 @@ def _real_path(item) -> bool:
 
 @pytest.hookimpl(tryfirst=True)       # before -m / -k deselect: every collected test is seen
 def pytest_collection_modifyitems(session, config, items):
-    """Mark the full tier's tests ``extended`` (tests/tiers.py says which and why); the longest
-    files first (tiers.SLOW_FIRST; a stable sort: each file's tests keep their order)."""
+    """Mark the full tier's tests ``extended`` (tests/tiers.py says which and why) and each test's
+    worker group (its file; the numba-compiling files one group); the longest files first
+    (tiers.SLOW_FIRST; a stable sort: each file's tests keep their order)."""
     whole_files = not any("::" in str(a) for a in config.args)   # not when tests are named
     left = unmatched([item.nodeid for item in items]) if whole_files else []
     if left:
@@ -66,7 +67,9 @@ def pytest_collection_modifyitems(session, config, items):
     for item in items:
         if extended_reason(item.nodeid) or (_real_path(item) and not in_smoke(item.nodeid)):
             item.add_marker(pytest.mark.extended)
+        item.add_marker(pytest.mark.xdist_group(xdist_group(item.nodeid)))   # --dist loadgroup
     items.sort(key=lambda item: file_order(item.nodeid))
+
 
 def _spread_loops_over_cpus() -> None:
     """Under pytest-xdist, worker k's daemons pin their loop to CPU (last - k): by default every

@@ -152,3 +152,21 @@ SMOKE: dict[str, str] = {
 def in_smoke(nodeid: str) -> bool:
     """Whether ``nodeid`` is one of the real-path tests make test keeps."""
     return nodeid in SMOKE or nodeid.split("[", 1)[0] in SMOKE or nodeid.split("::", 1)[0] in SMOKE
+
+
+#: files whose tests compile the numba kernels on a cold cache (rakc sim's whole-run kernel ~27 CPU
+#: s, the loop's cycle kernels ~9): one xdist group, so one worker compiles them and the others
+#: find the cache (two workers compiling at once each paid it on a fresh clone)
+COMPILE_GROUP: tuple[str, ...] = (
+    "tests/test_core_simulate.py",
+    "tests/test_core_fastpath.py",
+    "tests/test_core_orientation_poses.py",
+    "tests/test_core_urdf.py",
+)
+
+
+def xdist_group(nodeid: str) -> str:
+    """The worker group of a test: its file (a shared bench serves the file's tests), or
+    "numba-cache" for the COMPILE_GROUP files."""
+    path = nodeid.split("::", 1)[0]
+    return "numba-cache" if path in COMPILE_GROUP else path
