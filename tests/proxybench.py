@@ -16,7 +16,6 @@ import shutil
 import socket
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from pathlib import Path
@@ -140,20 +139,12 @@ class ProxiedTestbed(Testbed):
         self.proxy_seed = proxy_seed
         self.proxy: LineProxy | None = None
 
-    def __enter__(self) -> "ProxiedTestbed":
-        self.dir = Path(tempfile.mkdtemp(prefix="rakcd-px-", dir=self.base_dir))
-        self.socket = str(self.dir / "rakcd.sock")
-        self.state_dir = str(self.dir / "state")
-        try:
-            self.proxy = LineProxy(self.dir, seed=self.proxy_seed)
-            self.link = self.proxy.a  # rakcd's port
-            if self.start_sim_on_enter:
-                self.start_sim()
-            self.start_rakcd()
-        except BaseException:
-            self.close()
-            raise
-        return self
+    DIR_PREFIX = "rakcd-px-"
+
+    def _make_link(self) -> str:
+        """The proxy, started in the bench's directory; rakcd opens its side A."""
+        self.proxy = LineProxy(self.dir, seed=self.proxy_seed)
+        return self.proxy.a
 
     def start_sim(self, extra_args: Sequence[str] | None = None) -> subprocess.Popen:
         """Start sim-puma on the proxy's servo side and wait for its ready line."""

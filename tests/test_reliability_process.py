@@ -9,7 +9,6 @@ holding, until the next command) and that its own watchdog stopped it meanwhile.
 
 from __future__ import annotations
 
-import json
 import math
 import signal
 import time
@@ -17,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from daemonruns import run_meta as _meta, wait_run_outcome as _wait_outcome
 from recordchecks import match_setpoints, read_record, sequence_faults
 from protocol import FaultCode, Status
 from rakcd.testing.testbed import Testbed
@@ -35,20 +35,6 @@ def _rows_on_disk(tb: Testbed, run_id: str) -> tuple[list[str], list[list[str]],
     lines = text.split("\n")
     cols = lines[0].split(",")
     return cols, [ln.split(",") for ln in lines[1:-1]], lines[-1]
-
-
-def _meta(tb: Testbed, run_id: str) -> dict:
-    return json.loads((Path(tb.state_dir) / "runs" / run_id / "meta.json").read_text())
-
-
-def _wait_outcome(tb: Testbed, run_id: str, timeout: float = 10.0) -> dict:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        m = _meta(tb, run_id)
-        if m["outcome"] != "running":
-            return m
-        time.sleep(0.05)
-    raise AssertionError(f"run {run_id} still running")
 
 
 def _split_lifetimes(rx: list[dict]) -> list[list[dict]]:

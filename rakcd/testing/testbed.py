@@ -222,13 +222,20 @@ class Testbed:
 
     # ------------------------------------------------------------------ lifecycle
 
+    #: prefix of the bench's temporary directory
+    DIR_PREFIX = "rakcd-tb-"
+
+    def _make_link(self) -> str:
+        """The serial link rakcd opens (here the emulator's own pty link name)."""
+        return str(self.dir / "servo")
+
     def __enter__(self) -> "Testbed":
         LIVE.add(self)
-        self.dir = Path(tempfile.mkdtemp(prefix="rakcd-tb-", dir=self.base_dir))
-        self.link = str(self.dir / "servo")
+        self.dir = Path(tempfile.mkdtemp(prefix=self.DIR_PREFIX, dir=self.base_dir))
         self.socket = str(self.dir / "rakcd.sock")
         self.state_dir = str(self.dir / "state")
         try:
+            self.link = self._make_link()
             if self.start_sim_on_enter:
                 self.start_sim()
             self.start_rakcd()
