@@ -182,13 +182,14 @@ def diagnose_cycle(jac, g_hat, j_hat, k_i, kp, z, xd_dot, alpha, gamma, vs, work
 @_jit
 def run_periodic(theta0, xd, xdd, nu, delay, a, ca, sa, d, off, nf, Rs, os_, ttype, tframe, toff, trow,
                  tjoint, tmode, end_frame, damping, beta0, w0, kp, k0, c1, c2, ctype, cvec1, cvec2, gamma, dt,
-                 alpha, q_out, x_out, e_out, diag_out, wb_out):
+                 alpha, baseline, baseline_k, q_out, x_out, e_out, diag_out, wb_out):
     """A whole run of the periodic schedule (eq 39) with X from Theta_i (the paper's scheme):
     :func:`update` every ``nu`` cycles (nu <= 0: only at i = 0), :func:`cycle` every cycle.
     Records Theta_i+1, X, E, and per cycle diag_out = (||H||, det J, lambda_max K, q/k) and
     wb_out = (w, beta) of the last update. Returns (cycles run, updates, status): status 0 ran to
     the end, 1 stopped on a non-finite value, 2 J J^T + beta I not positive definite at an update
-    (the caller redoes the run on numpy, which says how)."""
+    (the caller redoes the run on numpy, which says how). ``baseline``, ``baseline_k``: as
+    :func:`cycle`'s, passed in (a constant False here would compile a second :func:`cycle`)."""
     steps, m, n = xd.shape[0], xd.shape[1], theta0.shape[0]
     theta, theta_next = theta0.copy(), np.empty(n)
     omega, omega_prev = np.empty(n), np.zeros(n)
@@ -202,7 +203,8 @@ def run_periodic(theta0, xd, xdd, nu, delay, a, ca, sa, d, off, nf, Rs, os_, tty
     for r in range(m):
         vs[0, r, r] = vs[1, r, r] = vs[2, r, r] = 1.0
     work, h1 = np.empty((3, m, m)), np.empty((m, n))
-    q_out[0] = theta0
+    for j in range(n):
+        q_out[0, j] = theta0[j]
     updates, w, beta = 0, 0.0, 0.0
     for i in range(steps):
         if i == 0 or (nu > 0 and i % nu == 0):
@@ -211,32 +213,31 @@ def run_periodic(theta0, xd, xdd, nu, delay, a, ca, sa, d, off, nf, Rs, os_, tty
             if not ok:
                 return i, updates, 2
             updates += 1
-            if i == 0 or not delay:
-                g_hat[:, :] = g_new
-                j_hat[:, :] = j_new
-            else:
-                g_hat[:, :] = g_pend
-                j_hat[:, :] = j_pend
-            g_pend[:, :] = g_new
-            j_pend[:, :] = j_new
+            fresh = i == 0 or not delay
+            for r in range(m):                      # element loops: a slice assignment compiles numba's
+                for j in range(n):                  # shape-error formatting (~8 s of a cold compile)
+                    g_hat[j, r] = g_new[j, r] if fresh else g_pend[j, r]
+                    j_hat[r, j] = j_new[r, j] if fresh else j_pend[r, j]
+                    g_pend[j, r] = g_new[j, r]
+                    j_pend[r, j] = j_new[r, j]
         _jacobian(theta, a, ca, sa, d, off, nf, Rs, os_, ttype, tframe, toff, trow, tjoint, tmode, end_frame, jac)
-        cycle(theta, theta, xd[i], xdd[i], i == 0, False, 0.0, a, ca, sa, d, off, nf, Rs, os_, ttype, tframe,
+        cycle(theta, theta, xd[i], xdd[i], i == 0, baseline, baseline_k, a, ca, sa, d, off, nf, Rs, os_, ttype, tframe,
               toff, trow, tjoint, end_frame, k_i, kp, e_prev, c1, c2, g_hat, j_hat, ctype, cvec1, cvec2, gamma,
               omega_prev, dt, x, e, k, z, omega, theta_next)
         eta, det, k2, bound = diagnose_cycle(jac, g_hat, j_hat, k_i, kp, z, xdd[i], alpha, gamma, vs, work, h1)
         diag_out[i, 0], diag_out[i, 1], diag_out[i, 2], diag_out[i, 3] = eta, det, k2, bound
         wb_out[i, 0], wb_out[i, 1] = w, beta
-        q_out[i + 1] = theta_next
-        x_out[i] = x
-        e_out[i] = e
         finite = True
         for j in range(n):
+            q_out[i + 1, j] = theta_next[j]
             finite = finite and math.isfinite(theta_next[j])
         for r in range(m):
+            x_out[i, r], e_out[i, r] = x[r], e[r]
             finite = finite and math.isfinite(e[r])
         if not finite:
             return i + 1, updates, 1
-        omega_prev[:] = omega
-        e_prev[:] = e
-        theta[:] = theta_next
+        for j in range(n):
+            omega_prev[j], theta[j] = omega[j], theta_next[j]
+        for r in range(m):
+            e_prev[r] = e[r]
     return steps, updates, 0

@@ -147,16 +147,18 @@ def set_realtime(priority: int) -> None:
     """SCHED_FIFO at ``priority`` and mlockall; UsageError names the option if not permitted."""
     if not 1 <= priority <= 99:
         raise UsageError(f"--rt-priority: {priority} is not in 1..99")
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except OSError as e:
-        raise UsageError(f"--rt-priority {priority}: cannot switch to SCHED_FIFO: {e.strerror} "
-                         "(needs root, CAP_SYS_NICE or LimitRTPRIO)") from None
+    # memory locked in at normal priority, then FIFO: at FIFO the page-ins would hold the CPU
+    # from everything else there, a pty's kernel thread included
     libc = ctypes.CDLL(None, use_errno=True)
     mcl_current, mcl_future = 1, 2
     if libc.mlockall(mcl_current | mcl_future) != 0:
         err = ctypes.get_errno()
         print(f"sim-puma: warning: --rt-priority: mlockall failed: {os.strerror(err)}", file=sys.stderr)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as e:
+        raise UsageError(f"--rt-priority {priority}: cannot switch to SCHED_FIFO: {e.strerror} "
+                         "(needs root, CAP_SYS_NICE or LimitRTPRIO)") from None
 
 
 def choose_arm(args: argparse.Namespace) -> Arm:
@@ -249,6 +251,10 @@ def main(argv: list[str] | None = None) -> int:
         servo.schedule_stuck(fault_cfg.stuck_joint, injector.stuck_time())  # type: ignore[arg-type]
     endpoint = Endpoint(link, servo, injector, recorder)
     endpoint.stop_requested = stop["flag"]
+    # Start-up garbage is never collected again (the endpoint runs young collections itself,
+    # between frames; the loop makes no reference cycles). The full collection comes before
+    # SCHED_FIFO, for the reason in set_realtime.
+    gc.collect()
     if args.rt_priority:
         try:
             set_realtime(args.rt_priority)
@@ -256,9 +262,6 @@ def main(argv: list[str] | None = None) -> int:
             endpoint.close()
             print(f"sim-puma: error: {e}", file=sys.stderr)
             return EXIT_USAGE
-    # Start-up garbage is never collected again; the endpoint runs young collections itself,
-    # between frames (the loop makes no reference cycles).
-    gc.collect()
     gc.freeze()
     gc.disable()
     if args.robot is not None or args.joints is not None:

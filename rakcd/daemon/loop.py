@@ -466,10 +466,12 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    # the full collection (~70 ms with numba loaded) before SCHED_FIFO: at FIFO it would hold its
+    # CPU from everything else there, a pty's kernel thread included
+    gc.collect()
     loop.rt = setup_loop_thread(cfg.sched_fifo, cfg.fifo_priority, cfg.mlockall, cfg.cpu)
     chan.send({"op": "up", "pid": os.getpid(), "rt": loop.rt.as_dict(),
                "controller_path": path})
-    gc.collect()
     gc.freeze()
     gc.disable()
     try:
