@@ -149,24 +149,33 @@ def _compile_once() -> bool:
         if not have_numba():
             _compiled = False
             return _compiled
+        from . import fastkernels, trigger
         from .fastkernels import cycle, observe, update
+        from .jitlock import first_call
         try:
-            n, m = 1, 1
-            z1, zm = np.zeros(n), np.zeros(m)
-            i1 = np.zeros(1, np.int64)
-            cycle(z1, z1, zm, zm, True, False, 1.0, z1, z1, z1, z1, z1, 1, np.zeros((2, 3, 3)), np.zeros((2, 3)),
-                  np.array([TASK_JOINT], np.int64), i1, np.zeros((1, 3)), i1, i1, 1,
-                  np.zeros((m, m)), np.zeros((m, m)), zm, 1.0, 0.0, np.zeros((n, m)), np.zeros((m, n)),
-                  CRIT_NONE, z1, np.ones(n), 0.0, z1, 0.002, zm.copy(), zm.copy(), np.zeros((m, m)), z1.copy(),
-                  z1.copy(), z1.copy())
-            update(z1, z1, z1, z1, z1, z1, 1, np.zeros((2, 3, 3)), np.zeros((2, 3)), np.array([TASK_JOINT], np.int64),
-                   i1, np.zeros((1, 3)), i1, i1, i1, 1, UPDATE_MANIPULABILITY, 0.0, 1.0, np.zeros((m, n)), np.zeros((n, m)))
-            observe(zm, zm.copy(), z1, z1.copy(), np.zeros((m, n)), np.ones(m))
+            with first_call(cycle, "cycle", [fastkernels.__file__, trigger.__file__, __file__]):
+                _trial_calls(cycle, update, observe)
             _compiled = True
         except Exception as exc:  # PermissionError (no executable memory), LLVM or cache trouble
             _compiled = False
             _STATE["reason"] = f"the JIT failed here: {exc}"
     return _compiled
+
+
+def _trial_calls(cycle, update, observe) -> None:
+    """One call of each per-cycle kernel on a 1-joint posture: loads them from the cache (or
+    compiles them) with the loop's argument types."""
+    n, m = 1, 1
+    z1, zm = np.zeros(n), np.zeros(m)
+    i1 = np.zeros(1, np.int64)
+    cycle(z1, z1, zm, zm, True, False, 1.0, z1, z1, z1, z1, z1, 1, np.zeros((2, 3, 3)), np.zeros((2, 3)),
+          np.array([TASK_JOINT], np.int64), i1, np.zeros((1, 3)), i1, i1, 1,
+          np.zeros((m, m)), np.zeros((m, m)), zm, 1.0, 0.0, np.zeros((n, m)), np.zeros((m, n)),
+          CRIT_NONE, z1, np.ones(n), 0.0, z1, 0.002, zm.copy(), zm.copy(), np.zeros((m, m)), z1.copy(),
+          z1.copy(), z1.copy())
+    update(z1, z1, z1, z1, z1, z1, 1, np.zeros((2, 3, 3)), np.zeros((2, 3)), np.array([TASK_JOINT], np.int64),
+           i1, np.zeros((1, 3)), i1, i1, i1, 1, UPDATE_MANIPULABILITY, 0.0, 1.0, np.zeros((m, n)), np.zeros((n, m)))
+    observe(zm, zm.copy(), z1, z1.copy(), np.zeros((m, n)), np.ones(m))
 
 
 def make_plan(posture, criterion, trial: bool = True) -> Plan | None:

@@ -40,8 +40,12 @@ def run_fast(run, steps: int) -> tuple[dict[str, np.ndarray], int, bool, float] 
     if plan is None:
         return None
     if not _LOADED:
+        from . import fastkernels, simkernel
+        from .jitlock import first_call
         try:
-            _run(run, plan, 0)                        # loads the cached machine code (or compiles it)
+            # loads the cached machine code (or compiles it, one process at a time: rakcd/jitlock.py)
+            with first_call(simkernel.run_periodic, "sim", [simkernel.__file__, fastkernels.__file__, fp.__file__]):
+                _run(run, plan, 0)
         except Exception:  # noqa: BLE001 - the JIT failed here (LLVM, cache, memory): numpy instead
             return None
         _LOADED.append(True)

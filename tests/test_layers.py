@@ -81,6 +81,8 @@ FILE_CALLS = {"open", "read_text", "read_bytes", "write_text", "write_bytes", "g
 WRITES_FILES = {
     "rakcd.plots": "write_plots saves the report's PNG figures into the folder it is given (the "
                    "figures themselves are built in memory); rakc report is its only caller",
+    "rakcd.jitlock": "a lock file and a stamp beside numba's own on-disk cache of the kernels (numba "
+                     "reads and writes that directory already), so one process compiles at a time",
 }
 
 

@@ -70,10 +70,10 @@ def unmatched(nodeids: list[str]) -> list[str]:
 #: from being left with one long file at the end (longest-processing-time-first). Only the order
 #: depends on this list; a file missing from it runs after these.
 SLOW_FIRST: tuple[str, ...] = (
+    "tests/test_core_simulate.py",          # 20 (first: its group compiles numba's cache, conftest.py)
+    "tests/test_reliability_line.py",       # 28.8 (compiles nothing: the other worker meanwhile)
     "tests/test_daemon_motion.py",          # 31.6
-    "tests/test_reliability_line.py",       # 28.8
     "tests/test_cli_daemon.py",             # 23.8
-    "tests/test_core_simulate.py",          # 20
     "tests/test_input_surface.py",          # 17.7
     "tests/test_state_dir.py",              # 16.1
     "tests/test_reliability_process.py",    # 16.1
