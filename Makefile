@@ -27,13 +27,14 @@ socat:
 # time (pytest-xdist, each file in one worker so its shared bench, tests/sharedbench.py, serves all
 # its tests, the files that compile numba's cache in one; the longest first, tests/tiers.py); `make test-full` runs every test,
 # serially. A failure during a 20 ms watchdog fault of this VM's host stalls runs once more
-# (tests/conftest.py). Bytecode is cached for the test run (this machine sets
+# (tests/hoststall.py; not pytest-rerunfailures, whose xdist status socket cost ~40 ms a test).
+# Bytecode is cached for the test run (this machine sets
 # PYTHONDONTWRITEBYTECODE): every worker and every daemon the tests start would otherwise compile
 # the same sources again.
 # TEST_JOBS=0 runs serially; PYTEST_ARGS adds options, e.g. PYTEST_ARGS="-m 'not e2e'".
 TEST_JOBS ?= 2
 PYTEST_ARGS ?=
-PYTEST := PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -q -p no:cacheprovider --reruns 1 --only-rerun HostStallFault
+PYTEST := PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -q -p no:cacheprovider -p no:rerunfailures --host-stall-reruns 1
 test: $(STAMP) socat
 	$(PYTEST) -n $(TEST_JOBS) --dist loadgroup --no-loadscope-reorder -m 'not extended' $(PYTEST_ARGS)
 

@@ -1,12 +1,6 @@
 """Session-wide checks of the test suite.
 
-``HostStallFault`` (a report hook): a test that fails (or whose bench fixture fails to come up)
-while rakcd's log shows a 20 ms watchdog fault (the servo's COMM_TIMEOUT, or our
-FEEDBACK_TIMEOUT at the servo's miss limit) gets that log line attached as the failure's
-cause. `make test` runs pytest with ``--reruns 1 --only-rerun HostStallFault``: such a test
-runs once more; any other failure, or a second watchdog fault, fails. This VM's hypervisor stalls a process now and then for 20-60 ms,
-as long as the protocol's default watchdog; tests keep that default (bench/bench_isolation.py
-counts these faults per phase).
+``HostStallFault`` and its rerun: tests/hoststall.py (its hooks are imported here).
 
 ``no_process_left_behind`` (autouse, session scope): every process the tests start (rakcd's
 service and loop, its checker and multiprocessing's resource tracker, sim-puma, socat...)
@@ -28,8 +22,9 @@ from pathlib import Path
 
 import pytest
 
-from rakcd.testing import testbed as _testbed
 
+from hoststall import (HostStallFault, pytest_addoption, pytest_report_teststatus,  # noqa: F401
+                       pytest_runtest_makereport, pytest_runtest_protocol, pytest_runtest_setup)
 from tiers import extended_reason, file_order, in_smoke, unmatched, xdist_group
 
 #: what a test's (or its fixtures') source says when it brings up a daemon or an emulator
@@ -130,30 +125,3 @@ def no_process_left_behind():
     if left:
         pytest.fail("the test session left processes behind:\n" + "\n".join(
             f"  pid {pid}: {cmd}" for pid, cmd in sorted(left.items())), pytrace=False)
-
-
-class HostStallFault(Exception):
-    """A test failure that coincided with a 20 ms watchdog fault in rakcd's log."""
-
-
-@pytest.hookimpl(tryfirst=True)
-def pytest_runtest_setup(item):
-    item._watchdog_mark = len(_testbed.WATCHDOG_FAULT_LINES)
-    item._watchdog_live = {id(tb): len(tb.watchdog_faults()) for tb in list(_testbed.LIVE)}
-
-
-@pytest.hookimpl(hookwrapper=True, tryfirst=True)
-def pytest_runtest_makereport(item, call):
-    if call.when in ("setup", "call") and call.excinfo is not None and not call.excinfo.errisinstance(
-            pytest.skip.Exception):
-        lines = _testbed.WATCHDOG_FAULT_LINES[getattr(item, "_watchdog_mark", 0):]
-        seen = getattr(item, "_watchdog_live", {})
-        for tb in list(_testbed.LIVE):  # open ones (fixtures): the lines since this test began
-            lines = lines + tb.watchdog_faults()[seen.get(id(tb), 0):]
-        if lines:
-            exc = call.excinfo.value
-            root = exc
-            while root.__cause__ is not None:
-                root = root.__cause__
-            root.__cause__ = HostStallFault("; ".join(dict.fromkeys(lines))[:500])
-    yield
