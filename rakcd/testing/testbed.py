@@ -263,6 +263,7 @@ class Testbed:
             WATCHDOG_FAULT_LINES.extend(self.watchdog_faults())
         except Exception:  # never let the record keeping break a test's cleanup
             pass
+        LIVE.discard(self)
         if self._client is not None:
             try:
                 self._client.close()
