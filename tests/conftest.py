@@ -24,7 +24,8 @@ import pytest
 
 
 from hoststall import (HostStallFault, pytest_addoption, pytest_report_teststatus,  # noqa: F401
-                       pytest_runtest_makereport, pytest_runtest_protocol, pytest_runtest_setup)
+                       pytest_runtest_makereport, pytest_runtest_protocol, pytest_runtest_setup,
+                       pytest_terminal_summary)
 from tiers import extended_reason, file_order, in_smoke, unmatched, xdist_group
 
 #: what a test's (or its fixtures') source says when it brings up a daemon or an emulator

@@ -54,7 +54,7 @@ def pytest_runtest_makereport(item, call):
             root.__cause__ = HostStallFault("; ".join(dict.fromkeys(lines))[:500])
     outcome = yield
     if lines:
-        outcome.get_result().host_stall = True
+        outcome.get_result().host_stall = "; ".join(dict.fromkeys(lines))[:300]
 
 
 def _forget_failed_fixtures(item) -> None:
@@ -98,3 +98,12 @@ def pytest_report_teststatus(report):
     if report.outcome == "rerun":
         return "rerun", "R", ("RERUN", {"yellow": True})
     return None
+
+
+def pytest_terminal_summary(terminalreporter) -> None:
+    """Each rerun with the watchdog fault that caused it (also in CI's log)."""
+    reports = terminalreporter.stats.get("rerun", [])
+    if reports:
+        terminalreporter.section("host-stall reruns")
+        for r in reports:
+            terminalreporter.line(f"RERUN {r.nodeid} ({r.when}): {getattr(r, 'host_stall', '?')}")

@@ -49,7 +49,7 @@ def _run(tmp_path: Path, *args: str) -> subprocess.CompletedProcess:
     (tmp_path / "conftest.py").write_text(
         f"import sys\nsys.path.insert(0, {str(TESTS)!r})\n"
         "from hoststall import pytest_addoption, pytest_report_teststatus, pytest_runtest_makereport, "
-        "pytest_runtest_protocol, pytest_runtest_setup  # noqa: F401\n")
+        "pytest_runtest_protocol, pytest_runtest_setup, pytest_terminal_summary  # noqa: F401\n")
     (tmp_path / "test_cases.py").write_text(CASES)
     return subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:rerunfailures",
                            "-rA", *args, str(tmp_path / "test_cases.py")],
@@ -65,6 +65,7 @@ def test_only_a_failure_during_a_watchdog_fault_runs_once_more(tmp_path: Path) -
     assert "FAILED test_cases.py::test_stalled_twice" in out and "HostStallFault" in out
     assert "FAILED test_cases.py::test_plain_failure" in out
     assert "RERUN test_cases.py::test_plain_failure" not in out
+    assert "RERUN test_cases.py::test_stalled_once (call): rakcd: ERROR rakcd: FAULT: no FEEDBACK" in out
 
 
 def test_without_the_option_nothing_runs_again(tmp_path: Path) -> None:
