@@ -16,6 +16,9 @@ test. That cost ~40 ms per test here, ~20 s of a 2-minute ``make test``.
 
 from __future__ import annotations
 
+import time
+from datetime import datetime, timezone
+
 import pytest
 from _pytest.runner import runtestprotocol
 
@@ -36,6 +39,21 @@ def pytest_addoption(parser) -> None:
 def pytest_runtest_setup(item) -> None:
     item._watchdog_mark = len(_testbed.WATCHDOG_FAULT_LINES)
     item._watchdog_live = {id(tb): len(tb.watchdog_faults()) for tb in list(_testbed.LIVE)}
+    item._watchdog_t0 = time.time()
+
+
+def _since(lines: list[str], t0: float) -> list[str]:
+    """The fault lines logged at or after ``t0`` (a bench a fixture closes after the test began
+    adds its older faults; they are not this test's). A line without its timestamp is kept."""
+    out = []
+    for line in lines:
+        try:
+            t = datetime.strptime(line[:23], "%Y-%m-%dT%H:%M:%S.%f").replace(tzinfo=timezone.utc).timestamp()
+        except ValueError:
+            t = t0
+        if t >= t0 - 0.001:
+            out.append(line)
+    return out
 
 
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)
@@ -47,6 +65,7 @@ def pytest_runtest_makereport(item, call):
         seen = getattr(item, "_watchdog_live", {})
         for tb in list(_testbed.LIVE):  # open ones (fixtures): the lines since this test began
             lines = lines + tb.watchdog_faults()[seen.get(id(tb), 0):]
+        lines = _since(lines, getattr(item, "_watchdog_t0", 0.0))
         if lines:
             root = call.excinfo.value
             while root.__cause__ is not None:

@@ -24,6 +24,7 @@ from pathlib import Path
 import pytest
 
 from rakcd.testing.testbed import Testbed
+from sharedbench import reset
 
 pytestmark = pytest.mark.e2e
 
@@ -31,16 +32,11 @@ REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 EXAMPLE = REPO / "examples" / "ex1_case_a_100ms.yaml"
 START = "--start-deg=-45,-20,-5,0,50,0"          # the example's start joints (+ joint 6 at 0)
-# This shared VM stalls for 5-130 ms now and then; the servo's default miss limit (10 periods)
-# would fault on a stall of the host rather than of rakcd. 50 periods = 100 ms. (At the defaults
-# the file passed 14 of 14 alone on a quiet machine, but in two fresh-clone `make test` runs of
-# 2026-12-18 beside the other worker its watch tests failed; the defaults are held by the
-# testbed's other tests, test_daemon_motion, test_reliability_*.)
-SIM_ARGS = [START, "--miss-limit", "50"]
-# Likewise the following-error fault (default 2 deg for 3 cycles): the emulated servo lags ~1 deg
-# at the example's joint speeds, and a 10 ms stall of this VM adds more. These tests are about
-# the CLI, so the bench allows 5 deg for 10 cycles; a stuck joint still faults (see below).
-RAKCD_CONFIG = {"following_error_deg": 5.0, "following_error_cycles": 10}
+# At the defaults a user gets (the servo's miss limit of 10 periods, the following-error fault at
+# 2 deg for 3 cycles): the bench's sim-puma runs SCHED_FIFO like the testbed's others, and a
+# failure during one of this VM's host stalls runs once more (tests/hoststall.py).
+SIM_ARGS = [START]
+RAKCD_CONFIG = None
 HOME = ["-45", "-20", "-5", "0", "50", "0"]
 
 
@@ -60,13 +56,10 @@ def tb() -> Iterator[Testbed]:
 
 @pytest.fixture
 def idle(tb: Testbed) -> Iterator[Testbed]:
-    """The shared bench, IDLE before and after the test (whatever the test left running)."""
-    st = tb.status()
-    if st["state"] == "FAULT":
-        tb.call("reset")
-    elif st["state"] in ("MOVING", "HELD", "STOPPING"):
-        tb.request("stop")
-    tb.wait_state("IDLE", timeout=30)
+    """The shared bench brought back before the test (tests/sharedbench.py: IDLE, no fault, no
+    job, the arm at the example's start, so a rerun after a host stall starts where the first
+    attempt did), and stopped after it (whatever the test left running)."""
+    reset(tb, [float(x) for x in HOME])
     yield tb
     st = tb.status()
     if st["state"] in ("MOVING", "HELD"):

@@ -8,6 +8,10 @@ Covers: a full uploaded run; socat killed mid-run -> rakcd faults and keeps runn
 restarted -> rakcd reconnects, and runs again after `rakc reset`; the same daemon driving a
 servo "on another host" through `socket://127.0.0.1:PORT`; and the bench built from the
 ExecStart lines of rakcd-hil-pty@, sim-puma@ and rakcd@.service (systemd is not PID 1 here).
+
+At the defaults a user gets (the servo's miss limit, the following-error fault), with the
+scheduling the units give (socat, the bench's cable, SCHED_FIFO 45; sim-puma --rt-priority 40);
+a failure during one of this VM's host stalls runs once more (tests/hoststall.py).
 """
 from __future__ import annotations
 
@@ -32,6 +36,7 @@ BIN = Path(sys.executable).parent
 EXAMPLE = REPO / "examples" / "ex1_case_a_100ms.yaml"
 SOCAT = shutil.which("socat")
 START_DEG = "--start-deg=-45,-20,-5,0,50,0"        # the example job's start joints
+ROOT = os.geteuid() == 0                           # SCHED_FIFO as the units give it, where permitted
 pytestmark = [pytest.mark.e2e,
               pytest.mark.skipif(SOCAT is None, reason="socat is not installed (make socat)")]
 
@@ -123,25 +128,21 @@ class Bench:
         return p
 
     def socat_pty_pair(self, a: Path, b: Path) -> Proc:
-        p = self.start([SOCAT, "-d", "-d", f"pty,rawer,link={a}", f"pty,rawer,link={b}"], "socat")
+        p = self.start([*_fifo("rakcd-hil-pty@.service"), SOCAT, "-d", "-d", f"pty,rawer,link={a}",
+                        f"pty,rawer,link={b}"], "socat")
         p.wait_for("starting data transfer loop")
         wait_until(lambda: a.exists() and b.exists(), 10, "the socat links")
         return p
 
     def sim_puma(self, *args: str) -> Proc:
-        # Miss limit 50 periods (100 ms) instead of 10: this shared VM stalls for 5-130 ms.
-        # miss limit 50 here: socat's pty pair plus this VM's stalls (see the unit-file test);
-        # the default 10 is held by the testbed's tests
-        p = self.start([str(BIN / "sim-puma"), "--miss-limit", "50", *args], "sim-puma")
+        rt = ["--rt-priority", "40"] if ROOT else []       # as sim-puma@.service runs it
+        p = self.start([str(BIN / "sim-puma"), *rt, *args], "sim-puma")
         p.wait_for("sim-puma: ready")
         return p
 
     def rakcd(self, port: str, *extra: str) -> Proc:
         p = self.start([str(BIN / "rakcd"), "--port", port, "--socket", str(self.sock),
                         "--state-dir", str(self.state),
-                        # A shared VM stalls 5-130 ms: allow 5 deg for 10 cycles of following
-                        # error (default 2 deg, 3 cycles); a lost link still faults at once.
-                        "--following-error-deg", "5", "--following-error-cycles", "10",
                         "--reconnect-interval-s", "0.2", *extra], "rakcd")
         wait_until(self.sock.exists, 30, "the rakcd socket")
         return p
@@ -246,7 +247,7 @@ def test_servo_on_another_host_through_socket_url(bench: Bench) -> None:
     link = bench.tmp / "servo-pty"
     bench.sim_puma("--pty", str(link), START_DEG)
     port = _free_tcp_port()
-    tcp = bench.start([SOCAT, "-d", "-d", f"TCP-LISTEN:{port},bind=127.0.0.1,reuseaddr,fork",
+    tcp = bench.start([*_fifo("rakcd-hil-pty@.service"), SOCAT, "-d", "-d", f"TCP-LISTEN:{port},bind=127.0.0.1,reuseaddr,fork",
                        f"FILE:{link},rawer"], "socat-tcp")
     tcp.wait_for("listening on")
     bench.rakcd(f"socket://127.0.0.1:{port}")
@@ -254,6 +255,16 @@ def test_servo_on_another_host_through_socket_url(bench: Bench) -> None:
     assert st["link"]["port"] == f"socket://127.0.0.1:{port}"
     r = bench.rakc("upload", str(EXAMPLE), "--start", "--follow", "--interval", "0.5")
     _assert_done(bench, r)
+
+
+def _fifo(unit: str) -> list[str]:
+    """``chrt`` for the unit's CPUSchedulingPolicy=fifo and CPUSchedulingPriority= (what systemd
+    applies before the ExecStart), or nothing (another policy, or not permitted here)."""
+    keys = dict(line.split("=", 1) for line in (REPO / "systemd" / unit).read_text().splitlines()
+                if line.startswith("CPUScheduling"))
+    if not ROOT or keys.get("CPUSchedulingPolicy") != "fifo":
+        return []
+    return ["chrt", "--fifo", keys.get("CPUSchedulingPriority", "1")]
 
 
 def _exec_lines(unit: str, key: str, name: str, run_root: Path, etc: Path) -> list[list[str]]:
@@ -279,18 +290,16 @@ def test_bench_from_the_unit_files(bench: Bench) -> None:
     (run_root / "rakcd" / name).mkdir(parents=True)          # RuntimeDirectory=rakcd/%i
     etc.mkdir()
     hil = run_root / "rakcd-hil" / name
-    # Wider limits on purpose (this test is about the unit files' command lines): socat's pty
-    # pair adds 1.5-2.5 ms at p99.9 and this VM stalls 20-60 ms now and then; the defaults are
-    # held by the testbed's tests (tests/test_daemon.py, test_two_process.py).
-    (etc / f"{name}.yaml").write_text(f"port: {hil / 'controller'}\nrobot: puma562\n"
-                                      "following_error_deg: 5\nfollowing_error_cycles: 10\n")  # why: above
+    (etc / f"{name}.yaml").write_text(f"port: {hil / 'controller'}\nrobot: puma562\n")
     [socat] = _exec_lines("rakcd-hil-pty@.service", "ExecStart", name, run_root, etc)
-    bench.start(socat, "socat-unit")
+    bench.start([*_fifo("rakcd-hil-pty@.service"), *socat], "socat-unit")
     [post] = _exec_lines("rakcd-hil-pty@.service", "ExecStartPost", name, run_root, etc)
     assert subprocess.run(post, timeout=30).returncode == 0      # both links exist
     assert os.path.realpath(hil / "servo").startswith("/dev/pts/")
     [sim] = _exec_lines("sim-puma@.service", "ExecStart", name, run_root, etc)
-    sim = [a for a in sim if a != "$SIM_PUMA_ARGS"] + ["--miss-limit", "50", START_DEG]
+    sim = [a for a in sim if a != "$SIM_PUMA_ARGS"] + [START_DEG]
+    if not ROOT:                                       # LimitRTPRIO= is systemd's to grant
+        sim = [a for a in sim if a not in ("--rt-priority", "40")]
     bench.start(sim, "sim-puma-unit").wait_for("sim-puma: ready")
     [daemon] = _exec_lines("rakcd@.service", "ExecStart", name, run_root, etc)
     daemon = [a.replace("/var/lib/", f"{bench.tmp}/var-lib/") for a in daemon]

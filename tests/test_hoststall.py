@@ -15,8 +15,15 @@ TESTS = Path(__file__).resolve().parent
 CASES = '''
 from rakcd.testing import testbed
 
+import time
+from datetime import datetime, timezone
+
 FAULT = "rakcd: ERROR rakcd: FAULT: no FEEDBACK from the servo for 22 ms (10 periods; limit 20 ms)"
 RUNS = {}
+
+
+def _stamped(t):
+    return datetime.fromtimestamp(t, timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%f")[:23] + "Z " + FAULT
 
 
 def _count(name):
@@ -40,6 +47,12 @@ def test_plain_failure():
     assert _count("plain") == 0, "a real bug"
 
 
+def test_failure_after_an_older_fault_of_another_bench():
+    _count("older")
+    testbed.WATCHDOG_FAULT_LINES.append(_stamped(time.time() - 5))   # a bench closed late
+    raise AssertionError("a real bug")
+
+
 def test_passes():
     assert _count("pass") == 1
 '''
@@ -60,15 +73,16 @@ def test_only_a_failure_during_a_watchdog_fault_runs_once_more(tmp_path: Path) -
     p = _run(tmp_path, "--host-stall-reruns", "1")
     out = p.stdout
     assert p.returncode == 1, out + p.stderr
-    assert "2 failed, 2 passed, 2 rerun" in out, out
+    assert "3 failed, 2 passed, 2 rerun" in out, out
     assert "PASSED test_cases.py::test_stalled_once" in out
     assert "FAILED test_cases.py::test_stalled_twice" in out and "HostStallFault" in out
     assert "FAILED test_cases.py::test_plain_failure" in out
     assert "RERUN test_cases.py::test_plain_failure" not in out
+    assert "RERUN test_cases.py::test_failure_after_an_older_fault_of_another_bench" not in out
     assert "RERUN test_cases.py::test_stalled_once (call): rakcd: ERROR rakcd: FAULT: no FEEDBACK" in out
 
 
 def test_without_the_option_nothing_runs_again(tmp_path: Path) -> None:
     p = _run(tmp_path)
-    assert "3 failed, 1 passed in" in p.stdout, p.stdout + p.stderr
+    assert "4 failed, 1 passed in" in p.stdout, p.stdout + p.stderr
     assert "rerun" not in p.stdout.splitlines()[-1]
