@@ -5,6 +5,7 @@ against it, and its controller defaults and ranges the same as ControllerParams'
 from __future__ import annotations
 
 import ast
+import copy
 import dataclasses
 import importlib.util
 import json
@@ -183,6 +184,42 @@ def test_every_example_job_validates_against_the_schema() -> None:
         assert list(validator.iter_errors(bad))          # the schema does refuse
     for name, doc in docs.items():
         JobFile.model_validate(doc)
+
+
+def test_the_daemons_bounds_are_in_the_schema_and_both_refuse_the_same() -> None:
+    """Each JOB_RANGES bound (the daemon's checker) is a minimum/maximum in the schema, and a
+    number past one is refused by both (an editor flags what the daemon would refuse)."""
+    from rakcd.daemon.ranges import check_job_ranges
+    from rakcd.jobspec.bounds import JOB_RANGES, targets
+
+    schema = json.loads(SCHEMA_FILE.read_text())
+    for pattern, (lo, hi, _unit) in JOB_RANGES.items():
+        leaves = targets(schema, pattern)
+        assert leaves, f"{pattern} names no number of the schema"
+        for leaf in leaves:
+            low = max(leaf.get("minimum", -math.inf), leaf.get("exclusiveMinimum", -math.inf))
+            assert low >= lo and leaf["maximum"] <= hi, (pattern, leaf)
+    base = yaml.safe_load((EXAMPLES[0].parent / "ex1_case_a_100ms.yaml").read_text())
+    assert check_job_ranges(base) is None
+    cases = [(("controller", "alpha"), 1e16), (("duration_s",), 4000.0),
+             (("controller", "event_min_cycles"), 2_000_000), (("trajectory", 0, "to", 0), 2e5),
+             (("start_deg", 0), 800.0)]
+    validator = None
+    if importlib.util.find_spec("jsonschema") is not None:
+        import jsonschema
+        validator = jsonschema.Draft202012Validator(schema)
+    for path, value in cases:
+        doc = copy.deepcopy(base)
+        node = doc
+        for key in path[:-1]:
+            node = node.setdefault(key, {}) if isinstance(key, str) else node[key]
+        if path[0] == "start_deg":
+            doc["start_deg"] = [0.0] * 6
+            node = doc["start_deg"]
+        node[path[-1]] = value
+        assert check_job_ranges(doc) is not None, path
+        if validator is not None:
+            assert list(validator.iter_errors(doc)), path
 
 
 # ----------------------------------------------------------------------------- ControllerParams

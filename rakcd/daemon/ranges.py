@@ -7,7 +7,7 @@ integer, ``1e-300`` or ``1e308`` is refused with a readable sentence (numbers pr
 - :func:`request_number` / :func:`request_numbers` check one field of a socket request and
   raise ``RequestError(BAD_REQUEST)``;
 - :func:`check_job_ranges` walks a parsed job document (YAML, file units: mm, deg, s, ms)
-  against :data:`JOB_RANGES` and returns the first violation as a message naming the file,
+  against :data:`JOB_RANGES` (rakcd/jobspec/bounds.py: the JSON Schema has the same bounds) and returns the first violation as a message naming the file,
   line and field (the checker turns it into ``INVALID_JOB``);
 - :func:`check_sample_ranges` bounds sample times and values of a CSV (file units).
 """
@@ -17,6 +17,10 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from rakcd.jobspec.bounds import JOB_RANGES  # declared once: the JSON Schema has the same bounds
+from rakcd.jobspec.bounds import MAX_COORD as _MAX_COORD
+from rakcd.jobspec.bounds import MAX_JOINT_DEG as _MAX_JOINT_DEG
+
 from .states import ErrorCode, RequestError
 
 #: longest job name (characters), socket ``name`` and job-file ``name:`` alike
@@ -24,49 +28,13 @@ MAX_NAME_CHARS = 200
 #: longest job-file ``description:`` (characters)
 MAX_DESCRIPTION_CHARS = 10_000
 #: largest |joint target| a request may carry (deg); the servo's limits apply after this
-MAX_JOINT_DEG = 720.0
+MAX_JOINT_DEG = _MAX_JOINT_DEG
 #: shortest and longest movej (s)
 MOVEJ_DURATION_S = (0.01, 3600.0)
 #: largest telemetry offset (rows): a 1-hour run at 0.5 ms is 7.2 million rows
 MAX_TELEMETRY_OFFSET = 10**9
 #: largest |position or angle| of a trajectory sample or target (mm or deg)
-MAX_COORD = 1e5
-
-#: job-file field pattern (fnmatch on the dotted path, ``[*]`` for list items)
-#: -> (low, high, unit); both ends inclusive. Fields not listed keep the parser's own checks.
-JOB_RANGES: dict[str, tuple[float, float, str]] = {
-    "duration_s": (0.01, 3600.0, "s"),
-    "start_deg[*]": (-MAX_JOINT_DEG, MAX_JOINT_DEG, "deg"),
-    "criterion.gamma": (0.0, 1e6, ""),
-    "controller.period_ms": (0.5, 100.0, "ms"),
-    "controller.jacobian_period_ms": (0.5, 3.6e6, "ms"),
-    "controller.alpha": (1e-9, 1e15, ""),
-    "controller.sigma": (0.0, 1e6, ""),
-    "controller.kp": (0.0, 1e9, "1/s"),
-    "controller.kp[*]": (0.0, 1e9, "1/s"),
-    "controller.k0": (0.0, 1e9, "1/s"),
-    "controller.k0[*]": (0.0, 1e9, "1/s"),
-    "controller.beta0": (0.0, 1e3, ""),
-    "controller.w0": (1e-12, 1e3, ""),
-    "controller.sv0": (1e-12, 1e3, ""),
-    "controller.baseline_k": (1e-9, 1e9, "1/s"),
-    "controller.event_threshold_mm_s": (1e-9, 1e9, "mm/s"),
-    "controller.event_threshold_deg_s": (1e-9, 1e9, "deg/s"),
-    "controller.event_min_cycles": (1, 1e6, "cycles"),
-    "limits.max_error_mm": (1e-6, 1e5, "mm"),
-    "limits.max_error_deg": (1e-6, 360.0, "deg"),
-    "trajectory[*].start_s": (0.0, 3600.0, "s"),
-    "trajectory[*].duration_s": (0.001, 3600.0, "s"),
-    "trajectory[*].to[*]": (-MAX_COORD, MAX_COORD, "mm or deg"),
-    "trajectory[*].by[*]": (-MAX_COORD, MAX_COORD, "mm or deg"),
-    "trajectory[*].radius_mm": (1e-3, MAX_COORD, "mm"),
-    "trajectory[*].period_s": (0.01, 3600.0, "s"),
-    "trajectory[*].phi1_deg": (-360.0, 360.0, "deg"),
-    "trajectory[*].phi2_deg": (-360.0, 360.0, "deg"),
-    "trajectory[*].spiral_speed": (1e-6, 1e3, ""),
-    "trajectory[*].orientation_to_deg[*]": (-360.0, 360.0, "deg"),
-    "trajectory[*].samples[*][*]": (-MAX_COORD, MAX_COORD, "s, mm or deg"),
-}
+MAX_COORD = _MAX_COORD
 
 
 def fmt_num(v: Any) -> str:

@@ -14,6 +14,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, Tag, model_validator
 
+from .bounds import apply_ranges
 from .fields import Flag, Name, NonNeg, Number, Numbers, Positive, Rows, Text, Vec3, fail, one_of, whole
 
 #: longest run (s)
@@ -395,5 +396,5 @@ def _no_null_defaults(node: Any) -> Any:
 
 def json_schema() -> dict[str, Any]:
     """The JSON Schema (draft 2020-12) of a job file, for editors (``rakc schema``)."""
-    schema = _no_null_defaults(JobFile.model_json_schema(mode="validation"))
+    schema = apply_ranges(_no_null_defaults(JobFile.model_json_schema(mode="validation")))
     return {"$schema": "https://json-schema.org/draft/2020-12/schema", **schema}
