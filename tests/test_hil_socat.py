@@ -29,6 +29,7 @@ from pathlib import Path
 
 import pytest
 
+from rakcd.testing import testbed
 from rakcd.testing.testbed import JsonLinesClient
 
 REPO = Path(__file__).resolve().parents[1]
@@ -167,14 +168,28 @@ class Bench:
         return wait_until(lambda: (s := self.status())["state"] in states and s, timeout,
                           f"state {states}")
 
+    def watchdog_faults(self) -> list[str]:
+        """rakcd's log lines that latched a 20 ms watchdog fault, as Testbed.watchdog_faults:
+        open, the bench is in testbed.LIVE, so a failure during a host stall runs once more
+        (tests/hoststall.py)."""
+        out = []
+        for p in self.procs:
+            if p.log.name.startswith("rakcd") and p.log.exists():
+                out += [ln for ln in p.log.read_text(errors="replace").splitlines()
+                        if "FAULT:" in ln and any(w in ln for w in testbed.WATCHDOG_FAULT_WORDS)]
+        return out
+
     def close(self) -> None:
         for p in reversed(self.procs):
             p.stop()
+        testbed.WATCHDOG_FAULT_LINES.extend(self.watchdog_faults())
+        testbed.LIVE.discard(self)
 
 
 @pytest.fixture
 def bench(tmp_path: Path) -> Iterator[Bench]:
     b = Bench(tmp_path)
+    testbed.LIVE.add(b)
     try:
         yield b
     finally:

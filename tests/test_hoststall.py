@@ -13,6 +13,8 @@ from pathlib import Path
 TESTS = Path(__file__).resolve().parent
 
 CASES = '''
+import pytest
+
 from rakcd.testing import testbed
 
 import time
@@ -55,6 +57,18 @@ def test_failure_after_an_older_fault_of_another_bench():
 
 def test_passes():
     assert _count("pass") == 1
+
+
+@pytest.fixture(scope="module")
+def bench():
+    if _count("bench") == 1:
+        testbed.WATCHDOG_FAULT_LINES.append(FAULT)
+        raise RuntimeError("the bench did not come up")
+    return "up"
+
+
+def test_a_bench_that_failed_to_come_up_is_set_up_again(bench):
+    assert bench == "up"
 '''
 
 
@@ -73,7 +87,8 @@ def test_only_a_failure_during_a_watchdog_fault_runs_once_more(tmp_path: Path) -
     p = _run(tmp_path, "--host-stall-reruns", "1")
     out = p.stdout
     assert p.returncode == 1, out + p.stderr
-    assert "3 failed, 2 passed, 2 rerun" in out, out
+    assert "3 failed, 3 passed, 3 rerun" in out, out
+    assert "PASSED test_cases.py::test_a_bench_that_failed_to_come_up_is_set_up_again" in out
     assert "PASSED test_cases.py::test_stalled_once" in out
     assert "FAILED test_cases.py::test_stalled_twice" in out and "HostStallFault" in out
     assert "FAILED test_cases.py::test_plain_failure" in out
@@ -84,5 +99,5 @@ def test_only_a_failure_during_a_watchdog_fault_runs_once_more(tmp_path: Path) -
 
 def test_without_the_option_nothing_runs_again(tmp_path: Path) -> None:
     p = _run(tmp_path)
-    assert "4 failed, 1 passed in" in p.stdout, p.stdout + p.stderr
+    assert "4 failed, 1 passed, 1 error in" in p.stdout, p.stdout + p.stderr
     assert "rerun" not in p.stdout.splitlines()[-1]

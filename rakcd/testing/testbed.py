@@ -153,7 +153,7 @@ FAULT_LATCHED_S = 2.0
 WATCHDOG_FAULT_WORDS = ("COMM_TIMEOUT", "no FEEDBACK from the servo")
 #: the watchdog fault lines of every Testbed closed in this process (tests' conftest reads it)
 WATCHDOG_FAULT_LINES: list[str] = []
-#: the Testbeds open now
+#: the benches open now (Testbeds, or another bench with watchdog_faults(), tests/test_hil_socat.py)
 LIVE: "weakref.WeakSet[Testbed]" = weakref.WeakSet()
 
 
