@@ -244,7 +244,8 @@ def test_estop_brakes_the_arm_and_latches_until_reset(tb: Testbed) -> None:
     run_id = tb.call("movej", joints_deg=[30, 0, 0, 0, 0, 0], duration_s=1.5)["run_id"]
     tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.3, what="t > 0.3 s")
     tb.call("estop")
-    st = tb.wait_until(lambda s: "ESTOPPED" in s["link"]["servo_status_flags"], what="ESTOPPED")
+    st = tb.wait_until(lambda s: "ESTOPPED" in s["link"]["servo_status_flags"], what="ESTOPPED",
+                       stop_on_fault=False)  # the estop's own fault may show before the flag
     assert st["state"] == "FAULT" and st["cause"] == "ESTOP", st
     assert wait_run_outcome(tb, run_id)["outcome"] == "fault"
     time.sleep(0.5)  # braked to rest: the servo no longer moves

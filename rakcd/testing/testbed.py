@@ -443,14 +443,22 @@ class Testbed:
                            f"--- rakcd log ---\n{self.rakcd_log()[-3000:]}")
 
     def wait_until(self, pred: Any, timeout: float = 30.0, poll: float = 0.02,
-                   what: str = "condition") -> dict[str, Any]:
-        """Poll status until ``pred(status)`` is true; return that status."""
+                   what: str = "condition", stop_on_fault: bool = True) -> dict[str, Any]:
+        """Poll status until ``pred(status)`` is true; return that status. A fault latched during
+        the wait (not one latched before it) ends the wait at once with TestbedError, unless
+        ``stop_on_fault`` is False: the condition would otherwise be waited for until the timeout."""
         deadline = time.monotonic() + timeout
         st: dict[str, Any] = {}
+        faulted_before: bool | None = None
         while time.monotonic() < deadline:
             st = self.status()
             if pred(st):
                 return st
+            if faulted_before is None:
+                faulted_before = st.get("state") == "FAULT"
+            elif stop_on_fault and not faulted_before and st.get("state") == "FAULT":
+                raise TestbedError(f"state FAULT (cause {st.get('cause')}, fault {st.get('fault')}), "
+                                   f"latched while waiting for {what}")
             time.sleep(poll)
         raise TestbedError(f"{what} not reached after {timeout:g} s; last status state "
                            f"{st.get('state')} fault {st.get('fault')}")
