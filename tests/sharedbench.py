@@ -19,7 +19,9 @@ or a first connect keep their own bench.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+
+import pytest
 
 from rakcd.testing.testbed import Testbed, TestbedError
 from sim_puma.config import QD_MAX_DEG, QDD_MAX_DEG
@@ -106,3 +108,15 @@ class SharedBench:
         if self.tb is not None:
             tb, self.tb = self.tb, None
             tb.close()
+
+
+def module_bench(name: str, dir_prefix: str, home_deg: Sequence[float], sim_args: Sequence[str] = ()):
+    """A module-scoped fixture called ``name``: the module's SharedBench (a default Testbed with
+    ``sim_args``, under a temporary directory named ``dir_prefix``), closed after the module."""
+    @pytest.fixture(scope="module", name=name)
+    def shared_bench(tmp_path_factory) -> Iterator[SharedBench]:
+        base = tmp_path_factory.mktemp(dir_prefix)
+        shared = SharedBench(lambda: Testbed(sim_args=list(sim_args), base_dir=base), home_deg)
+        yield shared
+        shared.close()
+    return shared_bench

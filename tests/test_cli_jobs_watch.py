@@ -25,7 +25,7 @@ import pytest
 
 from rakcd.cli import render
 from rakcd.testing.testbed import Testbed
-from sharedbench import SharedBench
+from sharedbench import SharedBench, module_bench
 
 REPO = Path(__file__).resolve().parents[1]
 CASE_A = REPO / "examples" / "ex1_case_a_100ms.yaml"
@@ -67,12 +67,7 @@ def test_watch_frame_fits_80_columns_with_the_error_now_and_max() -> None:
         render.watch_frame(movej, False, 80)
 
 
-@pytest.fixture(scope="module")
-def _case_a_bench(tmp_path_factory):
-    base = tmp_path_factory.mktemp("jobs-watch")
-    shared = SharedBench(lambda: Testbed(sim_args=[CASE_A_START], base_dir=base), CASE_A_HOME)
-    yield shared
-    shared.close()
+_case_a_bench = module_bench("_case_a_bench", "jobs-watch", CASE_A_HOME, [CASE_A_START])
 
 
 @pytest.fixture

@@ -24,25 +24,15 @@ import yaml
 
 from daemonruns import CASE_A, CASE_A_HOME, CASE_A_START, run_meta, telemetry, wait_run_outcome
 from rakcd.testing.testbed import Testbed
-from sharedbench import SharedBench
+from sharedbench import SharedBench, module_bench
 
 pytestmark = pytest.mark.e2e
 
 
-@pytest.fixture(scope="module")
-def _home_bench(tmp_path_factory):
-    base = tmp_path_factory.mktemp("daemon-home")
-    shared = SharedBench(lambda: Testbed(base_dir=base), [0.0] * 6)
-    yield shared
-    shared.close()
+_home_bench = module_bench("_home_bench", "daemon-home", [0.0] * 6)
 
 
-@pytest.fixture(scope="module")
-def _case_a_bench(tmp_path_factory):
-    base = tmp_path_factory.mktemp("daemon-case-a")
-    shared = SharedBench(lambda: Testbed(sim_args=[CASE_A_START], base_dir=base), CASE_A_HOME)
-    yield shared
-    shared.close()
+_case_a_bench = module_bench("_case_a_bench", "daemon-case-a", CASE_A_HOME, [CASE_A_START])
 
 
 @pytest.fixture

@@ -175,8 +175,7 @@ class Bench:
         out = []
         for p in self.procs:
             if p.log.name.startswith("rakcd") and p.log.exists():
-                out += [ln for ln in p.log.read_text(errors="replace").splitlines()
-                        if "FAULT:" in ln and any(w in ln for w in testbed.WATCHDOG_FAULT_WORDS)]
+                out += testbed.watchdog_fault_lines(p.log.read_text(errors="replace"))
         return out
 
     def close(self) -> None:

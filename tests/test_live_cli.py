@@ -16,18 +16,13 @@ import pytest
 
 from rakcd.cli.teach import teach_job
 from rakcd.testing.testbed import Testbed, stop_process
-from sharedbench import SharedBench
+from sharedbench import SharedBench, module_bench
 
 START = "--start-deg=-45,-20,-5,0,50,0"
 HOME = [-45.0, -20.0, -5.0, 0.0, 50.0, 0.0]
 
 
-@pytest.fixture(scope="module")
-def _cli_bench(tmp_path_factory):
-    base = tmp_path_factory.mktemp("live-cli")
-    shared = SharedBench(lambda: Testbed(sim_args=[START], base_dir=base), HOME)
-    yield shared
-    shared.close()
+_cli_bench = module_bench("_cli_bench", "live-cli", HOME, [START])
 
 
 @pytest.fixture

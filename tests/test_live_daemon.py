@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from lineproxy import match_setpoints, read_record, sequence_faults, telemetry_q_cmd
-from sharedbench import SharedBench
+from sharedbench import SharedBench, module_bench
 from rakcd.client import Client, RequestRefused
 from rakcd.testing.testbed import Testbed
 
@@ -34,12 +34,7 @@ LAP_S = 6.0
 PUMA_ACCEL = math.radians(1000.0)  # rad/s^2, joints 1-3 (the smallest of the PUMA's limits)
 
 
-@pytest.fixture(scope="module")
-def _live_bench(tmp_path_factory):
-    base = tmp_path_factory.mktemp("live-bench")
-    shared = SharedBench(lambda: Testbed(sim_args=[START], base_dir=base), HOME)
-    yield shared
-    shared.close()
+_live_bench = module_bench("_live_bench", "live-bench", HOME, [START])
 
 
 @pytest.fixture

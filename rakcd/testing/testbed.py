@@ -153,6 +153,13 @@ FAULT_LATCHED_S = 2.0
 WATCHDOG_FAULT_WORDS = ("COMM_TIMEOUT", "no FEEDBACK from the servo")
 #: the watchdog fault lines of every Testbed closed in this process (tests' conftest reads it)
 WATCHDOG_FAULT_LINES: list[str] = []
+
+
+def watchdog_fault_lines(log_text: str) -> list[str]:
+    """The lines of a rakcd log that latched a 20 ms watchdog fault."""
+    return [ln for ln in log_text.splitlines() if "FAULT:" in ln and any(w in ln for w in WATCHDOG_FAULT_WORDS)]
+
+
 #: the benches open now (Testbeds, or another bench with watchdog_faults(), tests/test_hil_socat.py)
 LIVE: "weakref.WeakSet[Testbed]" = weakref.WeakSet()
 
@@ -254,8 +261,7 @@ class Testbed:
             text = self.rakcd_log()
         except OSError:
             return []
-        return [ln for ln in text.splitlines() if "FAULT:" in ln and any(
-            w in ln for w in WATCHDOG_FAULT_WORDS)]
+        return watchdog_fault_lines(text)
 
     def close(self) -> None:
         """Kill both processes and remove the directory (unless keep)."""
