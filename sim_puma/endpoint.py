@@ -39,6 +39,7 @@ from protocol import (
     Enable,
     Estop,
     Fault,
+    FaultCode,
     Feedback,
     Heartbeat,
     Hello,
@@ -71,6 +72,16 @@ DRAIN_QUIET_S = 0.001
 MAX_DRAIN_READS = 64
 # Frames answered with FEEDBACK (HELLO gets HELLO_ACK; servo-to-controller types nothing).
 _ANSWERED = (Setpoint, Heartbeat, Enable, Hold, Estop, Reset)
+# Controller frames other than SETPOINT, by the name the record gives them.
+_COMMANDS = {Hello: "HELLO", Enable: "ENABLE", Hold: "HOLD", Estop: "ESTOP", Reset: "RESET",
+             Heartbeat: "HEARTBEAT"}
+
+
+def _code_name(code: int) -> str:
+    try:
+        return FaultCode(code).name
+    except ValueError:
+        return f"code {code}"
 
 
 class Endpoint:
@@ -137,6 +148,8 @@ class Endpoint:
         for r in reports:
             detail = r.detail.encode("utf-8")[:MAX_DETAIL_BYTES].decode("utf-8", "ignore")
             self._send(Fault(self._next_seq(), self._stamp(), r.code, r.joint, detail), now)
+            if self.recorder is not None:
+                self.recorder.fault(int(r.code), _code_name(r.code), r.joint, detail, now)
 
     def _feedback(self, now: float, reply_to: int) -> None:
         s = self.servo
@@ -167,6 +180,8 @@ class Endpoint:
         """
         s = self.servo
         t = type(msg)
+        if self.recorder is not None and t in _COMMANDS:
+            self.recorder.cmd(_COMMANDS[t], msg.seq, msg.stamp_us, now)
         if t is Setpoint:
             if superseded:
                 s.last_applied, s.last_outcome = False, "superseded"
@@ -175,7 +190,8 @@ class Endpoint:
             else:
                 reports = s.setpoint(msg.cycle, msg.q, msg.qd, now, after_gap, backlog)
             if self.recorder is not None:
-                self.recorder.rx(msg.seq, msg.cycle, now, msg.q, s.last_applied, s.last_outcome)
+                self.recorder.rx(msg.seq, msg.cycle, now, msg.q, s.last_applied, s.last_outcome,
+                                 msg.stamp_us)
             self._send_faults(reports, now)
         elif t is Heartbeat:
             s.heartbeat(now)

@@ -6,14 +6,18 @@ servo's identity and its plant's name and main parameters (``Plant.describe``)::
     {"dir": "header", "identity": "sim-puma 0.1 (PUMA 560 emulator)",
      "plant": {"plant": "kinematic", "servo_rate_hz": 1000.0, ...}}
 
-then one per SETPOINT received and FEEDBACK sent::
+then one per SETPOINT received and FEEDBACK sent, one per other frame received (``cmd``: HELLO,
+ENABLE, HOLD, ESTOP, RESET, HEARTBEAT) and one per FAULT sent (``fault``)::
 
-    {"dir": "rx", "type": "SETPOINT", "seq": 12, "cycle": 40, "t": 0.081234, "q": [...],
-     "applied": true}
+    {"dir": "rx", "type": "SETPOINT", "seq": 12, "stamp_us": 80012, "cycle": 40, "t": 0.081234,
+     "q": [...], "applied": true}
     {"dir": "tx", "type": "FEEDBACK", "seq": 13, "cycle": 40, "t": 0.081301, "q": [...],
      "reply_to": 12, "status": 1, "fault": 0}
+    {"dir": "cmd", "type": "RESET", "seq": 14, "stamp_us": 82012, "t": 0.083301}
+    {"dir": "fault", "code": 1, "name": "COMM_TIMEOUT", "joint": -1, "t": 0.2, "detail": "..."}
 
-``seq`` is the frame's own sequence number (the controller's for rx, the servo's for tx),
+``seq`` is the frame's own sequence number (the controller's for rx and cmd, the servo's for tx),
+``stamp_us`` the controller's header stamp (its clock, us, wraps at 2^32),
 ``cycle`` the SETPOINT cycle (rx) or the FEEDBACK's ``applied_cycle`` (tx), ``t`` seconds
 since start-up (the time origin of the fault-injection times, just before the ready line):
 for rx when the read that delivered the frame returned, for tx when the frame was written to
@@ -74,10 +78,21 @@ class Recorder:
         except OSError as e:
             raise RecordError(f"--record {self.path}: write failed: {e.strerror}") from e
 
-    def rx(self, seq: int, cycle: int, t: float, q: tuple[float, ...], applied: bool, why: str = "") -> None:
+    def rx(self, seq: int, cycle: int, t: float, q: tuple[float, ...], applied: bool, why: str = "",
+           stamp_us: int = 0) -> None:
         """Note a SETPOINT received at time ``t`` (s, monotonic); ``applied``: accepted; ``why``:
-        when not, one of superseded, stale, refused, not_enabled, no_session."""
-        self._buf.append(("rx", seq, cycle, t, q, applied, why))
+        when not, one of superseded, stale, refused, not_enabled, no_session; ``stamp_us``: its
+        header stamp."""
+        self._buf.append(("rx", seq, cycle, t, q, applied, why, stamp_us))
+
+    def cmd(self, kind: str, seq: int, stamp_us: int, t: float) -> None:
+        """Note a controller frame other than SETPOINT (``kind``: its type's name) received at
+        time ``t`` (s, monotonic)."""
+        self._buf.append(("cmd", kind, seq, t, stamp_us))
+
+    def fault(self, code: int, name: str, joint: int, detail: str, t: float) -> None:
+        """Note a FAULT frame sent at time ``t`` (s, monotonic)."""
+        self._buf.append(("fault", code, name, t, joint, detail))
 
     def tx(self, seq: int, cycle: int, t: float, q: tuple[float, ...], reply_to: int,
            status: int, fault: int, tau_peak: list[float] | None = None) -> None:
@@ -103,11 +118,17 @@ class Recorder:
 
     def _format(self, item: tuple) -> str:
         t = round(item[3] - self.t0, 6)
-        if item[0] == "rx":
-            obj = {"dir": "rx", "type": "SETPOINT", "seq": item[1], "cycle": item[2], "t": t,
-                   "q": list(item[4]), "applied": item[5]}
+        kind = item[0]
+        if kind == "rx":
+            obj = {"dir": "rx", "type": "SETPOINT", "seq": item[1], "stamp_us": item[7],
+                   "cycle": item[2], "t": t, "q": list(item[4]), "applied": item[5]}
             if not item[5] and item[6]:
                 obj["why"] = item[6]
+        elif kind == "cmd":
+            obj = {"dir": "cmd", "type": item[1], "seq": item[2], "stamp_us": item[4], "t": t}
+        elif kind == "fault":
+            obj = {"dir": "fault", "code": item[1], "name": item[2], "joint": item[4], "t": t,
+                   "detail": item[5]}
         else:
             obj = {"dir": "tx", "type": "FEEDBACK", "seq": item[1], "cycle": item[2], "t": t,
                    "q": list(item[4]), "reply_to": item[5], "status": item[6], "fault": item[7]}

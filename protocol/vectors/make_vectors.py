@@ -193,6 +193,10 @@ def _field_domains() -> list[dict[str, str]]:
     fb[17] = 0xFE  # fault_joint = -2
     fb2 = bytearray(fb)
     fb2[17] = 2  # fault_joint = 2 of 2 joints (0-based: 0 or 1)
+    # A relation (fault_joint < n, n = 0 only when refused) is checked in rule 6d, after the
+    # length (6c): with both wrong, the kind is the length's.
+    fb_rel_long = bytearray(fb2) + b"\x00"
+    acc_n0_long = bytearray(acc_n0) + b"\x00"
     return [
         {"name": "hello_ack_bool_2", "wire_hex": _framed(bytes(bool2)), "expect": "bad_field"},
         {"name": "hello_ack_accepted_with_error_code", "wire_hex": _framed(bytes(acc_err)), "expect": "bad_field"},
@@ -204,6 +208,10 @@ def _field_domains() -> list[dict[str, str]]:
         {"name": "hello_period_0", "wire_hex": _framed(bytes(p0)), "expect": "bad_field"},
         {"name": "feedback_fault_joint_minus_2", "wire_hex": _framed(bytes(fb)), "expect": "bad_field"},
         {"name": "feedback_fault_joint_beyond_n", "wire_hex": _framed(bytes(fb2)), "expect": "bad_field"},
+        {"name": "feedback_fault_joint_beyond_n_and_one_byte_long", "wire_hex": _framed(bytes(fb_rel_long)),
+         "expect": "bad_length"},
+        {"name": "hello_ack_accepted_with_no_joints_and_one_byte_long", "wire_hex": _framed(bytes(acc_n0_long)),
+         "expect": "bad_length"},
     ]
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from support.daemonruns import run_meta as _meta, wait_run_outcome as _wait_outcome
-from support.recordchecks import match_setpoints, read_record, sequence_faults
+from support.recordchecks import frames_too_close, match_setpoints, read_lines, read_record, sequence_faults
 from protocol import FaultCode, Status
 from rakcd.testing.testbed import Testbed
 
@@ -82,7 +82,7 @@ def test_rakcd_sigkill_mid_run_then_restart(tmp_path: Path) -> None:
         seen, loop_pid = st["run"]["cycles"], st["loop"]["loop_pid"]
         assert tb.stop_rakcd(sig=signal.SIGKILL) == -signal.SIGKILL
         assert _loop_exited(loop_pid, 5.0), "the loop outlived its service by more than 5 s"
-        time.sleep(0.5)  # nobody streams: the servo's watchdog takes over (arm at rest)
+        time.sleep(0.5)  # nobody streams: the loop left the servo disabled (arm at rest)
         # telemetry on disk: every row complete, cycles consecutive
         cols, rows, tail = _rows_on_disk(tb, run_id)
         assert tail == ""  # no torn line
@@ -94,7 +94,7 @@ def test_rakcd_sigkill_mid_run_then_restart(tmp_path: Path) -> None:
         # restart: the job is still there, the run is marked interrupted with its rows
         tb.start_rakcd(wait_state=None)
         st = tb.wait_state("IDLE", "FAULT", timeout=20)
-        assert st["state"] == "IDLE", st  # a stale COMM_TIMEOUT of the old session is cleared
+        assert st["state"] == "IDLE", st
         assert job_id in [j["job_id"] for j in tb.call("list")["jobs"]]
         runs = {r["run_id"]: r for r in tb.call("runs")["runs"]}
         assert runs[run_id]["outcome"] == "interrupted" and runs[run_id]["cycles"] == len(rows)
@@ -130,11 +130,13 @@ def test_rakcd_sigkill_mid_run_then_restart(tmp_path: Path) -> None:
     assert acc_after <= max(2 * acc_before, math.radians(1000) * 0.002 ** 2) + TOL, \
         (acc_after, acc_before)
     assert steps[-1] < 1e-5  # at rest when it stopped streaming
-    # the servo's watchdog: the first FEEDBACK to the new daemon reports COMM_TIMEOUT, braked
+    # the loop closed the session (PROTOCOL.md 6.6): the first FEEDBACK to the new daemon shows
+    # the servo disabled with no fault (no COMM_TIMEOUT: a disabled servo runs no watchdog)
     t_end = first[-1]["t"]
     after = [t for t in tx if t["t"] > t_end + 0.3]
-    assert after and after[0]["fault"] == FaultCode.COMM_TIMEOUT
+    assert after and after[0]["fault"] == FaultCode.NONE, after[:1]
     assert not after[0]["status"] & Status.ENABLED
+    assert not [f for f in read_lines(rec, "fault") if f["code"] == FaultCode.COMM_TIMEOUT]
     # the new daemon held the arm where the old loop had stopped it until the movej: no jump
     hold = after[0]["q"]
     assert _same(first[-1]["q"], hold, 2e-4)
@@ -143,7 +145,7 @@ def test_rakcd_sigkill_mid_run_then_restart(tmp_path: Path) -> None:
     assert all(_same(r["q"], hold, 2e-5) for r in second[:moved])
     print(f"[reliability] SIGKILL of the service: {seen} rows seen, {len(rows)} on disk; "
           f"{len(m['unmatched'])} set-points of the loop's smooth stop after it; servo "
-          f"COMM_TIMEOUT at rest; {moved} set-points at the hold after restart before the movej")
+          f"disabled at rest, no fault; {moved} set-points at the hold after restart before the movej")
 
 
 def test_rakcd_sigterm_mid_run_then_restart(tmp_path: Path) -> None:
@@ -176,11 +178,11 @@ def test_rakcd_sigterm_mid_run_then_restart(tmp_path: Path) -> None:
     q_rows = [tuple(float(r[cols.index(f"q_cmd_{j}")]) for j in range(1, 7)) for r in rows]
     m = match_setpoints(first, [q_rows])
     assert m["unmatched"] == [], m["unmatched"][:5]
-    # the servo's watchdog took over when the old daemon went quiet: the first FEEDBACK to the
-    # new one reports COMM_TIMEOUT, drives disabled
+    # the old daemon closed the session: the first FEEDBACK to the new one shows the drives
+    # disabled and no fault
     t_exit = first[-1]["t"]
     after = [t for t in tx if t["t"] > t_exit + 0.5]
-    assert after and after[0]["fault"] == FaultCode.COMM_TIMEOUT, after[:1]
+    assert after and after[0]["fault"] == FaultCode.NONE, after[:1]
     assert not after[0]["status"] & Status.ENABLED
     hold = second[0]["q"]
     assert _same(hold, list(q_rows[-1]), 2e-4)  # the new daemon holds where the old one stopped
@@ -188,6 +190,52 @@ def test_rakcd_sigterm_mid_run_then_restart(tmp_path: Path) -> None:
     assert n_still > 300  # ~0.8 s and more at rest before anything was commanded
     print(f"[reliability] SIGTERM: outcome stopped, {len(rows)} rows == cycles, "
           f"{n_still} set-points at the hold after restart")
+
+
+def _sessions(frames: list[dict]) -> list[list[dict]]:
+    """Controller frames (rx + cmd lines) split at each HELLO: one list per session."""
+    out: list[list[dict]] = []
+    for f in frames:
+        if f.get("type") == "HELLO" or not out:
+            out.append([])
+        out[-1].append(f)
+    return out
+
+
+@pytest.mark.smoke("rakcd stopped by SIGTERM idle and mid-motion: the servo left disabled, no fault")
+def test_sigterm_idle_and_mid_motion_close_the_session_without_a_servo_fault(tmp_path: Path) -> None:
+    """PROTOCOL.md 6.6: at shutdown the daemon sends HOLD, RESET once the servo holds at rest,
+    and nothing after the FEEDBACK that shows it disabled; the servo records no COMM_TIMEOUT, and
+    no two frames of any session are stamped less than half a period apart (6.1)."""
+    rec = tmp_path / "record.jsonl"
+    with Testbed(sim_args=["--record", str(rec)], base_dir=tmp_path) as tb:
+        time.sleep(0.3)                                            # idle, streaming the hold
+        assert tb.stop_rakcd(sig=signal.SIGTERM) == 0
+        time.sleep(0.1)                                            # 5 x the servo's watchdog
+        tb.start_rakcd()
+        run_id = tb.call("movej", joints_deg=[30, 0, 40, 0, 0, 0], duration_s=2.0)["run_id"]
+        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.6, what="t > 0.6 s")
+        assert tb.stop_rakcd(sig=signal.SIGTERM) == 0
+        time.sleep(0.1)
+        assert _meta(tb, run_id)["outcome"] == "stopped"
+        tb.kill_sim(signal.SIGTERM)
+        frames = read_lines(rec, "rx", "cmd")
+        faults = read_lines(rec, "fault")
+        _, tx = read_record(rec)
+    assert [f for f in faults if f["code"] == FaultCode.COMM_TIMEOUT] == [], faults
+    sessions = _sessions(frames)
+    assert len(sessions) == 2, [len(x) for x in sessions]
+    for frames_of in sessions:
+        kinds = [f["type"] for f in frames_of]
+        assert kinds[-1] == "RESET", kinds[-5:]                   # the disable is the last frame
+        assert "HOLD" in kinds[-40:], kinds[-40:]                  # after a HOLD (at rest)
+        assert frames_too_close(frames_of, 2000) == []
+        last = frames_of[-1]
+        answer = [t for t in tx if t["reply_to"] == last["seq"] and t["t"] >= last["t"]]
+        assert answer and not answer[0]["status"] & (Status.ENABLED | Status.BRAKING), answer[:1]
+        assert answer[0]["fault"] == FaultCode.NONE
+    print(f"[reliability] SIGTERM idle and mid-motion: {len(frames)} controller frames, "
+          f"last of each session RESET, no COMM_TIMEOUT, no two frames in one period")
 
 
 # ----------------------------------------------------------------------------- sim-puma killed

@@ -27,9 +27,43 @@ def read_record(path: str | Path) -> tuple[list[dict[str, Any]], list[dict[str, 
             if not line.endswith("\n"):
                 break
             o = json.loads(line)
-            if o["dir"] != "header":
-                (rx if o["dir"] == "rx" else tx).append(o)
+            if o["dir"] == "rx":
+                rx.append(o)
+            elif o["dir"] == "tx":
+                tx.append(o)
     return rx, tx
+
+
+def read_lines(path: str | Path, *dirs: str) -> list[dict[str, Any]]:
+    """The lines of a ``sim-puma --record`` file whose ``dir`` is one of ``dirs``, in file order
+    (``rx`` + ``cmd``: every controller frame as the servo took it; ``fault``: the FAULTs sent)."""
+    out: list[dict[str, Any]] = []
+    with open(path, encoding="utf-8") as f:
+        for line in f:
+            if not line.endswith("\n"):
+                break
+            o = json.loads(line)
+            if o["dir"] in dirs:
+                out.append(o)
+    return out
+
+
+def frames_too_close(frames: Sequence[dict[str, Any]], period_us: int) -> list[tuple[int, int, int]]:
+    """Consecutive controller frames stamped less than half a period apart (the controller's
+    clock, PROTOCOL.md 6.1: one frame per period; ESTOP may come in addition): (seq, seq, us)."""
+    out = []
+    prev = None
+    for o in frames:
+        if o.get("type") == "ESTOP":
+            continue
+        if prev is not None:
+            d = (o["stamp_us"] - prev["stamp_us"]) & 0xFFFFFFFF
+            if d >= 1 << 31:
+                d -= 1 << 32
+            if d < period_us // 2:
+                out.append((prev["seq"], o["seq"], d))
+        prev = o
+    return out
 
 
 def sequence_faults(cycles: Sequence[int]) -> dict[str, int]:

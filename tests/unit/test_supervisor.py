@@ -73,7 +73,10 @@ class Bench:
             self.status = int(P.Status.ENABLED)
         if isinstance(f, P.Reset):                 # PROTOCOL.md: RESET clears and disables
             self.status = 0
+        if isinstance(f, P.Hold) and self.status & P.Status.ENABLED:
+            self.status |= int(P.Status.HOLDING)
         if isinstance(f, P.Setpoint):
+            self.status &= ~int(P.Status.HOLDING)
             q = list(f.q)
             if self.stuck is not None:
                 q[self.stuck] = self.q[self.stuck]
@@ -421,7 +424,21 @@ def test_reset_waits_for_the_link_then_handshakes_without_moving_the_arm() -> No
     assert b.sup.run is None and _outcomes(b) == ["fault"]
 
 
-def test_shutdown_mid_run_ramps_down_and_the_last_frame_is_hold() -> None:
+def _goodbye(b: Bench, periods: int = 50) -> list[str | None]:
+    """Close the session and run the periods of its goodbye: the frames sent, one a period."""
+    b.sup.close_session(b.now)
+    kinds = []
+    for _ in range(periods):
+        f = b.step()
+        kinds.append(type(f).__name__ if f is not None else None)
+        if b.sup.session_closed:
+            break
+    return kinds
+
+
+def test_shutdown_mid_run_ramps_down_then_holds_and_disables_the_servo() -> None:
+    """PROTOCOL.md 6.6: after the stop ramp, HOLD; RESET once the servo holds at rest; nothing
+    once a FEEDBACK shows it disabled (a disabled servo runs no watchdog: no COMM_TIMEOUT)."""
     b = Bench()
     b.to_idle()
     b.movej(dq=0.5, duration=2.0)
@@ -431,10 +448,42 @@ def test_shutdown_mid_run_ramps_down_and_the_last_frame_is_hold() -> None:
     assert b.sup.state == State.STOPPING and b.sup.cause == Cause.SHUTDOWN
     for _ in range(400):
         b.step()
-        if b.sup.run is None:
+        if b.sup.run is None and not b.sup.braking:
             break
     assert b.sup.run is None and _outcomes(b) == ["stopped"]
-    assert isinstance(b.sup.end_shutdown(), P.Hold)
+    kinds = _goodbye(b)
+    assert kinds == ["Hold", "Reset", None], kinds
+    assert b.sup.session_closed and b.status == 0           # disabled, no fault
+    assert b.step() is None                                 # and nothing more is sent
+
+
+def test_goodbye_after_a_fault_of_ours_resets_the_held_servo() -> None:
+    """The servo was held by our own fault (still ENABLED): the goodbye RESETs it."""
+    b = Bench()
+    b.to_idle()
+    b.sup.latch_fault(Cause.CONTROLLER_ERROR, "test")
+    b.step()
+    assert b.sent[-1].__class__ is P.Hold and b.status & P.Status.ENABLED
+    assert _goodbye(b) == ["Reset", None]
+
+
+def test_goodbye_waits_while_the_servo_is_in_motion_and_gives_up_after_its_timeout() -> None:
+    b = Bench()
+    b.to_idle()
+    b.status |= int(P.Status.IN_MOTION)   # a servo that never comes to rest
+    kinds = _goodbye(b, periods=400)
+    assert kinds[0] == "Hold" and set(kinds[1:-1]) == {"Heartbeat"}, kinds
+    assert kinds[-1] is None and b.sup.session_closed
+    assert len(kinds) == pytest.approx(0.5 / 0.002, abs=3)  # CLOSE_TIMEOUT_S
+
+
+def test_no_goodbye_for_a_servo_that_is_not_enabled() -> None:
+    b = Bench()
+    b.sup.link_opened(b.now)
+    b._servo(P.Hello())
+    b.step()                                                # JOINTS: not enabled yet
+    b.status = int(P.Status.FAULTED)
+    assert _goodbye(b) == [None]
 
 
 def test_feedback_gaps_within_the_miss_limit_ride_through_and_the_run_completes() -> None:

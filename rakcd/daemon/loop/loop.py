@@ -13,8 +13,10 @@ motion), the serial link (:class:`~.linkio.LinkSide`), the gate's channel
 loop's own figures (:class:`~.stats.LoopStats`).
 
 If the service process goes away (the channel closes), the loop stops any motion smoothly (the
-stop ramp), holds the servo and exits; :attr:`Loop.stop_flag` (SIGTERM/SIGINT, ``shutdown``)
-does the same.
+stop ramp), closes the session (HOLD, then RESET once at rest: the servo is left disabled, with
+no fault, PROTOCOL.md 6.6) and exits; :attr:`Loop.stop_flag` (SIGTERM/SIGINT, ``shutdown``)
+does the same. Every period carries one frame to the end, and two frames are never less than
+half a period apart (a cycle that ends late in its period skips the next deadline).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from rakcd.daemon.loop.gatecmds import GateChannel
 from rakcd.daemon.loop.linkio import LinkSide
 from rakcd.daemon.loop.stats import LoopStats
 from rakcd.daemon.loop.supervisor.arm import Run
+from rakcd.daemon.loop.supervisor.closing import CLOSE_TIMEOUT_S
 from rakcd.daemon.loop.supervisor.supervisor import Supervisor
 from rakcd.ipc.channel import Channel, ChannelClosed
 from rakcd.ipc.codes import Cause, State
@@ -49,6 +52,18 @@ SHUTDOWN_GRACE_S = 1.5
 #: a wake-up this late (us) is logged (at most once every STALL_LOG_EVERY_NS): a host stall
 STALL_LOG_US = 10_000.0
 STALL_LOG_EVERY_NS = 5_000_000_000
+
+
+def next_deadline(deadline: int, t_end: int, period: int) -> tuple[int, int]:
+    """The deadline after ``deadline`` for a cycle that ended at ``t_end`` (ns), and how many
+    deadlines were skipped: none when the cycle ended at least half a period before the next
+    deadline, else as many as put the next frame at least half a period after this one
+    (PROTOCOL.md R13: no burst, frames at least half a period apart)."""
+    nxt = deadline + period
+    if t_end <= nxt - period // 2:
+        return nxt, 0
+    missed = (t_end - nxt + period // 2) // period + 1
+    return nxt + missed * period, missed
 
 
 class Loop:
@@ -79,7 +94,7 @@ class Loop:
         self._q_nan = np.full(n_servo, np.nan)
 
     def request_stop(self) -> None:
-        """Stop any motion smoothly, hold the servo and end the loop."""
+        """Stop any motion smoothly, close the session and end the loop."""
         self.stop_flag = True
 
     # ================================================================== the loop
@@ -118,13 +133,16 @@ class Loop:
                     why = "service process ended" if self.service_gone else "daemon stopped"
                     log.info("shutdown requested (%s)", why)
                     sup.begin_shutdown(Cause.SHUTDOWN, why)
-                if (sup.run is None and not sup.braking) or t1 > shutdown_deadline:
+                if t1 > shutdown_deadline and (sup.run is not None or sup.braking):
+                    sup.end_motion()
+                if sup.run is None and not sup.braking:
+                    sup.close_session(t1)  # the goodbye, one frame a period (PROTOCOL.md 6.6)
+                if (sup.session_closed or not link.is_open
+                        or t1 > shutdown_deadline + int((CLOSE_TIMEOUT_S + 0.1) * 1e9)):
                     self._end()
                     return 0
-            deadline += period
-            if t1 >= deadline:
-                missed = (t1 - deadline) // period + 1
-                deadline += missed * period
+            deadline, missed = next_deadline(deadline, t1, period)
+            if missed:
                 stats.deadlines_skipped += missed
             elif sup.state not in (State.MOVING, State.STOPPING, State.HELD):
                 self._maybe_collect(t1, deadline)
@@ -169,9 +187,7 @@ class Loop:
                 self.sup.events.append(reply)
 
     def _end(self) -> None:
-        frame = self.sup.end_shutdown()
-        if frame is not None and self.link.is_open:
-            self.link.send(frame, time.monotonic_ns())
+        self.sup.end_motion()  # a run still under way ends here; no frame goes out after this
         self._publish(time.monotonic_ns())
         self.shm.fields[F["loop_exiting"]] = 1.0
         self._send_events()

@@ -41,6 +41,7 @@ import protocol as P
 from rakcd.daemon.loop.supervisor.arm import ARRIVE_TOLERANCE_RAD, SETTLE_TIMEOUT_NS, Run, fault_name
 from rakcd.daemon.loop.supervisor.braking import brake_step, needs_brake
 from rakcd.daemon.loop.supervisor.checks import FeedbackChecks, setpoint_problem
+from rakcd.daemon.loop.supervisor.closing import SessionClose
 from rakcd.daemon.loop.supervisor.handshake import Handshake, compare_limits, servo_limits
 from rakcd.daemon.loop.supervisor.ramp import RateRamp
 from rakcd.daemon.loop.supervisor.sent import SentRecord
@@ -74,6 +75,7 @@ class Supervisor:
                                      cfg.period_s)
         self.ramp = RateRamp(int(round(cfg.stop_time_s / cfg.period_s)))
         self.stuck = StuckJointPolicy(cfg.absorb_stuck_joint)
+        self.closing = SessionClose()
         self.events: list[Message] = []
         self.drop_request: tuple[str, bool] | None = None  # (why, retry): close the port
         self.estop_pending = False  # the loop sends ESTOP at once, besides the period's frame
@@ -160,6 +162,7 @@ class Supervisor:
     def link_down(self) -> None:
         """The port was closed (by request or lost): forget the link's state."""
         self.handshake.down()
+        self.closing.link_gone()
         self.streaming = False
         self._pending = None
         self._fb_new.clear()
@@ -236,6 +239,13 @@ class Supervisor:
         self._take_feedback(now)
         if self.phase == Phase.DOWN:
             return None, 0.0
+        if self.closing.step is not None:  # the goodbye: one frame a period, then none
+            pending, self._pending = self._pending, None
+            if self.closing.done:
+                return None, 0.0
+            if isinstance(pending, P.Hold):  # the end of a stream that ran out of time
+                return pending, 0.0
+            return self.closing.frame(now, self.servo_status, self.feedback_received), 0.0
         frame: P.Message | None = None
         comp_us = 0.0
         hs = self.handshake
@@ -702,7 +712,8 @@ class Supervisor:
         return {"state": self.state.name}
 
     def begin_shutdown(self, cause: Cause = Cause.SHUTDOWN, detail: str = "daemon stopped") -> None:
-        """Stop any motion smoothly (the loop ends once :attr:`run` is None)."""
+        """Stop any motion smoothly; then :meth:`close_session` (the loop ends once
+        :attr:`session_closed`)."""
         if self.run is not None and self.state in (State.MOVING, State.HELD, State.STOPPING):
             if self.state == State.HELD and self.ramp.at_rest:
                 self._finish_run("stopped", cause, detail=detail)
@@ -710,8 +721,26 @@ class Supervisor:
                 self.ramp.start(0.0, self.cycles, then="stop")
                 self._set_state(State.STOPPING, cause)
 
-    def end_shutdown(self) -> P.Message | None:
-        """The last frame to send before the loop exits (HOLD while streaming)."""
+    def end_motion(self) -> None:
+        """The shutdown's stop ramp ran out of time: end the run and HOLD the servo now."""
+        self._tail_v = None
         if self.run is not None:
             self._finish_run("stopped", Cause.SHUTDOWN, detail="stop timeout at shutdown")
-        return P.Hold() if self.streaming and self.phase == Phase.READY else None
+        self._hold_servo()
+
+    def close_session(self, now: int) -> None:
+        """Begin the goodbye (PROTOCOL.md 6.6): from the next period, HOLD, RESET once at rest,
+        then nothing once the servo is disabled. Call once the motion is at rest."""
+        if self.closing.step is not None:
+            return
+        streaming = self.streaming and self.phase == Phase.READY and self._pending is None
+        self.closing.begin(now, self.servo_status if self.phase >= Phase.JOINTS else 0,
+                           streaming=streaming, enabling=self.phase == Phase.ENABLING,
+                           feedbacks=self.feedback_received)
+        if streaming:
+            self.streaming = False  # the goodbye's HOLD ends the stream
+
+    @property
+    def session_closed(self) -> bool:
+        """The goodbye is done: the servo is disabled (or needed none); send nothing more."""
+        return self.closing.done
