@@ -138,6 +138,7 @@ def test_silent_servo_holds_within_the_miss_limit_plus_one_periods() -> None:
         if isinstance(f, P.Hold):
             break
     assert isinstance(f, P.Hold) and k <= 10 + 1, k
+    assert all(isinstance(b.step(), P.Heartbeat) for _ in range(20))  # R31: HOLD, then HEARTBEATs
     assert b.sup.state == State.FAULT and b.sup.cause == Cause.FEEDBACK_TIMEOUT
     assert "no FEEDBACK" in b.sup.fault["message"] and "miss limit" in b.sup.fault["message"]
     finished = [e for e in b.sup.events if isinstance(e, RunFinished)]
