@@ -32,6 +32,7 @@ from rakcd.daemon.service.handlers.live import DEFAULT_LIVE_JOB
 from rakcd.daemon.service.looplink import LoopLink, loop_settings
 from rakcd.daemon.service.loopview import LoopView
 from rakcd.daemon.service.runs import Runs
+from rakcd.daemon.service.storage import StorageHealth
 from rakcd.daemon.service.store import Store
 from rakcd.io.jobs import load_job
 from rakcd.io.robots import load_robot
@@ -270,7 +271,8 @@ def test_the_pump_dispatches_on_the_event_class(tmp_path: Path, caplog: pytest.L
     cfg = Config(state_dir=str(tmp_path / "state"))
     view = LoopView(Notifier({}))
     store = Store(cfg.state_dir)
-    link = LoopLink(cfg, load_robot("puma562"), 6, view, Runs(cfg, "puma562", 6, store),
+    link = LoopLink(cfg, load_robot("puma562"), 6, view,
+                    Runs(cfg, "puma562", 6, store, StorageHealth(tmp_path)),
                     CheckerPool(1.0), None, None)
     try:
         link._on_message(M.StateChanged(state=State.IDLE, cause=Cause.CONNECTED, fault=None,

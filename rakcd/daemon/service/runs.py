@@ -23,6 +23,7 @@ from rakcd.core.posture import Posture
 from rakcd.daemon.config.load import Config
 from rakcd.daemon.service.store import Store, utc_now
 from rakcd.daemon.service.telemetry import foxglove, mcapfile
+from rakcd.daemon.service.storage import StorageHealth
 from rakcd.daemon.service.telemetry.csvfile import RunFile
 from rakcd.daemon.service.truth import RunTruth
 from rakcd.ipc.codes import Cause, State
@@ -47,8 +48,10 @@ class ActiveRun:
 class Runs:
     """The active runs by serial, their files, and the live view they also feed."""
 
-    def __init__(self, cfg: Config, robot_name: str, n_servo: int, store: Store) -> None:
+    def __init__(self, cfg: Config, robot_name: str, n_servo: int, store: Store,
+                 health: StorageHealth) -> None:
         self._cfg = cfg
+        self._health = health
         self._robot_name = robot_name
         self._n_servo = n_servo
         self._store = store
@@ -84,7 +87,12 @@ class Runs:
                 "outcome": "running", "feedback_mode": cfg.feedback_mode,
                 "period_s": cfg.period_s, "robot": extra.pop("robot", self._robot_name),
                 "columns_doc": "docs/SOCKET.md#telemetry-file", **extra}
-        self._store.write_run_meta(run_id, meta)
+        try:
+            self._store.write_run_meta(run_id, meta)
+        except OSError as exc:
+            self._health.failed("run_record", exc.strerror or str(exc))
+            raise
+        self._health.wrote("run_record")
         truth = RunTruth(posture, self._n_servo, len(diag_names)) \
             if posture is not None and diag_names else None
         f = RunFile(self._store.run_dir(run_id) / "telemetry.csv", self._n_servo, diag_names,
@@ -148,7 +156,15 @@ class Runs:
                             r.failed_truth = width
                     if r.truth is None and r.failed_truth:
                         computed = np.full((len(mine), r.failed_truth), np.nan)
+                    before, mcap_before = r.file.errors, r.file.mcap_errors
                     r.file.append(mine, computed)
+                    health = self._health
+                    if r.file.errors > before:
+                        health.lost_rows(r.file.errors - before, r.file.last_error)
+                    else:
+                        health.wrote("telemetry")
+                    if r.file.mcap_errors > mcap_before:
+                        health.failed("mcap", r.file.mcap_last_error)
 
     def finished(self, ev: RunFinished, shm: SharedBlock | None) -> None:
         """The loop's :class:`RunFinished` event: the rows drained, then the record closed."""
@@ -209,7 +225,12 @@ class Runs:
             log.error("run %s: its telemetry file %s was deleted during the run; its rows "
                       "are lost", r.run_id, r.file.path)
         r.file.close(meta)
+        if r.file.mcap_errors:
+            self._health.failed("mcap", r.file.mcap_last_error)
         try:
             self._store.write_run_meta(r.run_id, meta)
         except OSError as exc:
             log.error("cannot write the record of run %s: %s", r.run_id, exc)
+            self._health.failed("run_record", exc.strerror or str(exc))
+        else:
+            self._health.wrote("run_record")

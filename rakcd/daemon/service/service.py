@@ -10,6 +10,8 @@
   MCAP, the live view);
 - :class:`~.checkerpool.CheckerPool`: the checker process the uploads are checked in;
 - :class:`~.store.Store`: the state directory (jobs, run records);
+- :class:`~.storage.StorageHealth`: whether that directory takes the writes (``status``
+  ``storage``);
 - the command handlers by area (:mod:`.handlers`): jobs, motion, live, runs and telemetry,
   status, metrics; each given the parts it needs. :attr:`Service.commands` is the one table
   of the socket's commands, which the control socket (:mod:`.server`) dispatches through
@@ -22,6 +24,8 @@ watchdog (pinged by the loop) lapses, and ``reset`` starts a new loop.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 from rakcd.daemon.config.load import Config
 from rakcd.daemon.service.checkerpool import CheckerPool
@@ -36,6 +40,7 @@ from rakcd.daemon.service.looplink import LoopLink
 from rakcd.daemon.service.loopview import LoopView
 from rakcd.daemon.service.runs import Runs
 from rakcd.daemon.service.server import Command
+from rakcd.daemon.service.storage import StorageHealth
 from rakcd.daemon.service.store import Store
 from rakcd.daemon.service.telemetry.prometheus import DaemonCollector
 from rakcd.io.robots import load_robot
@@ -53,16 +58,17 @@ class Service:
         self.robot = load_robot(cfg.robot)
         self.n_servo = int(self.robot.servo_joints)
         self.store = Store(cfg.state_dir)
+        self.storage = StorageHealth(Path(cfg.state_dir))
         self.view = LoopView(notifier if notifier is not None else Notifier())
-        self.runs = Runs(cfg, self.robot.name, self.n_servo, self.store)
+        self.runs = Runs(cfg, self.robot.name, self.n_servo, self.store, self.storage)
         self.checker = CheckerPool(cfg.check_timeout_s)
         self.link = LoopLink(cfg, self.robot, self.n_servo, self.view, self.runs, self.checker,
                              gate, loop_nice)
         self.status = StatusCommands(cfg, self.robot.name, self.n_servo, self.link, self.view,
-                                     self.runs, gate)
+                                     self.runs, gate, self.storage)
         self.collector = DaemonCollector(self.link, self.view, self.status, gate)
         jobs = JobCommands(cfg, self.n_servo, self.store, self.view, self.link, self.runs,
-                           self.checker)
+                           self.checker, self.storage)
         motion = MotionCommands(self.robot, self.n_servo, self.view, self.link, self.runs)
         live = LiveCommands(cfg, self.robot, self.store, self.view, self.link, self.runs)
         runs = RunCommands(self.store, self.runs, self.status)

@@ -210,11 +210,17 @@ class Store:
                 "bundle_sha256": bundle_digest(fmt, name, content, files),
                 "files": sorted(files), **meta}
         with self._lock:
-            real_dir(d)
-            atomic_write(d / f"content.{ext}", content.encode())
-            if files:
-                atomic_write(d / "files.json", json.dumps(files, ensure_ascii=False).encode())
-            atomic_write(d / "meta.json", json.dumps(full, indent=1).encode())
+            new = not os.path.lexists(d)
+            try:
+                real_dir(d)
+                atomic_write(d / f"content.{ext}", content.encode())
+                if files:
+                    atomic_write(d / "files.json", json.dumps(files, ensure_ascii=False).encode())
+                atomic_write(d / "meta.json", json.dumps(full, indent=1).encode())
+            except OSError:
+                if new:  # a failed upload leaves nothing behind (a full disk, say)
+                    shutil.rmtree(d, ignore_errors=True)
+                raise
         return full
 
     def list_jobs(self) -> list[dict[str, Any]]:

@@ -33,6 +33,7 @@ from rakcd.daemon.service.handlers.refusals import storage_error
 from rakcd.daemon.service.jobfiles import StoredFiles, check_files_arg
 from rakcd.daemon.service.looplink import LoopLink
 from rakcd.daemon.service.loopview import LoopView
+from rakcd.daemon.service.storage import StorageHealth
 from rakcd.daemon.service.runs import Runs
 from rakcd.daemon.service.store import JobRunning, NoSuchJob, Store, StoreError
 from rakcd.ipc.codes import ErrorCode, RequestError, deg
@@ -47,9 +48,10 @@ class JobCommands:
     """``upload``, ``list``, ``delete_job``, ``start``."""
 
     def __init__(self, cfg: Config, n_servo: int, store: Store, view: LoopView, link: LoopLink,
-                 runs: Runs, checker: CheckerPool) -> None:
+                 runs: Runs, checker: CheckerPool, storage: StorageHealth) -> None:
         self._cfg, self._n_servo, self._store = cfg, n_servo, store
         self._view, self._link, self._runs, self._checker = view, link, runs, checker
+        self._storage = storage
 
     def cmd_upload(self, args: dict[str, Any]) -> dict[str, Any]:
         name = R.request_text(args, "name", MAX_NAME_CHARS, "upload")
@@ -76,7 +78,9 @@ class JobCommands:
                 "duration": res["duration"], "robot": res["robot"], "summary": res["summary"],
                 "checked_from_deg": deg(theta0)}, files=res.get("files"))
         except OSError as exc:
+            self._storage.failed("upload", exc.strerror or str(exc))
             raise storage_error(exc, "store the job") from None
+        self._storage.wrote("upload")
         log.info("job %s (%s) accepted: %.3f s", meta["job_id"], name, res["duration"])
         return {"job_id": meta["job_id"], "name": name, "duration": res["duration"],
                 "summary": res["summary"]}

@@ -16,6 +16,7 @@ from rakcd.daemon.service.handlers.live import live_view
 from rakcd.daemon.service.looplink import LoopLink
 from rakcd.daemon.service.loopview import LoopView
 from rakcd.daemon.service.runs import Runs
+from rakcd.daemon.service.storage import StorageHealth
 from rakcd.ipc.codes import Phase, deg
 from rakcd.ipc.histogram import Histogram
 from rakcd.ipc.shm import F, HIST_NAMES
@@ -25,9 +26,10 @@ class StatusCommands:
     """``status``; :meth:`status` and :meth:`loop_stats` also feed subscribers and metrics."""
 
     def __init__(self, cfg: Config, robot_name: str, n_servo: int, link: LoopLink,
-                 view: LoopView, runs: Runs, gate: GateLink | None) -> None:
+                 view: LoopView, runs: Runs, gate: GateLink | None, storage: StorageHealth) -> None:
         self._cfg, self._robot_name, self._n_servo = cfg, robot_name, n_servo
         self._link, self._view, self._runs, self._gate = link, view, runs, gate
+        self.storage = storage
 
     def cmd_status(self, args: dict[str, Any]) -> dict[str, Any]:
         return self.status()
@@ -97,6 +99,8 @@ class StatusCommands:
             "robot": self._robot_name, "feedback_mode": self._cfg.feedback_mode,
             "cycle": int(f[F["cycles"]]) if f is not None else 0,
         }
+        out["storage"] = self.storage.view()
+        out["warnings"] = self.storage.warnings()
         if with_loop:
             out["loop"] = self.loop_stats()
         gate = self._gate   # stop / hold / estop served apart (gatelink.py)

@@ -179,6 +179,15 @@ class RunFile:
         self._end = len(header)
         self._idx.write(np.asarray([self._end], dtype="<u8").tobytes())
 
+    @property
+    def mcap_errors(self) -> int:
+        """Rows the MCAP beside this file failed to take (0 without one)."""
+        return self.mcap.errors if self.mcap is not None else 0
+
+    @property
+    def mcap_last_error(self) -> str:
+        return self.mcap.last_error if self.mcap is not None else ""
+
     def append(self, rows: np.ndarray, computed: np.ndarray | None = None) -> None:
         """Append ring rows (already filtered to this run) and the service's ``computed``
         columns of them (shape (k, len(computed)), when the file has some); errors are counted,
@@ -207,8 +216,9 @@ class RunFile:
                 self.live.append(vals)
         except (OSError, ValueError, TypeError) as exc:
             self.errors += len(rows)
-            if str(exc) != self.last_error:
-                self.last_error = str(exc)
+            text = getattr(exc, "strerror", None) or str(exc)
+            if text != self.last_error:
+                self.last_error = text
                 log.error("telemetry write to %s failed: %s", self.path, exc)
 
     def close(self, meta: dict[str, Any] | None = None) -> None:

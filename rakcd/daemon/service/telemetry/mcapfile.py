@@ -265,6 +265,7 @@ class McapRun:
         self._log_ch = 0
         self.rows = 0
         self.errors = 0
+        self.last_error = ""  # the OS's words for the first failure
         self.last_ns = self.start_ns
         self._seq = 0
         self._event_ns = self.start_ns  # the latest event (the end is logged after it)
@@ -299,6 +300,7 @@ class McapRun:
 
     def _failed(self, exc: BaseException, n: int) -> None:
         self.errors += n
+        self.last_error = getattr(exc, "strerror", None) or str(exc)
         if self.errors == n:
             log.error("MCAP telemetry %s failed: %s (the CSV goes on)", self.path, exc)
 

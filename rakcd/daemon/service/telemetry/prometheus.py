@@ -173,6 +173,13 @@ class DaemonCollector:
             yield GaugeMetricFamily(f"rakcd_run_err_{kind}_max_radians", f"the current run's "
                                     f"largest orientation/angle row error so far, {what}",
                                     value=math.radians(float(run.get(f"err_{kind}_deg_max") or 0.0)))
+        storage = self._status.storage.view()
+        yield GaugeMetricFamily("rakcd_storage_degraded", "the state directory is not taking "
+                                "some writes (status 'storage')",
+                                value=1.0 if storage["state"] == "degraded" else 0.0)
+        yield CounterMetricFamily("rakcd_telemetry_rows_lost", "telemetry rows the state "
+                                  "directory did not take since the service started",
+                                  value=float(storage["rows_lost"]))
         follow = GaugeMetricFamily("rakcd_run_follow_err_max_radians", "the current run's largest "
                                    "joint following error so far (set-point the FEEDBACK answered "
                                    "minus measured)", labels=["joint"])
