@@ -8,17 +8,21 @@ answer):
 - **slots held**: 12 slow clients (a byte a second of a never-ending request), 3 clients that
   poll ``status``, page telemetry and upload a small job without pause, and the bench's own
   hold all 16 slots, so each probe is served by the over-limit path
-  (``rakcd/daemon/service/overflow.py``).
+  (``rakcd/daemon/service/overflow.py``);
+- **gate killed**: ``--restarts`` times, kill -9 of the gate and at once a probe, timed from
+  the kill: the service serves it while a new gate starts (target 50 ms).
 
-Prints median, p99, p99.9 and max (ms) per phase, against the 100 ms target::
+Prints median, p99, p99.9 and max (ms) per phase, against its target::
 
-    .venv/bin/python bench/bench_stop_latency.py [--probes 300]
+    .venv/bin/python bench/bench_stop_latency.py [--probes 300] [--restarts 20]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
 import socket
 import sys
 import threading
@@ -51,12 +55,47 @@ def probe(path: str) -> float:
     return (time.perf_counter() - t0) * 1000
 
 
-def figures(ms: list[float]) -> str:
+def figures(ms: list[float], target: float = 100.0, base: list[float] | None = None) -> str:
     ys = sorted(ms)
     at = lambda q: ys[min(len(ys) - 1, int(q * len(ys)))]  # noqa: E731
+    ratio = ""
+    if base:
+        b = sorted(base)
+        ratio = f"; median x{at(0.5) / b[len(b) // 2]:.1f} of free"
     return (f"median {at(0.5):7.2f}  p99 {at(0.99):7.2f}  p99.9 {at(0.999):7.2f}  "
-            f"max {ys[-1]:7.2f} ms  ({len(ys)} probes; target 100 ms "
-            f"{'met' if ys[-1] <= 100 else 'NOT met'})")
+            f"max {ys[-1]:7.2f} ms  ({len(ys)} probes; target {target:g} ms "
+            f"{'met' if ys[-1] <= target else 'NOT met'}{ratio})")
+
+
+def gate_pid(rakcd_pid: int) -> int | None:
+    """The pid of rakcd's gate process, or None."""
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+            cmd = (d / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(stat.rsplit(")", 1)[1].split()[1]) == rakcd_pid and b"rakcd.daemon.gate.process" in cmd:
+            return int(d.name)
+    return None
+
+
+def killed_gate_probe(tb: Testbed) -> float:
+    """ms from kill -9 of the gate to the answer of a stop on a new connection; then waits for
+    the new gate."""
+    assert tb.rakcd is not None
+    pid = gate_pid(tb.rakcd.pid)
+    if pid is None:
+        raise RuntimeError("no gate process")
+    t0 = time.perf_counter()
+    os.kill(pid, signal.SIGKILL)
+    probe(tb.socket)
+    ms = (time.perf_counter() - t0) * 1000
+    tb.wait_until(lambda s: s["gate"] is not None and s["gate"]["pid"] not in (None, pid),
+                  timeout=20, what="a new gate")
+    return ms
 
 
 def slow_client(path: str, stop: threading.Event) -> None:
@@ -88,6 +127,7 @@ def main() -> int:
     ap.add_argument("--probes", type=int, default=300)
     ap.add_argument("--service-nice", type=int, default=None,
                     help="the daemon's service_nice setting (default: the daemon's default)")
+    ap.add_argument("--restarts", type=int, default=20, help="gate kills in the last phase")
     ap.add_argument("--no-gate", action="store_true",
                     help="gate: false (the service accepts and serves stop itself): the baseline")
     args = ap.parse_args()
@@ -114,7 +154,10 @@ def main() -> int:
         stop.set()
         for t in threads:
             t.join(5)
-        print("slots held  ", figures(held))
+        print("slots held  ", figures(held, base=free))
+        if not args.no_gate and args.restarts:
+            killed = [killed_gate_probe(tb) for _ in range(args.restarts)]
+            print("gate killed ", figures(killed, target=50.0, base=free))
         loop = tb.status()["loop"]
         print(f"loop lateness over the bench: {loop['lateness_us']}")
         gate = [ln for ln in tb.rakcd_log().splitlines() if "gate running" in ln]

@@ -100,10 +100,34 @@ def test_a_killed_gate_is_started_again_and_requests_are_served(tmp_path: Path) 
             time.sleep(0.1)
         assert new is not None and new != pid, "the gate was not started again"
         assert _ask(tb.socket, b'{"id": 1, "cmd": "stop"}\n')["ok"]
-        st = tb.status()
+        st = tb.wait_until(lambda s: s["gate"]["pid"] == new, timeout=10, what="the new gate")
         assert st["state"] == "IDLE"
-        assert "starting it again" in tb.rakcd_log()
+        assert "the service serves every connection until a new gate is up" in tb.rakcd_log()
         assert st["gate"]["pid"] == new and st["gate"]["restarts"] == 1, st["gate"]
+
+
+@pytest.mark.smoke("the gate killed mid-motion: a stop sent at once is served by the service")
+def test_a_stop_sent_while_the_gate_restarts_is_served_and_stops_the_arm(tmp_path: Path) -> None:
+    """kill -9 of the gate, then at once a stop on a new connection: the service, which took
+    the listener over when the gate's channel closed, answers it and the run stops; the gate
+    comes back (bench/bench_gate_restart.py measures how fast the stop is answered)."""
+    with Testbed(sim_args=[START_ARG], base_dir=tmp_path) as tb:
+        run_id = tb.call("movej", joints_deg=[-15, -20, -5, 0, 50, 0], duration_s=3.0)["run_id"]
+        tb.wait_until(lambda s: s["run"] is not None and s["run"]["t"] > 0.3, what="t > 0.3 s")
+        pid = _gate_pid(tb.rakcd.pid)
+        os.kill(pid, signal.SIGKILL)
+        time.sleep(0.01)                     # the gate is gone; its replacement is starting
+        r = _ask(tb.socket, b'{"id": 7, "cmd": "stop"}\n')
+        assert r == {"id": 7, "ok": True, "result": r["result"]} and r["result"]["state"] in (
+            "STOPPING", "IDLE"), r
+        st = tb.wait_state("IDLE", timeout=10)
+        assert st["cause"] == "STOPPED"
+        runs = {x["run_id"]: x for x in tb.call("runs")["runs"]}
+        assert runs[run_id]["outcome"] == "stopped" and runs[run_id]["cycles"] < 1000  # 3 s: 1500
+        gate = tb.wait_until(lambda s: s["gate"]["pid"] not in (None, pid), timeout=10,
+                             what="a new gate")["gate"]
+        assert gate["restarts"] == 1
+        assert "the service serves every connection until a new gate is up" in tb.rakcd_log()
 
 
 def test_requests_on_a_gate_connection_go_on_to_the_service(tmp_path: Path) -> None:

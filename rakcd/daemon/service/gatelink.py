@@ -8,7 +8,9 @@ over, each with the bytes it had read, for :meth:`ControlServer.adopt` (the mess
 :class:`~rakcd.ipc.messages.HandOver` from the gate, :class:`~rakcd.ipc.messages.LoopChannel`
 to it). A gate that dies is
 started again by :meth:`watch` (main thread, every half second); the listener stays open in
-the service meanwhile, so a connection waits in the backlog rather than being refused.
+the service meanwhile. A gate that dies is noticed at once (its channel closes): the service
+then accepts and serves every connection itself (the server's standby acceptor, stop / hold /
+estop included) until the new gate is up, so no request waits for the restart.
 """
 
 from __future__ import annotations
@@ -43,6 +45,8 @@ class GateLink:
         self._loop_end: socket.socket | None = None  # gate's end of the loop's priority pair
         self._listener: socket.socket | None = None
         self._adopt: Callable[[socket.socket, bytes], None] | None = None
+        self._standby: Callable[[bool], None] | None = None
+        self._restarting = threading.Lock()
         self._thread: threading.Thread | None = None
         self._closing = threading.Event()
         self._lock = threading.Lock()
@@ -78,9 +82,11 @@ class GateLink:
     # ------------------------------------------------------------------ the process
 
     def start(self, listener: socket.socket, adopt: Callable[[socket.socket, bytes], None],
-              avoid_cpu: int | None = None) -> None:
-        """Start the gate on ``listener``; raises OSError/RuntimeError when it cannot."""
-        self._listener, self._adopt = listener, adopt
+              avoid_cpu: int | None = None, standby: Callable[[bool], None] | None = None) -> None:
+        """Start the gate on ``listener``; raises OSError/RuntimeError when it cannot.
+        ``standby(True)``: accept in the service while the gate is down; ``standby(False)``:
+        the gate is back."""
+        self._listener, self._adopt, self._standby = listener, adopt, standby
         try:
             cpus = sorted(os.sched_getaffinity(0))
         except OSError:
@@ -124,21 +130,45 @@ class GateLink:
                  "the service", proc.pid, up.rt)
 
     def watch(self) -> None:
-        """Main thread: start a gate that died again (the listener waited meanwhile)."""
+        """Main thread, every half second: start a gate that died again, if its channel's
+        close did not already (:meth:`_restart`)."""
         p = self.proc
         if p is None or self._closing.is_set() or p.poll() is None:
             return
-        log.error("the gate (pid %d) exited with %s; starting it again", p.pid, p.returncode)
-        with self._lock:
-            if self._chan is not None:
-                self._chan.close()
-            self._chan, self.proc = None, None
-        self.restarts += 1
-        self.served = self.handed = 0
+        self._restart()
+
+    def _restart(self) -> None:
+        """The gate is gone: the service accepts meanwhile, a new gate is started."""
+        if self._closing.is_set() or not self._restarting.acquire(blocking=False):
+            return
         try:
-            self._spawn()
-        except (OSError, RuntimeError) as exc:
-            log.error("cannot start the gate again: %s", exc)
+            p = self.proc
+            if p is None:
+                return
+            if self._standby is not None:
+                self._standby(True)
+            try:
+                p.kill()          # its channel closed: it is dead or dying, never half alive
+            except OSError:
+                pass
+            code = p.wait(5.0)
+            log.error("the gate (pid %d) exited with %s; the service serves every connection "
+                      "until a new gate is up", p.pid, code)
+            with self._lock:
+                if self._chan is not None:
+                    self._chan.close()
+                self._chan, self.proc = None, None
+            self.restarts += 1
+            self.served = self.handed = 0
+            try:
+                self._spawn()
+            except (OSError, RuntimeError) as exc:
+                log.error("cannot start the gate again: %s; the service goes on accepting", exc)
+                return
+            if self._standby is not None:
+                self._standby(False)
+        finally:
+            self._restarting.release()
 
     def status(self) -> dict[str, Any]:
         """For ``status``: the gate's pid, scheduling and counters (docs/SOCKET.md)."""
@@ -165,7 +195,10 @@ class GateLink:
             if not data:
                 for fd in fds:
                     os.close(fd)
-                self._closing.wait(0.1)
+                if chan is self._chan:   # the gate's end closed: it died
+                    self._restart()
+                else:
+                    self._closing.wait(0.1)
                 continue
             msg = pickle.loads(data)      # the gate: this program, a private socket pair
             if isinstance(msg, GateStats):

@@ -20,6 +20,7 @@ import errno
 import json
 import logging
 import os
+import select
 import socket
 import stat
 import threading
@@ -116,6 +117,9 @@ class ControlServer:
         self._subscribers = 0
         self._overflow: Overflow | None = None
         self.gate: GateLink | None = None   # when the gate accepts
+        self._standby = threading.Event()   # the gate is down: accept here until it is back
+        self._standby_thread: threading.Thread | None = None
+        self.standby_accepted = 0
 
     # ------------------------------------------------------------------ socket
 
@@ -163,7 +167,7 @@ class ControlServer:
             assert self._sock is not None
             try:
                 self._sock.setblocking(False)   # the gate's accept must not block
-                gate.start(self._sock, self.adopt, avoid_cpu)
+                gate.start(self._sock, self.adopt, avoid_cpu, standby=self.standby)
                 self.gate = gate
                 return
             except (OSError, RuntimeError) as exc:
@@ -204,6 +208,44 @@ class ControlServer:
                 os.unlink(self.path)
         except OSError:
             pass
+
+    def standby(self, on: bool) -> None:
+        """The gate is gone (``on``) or back: meanwhile this process accepts and serves every
+        connection, stop / hold / estop included (they reach the loop over the service's
+        channel), so no request waits for the gate's restart."""
+        if not on:
+            self._standby.clear()
+            return
+        if self._standby.is_set() or self._closing.is_set():
+            return
+        self._standby.set()
+        t = self._standby_thread
+        if t is None or not t.is_alive():
+            self._standby_thread = threading.Thread(target=self._standby_loop,
+                                                    name="rakcd-standby", daemon=True)
+            self._standby_thread.start()
+
+    def _standby_loop(self) -> None:
+        """Accept while the gate is down (the listener is non-blocking: the new gate may win a
+        connection, which is as good)."""
+        sock = self._sock
+        assert sock is not None
+        while self._standby.is_set() and not self._closing.is_set():
+            try:
+                r, _, _ = select.select([sock], [], [], 0.02)
+                if not r:
+                    continue
+                conn, _ = sock.accept()
+            except (BlockingIOError, InterruptedError):
+                continue
+            except OSError as exc:
+                if self._closing.is_set():
+                    break
+                log.error("cannot accept a client: %s", exc.strerror)
+                time.sleep(0.05)
+                continue
+            self.standby_accepted += 1
+            self.adopt(conn)
 
     def _accept_loop(self) -> None:
         assert self._sock is not None

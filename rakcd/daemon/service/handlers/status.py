@@ -104,7 +104,7 @@ class StatusCommands:
         if with_loop:
             out["loop"] = self.loop_stats()
         gate = self._gate   # stop / hold / estop served apart (gatelink.py)
-        out["gate"] = gate.status() if gate is not None and gate.proc is not None else None
+        out["gate"] = gate.status() if gate is not None and gate.up is not None else None
         return out
 
     def _run(self, f: np.ndarray) -> dict[str, Any] | None:
