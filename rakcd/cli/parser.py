@@ -304,6 +304,8 @@ def _offline_commands(add: AddFn) -> None:
     sp = add("schema", "print the JSON Schema of job files (for editors: docs/JOBS.md)", _SCHEMA_EXAMPLE,
              (), "rakcd.cli.schema:cmd_schema")
     sp.add_argument("--out", metavar="FILE", default=None, help="write it to FILE instead of stdout")
+    sp.add_argument("--requests", action="store_true",
+                    help="the control socket's request lines instead (docs/socket.schema.json)")
 
 
 _JOG_EXAMPLE = """\
@@ -343,4 +345,5 @@ _SCHEMA_EXAMPLE = """\
   ...
   $ rakc schema --out job.schema.json   # what docs/job.schema.json holds
   # Point an editor at it from a job file's first line:
-  # yaml-language-server: $schema=../docs/job.schema.json"""
+  # yaml-language-server: $schema=../docs/job.schema.json
+  $ rakc schema --requests --out socket.schema.json   # the socket's requests (docs/SOCKET.md)"""

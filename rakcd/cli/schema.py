@@ -1,7 +1,9 @@
-"""`rakc schema`: print (or write) the JSON Schema of job files, for editors and other tools.
+"""`rakc schema`: print (or write) the JSON Schema of job files, for editors and other tools;
+with ``--requests``, that of the control socket's request lines.
 
-The schema is generated from the job format's declaration (:mod:`rakcd.core.job.schema`); the
-repository ships it as docs/job.schema.json (tests/unit/test_job_schema.py keeps the two equal).
+The schemas are generated from their declarations (:mod:`rakcd.core.job.schema`,
+:data:`rakcd.daemon.requests.COMMANDS`); the repository ships them as docs/job.schema.json and
+docs/socket.schema.json (tests/unit/test_job_schema.py, tests/unit/test_requests.py keep them equal).
 An editor with the YAML language server completes and checks a job file that starts with
 ``# yaml-language-server: $schema=PATH/job.schema.json`` (docs/JOBS.md).
 """
@@ -13,6 +15,7 @@ import sys
 
 from rakcd.cli.common import ExitCode, LocalError
 from rakcd.core.job.schema import json_schema
+from rakcd.daemon.requests import schema_text as requests_schema_text
 
 
 def schema_text() -> str:
@@ -21,7 +24,7 @@ def schema_text() -> str:
 
 
 def cmd_schema(args: argparse.Namespace) -> int:
-    text = schema_text()
+    text = requests_schema_text() if args.requests else schema_text()
     if args.out:
         try:
             with open(args.out, "w", encoding="utf-8") as f:

@@ -149,8 +149,14 @@ def test_an_id_that_cannot_be_echoed_is_answered_with_id_null(ip: InProcess, raw
     (b"", "empty request line"), (b"   \t", "empty request line"),
     (b'{"id": 1, "cmd": "status", "cmd": "movej"}', "'cmd' given twice"),
     (b'{"id": 1, "cmd": "live_start", "jobid": "X"}', "live_start does not take 'jobid'"),
-    (b'{"id": 1, "cmd": "live_start", "job_id": null}', "'job_id' must be a job's id"),
+    (b'{"id": 1, "cmd": "live_start", "job_id": null}', "live_start 'job_id' is null"),
     (b'{"id": 1, "cmd": "stop", "now": true}', "stop does not take 'now'"),
+    (b'{"id": 1, "cmd": "start", "job_id": null}', "start 'job_id' is null"),
+    (b'{"id": 1, "cmd": "start"}', "start needs 'job_id'"),
+    (b'{"id": 1, "cmd": "movej", "joints_deg": "0,0,0", "duration_s": 1}', "movej 'joints_deg' must be a list"),
+    (b'{"id": 1, "cmd": "telemetry", "run_id": "r", "limit": 1.5}', "telemetry 'limit' must be an integer"),
+    (b'{"id": 1, "cmd": "live_cmd", "joints_deg_s": [0], "linear_mm_s": [0, 0, 0]}',
+     "live_cmd takes exactly one of"),
 ])
 def test_nothing_is_guessed(ip: InProcess, raw: bytes, says: str) -> None:
     """An empty line, a duplicate key, an unknown field, a null for a value: BAD_REQUEST naming it."""
@@ -160,8 +166,8 @@ def test_nothing_is_guessed(ip: InProcess, raw: bytes, says: str) -> None:
 
 
 def test_every_command_declares_its_fields(ip: InProcess) -> None:
-    from rakcd.daemon.requests import REQUEST_FIELDS
-    assert set(REQUEST_FIELDS) == set(ip.svc.commands) | {"subscribe"}
+    from rakcd.daemon.requests import COMMANDS
+    assert set(COMMANDS) == set(ip.svc.commands) | {"subscribe"}
 
 
 # ----------------------------------------------------------------------------- no servo yet

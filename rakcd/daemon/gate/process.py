@@ -189,11 +189,7 @@ class Gate:
                 self._hand_off(c)
             return
         line = bytes(c.buf[:nl]).strip()
-        if not line:                       # blank lines are skipped, as the service does
-            del c.buf[:nl + 1]
-            self._decide(c)
-            return
-        got = classify(line)
+        got = classify(line)               # a blank line too goes to the service, which answers it
         if got is None or self.loop is None:
             self._hand_off(c)
             return

@@ -34,7 +34,7 @@ from rakcd.daemon.service.gatelink import GateLink
 from rakcd.daemon.service.overflow import Overflow
 from rakcd.errors import RakcdError
 from rakcd.ipc.codes import ErrorCode, RequestError
-from rakcd.daemon.requests import MAX_ID_CHARS, check_fields, parse_request, valid_id
+from rakcd.daemon.requests import MAX_ID_CHARS, check_request, parse_request, valid_id
 
 log = logging.getLogger("rakcd.server")
 
@@ -419,7 +419,7 @@ class ControlServer:
             cmd = req.get("cmd")
             if not isinstance(cmd, str):
                 raise RequestError(ErrorCode.BAD_REQUEST, "request has no 'cmd' string")
-            check_fields(cmd, req)
+            check_request(cmd, req)
             if cmd == "subscribe":
                 every = req.get("every", 25)
                 if isinstance(every, bool) or not isinstance(every, int) or not \

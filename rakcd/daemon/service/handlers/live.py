@@ -79,10 +79,7 @@ class LiveCommands:
         """Start live mode from the arm's joints: a run of kind ``live`` (telemetry recorded)."""
         self._view.require_idle("start live mode")
         theta0 = self._link.need_ready("start live mode")
-        job_id = args.get("job_id")
-        if "job_id" in args and not isinstance(job_id, str):
-            raise RequestError(ErrorCode.BAD_REQUEST, "live_start 'job_id' must be a job's id (a "
-                               "string, see 'list'); leave it out for the default tool posture")
+        job_id = args.get("job_id")   # a string when given (the request's schema)
         job = self._live_job(job_id)
         posture = job.posture()
         kinds = [type(t).__name__ for t in posture.tasks]
@@ -180,14 +177,7 @@ class LiveCommands:
         return {"seq": seq, **live_view(f)}
 
     def _live_values(self, args: dict[str, Any]) -> tuple[Mode, tuple[float, ...]]:
-        what = "live_cmd"
-        modes = [m for m, keys in (("joints_deg_s", ("joints_deg_s",)),
-                                   ("linear_mm_s / angular_deg_s", ("linear_mm_s", "angular_deg_s")),
-                                   ("position_mm + rotvec_deg", ("position_mm", "rotvec_deg")))
-                 if any(k in args for k in keys)]
-        if len(modes) > 1:
-            raise RequestError(ErrorCode.BAD_REQUEST, f"live_cmd takes exactly one of joint "
-                               f"velocities, a twist or a pose target; got {' and '.join(modes)}")
+        what = "live_cmd"   # one mode at most: the request's schema holds it (rakcd.daemon.requests)
         if "joints_deg_s" in args:
             n = int(self._robot.n)
             v = R.request_numbers(args, "joints_deg_s", n, -MAX_JOINT_RATE_DEG_S,
