@@ -6,6 +6,11 @@ user, on a private socket pair; nothing from a client is ever unpickled); the re
 dispatches on their class. A file descriptor can travel with a message (``SCM_RIGHTS``): a
 compiled job's trajectory samples go that way.
 
+Unpickling never imports (:class:`NoImportUnpickler`): a message may only name classes and
+functions of modules the receiver has already loaded, so the real-time loop cannot be made to
+import a module (and run its top level) by what it receives. Each end reads into one buffer
+allocated at its start (``recvmsg_into``): receiving allocates nothing the size of a message.
+
 The loop's end never blocks: :meth:`Channel.poll` returns what has arrived, :meth:`Channel.send`
 queues what the socket cannot take now (bounded; beyond it messages are dropped and counted)
 and :meth:`Channel.flush` retries each cycle.
@@ -13,10 +18,14 @@ and :meth:`Channel.flush` retries each cycle.
 
 from __future__ import annotations
 
+import array
 import collections
+import io
 import os
 import pickle
 import socket
+import sys
+
 from rakcd.errors import RakcdError
 from rakcd.ipc.messages import Message
 
@@ -24,6 +33,28 @@ from rakcd.ipc.messages import Message
 MAX_MESSAGE = 1 << 20
 #: messages the loop keeps when the service does not read (then drops, counting)
 OUTBOX = 4096
+#: descriptors one message may carry
+MAX_FDS = 4
+_ANC_BYTES = socket.CMSG_SPACE(MAX_FDS * array.array("i").itemsize)
+
+
+class NoImportUnpickler(pickle.Unpickler):
+    """An unpickler that resolves names only in modules already imported: it never imports."""
+
+    def find_class(self, module: str, name: str) -> object:
+        mod = sys.modules.get(module)
+        if mod is None:
+            raise pickle.UnpicklingError(f"the message names {module}.{name}, and {module} is "
+                                         f"not loaded here (unpickling never imports)")
+        obj: object = mod
+        for part in name.split("."):
+            obj = getattr(obj, part)
+        return obj
+
+
+def loads(data: bytes | memoryview) -> object:
+    """A message's object from its pickled bytes, never importing (:class:`NoImportUnpickler`)."""
+    return NoImportUnpickler(io.BytesIO(data)).load()
 
 
 class ChannelClosed(RakcdError):
@@ -48,6 +79,8 @@ class Channel:
         self._out: collections.deque[tuple[bytes, list[int]]] = collections.deque()
         self.dropped = 0
         self.closed = False
+        self._buf = bytearray(MAX_MESSAGE)   # every message is read into this one buffer
+        self._view = memoryview(self._buf)
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -111,20 +144,24 @@ class Channel:
         (non-blocking end). Raises :class:`ChannelClosed` at EOF. The message is what the other
         end sent: the receiver checks its class."""
         try:
-            data, fds, _flags, _addr = socket.recv_fds(self.sock, MAX_MESSAGE, 4)
+            n, anc, _flags, _addr = self.sock.recvmsg_into([self._buf], _ANC_BYTES)
         except BlockingIOError:
             return None
         except (ConnectionResetError, OSError) as exc:
-            if isinstance(exc, BlockingIOError):
-                return None
             self.closed = True
             raise ChannelClosed(str(exc)) from None
-        if not data:
+        fds: list[int] = []
+        for level, kind, data in anc:
+            if level == socket.SOL_SOCKET and kind == socket.SCM_RIGHTS:
+                got = array.array("i")
+                got.frombytes(data[:len(data) - len(data) % got.itemsize])
+                fds.extend(got)
+        if not n:
             self.closed = True
             for fd in fds:
                 os.close(fd)
             raise ChannelClosed("the other process closed the channel")
-        return pickle.loads(data), list(fds)
+        return loads(self._view[:n]), fds
 
     def poll(self, most: int = 8) -> list[tuple[object, list[int]]]:
         """Up to ``most`` waiting messages without blocking (the loop's end)."""

@@ -42,6 +42,7 @@ import sys
 import time
 from typing import Any
 
+from rakcd.ipc.channel import loads
 from rakcd.ipc.codes import PRIORITY_COMMANDS, RequestError
 from rakcd.daemon.requests import parse_request, valid_id
 from rakcd.ipc.messages import (PRIORITY_REQUESTS, GateStats, GateUp, HandOver, LoopChannel, Message,
@@ -93,13 +94,15 @@ def response(rid: Any, reply: Reply) -> bytes:
 class _Conn:
     """A connection the gate holds: bytes read so far, when to hand it off, a pending ask."""
 
-    __slots__ = ("sock", "buf", "since", "ask")
+    __slots__ = ("sock", "buf", "since", "ask", "out", "out_since")
 
     def __init__(self, sock: socket.socket, now: float) -> None:
         self.sock = sock
         self.buf = bytearray()
         self.since = now                 # start of the wait for a complete line
         self.ask: tuple[int, Any, bytes, float] | None = None  # (gate id, client id, line, t)
+        self.out = b""                   # an answer the client's socket has not taken yet
+        self.out_since = 0.0
 
 
 class Gate:
@@ -126,7 +129,7 @@ class Gate:
             if now - said_at >= STATS_S and (self.served, self.handed) != said:
                 said, said_at = (self.served, self.handed), now
                 self._tell(GateStats(served=self.served, handed=self.handed))
-            for key, _ in self.sel.select(self._timeout()):
+            for key, mask in self.sel.select(self._timeout()):
                 what = key.data
                 if what == "listen":
                     self._accept()
@@ -135,6 +138,8 @@ class Gate:
                         return
                 elif what == "loop":
                     self._from_loop()
+                elif mask & selectors.EVENT_WRITE:
+                    self._writable(what)
                 else:
                     self._readable(what)
             self._expire(time.monotonic())
@@ -149,8 +154,8 @@ class Gate:
         if not self.conns:
             return STATS_S
         now = time.monotonic()
-        nxt = min((c.ask[3] + LOOP_REPLY_S) if c.ask else (c.since + HANDOFF_S)
-                  for c in self.conns.values())
+        nxt = min((c.ask[3] + LOOP_REPLY_S) if c.ask else (c.out_since + LOOP_REPLY_S)
+                  if c.out else (c.since + HANDOFF_S) for c in self.conns.values())
         return max(0.0, min(STATS_S, nxt - now))
 
     def _accept(self) -> None:
@@ -178,7 +183,7 @@ class Gate:
             self._close(c)
             return
         c.buf += chunk
-        if c.ask is None:
+        if c.ask is None and not c.out:
             self._decide(c)
 
     def _decide(self, c: _Conn) -> None:
@@ -215,7 +220,7 @@ class Gate:
         if not data:
             self._loop_gone()
             return
-        reply = pickle.loads(data)        # the loop: this program, a private socket pair
+        reply = loads(data)               # the loop: this program, a private socket pair
         if not isinstance(reply, Reply):
             return
         c = self.asks.pop(reply.id, None)
@@ -223,14 +228,24 @@ class Gate:
             return
         rid = c.ask[1]
         c.ask = None
+        c.out, c.out_since = response(rid, reply), time.monotonic()
+        self._writable(c)
+
+    def _writable(self, c: _Conn) -> None:
+        """Write what the client's socket takes of its answer, never waiting: the rest when it
+        is writable again (a client that takes none of it for LOOP_REPLY_S is closed)."""
         try:
-            c.sock.setblocking(True)
-            c.sock.settimeout(2.0)
-            c.sock.sendall(response(rid, reply))
-            c.sock.setblocking(False)
+            n = c.sock.send(c.out)
+        except (BlockingIOError, InterruptedError):
+            n = 0
         except OSError:
             self._close(c)
             return
+        c.out = c.out[n:]
+        if c.out:
+            self.sel.modify(c.sock, selectors.EVENT_READ | selectors.EVENT_WRITE, c)
+            return
+        self.sel.modify(c.sock, selectors.EVENT_READ, c)
         self.served += 1
         c.since = time.monotonic()
         self._decide(c)
@@ -246,7 +261,7 @@ class Gate:
             return False
         if not data:
             return False
-        msg = pickle.loads(data)
+        msg = loads(data)
         if isinstance(msg, LoopChannel) and fds:
             self._loop_gone()
             self.loop = socket.socket(fileno=fds[0])
@@ -279,7 +294,10 @@ class Gate:
 
     def _expire(self, now: float) -> None:
         for c in list(self.conns.values()):
-            if c.ask is not None:
+            if c.out:
+                if now - c.out_since > LOOP_REPLY_S:
+                    self._close(c)        # it does not read its answers
+            elif c.ask is not None:
                 if now - c.ask[3] > LOOP_REPLY_S:
                     self._give_back(c)
             elif now - c.since > HANDOFF_S:

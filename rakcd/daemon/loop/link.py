@@ -46,6 +46,8 @@ class SerialLink:
         self._ser: serial.SerialBase | None = None
         self._fd: int | None = None
         self._pending = b""
+        self._rbuf = bytearray(READ_CHUNK)
+        self._rview = memoryview(self._rbuf)
         self._poll: select.poll | None = None
         self.bytes_in = 0
         self.bytes_out = 0
@@ -95,24 +97,25 @@ class SerialLink:
             raise LinkLost(f"{self.port} is not open")
         if self._fd is not None:
             chunks = []
+            buf, view = self._rbuf, self._rview   # read into one buffer: no 64 KiB a call
             while True:
                 try:
-                    b = os.read(self._fd, READ_CHUNK)
+                    n = os.readv(self._fd, (buf,))
                 except BlockingIOError:
                     break
                 except InterruptedError:
                     continue
                 except OSError as exc:
                     raise LinkLost(f"{self.port}: read failed: {exc.strerror}") from None
-                if not b:
+                if not n:
                     # With VMIN=0 a tty returns b"" when empty; only a hangup is fatal.
                     if not chunks and self._hung_up():
                         raise LinkLost(f"{self.port}: the other end closed the line")
                     break
-                chunks.append(b)
-                if len(b) < READ_CHUNK:
+                chunks.append(bytes(view[:n]))
+                if n < READ_CHUNK:
                     break
-            data = b"".join(chunks)
+            data = chunks[0] if len(chunks) == 1 else b"".join(chunks)
         else:
             try:
                 data = self._ser.read(READ_CHUNK)

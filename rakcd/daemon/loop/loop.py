@@ -92,6 +92,7 @@ class Loop:
         self._last_collect_ns = 0
         self._stall_logged_ns = -STALL_LOG_EVERY_NS
         self._q_nan = np.full(n_servo, np.nan)
+        self._pid = os.getpid()   # for the status block (a system call per cycle otherwise)
 
     def request_stop(self) -> None:
         """Stop any motion smoothly, close the session and end the loop."""
@@ -241,7 +242,7 @@ class Loop:
         run = sup.run
         live = run.motion.status_fields() if run is not None and run.kind == "live" else NO_LIVE_FIELDS
         f[:len(F)] = (
-            os.getpid(), int(sup.state), int(sup.cause), int(sup.phase), sup.cycles, now,
+            self._pid, int(sup.state), int(sup.cause), int(sup.phase), sup.cycles, now,
             0.0, sup.servo_status, link.losses, link.frames_sent, sup.feedback_received,
             sup.missed_feedback, link.decode_errors, sup.servo_bad_frames, sup.servo_missed,
             st.over_05, st.over_1, st.deadlines_skipped, st.gc_collections,

@@ -25,7 +25,7 @@ import sys
 import threading
 from typing import Any, Callable
 
-from rakcd.ipc.channel import pair
+from rakcd.ipc.channel import loads, pair
 from rakcd.ipc.messages import GateStats, GateUp, HandOver, LoopChannel
 
 log = logging.getLogger("rakcd.gate")
@@ -116,7 +116,7 @@ class GateLink:
             theirs.close()
         r, _, _ = select.select([ours], [], [], GATE_START_TIMEOUT_S)
         data = ours.recv(1 << 16) if r else b""
-        up = pickle.loads(data) if data else None  # the gate: this program, a private socket pair
+        up = loads(data) if data else None  # the gate: this program, a private socket pair
         if not isinstance(up, GateUp):
             proc.kill()
             proc.wait(5)
@@ -200,7 +200,7 @@ class GateLink:
                 else:
                     self._closing.wait(0.1)
                 continue
-            msg = pickle.loads(data)      # the gate: this program, a private socket pair
+            msg = loads(data)             # the gate: this program, a private socket pair
             if isinstance(msg, GateStats):
                 self.served, self.handed = msg.served, msg.handed
             if isinstance(msg, HandOver) and fds:
