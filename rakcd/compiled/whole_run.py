@@ -1,15 +1,17 @@
 """``rakc sim``'s fast path: the whole run, full diagnostics included, in one compiled call.
 
-The controller's cycle is sequential, so the run is one compiled loop
-(:func:`rakcd.compiled.whole_run_kernel.run_periodic`) over the compiled backend's own kernels
-(:func:`rakcd.compiled.kernels.cycle`, :func:`~rakcd.compiled.kernels.update`), with the full diagnostics of
-every cycle — ||H|| = ||I - J G-hat||_2 (eq 10), det J, lambda_max(K) and the bound q/k of eqs
-20/30 — computed in the same loop. (Batched numpy SVDs and eigenvalues over the whole run were
-tried first: 1.5 us per small matrix, 7 ms of a Case A run, more than the run itself.)
+The controller's cycle is sequential, so the run is one C loop (``run_periodic`` of
+:mod:`rakcd.compiled._kernels`) over the same kernels the loop's cycle calls (``cycle``,
+``update``, ``jacobian``), with the full diagnostics of every cycle — ||H|| = ||I - J G-hat||_2
+(eq 10), det J, lambda_max(K) and the bound q/k of eqs 20/30 — computed in the same loop from small
+symmetric eigenvalue problems (cyclic Jacobi, warm-started from the previous cycle's eigenvectors:
+consecutive matrices differ little, so one or two sweeps converge). (Batched numpy SVDs and
+eigenvalues over the whole run were tried first: 1.5 us per small matrix, 7 ms of a Case A run,
+more than the run itself.)
 
 Applies to the periodic schedule with X from Theta_i (the paper's scheme) on a posture the
 compiled backend runs (:func:`rakcd.compiled.backend.make_plan`); anything else (baseline, event
-trigger, a plant model, rotation-vector rows, numba missing) returns None and ``rakc sim``
+trigger, a plant model, rotation-vector rows, the extension not built) returns None and ``rakc sim``
 steps the numpy reference as before. The two agree to 1e-9 relative (tests/unit/test_core_simulate.py).
 """
 
@@ -21,7 +23,6 @@ import numpy as np
 
 from rakcd.compiled import backend
 from rakcd.compiled.codes import UPDATE_MANIPULABILITY, UPDATE_NONE
-from rakcd.compiled.jitlock import first_call
 
 
 def fast_applicable(job) -> bool:
@@ -35,33 +36,18 @@ def run_fast(run, steps: int) -> tuple[dict[str, np.ndarray], int, bool, float] 
     """Run ``steps`` cycles of ``run`` (a fresh :class:`rakcd.core.motion.runs.JobRun`) compiled; returns the
     telemetry (the arrays :func:`rakcd.offline.simulate.simulate` records, SI), the number of pseudoinverse
     updates, whether the run stopped on a non-finite value, and the run's wall time (s: X_d for
-    the whole run, the compiled loop and its diagnostics; not the one-off load of the compiled code
-    by the process's first call, done before with a run of 0 cycles); None when the fast path does
-    not apply (the caller then steps the numpy reference)."""
-    plan = backend.make_plan(run.posture, run.controller.criterion, trial=False)
+    the whole run, the compiled loop and its diagnostics); None when the fast path does not apply
+    (the caller then steps the numpy reference)."""
+    plan = backend.make_plan(run.posture, run.controller.criterion)
     if plan is None:
         return None
-    if not _LOADED:
-        from rakcd.compiled import whole_run_kernel as simkernel   # the 'compiled' extra: numba
-        try:
-            # loads the cached machine code (or compiles it, one process at a time: rakcd/compiled/jitlock.py)
-            with first_call(simkernel.run_periodic, "sim", [simkernel.__file__, backend.kernels().__file__,
-                                                            backend.__file__]):
-                _run(run, plan, 0)
-        except Exception:  # noqa: BLE001 - the JIT failed here (LLVM, cache, memory): numpy instead
-            return None
-        _LOADED.append(True)
     t0 = time.perf_counter()
     out = _run(run, plan, steps)
     return None if out is None else (*out, time.perf_counter() - t0)
 
 
-_LOADED: list[bool] = []
-
-
 def _run(run, plan, steps: int) -> tuple[dict[str, np.ndarray], int, bool] | None:
-    from rakcd.compiled.whole_run_kernel import run_periodic   # the 'compiled' extra: numba
-
+    run_periodic = backend.kernels().run_periodic
     p = run.controller.p
     ctrl = run.controller
     period = run.period

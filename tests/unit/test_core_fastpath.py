@@ -1,6 +1,6 @@
-"""The compiled cycle (rakcd.compiled.backend) computes the same set-points as the reference numpy step."""
+"""The compiled cycle (the C kernels of rakcd.compiled._kernels, through rakcd.compiled.backend)
+computes the same set-points as the reference numpy step."""
 
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -8,27 +8,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rakcd.compiled.backend import have_numba
-
-HAVE_NUMBA = have_numba()
 from rakcd.core.job.parse import parse_job
 from rakcd.io.jobs import load_job
 from rakcd.core.motion.runs import JobRun
 
 EX = Path(__file__).resolve().parents[2] / "examples"
-pytestmark = pytest.mark.numba_cache     # compiles the numba kernels on a cold cache (tests/support/schedule.py)
-
-
-def _needs_compiled() -> None:
-    """The compiled path's tests need numba: the 'compiled' extra."""
-    pytest.importorskip("numba", reason="needs the 'compiled' extra: pip install 'rakcd[compiled]'")
 
 
 @pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.full_only(
     "Example 2's longer whole run; make test keeps Case A and Case B (both T_J)")) if n == "ex2_spiral_circle.yaml" else n
     for n in sorted(p.name for p in EX.glob("ex*.yaml"))])
 def test_fast_path_equals_reference_over_whole_runs(name):
-    _needs_compiled()
     job = load_job(EX / name)
     fast, ref = JobRun(job, diagnostics="basic"), JobRun(job, diagnostics="full")
     assert fast.controller._plan is not None and ref.controller._plan is None
@@ -54,7 +44,6 @@ def test_fast_path_with_time_scaling_and_baseline():
 
 
 def test_minimal_motion_and_dh_robot_use_the_fast_path():
-    _needs_compiled()
     text = """
 robot: iiwa14
 start_deg: [10, 30, 0, -60, 0, 45, 0]
@@ -71,36 +60,55 @@ trajectory: [{type: cycloidal, rows: [x, y, z], by: [50, -30, 20], duration_s: 1
     assert np.max(np.abs(ref.controller.e_prev)) < 1e-3
 
 
-def test_no_jit_switch_uses_the_reference_path():
-    code = "from rakcd.compiled.backend import have_numba; print(have_numba())"
-    out = subprocess.run([sys.executable, "-c", code], env={**os.environ, "RAKCD_NO_JIT": "1"},
-                         capture_output=True, text=True, timeout=60)
-    assert out.stdout.strip() == "False", out.stderr
+def test_the_compiled_path_is_the_c_extension_built_at_install():
+    """The install built the extension: the default backend runs it, nothing compiled at run time."""
+    from rakcd.compiled import _kernels, backend
+    assert backend.available() and backend.unavailable() == ""
+    assert backend.kernels() is _kernels and _kernels.__file__.endswith(".so")
+    assert "numba" not in sys.modules and "llvmlite" not in sys.modules
 
 
-def test_denied_executable_memory_falls_back_to_the_reference_path():
-    """Under systemd's MemoryDenyWriteExecute (here: prctl PR_SET_MDWE) numba cannot JIT; a run must
-    still work, on the numpy path, instead of failing at its first step."""
+def test_a_missing_extension_falls_back_to_the_reference_path_and_says_why():
     code = r'''
-import ctypes, sys
-libc = ctypes.CDLL(None, use_errno=True)
-if libc.prctl(65, 1, 0, 0, 0) != 0:          # PR_SET_MDWE, PR_MDWE_REFUSE_EXEC_GAIN
-    print("NO_MDWE"); sys.exit(0)
-from rakcd.compiled import backend as fastpath
+import sys
+sys.modules["rakcd.compiled._kernels"] = None        # as if the install had no C compiler
+from rakcd.compiled import backend
 from rakcd.io.jobs import load_job
 from rakcd.core.motion.runs import JobRun
 run = JobRun(load_job(sys.argv[1]), diagnostics="basic")
 for _ in range(100):
     run.step()
-print(fastpath.have_numba(), run.controller._plan is None, repr(fastpath.jit_unavailable()))
+print(backend.available(), run.controller._plan is None, repr(backend.unavailable()))
+'''
+    out = subprocess.run([sys.executable, "-c", code, str(EX / "ex1_case_a_100ms.yaml")],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    have, fallback, why = out.stdout.split(maxsplit=2)
+    assert have == "False" and fallback == "True" and "not built" in why and "C compiler" in why
+
+
+def test_denied_executable_memory_keeps_the_compiled_path():
+    """Under systemd's MemoryDenyWriteExecute (here: prctl PR_SET_MDWE) the C kernels still run: they
+    are loaded like any shared library, no memory is made executable at run time."""
+    code = r'''
+import ctypes, sys
+libc = ctypes.CDLL(None, use_errno=True)
+if libc.prctl(65, 1, 0, 0, 0) != 0:          # PR_SET_MDWE, PR_MDWE_REFUSE_EXEC_GAIN
+    print("NO_MDWE"); sys.exit(0)
+from rakcd.compiled import backend
+from rakcd.io.jobs import load_job
+from rakcd.core.motion.runs import JobRun
+run = JobRun(load_job(sys.argv[1]), diagnostics="basic")
+for _ in range(100):
+    run.step()
+print(backend.available(), run.controller._plan is not None)
 '''
     out = subprocess.run([sys.executable, "-c", code, str(EX / "ex1_case_a_100ms.yaml")],
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     if out.stdout.strip() == "NO_MDWE":
         pytest.skip("this kernel has no PR_SET_MDWE (Linux < 6.3)")
-    have, fallback, why = out.stdout.split(maxsplit=2)
-    assert have == "False" and fallback == "True" and "executable memory" in why
+    assert out.stdout.split() == ["True", "True"]
 
 
 def _update_pair(job, q, damping="manipulability"):
@@ -147,7 +155,6 @@ def test_compiled_update_geometric_orientation_jacobian():
 
 def test_update_cycles_stay_compiled():
     """No numpy Jacobian or solve on an update cycle of the compiled backend: the update is one kernel call."""
-    _needs_compiled()
     job = load_job(EX / "ex1_case_a_100ms.yaml")
     run = JobRun(job, diagnostics="basic")
     c = run.controller
@@ -162,7 +169,6 @@ def test_update_cycles_stay_compiled():
 @pytest.mark.parametrize("mode", ["periodic", "event"])
 def test_explicit_backends_agree(mode):
     """backend: numpy and backend: compiled give the same set-points, inversion for inversion."""
-    _needs_compiled()
     from dataclasses import replace
     base = load_job(EX / "ex1_case_a_100ms.yaml")
     p = replace(base.params, jacobian_update=mode)

@@ -100,11 +100,11 @@ class AdaptiveController:
         self.c2 = 0.5 * params.alpha * dt / (1.0 + 0.5 * params.sigma * dt)
         self.x0 = posture.x(theta0)
         # compiled fast path of the per-cycle work (same equations), unless full diagnostics or numpy
-        # are asked for; the JIT probe (numba's import) runs only when a plan is asked for
+        # are asked for
         use_plan = params.backend == "compiled" or (params.backend == "auto" and params.diagnostics != "full")
         self._plan = backend.make_plan(posture, self.criterion) if use_plan else None
         if params.backend == "compiled" and self._plan is None:
-            why = backend.jit_unavailable()
+            why = backend.unavailable()
             raise ControllerError("backend compiled is not available for this posture or host"
                                   f"{': ' + why if why else ''}")
         self.inversions = 0
@@ -187,7 +187,7 @@ class AdaptiveController:
         self.w, self.beta = w, beta
 
     def _inverse_compiled(self) -> tuple[np.ndarray, np.ndarray, float, float]:
-        """J-hat, G-hat, w, beta at Theta_i in one compiled call (:func:`rakcd.compiled.kernels.update`)."""
+        """J-hat, G-hat, w, beta at Theta_i in one compiled call (``update`` of :mod:`rakcd.compiled._kernels`)."""
         update = backend.kernels().update
         p, pl = self.p, self._plan
         if p.baseline or p.damping == "singular_value":
