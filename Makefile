@@ -4,13 +4,27 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: test test-full durations demo bench soak socat clean
+.PHONY: test test-full durations demo bench soak socat cc clean
 
-$(STAMP): pyproject.toml
+# the editable install builds the C kernels in place (setup.py: rakcd/compiled/_kernels*.so), with gcc
+$(STAMP): pyproject.toml setup.py rakcd/compiled/_kernels.c | cc
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -c 'import rakcd.compiled._kernels'
 	touch $(STAMP)
+
+# the C compiler and CPython's headers the install builds the kernels with (gcc; python3-dev where
+# this Python has no headers of its own)
+cc:
+	@missing=""; \
+	command -v gcc >/dev/null 2>&1 || missing="$$missing gcc"; \
+	inc=$$($(PYTHON) -c 'import sysconfig; print(sysconfig.get_paths()["include"])'); \
+	test -f "$$inc/Python.h" || missing="$$missing python3-dev"; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing$$missing (apt-get)"; \
+	  (apt-get update -qq || true) && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; \
+	fi
 
 # system tools the tests use: socat (pty pairs, TCP bridge), systemd-analyze (unit checks), setpriv
 socat:
@@ -27,7 +41,7 @@ socat:
 # every test in tests/unit and the e2e tests marked smoke, less those marked full_only (FAST_TIER; about
 # 2 minutes on 2 cores); `make test-full` runs every test, serially. make test runs two groups of tests
 # at a time (pytest-xdist): a file is a group (its shared bench, tests/support/sharedbench.py, serves all
-# its tests), the files marked numba_cache one group; the longest first, by tests/support/durations.txt
+# its tests); the longest first, by tests/support/durations.txt
 # (`make durations` measures them again; tests/support/schedule.py). A failure during a 20 ms watchdog
 # fault of this VM's host stalls runs up to three times more (tests/support/hoststall.py; not pytest-rerunfailures,
 # whose xdist status socket cost ~40 ms a test). Bytecode is cached for the test run (this machine sets
@@ -59,4 +73,4 @@ soak: $(STAMP) socat
 	$(PY) bench/soak.py --minutes 10
 
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) build *.egg-info rakcd/compiled/_kernels*.so

@@ -3,7 +3,7 @@
 Plugins of tests/support: ``hoststall`` (a failure during one of this VM's 20 ms watchdog
 faults runs again: ``--host-stall-reruns``), ``tiers`` (the folders and markers that make
 ``make test`` and ``make test-full``: tests/README.md) and ``schedule`` (the xdist groups and
-their order: ``numba_cache``, tests/support/durations.txt).
+their order: tests/support/durations.txt).
 
 ``no_process_left_behind`` (autouse, session scope): every process the tests start (rakcd's
 service and loop, its checker and multiprocessing's resource tracker, sim-puma, socat...)

@@ -10,7 +10,8 @@ theta = pi, where the appendix formulas lose digits. :func:`rotation_error` (log
 :func:`left_jacobian` serve the rotation-vector orientation task (:mod:`rakcd.core.tasks.rotation_vector`).
 
 Every small-angle series here (exp, L(phi), J_l(phi), the quaternion of phi) switches at one
-threshold, :data:`SERIES_BELOW`; the compiled kernels (:mod:`rakcd.compiled.kernels`) import it.
+threshold, :data:`SERIES_BELOW`; the compiled kernels (rakcd/compiled/_kernels.c) carry the same
+value and :data:`EPS` (tests/unit/test_kernels_args.py holds them equal).
 Functions named ``..._rows`` and ``..._times`` work on plain floats (a few us, for the per-cycle
 paths); the matrix forms are built from them.
 """

@@ -120,8 +120,8 @@ def build_run(job: Any, theta0: np.ndarray, period: float, loop_backend: str = "
     does, then :class:`~rakcd.daemon.loop.runners.plan.PlanRun`): same samples, same runner, same
     controller backend."""
     params = job.params
-    if loop_backend != "compiled" and params.backend == "auto":
-        params = replace(params, backend="numpy")  # the loop ran without numba (RAKCD_NO_JIT)
+    if loop_backend == "numpy":
+        params = replace(params, backend="numpy")  # as the daemon's start compiles it for that loop
     JobRun(job, theta0=theta0, period=period)        # refuses what the daemon's start refused
     plan, fd = compile_job(job, theta0, period, params)
     try:

@@ -347,10 +347,10 @@ def test_telemetry_names_the_posture_rows_and_the_log_names_the_controller_path(
     wait_run_outcome(tb, run_id)
     res = tb.call("telemetry", run_id=run_id, offset=0, limit=5)
     assert res["row_names"] == ["x", "y", "z", "h"] and res["row_units"] == ["m", "m", "m", "m"]
-    # the default loop_backend is numpy: the log names that path and why, never the compiled one
+    # the default loop_backend is compiled: the log names the C kernels, never the numpy fallback
     log = tb.rakcd_log()
-    assert "controller: numpy reference path (loop_backend numpy)" in log
-    assert "controller: compiled fast path" not in log
+    assert "controller: compiled fast path (C kernels)" in log
+    assert "controller: numpy reference path" not in log
 
 
 def test_an_acceleration_the_servo_cannot_follow_is_refused_at_upload(tb_case_a: Testbed) -> None:

@@ -15,7 +15,6 @@ A README command that no test here runs and :data:`NOT_RUN` does not name fails
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import re
 import shlex
@@ -311,8 +310,6 @@ def test_bench_core_runs_as_written(checkout: Path) -> None:
     block = _block("Loop timing")
     ran = run_block(block, checkout, timeout=600)
     check_ran_as_written(block, ran)
-    rows = ["numpy, T_J = 100 ms", "T_J = 100 ms (t100), diagnostics off"]
-    if importlib.util.find_spec("numba") is not None:     # the 'compiled' extra: its rows too
-        rows.append("compiled, T_J = 100 ms")
+    rows = ["numpy, T_J = 100 ms", "compiled, T_J = 100 ms", "T_J = 100 ms (t100), diagnostics off"]
     missing = [row for row in rows if row not in ran.output]
     assert not missing, f"bench_core.py printed no {missing} rows:\n{ran.output[-3000:]}"

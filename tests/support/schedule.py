@@ -3,11 +3,8 @@
 ``make test`` runs pytest-xdist with ``--dist loadgroup --no-loadscope-reorder``: a worker takes
 a whole group at a time, in the order of the collection.
 
-- A group is a file (its shared bench, tests/support/sharedbench.py, serves all its tests on one
-  worker), except the files marked ``pytestmark = pytest.mark.numba_cache``: they compile the
-  numba kernels on a cold cache (rakc sim's whole-run kernel about 27 CPU s, the loop's cycle
-  kernels about 9) and share one group, so one worker compiles and the others find the cache
-  (two workers compiling at once each paid it on a fresh clone).
+- A group is a file: its shared bench (tests/support/sharedbench.py) serves all its tests on one
+  worker.
 - The groups go longest first (longest-processing-time first: no worker is left with one long
   file at the end), by the seconds each file took in ``make test``, in :data:`DURATIONS`.
   ``make durations`` measures them again (``--record-durations``); a file not listed there (a
@@ -23,7 +20,6 @@ import pytest
 
 #: seconds per test file in make test ("SECONDS PATH" lines, longest first), from make durations
 DURATIONS = Path(__file__).with_name("durations.txt")
-COMPILE_GROUP = "numba-cache"
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
@@ -44,8 +40,8 @@ def read_durations(path: Path = DURATIONS) -> dict[str, float]:
 
 
 def group(item: pytest.Item) -> str:
-    """The worker group of a test: its file, or :data:`COMPILE_GROUP` for a numba_cache file."""
-    return COMPILE_GROUP if item.get_closest_marker("numba_cache") is not None else item.nodeid.split("::", 1)[0]
+    """The worker group of a test: its file."""
+    return item.nodeid.split("::", 1)[0]
 
 
 @pytest.hookimpl(tryfirst=True)

@@ -14,8 +14,6 @@ REPO = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
 EXAMPLE = REPO / "examples" / "ex1_case_a_100ms.yaml"
 
-pytestmark = pytest.mark.numba_cache     # compiles the numba kernels on a cold cache (tests/support/schedule.py)
-
 
 def test_sim_passthrough() -> None:
     r = subprocess.run([str(BIN / "rakc"), "sim", str(EXAMPLE)], capture_output=True, text=True,

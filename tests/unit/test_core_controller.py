@@ -216,8 +216,7 @@ def test_posture_jacobian_in_plain_floats_equals_the_numpy_formulas(robot_name):
 # -- the event trigger (rakcd.core.controller.trigger), pure functions -----------------------------------------------
 
 def test_mismatch_rate_is_the_unpredicted_motion_in_thresholds():
-    from rakcd.compiled import backend
-    compiled_observe = backend.kernels().observe if backend.have_numba() else None
+    from rakcd.compiled._kernels import observe as compiled_observe
     from rakcd.core.controller.trigger import mismatch_rate, mismatch_rate_numpy, observe, row_inv_scale
     rng = np.random.default_rng(4)
     j_hat = rng.normal(size=(4, 5))
@@ -231,7 +230,7 @@ def test_mismatch_rate_is_the_unpredicted_motion_in_thresholds():
     assert mismatch_rate(dx, j_hat, dq, inv) == pytest.approx(0.5)
     assert mismatch_rate_numpy(dx, j_hat, dq, inv) == pytest.approx(0.5, rel=1e-12)
     # observe: the same estimate between two snapshots, and the snapshot moves on
-    for fn in [observe] + ([compiled_observe] if compiled_observe is not None else []):
+    for fn in (observe, compiled_observe):
         x_prev, q_prev = np.zeros(4), np.zeros(5)
         assert fn(dx, x_prev, dq, q_prev, j_hat, inv) == pytest.approx(0.5, rel=1e-12)
         np.testing.assert_array_equal(x_prev, dx)

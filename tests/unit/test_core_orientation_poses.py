@@ -15,7 +15,6 @@ from rakcd.offline.simulate import simulate
 
 TOOL_DOWN_DEG = [0, 30, 0, -60, 0, 90, 0]
 POS_MM, ORI_DEG = 0.5, 0.1
-pytestmark = pytest.mark.numba_cache     # compiles the numba kernels on a cold cache (tests/support/schedule.py)
 
 
 def job_text(start_deg, trajectory: str, representation: str | None = None, duration: float = 3.0,

@@ -2,7 +2,6 @@
 
 import json
 import math
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -19,7 +18,6 @@ from rakcd.offline.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[2]
 EX = ROOT / "examples"
-pytestmark = pytest.mark.numba_cache     # compiles the numba kernels on a cold cache (tests/support/schedule.py)
 
 # (file, {component: max |error| bound}, extra checks)
 BOUNDS = [
@@ -52,11 +50,10 @@ def test_rakc_sim_through_the_console_script(tmp_path):
     exe = Path(sys.executable).with_name("rakc")
     if not exe.exists():
         pytest.fail("the rakc console script is not installed in this venv (pip install -e .)")
-    # the numpy path (RAKCD_NO_JIT): the console script, its table and files are what is tested;
-    # the compiled whole run equals the numpy one in test_compiled_whole_run_equals_the_numpy_reference
-    # (a cold numba cache costs this subprocess ~36 CPU s to compile, beside the other worker)
+    # the console script, its table and files are what is tested; the compiled whole run equals
+    # the numpy one in test_compiled_whole_run_equals_the_numpy_reference
     p = subprocess.run([str(exe), "sim", str(EX / "ex1_case_a_100ms.yaml"), "--out", str(tmp_path / "out")],
-                       capture_output=True, text=True, timeout=120, env={**os.environ, "RAKCD_NO_JIT": "1"})
+                       capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     assert "x (mm)" in p.stdout and "real-time factor" in p.stdout
     d = tmp_path / "out" / "ex1_case_a_100ms"
@@ -400,9 +397,6 @@ def test_the_event_trigger_does_not_save_that_plant_with_followable_set_points()
 @pytest.mark.parametrize("name", ["ex1_case_a_100ms.yaml", "ex1_case_b_100ms.yaml", "ex1_case_a_never.yaml"])
 def test_compiled_whole_run_equals_the_numpy_reference(name):
     """The whole run compiled with its full diagnostics = the numpy controller's, cycle by cycle."""
-    from rakcd.compiled.backend import have_numba
-    if not have_numba():
-        pytest.skip("numba unavailable here")
     job = load_job(EX / name)
     a, b = simulate(job), simulate(job, fast=False)
     assert a.summary.get("path") == "compiled whole run" and "path" not in b.summary
@@ -419,10 +413,7 @@ def test_compiled_whole_run_equals_the_numpy_reference(name):
 
 def test_jacobi_extremes_match_numpy():
     """The warm-started Jacobi eigenvalue kernel of the diagnostics against numpy, m = 1..7."""
-    from rakcd.compiled.backend import have_numba
-    if not have_numba():
-        pytest.skip("numba unavailable here")
-    from rakcd.compiled.whole_run_kernel import det_small, eig_extremes_sym
+    from rakcd.compiled._kernels import det_small, eig_extremes_sym
     rng = np.random.default_rng(1)
     for m in range(1, 8):
         v, b = np.eye(m), np.empty((m, m))

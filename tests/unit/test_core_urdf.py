@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.numba_cache     # compiles the numba kernels on a cold cache (tests/support/schedule.py)
 pytest.importorskip("yourdfpy", reason="needs the 'urdf' extra: pip install 'rakcd[urdf]'")
 pin = pytest.importorskip("pinocchio", reason="needs the test extra's URDF reference (pin)")
 rtbdata = pytest.importorskip("rtbdata", reason="needs the test extra's URDF reference (rtb-data)")

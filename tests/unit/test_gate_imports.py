@@ -7,7 +7,7 @@ import subprocess
 import sys
 
 #: modules the gate must never load (a lean process beside the service)
-FORBIDDEN = ("numpy", "serial", "yaml", "pydantic", "scipy", "numba")
+FORBIDDEN = ("numpy", "serial", "yaml", "pydantic", "scipy")
 
 
 def test_the_gate_process_imports_no_numpy() -> None:

@@ -1,10 +1,10 @@
 """What the daemon's real-time process imports, in a fresh interpreter as the service starts it
-for the numpy backend: the loop's modules, numpy, pyserial and the protocol, and none of the
-service's. The process itself through a daemon: tests/e2e/test_two_process.py."""
+(the default compiled backend: the C kernels): the loop's modules, numpy, pyserial and the
+protocol, and none of the service's (nor a JIT compiler). The process itself through a daemon:
+tests/e2e/test_two_process.py."""
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 
@@ -16,11 +16,10 @@ FORBIDDEN = ("yaml", "scipy", "numba", "llvmlite", "matplotlib", "json", "multip
 def test_the_real_time_process_imports_only_what_the_loop_needs() -> None:
     code = ("import sys\n"
             "import rakcd.daemon.loop.process as L\n"
-            "L.preload('numpy')\n"
+            "L.preload('compiled')\n"
             "import rakcd.daemon.loop.runners.plan, rakcd.core.motion.runs\n"
             "print(' '.join(sorted({m.split('.')[0] for m in sys.modules})))\n")
-    env = dict(os.environ, RAKCD_NO_JIT="1")  # what the service sets for loop_backend numpy
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         env=env, timeout=60, check=True).stdout.split()
+                         timeout=60, check=True).stdout.split()
     assert "numpy" in out and "serial" in out and "protocol" in out
     assert not [m for m in FORBIDDEN if m in out], [m for m in FORBIDDEN if m in out]

@@ -42,7 +42,7 @@ class ControllerParams:
     event_threshold_m_s, event_threshold_rad_s: the event trigger's thresholds on the unpredicted
         task velocity of length rows (m/s) and angle rows (rad/s).
     event_min_cycles: least spacing of two event-triggered updates (cycles).
-    backend: "auto" (compiled where numba can run it, unless diagnostics are full), "numpy" or
+    backend: "auto" (compiled where the C kernels were built, unless diagnostics are full), "numpy" or
         "compiled" (refused later if the posture or the host cannot run it).
     """
 

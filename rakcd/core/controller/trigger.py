@@ -16,8 +16,8 @@ of the next one, the same on both backends; the new G-hat is used from the cycle
 in (no eq 39 delay: the update takes microseconds, not a T_J).
 
 Pure functions. :func:`mismatch_rate` is the definition; :func:`mismatch_rate_numpy` the numpy
-backend's form of it; :func:`observe` the same loop between two snapshots, which
-:data:`rakcd.compiled.kernels.observe` compiles (with the cycle kernel, before a run starts).
+backend's form of it; :func:`observe` the same loop between two snapshots; ``observe`` of
+:mod:`rakcd.compiled._kernels` is the same loop in C (the compiled backend's).
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ def mismatch_rate(dx: np.ndarray, j_hat: np.ndarray, dq: np.ndarray, inv_scale: 
 
 
 def mismatch_rate_numpy(dx: np.ndarray, j_hat: np.ndarray, dq: np.ndarray, inv_scale: np.ndarray) -> float:
-    """:func:`mismatch_rate` in five numpy calls (the numpy backend's form; the loop is for numba)."""
+    """:func:`mismatch_rate` in five numpy calls (the numpy backend's form; the loop is the C kernel's)."""
     return float(np.max(np.abs(dx - j_hat @ dq) * inv_scale))
 
 
@@ -57,7 +57,7 @@ def observe(x: np.ndarray, x_prev: np.ndarray, q: np.ndarray, q_prev: np.ndarray
             inv_scale: np.ndarray) -> float:
     """:func:`mismatch_rate` of the cycle from (x_prev, q_prev) to (x, q), then x_prev, q_prev <- x, q.
 
-    One call per cycle on the compiled backend (numba compiles this loop, :mod:`rakcd.compiled.backend`).
+    The compiled backend calls the same loop in C once per cycle (``observe`` of :mod:`rakcd.compiled._kernels`).
     """
     worst = 0.0
     m, n = j_hat.shape

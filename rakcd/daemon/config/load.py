@@ -62,7 +62,7 @@ class Config:
     check_timeout_s: float = 300.0
     gate: bool = True
     gate_rt_priority: int = 10
-    loop_backend: str = "numpy"
+    loop_backend: str = "compiled"
     with_velocity: bool = False
     telemetry_chunk_rows: int = 250
     max_request_bytes: int = 4 * 1024 * 1024

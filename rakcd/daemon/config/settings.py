@@ -245,9 +245,9 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("gate_rt_priority", int, 10,
             "SCHED_FIFO priority of the gate when permitted (below the servo's and the "
             "loop's); 0: normal scheduling", check=_range(0, 99)),
-    Setting("loop_backend", str, "numpy",
-            "implementation of the controller cycle in the real-time process: numpy, or "
-            "compiled (numba; ~150 MiB more locked memory, needs W+X memory)",
+    Setting("loop_backend", str, "compiled",
+            "implementation of the controller cycle in the real-time process: compiled (the C "
+            "kernels built at install; numpy where they were not built), or numpy (the reference)",
             choices=("numpy", "compiled")),
     Setting("with_velocity", bool, False, "send joint velocity feed-forward in SETPOINT"),
     Setting("telemetry_chunk_rows", int, 250,

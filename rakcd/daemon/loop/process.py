@@ -71,7 +71,7 @@ class ChannelLogHandler(logging.Handler):
 
 
 def preload(backend: str) -> str:
-    """Warm what runs need (numpy's linear algebra, the compiled path) before memory is locked;
+    """Warm what runs need (numpy's linear algebra, the compiled kernels) before memory is locked;
     returns the controller path, for the log."""
     a = np.eye(6) + 0.01 * np.ones((6, 6))
     np.linalg.solve(a, np.ones(6))
@@ -79,12 +79,11 @@ def preload(backend: str) -> str:
     np.linalg.svd(a)
     np.linalg.det(a)
     np.linalg.eigvalsh(a)
-    if fastpath.have_numba():
-        fastpath.load_kernels()
-        return "controller: compiled fast path (numba)"
-    why = "loop_backend numpy" if backend != "compiled" else (fastpath.jit_unavailable()
-                                                               or "numba unavailable")
-    return f"controller: numpy reference path ({why})"
+    if backend != "compiled":
+        return "controller: numpy reference path (loop_backend numpy)"
+    if fastpath.available():            # imports the C extension: mapped before memory is locked
+        return "controller: compiled fast path (C kernels)"
+    return f"controller: numpy reference path ({fastpath.unavailable()})"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -133,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    # the full collection (~70 ms with numba loaded) before SCHED_FIFO: at FIFO it would hold its
+    # the full collection before SCHED_FIFO: at FIFO it would hold its
     # CPU from everything else there, a pty's kernel thread included
     gc.collect()
     rt = setup_loop_thread(cfg.sched_fifo, cfg.fifo_priority, cfg.mlockall, cfg.cpu)

@@ -47,7 +47,7 @@ from rakcd.ipc.shm import F, SharedBlock
 log = logging.getLogger("rakcd")
 
 DRAIN_S = 0.02  # ring drain interval (the ring holds 16 s)
-LOOP_START_TIMEOUT_S = 60.0  # imports, warm-up and (compiled backend) JIT compilation
+LOOP_START_TIMEOUT_S = 60.0  # imports and warm-up
 
 
 def loop_settings(cfg: Config) -> LoopSettings:
@@ -102,8 +102,6 @@ class LoopLink:
         env = dict(os.environ)
         notify_env = {k: env.pop(k) for k in ("NOTIFY_SOCKET", "WATCHDOG_USEC") if k in env}
         env.pop("WATCHDOG_PID", None)
-        if self._cfg.loop_backend != "compiled":
-            env["RAKCD_NO_JIT"] = "1"  # the numpy path: numba (llvmlite) never loaded
         cmd = [sys.executable, "-m", "rakcd.daemon.loop.process", "--channel-fd", str(theirs.fileno()),
                "--shm-fd", str(self.shm.fd)]
         fds = [theirs.fileno(), self.shm.fd]

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import os
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -176,10 +177,9 @@ class JobCommands:
         th = np.asarray(theta0[:n], dtype=float)
         period = self._cfg.period_s
         try:  # the same construction the loop does, and three steps (errors surface here);
-            # the loop's backend: with loop_backend numpy the loop never loads numba
-            # (RAKCD_NO_JIT), and the job's "auto" would load it into the service (seconds)
-            trial = JobRun(job, theta0=th, period=period,
-                           backend="numpy" if self._cfg.loop_backend == "numpy" else None)
+            # on the loop's backend: loop_backend numpy runs the numpy reference whatever the job says
+            params = replace(job.params, backend="numpy") if self._cfg.loop_backend == "numpy" else job.params
+            trial = JobRun(job, theta0=th, period=period, backend=params.backend)
             for _ in range(3):
                 trial.step(None, 1.0)
         except Exception as exc:  # RunError and friends: the job cannot run from here
@@ -188,7 +188,7 @@ class JobCommands:
         if 3 * m + 6 > motion_capacity(self._n_servo):
             raise RequestError(ErrorCode.REJECTED, f"rejected: {m} posture rows are more than "
                                f"the telemetry ring row holds")
-        return compile_job(job, th, period)
+        return compile_job(job, th, period, params)
 
 
 def _refuse(res: dict[str, Any], where: str) -> None:
