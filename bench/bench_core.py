@@ -4,7 +4,7 @@
 1. The real-time loop's cycle: ``AdaptiveController.step`` with X_d read from precomputed samples (as
    the daemon's loop reads them, rakcd/daemon/loop/runners/plan.py), measured mode (X from the last set-point plus
    a deviation), basic diagnostics, for T_J = 2 ms, 100 ms, never and the event trigger, on the numpy
-   and the compiled (numba) backend. "update" rows are the cycles that recompute G-hat (on the numpy
+   and the compiled backend (the C kernels, rakcd/compiled/_kernels.c). "update" rows are the cycles that recompute G-hat (on the numpy
    backend with eq 39's delay: the cycle it is due; its stages run in the next three cycles, which
    count as the other cycles). A noise-floor row times a fixed pure-Python workload of about the same
    median in the same loop: what this machine adds to any code of that length.
@@ -35,7 +35,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rakcd.compiled.backend import have_numba  # noqa: E402
+from rakcd.compiled.backend import available, unavailable  # noqa: E402
 from rakcd.core.controller.pinv import controller_inverse  # noqa: E402
 from rakcd.io.jobs import load_job  # noqa: E402
 from rakcd.core.motion.runs import JobRun  # noqa: E402
@@ -44,6 +44,23 @@ from rakcd.offline.simulate import simulate  # noqa: E402
 SCHEDULES = (("T_J = 2 ms", dict(jacobian_period=0.002)), ("T_J = 100 ms", dict(jacobian_period=0.1)),
              ("T_J = never", dict(jacobian_period=None)),
              ("event trigger", dict(jacobian_period=None, jacobian_update="event")))
+
+
+def machine() -> str:
+    """The host the figures were measured on: CPU model, cores, load, kernel, Python."""
+    import os
+    import platform
+    model = "?"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    load = " ".join(f"{x:.2f}" for x in os.getloadavg())
+    return (f"machine: {model}, {os.cpu_count()} CPUs, load {load}, Linux {platform.release()}, "
+            f"Python {platform.python_version()}, numpy {np.__version__}")
 
 
 def stats(us: np.ndarray) -> str:
@@ -153,7 +170,7 @@ def update_variants() -> None:
         assert np.allclose(g_fl, g_ref, atol=1e-9)
         cols = [timeit(lambda: c.posture.jacobian(kin)), timeit(lambda: controller_inverse(jac, c.p)),
                 timeit(lambda: np.array(chol_solve_floats(jac.tolist(), 0.0)).T)]
-        if have_numba():
+        if available():
             fc = JobRun(replace(job, params=replace(job.params, backend="compiled")), diagnostics="basic").controller
             cols.append(timeit(fc._inverse_compiled))
         print(f"{name + ' (%d x %d)' % jac.shape:<28} " + " ".join(f"{v:>{w}.1f}" for v, w in zip(cols, (17, 16, 16, 16))))
@@ -219,23 +236,30 @@ def main() -> int:
     gc.collect()
     gc.freeze()
     gc.disable()                                 # as in the daemon's loop
-    backends = ["numpy"] + (["compiled"] if have_numba() else [])
+    backends = ["numpy"] + (["compiled"] if available() else [])
+    print(machine())
     print(f"1. the loop's cycle: Example 1 Case A, measured mode, basic diagnostics, {args.repeat} x 1500 cycles per row (us)")
     print(f"{'backend / schedule':<30} {'inv/run':>7} | {'all cycles: median':>18} {'p99':>8} {'p99.9':>8} {'max':>8} "
           f"| {'update cycles: median':>21} {'p99':>8} {'p99.9':>8} {'max':>8}")
-    medians = {}
+    medians, t100 = {}, {}
     for backend in backends:
         for label, kw in SCHEDULES:
             job = replace(base, params=replace(base.params, backend=backend, **kw))
             us, upd, inv = loop_cycles(job, args.repeat)
             if kw.get("jacobian_period") == 0.1:
                 medians[backend] = float(np.median(us))
+                t100[backend] = us
             print(f"{backend + ', ' + label:<30} {inv:>7} | {stats(us):>45} | {stats(upd):>48}")
     for backend, med in medians.items():
         fl = noise_floor(med, 1500 * args.repeat)
         print(f"{'noise floor ~ ' + backend + ' t100':<30} {'':>7} | {stats(fl):>45} |")
-    if not have_numba():
-        print("(compiled backend unavailable here: numba missing or JIT not allowed)")
+    if "compiled" in t100:
+        ref = np.percentile(t100["numpy"], [50, 99, 99.9]).tolist() + [float(t100["numpy"].max())]
+        got = np.percentile(t100["compiled"], [50, 99, 99.9]).tolist() + [float(t100["compiled"].max())]
+        print(f"{'compiled / numpy, T_J = 100 ms':<30} {'':>7} | "
+              + " ".join(f"{g / r:>{w}.3f}" for g, r, w in zip(got, ref, (18, 8, 8, 8))) + " |")
+    else:
+        print(f"(compiled backend unavailable here: {unavailable()})")
     gc.enable()
 
     print()
