@@ -96,7 +96,7 @@ def cycle_rows(repeat: int) -> None:
         for _ in range(repeat):
             run = JobRun(parse_job(JOB.format(start=start, rep=rep)), diagnostics="basic")
             if numpy_only:
-                run.controller._plan = None       # the reference numpy step (what RAKCD_NO_JIT=1 selects)
+                run.controller._plan = None       # the reference numpy step (what loop_backend numpy runs)
             samples += time_calls(run.step, 1000)
         print(f"  {label:<46} {stats(samples)}")
 
