@@ -604,8 +604,16 @@ static Py_buffer *arg_array(args_t *as, PyObject *o, const char *name, int integ
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
     if (PyObject_GetBuffer(o, v, flags) != 0) {
         PyErr_Clear();
-        PyErr_Format(PyExc_ValueError, "%s: argument '%s' must be a C-contiguous%s %s array, got %.80s",
-                     as->fn, name, writable ? " writable" : "", kind, Py_TYPE(o)->tp_name);
+        const char *why = "";          /* what the object's buffer lacks, when it has one */
+        if (PyObject_GetBuffer(o, v, PyBUF_FULL_RO) == 0) {
+            why = !PyBuffer_IsContiguous(v, 'C') ? " (this one is not C-contiguous)"
+                  : writable && v->readonly ? " (this one is read-only)" : "";
+            PyBuffer_Release(v);
+        } else {
+            PyErr_Clear();
+        }
+        PyErr_Format(PyExc_ValueError, "%s: argument '%s' must be a C-contiguous%s %s array, got %.80s%s",
+                     as->fn, name, writable ? " writable" : "", kind, Py_TYPE(o)->tp_name, why);
         return NULL;
     }
     as->nb++;

@@ -166,12 +166,14 @@ def test_update_cycles_stay_compiled():
     assert calls == [] and c.inversions == 3        # cycles 0, 50 and 100
 
 
-@pytest.mark.parametrize("mode", ["periodic", "event"])
-def test_explicit_backends_agree(mode):
-    """backend: numpy and backend: compiled give the same set-points, inversion for inversion."""
+@pytest.mark.parametrize("mode, damping", [("periodic", "manipulability"), ("event", "manipulability"),
+                                           ("periodic", "singular_value"), ("event", "singular_value")])
+def test_explicit_backends_agree(mode, damping):
+    """backend: numpy and backend: compiled give the same set-points, inversion for inversion (with
+    singular-value damping the compiled run takes numpy's inverse of the kernel's J every update)."""
     from dataclasses import replace
     base = load_job(EX / "ex1_case_a_100ms.yaml")
-    p = replace(base.params, jacobian_update=mode)
+    p = replace(base.params, jacobian_update=mode, damping=damping)
     a = JobRun(replace(base, params=replace(p, backend="numpy")))
     b = JobRun(replace(base, params=replace(p, backend="compiled")))
     assert a.controller._plan is None and b.controller._plan is not None

@@ -98,7 +98,15 @@ def test_outputs_must_be_writable(case_a) -> None:
     ro = np.zeros(c.n)
     ro.flags.writeable = False
     args[39] = ro
-    with pytest.raises(ValueError, match="'theta_next' must be a C-contiguous writable float64"):
+    with pytest.raises(ValueError, match="'theta_next' must be a C-contiguous writable float64 .*read-only"):
+        K.cycle(*args)
+
+
+def test_a_transposed_matrix_is_named_not_c_contiguous(case_a) -> None:
+    c, pl = case_a
+    args = _cycle_args(c, pl)
+    args[26] = np.zeros((c.m, c.n)).T                     # G-hat as numpy's solve(...).T gives it
+    with pytest.raises(ValueError, match="'g' must be a C-contiguous float64 .*not C-contiguous"):
         K.cycle(*args)
 
 

@@ -199,6 +199,7 @@ class AdaptiveController:
                              pl.toff, pl.trow, pl.tjoint, pl.tmode, pl.end_frame, mode, p.beta0, p.w0, jac, g)
         if mode == UPDATE_JACOBIAN_ONLY or not ok:    # not ok: J J^T + beta I singular; numpy says how
             g, w, beta = controller_inverse(jac, p)
+            g = np.ascontiguousarray(g)               # the kernels take C order (numpy's solve gives X^T)
         return jac, g, w, beta
 
     def _update_inverse(self, kin: Kinematics | None) -> bool:
