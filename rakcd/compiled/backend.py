@@ -16,6 +16,8 @@ executable memory made (it runs under MemoryDenyWriteExecute).
 
 from __future__ import annotations
 
+from types import ModuleType
+
 import numpy as np
 
 from rakcd.compiled.codes import (CRIT_JOINT_LIMITS, CRIT_MINIMAL_MOTION, CRIT_NONE, TASK_HEIGHT, TASK_JOINT,
@@ -46,7 +48,7 @@ def available() -> bool:
     return unavailable() == ""
 
 
-def kernels():
+def kernels() -> ModuleType:
     """The compiled kernels (:mod:`rakcd.compiled._kernels`): only call it when :func:`available`."""
     from rakcd.compiled import _kernels
 
