@@ -291,7 +291,7 @@ def test_offline_case_a_runs_as_written(checkout: Path) -> None:
     assert not wrong, f"the README quotes {wrong}; rakc sim printed:\n{ran.output}"
 
 
-@pytest.mark.full_only("the five paper runs offline (the ones past Case A each load their own compiled kernels); "
+@pytest.mark.full_only("the five paper runs offline, one rakc sim process; "
                        "tests/unit/test_core_simulate.py holds each run to its bounds in make test")
 def test_offline_five_paper_runs_as_written(checkout: Path) -> None:
     """The README's second offline command: one table row per paper run, none diverged."""
