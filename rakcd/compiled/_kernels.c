@@ -19,11 +19,12 @@
 #include <stdint.h>
 #include <string.h>
 
-/* rakcd.core.lie: the branch threshold of the equivalent axis (eqs 55-57) and the series bound */
+/* rakcd.core.lie: the branch threshold of the equivalent axis (eqs 55-57) and the series bound
+ * (exported as EPS and SERIES_BELOW, held equal by tests/unit/test_kernels_args.py) */
 #define LIE_EPS 1e-6
 #define SERIES_BELOW 1e-4
 
-/* rakcd.compiled.codes */
+/* rakcd.compiled.codes (exported, and held equal by tests/unit/test_kernels_args.py) */
 #define TASK_POSITION 0
 #define TASK_ORIENTATION 1
 #define TASK_HEIGHT 2
@@ -1346,7 +1347,17 @@ PyMODINIT_FUNC PyInit__kernels(void)
     if (PyModule_AddObject(mod, "EPS", PyFloat_FromDouble(LIE_EPS)) < 0
         || PyModule_AddObject(mod, "SERIES_BELOW", PyFloat_FromDouble(SERIES_BELOW)) < 0
         || PyModule_AddObject(mod, "TOL", PyFloat_FromDouble(JACOBI_TOL)) < 0
-        || PyModule_AddIntConstant(mod, "MAX_SWEEPS", JACOBI_MAX_SWEEPS) < 0) {
+        || PyModule_AddIntConstant(mod, "MAX_SWEEPS", JACOBI_MAX_SWEEPS) < 0
+        || PyModule_AddIntConstant(mod, "TASK_POSITION", TASK_POSITION) < 0
+        || PyModule_AddIntConstant(mod, "TASK_ORIENTATION", TASK_ORIENTATION) < 0
+        || PyModule_AddIntConstant(mod, "TASK_HEIGHT", TASK_HEIGHT) < 0
+        || PyModule_AddIntConstant(mod, "TASK_JOINT", TASK_JOINT) < 0
+        || PyModule_AddIntConstant(mod, "CRIT_NONE", CRIT_NONE) < 0
+        || PyModule_AddIntConstant(mod, "CRIT_JOINT_LIMITS", CRIT_JOINT_LIMITS) < 0
+        || PyModule_AddIntConstant(mod, "CRIT_MINIMAL_MOTION", CRIT_MINIMAL_MOTION) < 0
+        || PyModule_AddIntConstant(mod, "UPDATE_MANIPULABILITY", UPDATE_MANIPULABILITY) < 0
+        || PyModule_AddIntConstant(mod, "UPDATE_NONE", UPDATE_NONE) < 0
+        || PyModule_AddIntConstant(mod, "UPDATE_JACOBIAN_ONLY", UPDATE_JACOBIAN_ONLY) < 0) {
         Py_DECREF(mod);
         return NULL;
     }

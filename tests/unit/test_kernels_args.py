@@ -19,7 +19,10 @@ EX = Path(__file__).resolve().parents[2] / "examples"
 
 
 def test_the_kernels_constants_are_the_cores() -> None:
+    from rakcd.compiled import codes
     assert K.EPS == EPS and K.SERIES_BELOW == SERIES_BELOW
+    names = [n for n in dir(codes) if n.startswith(("TASK_", "CRIT_", "UPDATE_"))]
+    assert len(names) == 10 and all(getattr(K, n) == getattr(codes, n) for n in names)
 
 
 @pytest.fixture(scope="module")
