@@ -105,7 +105,7 @@ class AdaptiveController:
         self._plan = backend.make_plan(posture, self.criterion) if use_plan else None
         if params.backend == "compiled" and self._plan is None:
             why = backend.unavailable()
-            raise ControllerError("backend compiled is not available for this posture or host"
+            raise ControllerError("backend compiled is not available for this posture or install"
                                   f"{': ' + why if why else ''}")
         self.inversions = 0
         #: eq 32 applies this cycle; False holds K_I (anti-windup: the caller limited the last

@@ -43,7 +43,7 @@ class ControllerParams:
         task velocity of length rows (m/s) and angle rows (rad/s).
     event_min_cycles: least spacing of two event-triggered updates (cycles).
     backend: "auto" (compiled where the C kernels were built, unless diagnostics are full), "numpy" or
-        "compiled" (refused later if the posture or the host cannot run it).
+        "compiled" (refused later if the posture or the install cannot run it).
     """
 
     period: float = 0.002
