@@ -642,6 +642,9 @@ static Py_buffer *arg_array(args_t *as, PyObject *o, const char *name, int integ
     return v;
 }
 
+/* joints shape_step takes (a stack buffer) */
+#define MAX_SHAPE_JOINTS 64
+
 static inline Py_ssize_t dim(const Py_buffer *v, int i) { return v->shape[i]; }
 
 static int arg_double(args_t *as, PyObject *o, const char *name, double *out)
@@ -1316,6 +1319,79 @@ fail:
 
 /* ------------------------------------------------------------------ the module */
 
+PyDoc_STRVAR(shape_doc,
+"shape_step(q_next, q, q_prev, inv_bound, q_lo, q_hi, brake) -> (limited, ratio)\n\n"
+"The acceleration bound of one set-point step, in the operations of\n"
+"rakcd.core.motion.shaping.AccelLimiter.apply: d = q_next - 2 q + q_prev (the second difference),\n"
+"r = max_j |d_j| inv_bound_j (0: no bound on that joint); r > 1 takes (1 - 1/r) d off q_next, so the\n"
+"largest |d_j| inv_bound_j becomes 1; then the braking curve toward q_lo, q_hi: the step v of a\n"
+"joint with a finite brake b (the deceleration per period) is kept within\n"
+"min(sqrt(2 b room + b^2/4) - b/2, room) of the room left to each limit. q_next (n,) is changed in\n"
+"place, q_prev (n,) becomes q. Returns whether the step was changed and r. rad.");
+
+static PyObject *py_shape_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    args_t as = {.fn = "shape_step"};
+    double *qn, *qc, *qp, *inv, *lo, *hi, *brake;
+    double d[MAX_SHAPE_JOINTS];
+    Py_buffer *v;
+    if (check_nargs(&as, nargs, 7) < 0)
+        return NULL;
+    if (!(v = arg_array(&as, args[0], "q_next", 0, 1, 1, -1, -1, -1)))
+        goto fail;
+    qn = v->buf;
+    Py_ssize_t n = dim(v, 0);
+    if (n > MAX_SHAPE_JOINTS) {
+        PyErr_Format(PyExc_ValueError, "shape_step: at most %d joints, got %zd", MAX_SHAPE_JOINTS, n);
+        goto fail;
+    }
+    ARR(qc, 1, "q", 0, 0, 1, n, -1, -1);
+    ARR(qp, 2, "q_prev", 0, 1, 1, n, -1, -1);
+    ARR(inv, 3, "inv_bound", 0, 0, 1, n, -1, -1);
+    ARR(lo, 4, "q_lo", 0, 0, 1, n, -1, -1);
+    ARR(hi, 5, "q_hi", 0, 0, 1, n, -1, -1);
+    ARR(brake, 6, "brake", 0, 0, 1, n, -1, -1);
+    double r = 0.0;
+    for (Py_ssize_t j = 0; j < n; j++) {
+        d[j] = qn[j] - 2.0 * qc[j] + qp[j];
+        double a = fabs(d[j]) * inv[j];
+        if (j == 0 || a > r)
+            r = a;
+    }
+    int limited = r > 1.0;
+    if (limited) {
+        double f = 1.0 - 1.0 / r;
+        for (Py_ssize_t j = 0; j < n; j++)
+            qn[j] = qn[j] - d[j] * f;
+    }
+    for (Py_ssize_t j = 0; j < n; j++) {
+        double b = brake[j];
+        if (!isfinite(b))
+            continue;
+        double step = qn[j] - qc[j];
+        double room_up = hi[j] - qc[j], room_down = qc[j] - lo[j];
+        room_up = room_up < 0.0 ? 0.0 : room_up;
+        room_down = room_down < 0.0 ? 0.0 : room_down;
+        double up = sqrt(2.0 * b * room_up + 0.25 * b * b) - 0.5 * b;
+        double down = sqrt(2.0 * b * room_down + 0.25 * b * b) - 0.5 * b;
+        up = room_up < up ? room_up : up;
+        down = room_down < down ? room_down : down;
+        double t = -down > step ? -down : step;
+        double vc = up < t ? up : t;
+        if (vc != step) {
+            qn[j] = qc[j] + vc;
+            limited = 1;
+        }
+    }
+    for (Py_ssize_t j = 0; j < n; j++)
+        qp[j] = qc[j];
+    release_all(&as);
+    return Py_BuildValue("(Nd)", PyBool_FromLong(limited), r);
+fail:
+    release_all(&as);
+    return NULL;
+}
+
 static PyMethodDef methods[] = {
     {"cycle", (PyCFunction)(void (*)(void))py_cycle, METH_FASTCALL, cycle_doc},
     {"update", (PyCFunction)(void (*)(void))py_update, METH_FASTCALL, update_doc},
@@ -1326,6 +1402,7 @@ static PyMethodDef methods[] = {
     {"det_small", (PyCFunction)(void (*)(void))py_det_small, METH_FASTCALL, det_doc},
     {"diagnose_cycle", (PyCFunction)(void (*)(void))py_diagnose_cycle, METH_FASTCALL, diagnose_doc},
     {"run_periodic", (PyCFunction)(void (*)(void))py_run_periodic, METH_FASTCALL, run_periodic_doc},
+    {"shape_step", (PyCFunction)(void (*)(void))py_shape_step, METH_FASTCALL, shape_doc},
     {NULL, NULL, 0, NULL},
 };
 

@@ -101,8 +101,6 @@ class LoopRig:
         self.cfg = loop_settings(Config(port=port, robot=robot, **config))
         self.robot = load_robot(robot)
         self.n = int(self.robot.servo_joints)
-        if self.cfg.loop_backend == "numpy":   # as the service starts the loop process
-            os.environ.setdefault("RAKCD_NO_JIT", "1")
         preload(self.cfg.loop_backend)          # what the loop process loads before it runs
         svc, loop_end = pair()
         self.service = Channel(svc, blocking=True)

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rakcd.compiled import backend
 from rakcd.core.motion.runs import JobRun
 from rakcd.core.motion.shaping import ACCEL_SHARE, AccelLimiter, accel_ratio
 from rakcd.io.jobs import load_job
@@ -145,3 +146,35 @@ def test_a_joint_driven_at_its_limit_stops_on_it_within_the_bound():
     assert a.max() <= ACCEL_SHARE * qdd[0] * (1 + 1e-9)
     decel = -np.diff(x, 2)[np.diff(x, 2) < 0] / (T * T)
     assert decel.max() <= max(BRAKE_SHARE, ACCEL_SHARE) * qdd[0] * (1 + 1e-9)
+
+
+@pytest.mark.skipif(not backend.available(), reason="the C kernels are not built")
+def test_the_compiled_bound_is_the_python_one_bit_for_bit() -> None:
+    """AccelLimiter on the compiled path (rakcd.compiled._kernels.shape_step) and on the Python
+    one: the same set-points, the same ratio and the same count of limited steps, over random
+    streams that hit the bound and the braking curve toward both joint limits."""
+    rng = np.random.default_rng(7)
+    n = 6
+    qdd = np.array([8.0, 8.0, 10.0, 30.0, 30.0, np.inf])
+    lo, hi = np.full(n, -1.0), np.full(n, 1.0)
+    lo[4], hi[4] = -np.inf, np.inf
+    for trial in range(20):
+        q0 = rng.uniform(-0.9, 0.9, n)
+        ref = AccelLimiter(qdd, 0.002, q0, q_min=lo, q_max=hi)
+        fast = AccelLimiter(qdd, 0.002, q0, q_min=lo, q_max=hi, compiled=True)
+        assert fast._kernel is not None and ref._kernel is None
+        if trial % 3 == 0:   # the servo's tighter limits
+            for s in (ref, fast):
+                s.restrict(qdd * 0.5, 0.002, q_min=lo * 0.9, q_max=hi * 0.9)
+        q = q0.copy()
+        v = rng.normal(0, 0.004, n)
+        for _ in range(300):
+            v += rng.normal(0, 0.002, n)
+            a, b = q + v, q + v
+            la, lb = ref.apply(a, q), fast.apply(b, q)
+            assert la == lb and ref.ratio == fast.ratio
+            assert np.array_equal(a, b), (a, b)
+            assert np.array_equal(ref.q_prev, fast.q_prev)
+            v = a - q
+            q = a
+        assert ref.limited == fast.limited and ref.limited > 0

@@ -107,6 +107,8 @@ class AdaptiveController:
             why = backend.unavailable()
             raise ControllerError("backend compiled is not available for this posture or install"
                                   f"{': ' + why if why else ''}")
+        #: the compiled kernels run this controller's cycle (else the numpy reference)
+        self.compiled = self._plan is not None
         self.inversions = 0
         #: eq 32 applies this cycle; False holds K_I (anti-windup: the caller limited the last
         #: set-point, so E carries what the controller was not allowed to do)

@@ -76,11 +76,14 @@ class SteppedRun:
     and call :meth:`_measured` and :meth:`_advance`."""
 
     shaper: AccelLimiter | None = None
+    controller: AdaptiveController
 
     def _bound_acceleration(self, robot: Any, q0: np.ndarray) -> None:
         """Bound every set-point's acceleration by the joints' limits and keep each joint on its
-        braking curve toward its position limits (:mod:`rakcd.core.motion.shaping`)."""
-        self.shaper = AccelLimiter(robot.qdd_max, self.period, q0, q_min=robot.q_min, q_max=robot.q_max)
+        braking curve toward its position limits (:mod:`rakcd.core.motion.shaping`), on the
+        controller's path (compiled or numpy)."""
+        self.shaper = AccelLimiter(robot.qdd_max, self.period, q0, q_min=robot.q_min, q_max=robot.q_max,
+                                   compiled=self.controller.compiled)
 
     def _measured(self, q_measured: np.ndarray | None, q_reference: np.ndarray | None) -> np.ndarray | None:
         """Theta_i + D, D the low-passed deviation measured - reference (see JobRun.step)."""

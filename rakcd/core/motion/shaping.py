@@ -30,6 +30,8 @@ import math
 
 import numpy as np
 
+from rakcd.compiled import backend
+
 #: of each joint's acceleration limit the set-points may use (the rest: the wire's rounding)
 ACCEL_SHARE = 0.9
 #: of each joint's acceleration limit a stream brakes with: toward a joint limit (the braking
@@ -64,7 +66,8 @@ class AccelLimiter:
     """
 
     def __init__(self, qdd_max: np.ndarray, period: float, q0: np.ndarray, share: float = ACCEL_SHARE,
-                 q_min: np.ndarray | None = None, q_max: np.ndarray | None = None) -> None:
+                 q_min: np.ndarray | None = None, q_max: np.ndarray | None = None,
+                 compiled: bool = False) -> None:
         self.bound = np.asarray(qdd_max, float) * share * period * period
         if self.bound.shape != np.shape(q0) or not np.all(self.bound > 0):
             raise ValueError(f"qdd_max must be positive, one per joint: {qdd_max!r}")
@@ -73,7 +76,9 @@ class AccelLimiter:
         n = len(self.bound)
         self.q_min = np.full(n, -np.inf) if q_min is None else np.array(q_min, dtype=float)
         self.q_max = np.full(n, np.inf) if q_max is None else np.array(q_max, dtype=float)
-        self._prev_f = np.array(q0, dtype=float).tolist()
+        self._prev = np.array(q0, dtype=float)
+        # the same operations in C (rakcd.compiled._kernels.shape_step), on the compiled path
+        self._kernel = backend.kernels().shape_step if compiled and backend.available() else None
         self.limited = 0                      # cycles whose step was scaled down
         self.ratio = 0.0                      # the last step's demand over the bound (before limiting)
         self._curve()
@@ -85,6 +90,7 @@ class AccelLimiter:
         self._brake = np.where(self._on_curve, brake, 1.0)   # (1.0: not used)
         # the same as plain floats, for apply (numpy's per-call cost dominates on 6-vectors)
         self._inv_f = self._inv.tolist()
+        self._brake_c = np.ascontiguousarray(np.where(self._on_curve, self._brake, np.inf))
         self._curve_f = [(j, b, lo, hi) for j, (on, b, lo, hi) in enumerate(zip(
             self._on_curve.tolist(), self._brake.tolist(), self.q_min.tolist(), self.q_max.tolist())) if on]
 
@@ -117,8 +123,15 @@ class AccelLimiter:
         whether it was scaled down. ``q`` becomes the set-point before the last.
 
         In plain floats, joint by joint: numpy's per-call cost on 6-vectors (~19 us a cycle)
-        is most of the work otherwise, in the real-time loop."""
-        qn, qc, qp = q_next.tolist(), q.tolist(), self._prev_f
+        is most of the work otherwise, in the real-time loop; on the compiled path the same
+        operations in C."""
+        if self._kernel is not None:
+            limited, self.ratio = self._kernel(q_next, np.ascontiguousarray(q, dtype=float),
+                                               self._prev, self._inv, self.q_min, self.q_max,
+                                               self._brake_c)
+            self.limited += limited
+            return limited
+        qn, qc, qp = q_next.tolist(), q.tolist(), self._prev.tolist()
         inv = self._inv_f
         n = len(qn)
         d = [qn[j] - 2.0 * qc[j] + qp[j] for j in range(n)]
@@ -140,10 +153,10 @@ class AccelLimiter:
         if limited:
             q_next[:] = qn
             self.limited += 1
-        self._prev_f = qc
+        self._prev[:] = qc
         return limited
 
     @property
     def q_prev(self) -> np.ndarray:
         """The set-point before the last (rad)."""
-        return np.array(self._prev_f)
+        return self._prev.copy()
