@@ -200,7 +200,7 @@ def summarize(job: Job, tel: dict[str, np.ndarray], run: JobRun, wall: float, di
     enorm = np.linalg.norm(tel["err_cmd"], axis=1)
     bound = {"cycles_with_guarantee_pct": float(100 * fin.mean()) if cycles else 0.0,
              "within_bound_pct": float(100 * np.mean(enorm[fin] <= b[fin])) if fin.any() else None,
-             "median_bound": float(np.median(b[fin])) if fin.any() else None}
+             "median_bound": float(np.percentile(b[fin], 50)) if fin.any() else None}
     return {
         "job": job.name,
         "robot": job.robot_name,
@@ -216,7 +216,7 @@ def summarize(job: Job, tel: dict[str, np.ndarray], run: JobRun, wall: float, di
         "diverged_at_s": t_div,
         "diverged_reason": reason,
         "cycles": cycles,
-        "compute_us": {"median": float(np.median(cu)), "p99": float(np.percentile(cu, 99)),
+        "compute_us": {"median": float(np.percentile(cu, 50)), "p99": float(np.percentile(cu, 99)),
                        "p999": float(np.percentile(cu, 99.9)), "max": float(np.max(cu))} if cycles else {},
         "wall_s": wall,
         "real_time_factor": sim_time / wall if wall > 0 else math.inf,
