@@ -68,6 +68,7 @@ demo: $(STAMP)
 
 bench: $(STAMP) socat
 	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+	$(PY) bench/readme_timing.py --write README.md
 
 soak: $(STAMP) socat
 	$(PY) bench/soak.py --minutes 10

@@ -51,7 +51,6 @@ NOT_RUN: dict[str, str] = {
 BLOCK_TESTS: dict[str, tuple[str, ...]] = {
     "Quick start by hand": ("test_quick_start_runs_as_written",),
     "Offline: the paper's runs": ("test_offline_case_a_runs_as_written", "test_offline_five_paper_runs_as_written"),
-    "Loop timing": ("test_bench_core_runs_as_written",),
 }
 
 #: after a command run in the background, what the README tells the reader to wait for: the
@@ -268,7 +267,7 @@ def test_quick_start_runs_as_written(checkout: Path) -> None:
     """The quick start: sim-puma on a pty, rakcd on it, rakc status, upload, start, watch,
     telemetry, movej, a refused start, SIGTERM, rakc replay, each command as the README writes it."""
     if not _may_use_sched_fifo():
-        pytest.skip("the quick start runs sim-puma --rt-priority=40: needs root or CAP_SYS_NICE")
+        pytest.skip("the quick start's sim-puma runs SCHED_FIFO (root or CAP_SYS_NICE); without it it may starve")
     block = _block("Quick start by hand")
     ran = run_block(block, checkout, timeout=240)
     check_ran_as_written(block, ran)
@@ -304,12 +303,17 @@ def test_offline_five_paper_runs_as_written(checkout: Path) -> None:
     assert len(rows) == 5 and all("no" in r for r in rows), ran.output
 
 
-@pytest.mark.full_only("~20-40 s of benchmark; it asserts nothing about the figures, which vary with the host")
-def test_bench_core_runs_as_written(checkout: Path) -> None:
-    """bench/bench_core.py runs and prints the rows the README's loop timing quotes."""
-    block = _block("Loop timing")
-    ran = run_block(block, checkout, timeout=600)
-    check_ran_as_written(block, ran)
-    rows = ["numpy, T_J = 100 ms", "compiled, T_J = 100 ms", "T_J = 100 ms (t100), diagnostics off"]
-    missing = [row for row in rows if row not in ran.output]
-    assert not missing, f"bench_core.py printed no {missing} rows:\n{ran.output[-3000:]}"
+@pytest.mark.smoke("the README's loop-timing table is the one bench/readme_timing.py writes")
+def test_the_loop_timing_table_is_the_generated_one() -> None:
+    """README.md's loop-timing section holds the table ``make bench`` writes (bench/readme_timing.py:
+    the hot-loop step on both backends and the daemon's own compute figure, the one ``make demo``
+    prints), between its markers; the figures themselves vary with the host."""
+    text = README.read_text()
+    section = text.split("<!-- loop-timing:begin -->", 1)[1].split("<!-- loop-timing:end -->", 1)[0]
+    lines = section.strip().splitlines()
+    assert lines[0] == "| Case A, T_J = 100 ms (us) | median | p99 | p99.9 | max |", lines[:1]
+    rows = [ln.split("|")[1].strip() for ln in lines[2:] if ln.startswith("|")]
+    assert rows == ["step, hot loop, compiled (`bench/bench_core.py`)",
+                    "step, hot loop, numpy (`bench/bench_core.py`)",
+                    "step in the daemon's loop, compiled (`make demo` \"compute\")"], rows
+    assert lines[-1].startswith("Measured by `make bench` on ")
