@@ -154,10 +154,16 @@ def format_details(results: list) -> str:
     for res in results:
         s = res.summary
         out.append(f"{s['job']}  [{res.label}]  robot {s['robot']}")
+        x0 = ", ".join(f"{p['name']} {p['value']:.2f} {p['unit']}" for p in s.get("initial_posture") or [])
+        if x0:
+            out.append(f"  initial posture X(0)   {x0}")
+        for w in s.get("warnings") or []:
+            out.append(f"  warning: {w}")
         out.append(f"  {'component':<12} {'max |e|':>10} {'mean |e|':>10}")
         for c in s["components"]:
             out.append(f"  {c['name'] + ' (' + c['unit'] + ')':<12} {c['max_abs_error']:>10.3f} {c['mean_abs_error']:>10.3f}")
-        out.append(f"  max joint speed        {s['max_joint_speed_deg_s']:.1f} deg/s")
+        speed = s["max_joint_speed_deg_s"]
+        out.append(f"  max joint speed        {'-' if speed is None else f'{speed:.1f}'} deg/s")
         if s.get("max_accel_ratio") is not None:
             out.append(f"  max set-point accel    {s['max_accel_ratio']:.2f} x the joint's limit")
         if s["max_h_norm"] is not None:
@@ -186,6 +192,12 @@ def format_details(results: list) -> str:
     return "\n".join(out)
 
 
+def _speed(s: dict) -> str:
+    """The run's largest joint speed (deg/s), "-" for a diverged run."""
+    v = s.get("max_joint_speed_deg_s")
+    return "-" if v is None else f"{v:.1f}"
+
+
 def _worst(s: dict, unit: str) -> str:
     comps = [c for c in s["components"] if c["unit"] == unit]
     if not comps:
@@ -206,7 +218,7 @@ def format_table(results: list) -> str:
         h = f"{s['max_h_norm']:.3f}" if s["max_h_norm"] is not None else "-"
         div = f"{s['diverged_at_s']:.3f} s" if s["diverged"] else "no"
         lines.append(f"{name[:28]:<28} {res.label:<8} {_worst(s, 'mm'):>16} {_worst(s, 'deg'):>17} "
-                     f"{s['max_joint_speed_deg_s']:>11.1f} {h:>9} {s.get('inversions', 0):>4} {div:>9} "
+                     f"{_speed(s):>11} {h:>9} {s.get('inversions', 0):>4} {div:>9} "
                      f"{s['real_time_factor']:>9.0f}x")
         if s["diverged"]:
             notes.append(f"{name} [{res.label}] diverged at t = {s['diverged_at_s']:.3f} s: "

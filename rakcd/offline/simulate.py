@@ -205,8 +205,12 @@ def summarize(job: Job, tel: dict[str, np.ndarray], run: JobRun, wall: float, di
         "job": job.name,
         "robot": job.robot_name,
         "components": components,
-        "max_joint_speed_deg_s": float(np.degrees(np.nanmax(np.abs(tel["qd"])))) if tel["qd"].size else 0.0,
-        "max_joint_speed_per_joint_deg_s": [float(v) for v in np.degrees(np.max(np.abs(tel["qd"]), axis=0))] if tel["qd"].size else [],
+        # a diverged run's speeds mean nothing (they grow without bound): None
+        "max_joint_speed_deg_s": (None if diverged else float(np.degrees(np.nanmax(np.abs(tel["qd"]))))
+                                  if tel["qd"].size else 0.0),
+        "max_joint_speed_per_joint_deg_s": ([None] * tel["qd"].shape[1] if diverged else
+                                            [float(v) for v in np.degrees(np.max(np.abs(tel["qd"]), axis=0))])
+                                           if tel["qd"].size else [],
         "max_accel_ratio": _accel_ratio(job, tel["q"], run.period),
         "max_h_norm": float(np.max(h)) if h.size else None,
         "max_k_norm": float(np.nanmax(tel["k_norm"])) if cycles else None,
@@ -222,6 +226,7 @@ def summarize(job: Job, tel: dict[str, np.ndarray], run: JobRun, wall: float, di
         "real_time_factor": sim_time / wall if wall > 0 else math.inf,
         "initial_posture": [{"name": n, "unit": u, "value": float(v)} for n, u, v in zip(job.row_names, uunits, x0)],
         "final_joints_deg": [float(v) for v in np.degrees(tel["q"][-1])],
+        "warnings": list(getattr(run, "trajectory").warnings) if hasattr(run, "trajectory") else [],
     }
 
 

@@ -139,7 +139,8 @@ def result_row(point: dict[str, float], summary: dict) -> dict[str, Any]:
     row["mean_mm"] = max(mm) if mm else math.nan
     row["inversions"] = summary.get("inversions", 0)
     row["max_h_norm"] = summary["max_h_norm"] if summary["max_h_norm"] is not None else math.nan
-    row["max_joint_speed_deg_s"] = summary["max_joint_speed_deg_s"]
+    speed = summary["max_joint_speed_deg_s"]
+    row["max_joint_speed_deg_s"] = math.nan if speed is None else speed   # diverged: NaN
     row["diverged"] = bool(summary["diverged"])
     reason = summary.get("diverged_reason") or {}
     row["diverged_kind"] = reason.get("kind", "")

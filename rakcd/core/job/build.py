@@ -20,7 +20,7 @@ from rakcd.core.tasks import TaskError
 from rakcd.core.motion.trajectory import Sampled, TrajectoryError
 from rakcd.core.job import schema as s
 from rakcd.core.job.errors import Refusal
-from rakcd.core.job.specs import (CriterionSpec, CycloidalSpec, ElbowHeightSpec, JointSpec, OrientationSpec, PositionSpec, SamplesSpec, SegmentSpec, SpiralCircleSpec, TaskSpec)
+from rakcd.core.job.specs import (CriterionSpec, CycloidalSpec, ElbowHeightSpec, JointSpec, OrientationSpec, PositionSpec, RotateSpec, SamplesSpec, SegmentSpec, SpiralCircleSpec, TaskSpec)
 
 #: a CSV of samples (text, its name for errors, the number of value columns) -> (times, values)
 SamplesReader = Callable[[str, str, int], tuple[np.ndarray, np.ndarray]]
@@ -109,11 +109,36 @@ def rows_of(value: list, names: list[str], path: str) -> tuple[int, ...]:
     return tuple(out)
 
 
+def _rotation_rows(names: list[str], path: str, what: str) -> tuple[int, ...]:
+    """The rows rx, ry, rz, or a Refusal saying ``what`` needs an orientation task."""
+    if not {"rx", "ry", "rz"} <= set(names):
+        raise Refusal(path, f"{what} needs an orientation task (rows rx, ry, rz) to know the tool's "
+                            f"orientation; the job's rows are {', '.join(names)}")
+    return tuple(names.index(n) for n in ("rx", "ry", "rz"))
+
+
 def _cycloidal(seg: s.Cycloidal, names: list[str], scale: np.ndarray, path: str) -> CycloidalSpec:
     rows = rows_of(seg.rows, names, f"{path}.rows")
     goal = np.array(seg.to if seg.to is not None else seg.by) * scale[list(rows)]
+    tool = None
+    if seg.frame == "tool":
+        tool = _rotation_rows(names, f"{path}.frame", "frame: tool")
+        pos = tuple(names.index(n) for n in ("x", "y", "z") if n in names)
+        if rows != pos or len(pos) != 3:
+            raise Refusal(f"{path}.rows", "frame: tool moves the position rows x, y, z (in that order)")
     return CycloidalSpec(rows=rows, goal=tuple(goal.tolist()), duration=seg.duration_s, t0=seg.start_s,
-                         absolute=seg.to is not None)
+                         absolute=seg.to is not None, tool_rows=tool)
+
+
+def _rotate(seg: s.Rotate, names: list[str], path: str) -> RotateSpec:
+    rows = (rows_of(seg.rows, names, f"{path}.rows") if seg.rows is not None
+            else _rotation_rows(names, path, "a rotate segment"))
+    if len(rows) != 3:
+        raise Refusal(f"{path}.rows", "a rotate segment turns the 3 orientation rows (rx, ry, rz)")
+    a = np.asarray(seg.axis, dtype=float)
+    a = a / np.linalg.norm(a)
+    return RotateSpec(rows=rows, axis=(float(a[0]), float(a[1]), float(a[2])), angle=math.radians(seg.deg),
+                      duration=seg.duration_s, frame=seg.frame, t0=seg.start_s)
 
 
 def _spiral(seg: s.SpiralCircle, names: list[str], path: str) -> SpiralCircleSpec:
@@ -166,6 +191,8 @@ def segment_specs(segments: list, posture: Posture, files: Callable[[str], str],
             out.append(_cycloidal(seg, names, scale, path))
         elif isinstance(seg, s.SpiralCircle):
             out.append(_spiral(seg, names, path))
+        elif isinstance(seg, s.Rotate):
+            out.append(_rotate(seg, names, path))
         else:
             out.append(_samples(seg, names, scale, path, files, base_dir, read_csv))
     return tuple(out)

@@ -78,7 +78,13 @@ class Job:
         return self.criterion_spec.build()
 
     def make_trajectory(self) -> Trajectory:
-        return Trajectory([s.build() for s in self.segment_specs], len(self.row_names))
+        return Trajectory([s.build() for s in self.segment_specs], len(self.row_names),
+                          rotation_rows=rotation_rows(self.row_names))
+
+
+def rotation_rows(names: list[str]) -> tuple[int, ...]:
+    """The rows rx, ry, rz of the (first, unnamed) orientation task, or () without one."""
+    return tuple(names.index(n) for n in ("rx", "ry", "rz")) if {"rx", "ry", "rz"} <= set(names) else ()
 
 
 # ----------------------------------------------------------------------------- line numbers

@@ -273,6 +273,8 @@ class Controller(_Model):
 
 
 # ----------------------------------------------------------------------------- trajectory
+#: the frame a segment's numbers are given in
+SegmentFrame = Literal["base", "tool"]
 #: a target, displacement or sample value: mm for lengths, deg for angles
 Coords = Numbers(-MAX_COORD, MAX_COORD, "mm or deg")
 #: a segment's start time (s)
@@ -288,6 +290,8 @@ class Cycloidal(_Model):
     by: Coords = Field(None, description="displacement, one per row: mm for lengths, deg for angles")
     duration_s: Positive(0.001, MAX_DURATION_S, "s") = Field(..., description="tau of eq 41 (s)")
     start_s: StartTime = Field(0.0, description="start time (s)")
+    frame: SegmentFrame = Field("base", description="base (default) or tool: with tool, rows x, y, z and by: a "
+                                "displacement along the tool's axes at the segment's start (needs an orientation task)")
 
     @model_validator(mode="after")
     def _one_goal(self) -> "Cycloidal":
@@ -296,6 +300,29 @@ class Cycloidal(_Model):
         key = "to" if self.to is not None else "by"
         if len(getattr(self, key)) != len(self.rows):
             raise fail(f"must have {len(self.rows)} entries, got {len(getattr(self, key))}", f".{key}")
+        if self.frame == "tool" and self.to is not None:
+            raise fail("frame: tool takes by (a displacement along the tool's axes), not to", ".to")
+        return self
+
+
+class Rotate(_Model):
+    """A turn about a fixed axis of the base or of the tool, along the shortest rotation (SLERP),
+    with the cycloidal profile (eq 41), of the orientation rows (a rotation-vector orientation task)."""
+
+    type: Literal["rotate"]
+    axis: Numbers(-1e6, 1e6) = Field(..., description="the axis, 3 numbers (any length but 0)")
+    frame: SegmentFrame = Field("base", description="base (default): the axis is fixed in the base; tool: in the tool")
+    deg: Number(-3600.0, 3600.0, "deg") = Field(..., description="the angle (deg, right-handed about the axis)")
+    duration_s: Positive(0.001, MAX_DURATION_S, "s") = Field(..., description="tau of eq 41 (s)")
+    start_s: StartTime = Field(0.0, description="start time (s)")
+    rows: Rows = Field(None, description="the orientation rows (default rx, ry, rz)")
+
+    @model_validator(mode="after")
+    def _axis(self) -> "Rotate":
+        if len(self.axis) != 3:
+            raise fail(f"must have 3 entries, got {len(self.axis)}", ".axis")
+        if sum(a * a for a in self.axis) < 1e-18:
+            raise fail("must not be the zero vector", ".axis")
         return self
 
 
@@ -354,8 +381,8 @@ class Samples(_Model):
         return self
 
 
-SEGMENT_KINDS = ("cycloidal", "spiral_circle", "samples")
-SegmentItem = Annotated[_tagged(Cycloidal, SpiralCircle, Samples),
+SEGMENT_KINDS = ("cycloidal", "spiral_circle", "samples", "rotate")
+SegmentItem = Annotated[_tagged(Cycloidal, SpiralCircle, Samples, Rotate),
                         _typed(SEGMENT_KINDS, f"each segment needs a type: {', '.join(SEGMENT_KINDS)}", True,
                                f"each segment needs a type: {', '.join(SEGMENT_KINDS)}")]
 
@@ -366,7 +393,7 @@ def _segments(v: Any) -> Any:
     if isinstance(v, dict):
         return [v]
     if not isinstance(v, list):
-        raise fail("must be a list of segments (cycloidal, spiral_circle, samples)")
+        raise fail("must be a list of segments (cycloidal, spiral_circle, samples, rotate)")
     return v
 
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from rakcd.core.criteria import CRITERIA, Criterion
 from rakcd.core.tasks import (ElbowHeightTask, JointTask, OrientationTask, PositionTask, RotationVectorTask, Task)
-from rakcd.core.motion.trajectory import Cycloidal, Sampled, SpiralCircle
+from rakcd.core.motion.trajectory import Cycloidal, Rotation, Sampled, SpiralCircle
 
 
 @dataclass(frozen=True)
@@ -115,10 +115,12 @@ class CycloidalSpec(_TimedSpec):
     goal: tuple[float, ...]
     duration: float
     absolute: bool = True
+    tool_rows: tuple[int, ...] | None = None   # frame: tool (the tool's rotation-vector rows)
 
     def build(self) -> Cycloidal:
         return Cycloidal(rows=list(self.rows), goal=np.array(self.goal), duration=self.duration, t0=self.t0,
-                         absolute=self.absolute)
+                         absolute=self.absolute,
+                         tool_rows=list(self.tool_rows) if self.tool_rows is not None else None)
 
     def length(self) -> float:
         return self.duration
@@ -172,4 +174,24 @@ class SamplesSpec:
         return float(self.times[-1])
 
 
-SegmentSpec = CycloidalSpec | SpiralCircleSpec | SamplesSpec
+@dataclass(frozen=True, kw_only=True)
+class RotateSpec(_TimedSpec):
+    """A turn of ``angle`` (rad) about the unit ``axis`` of the base or the tool (``frame``),
+    along the geodesic, of the rotation-vector rows ``rows``."""
+
+    type: ClassVar[str] = "rotate"
+    rows: tuple[int, ...]
+    axis: tuple[float, float, float]
+    angle: float
+    duration: float
+    frame: str = "base"
+
+    def build(self) -> Rotation:
+        return Rotation(rows=list(self.rows), axis=np.array(self.axis), angle=self.angle,
+                        duration=self.duration, frame=self.frame, t0=self.t0)
+
+    def length(self) -> float:
+        return self.duration
+
+
+SegmentSpec = CycloidalSpec | SpiralCircleSpec | SamplesSpec | RotateSpec

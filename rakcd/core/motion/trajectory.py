@@ -1,8 +1,13 @@
-"""Desired posture trajectories X_d(t) and their derivatives (eqs 40-42, 45-47, sampled CSV).
+"""Desired posture trajectories X_d(t) and their derivatives (eqs 40-42, 45-47, sampled CSV,
+rotations along the geodesic of SO(3)).
 
 Every trajectory is pure: ``value(t) -> (X_d, dX_d/dt)`` for the rows it drives, in SI units,
 given the computed initial posture X(0). Desired values are relative to X(0) unless a
-segment is marked absolute.
+segment is marked absolute. A :class:`Rotation` turns the orientation rows (a rotation vector)
+about a fixed axis of the base or of the tool; a :class:`Cycloidal` of the position rows may be
+given in the tool's frame. A cycloidal move of the rotation-vector rows interpolates their
+components independently, off the geodesic in general: :meth:`Trajectory.bind` measures by how
+much and records a warning above :data:`GEODESIC_WARN_RAD`.
 """
 
 from __future__ import annotations
@@ -13,9 +18,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from rakcd.errors import RakcdError
+from rakcd.core.lie import rot, rotation_vector, rotvec_rate_times, rotvec_to_matrix
 from rakcd.core.motion.spline import ClampedCubicSpline
 
 TWO_PI = 2.0 * math.pi
+#: a cycloidal move of the rotation-vector rows that leaves the geodesic by more warns (rad)
+GEODESIC_WARN_RAD = math.radians(0.1)
 
 
 class TrajectoryError(RakcdError, ValueError):
@@ -50,7 +58,10 @@ class Cycloidal:
 
     X_row(t) = start + (goal - start) g(t - t0) with g of eq 41, tau = ``duration`` (s).
     ``goal`` is absolute (SI) when ``absolute`` is true, else a displacement from the start.
-    The start is the row's value at the end of the previous segments on that row.
+    The start is the row's value at the end of the previous segments on that row. With
+    ``tool_rows`` (the three rotation-vector rows of the tool's orientation) the rows are a
+    position and ``goal`` a displacement in the tool's frame at the segment's start:
+    R_0 goal in the base frame.
     """
 
     rows: list[int]
@@ -58,6 +69,7 @@ class Cycloidal:
     duration: float
     t0: float = 0.0
     absolute: bool = True
+    tool_rows: list[int] | None = None
 
     def end_time(self) -> float:
         return self.t0 + self.duration
@@ -120,7 +132,64 @@ class Sampled:
         return float(self.times[-1])
 
 
-Segment = Cycloidal | SpiralCircle | Sampled
+@dataclass
+class Rotation:
+    """A turn of ``angle`` (rad) about the unit ``axis`` along the geodesic of SO(3), with the
+    profile g of eq 41 (tau = ``duration``), of the rotation-vector rows ``rows``:
+
+        R(t) = rot(g(t - t0) angle, a) R_0,   dphi/dt = L(phi) a angle dg/dt
+
+    with R_0 the orientation at the segment's start, a = ``axis`` in the base frame, or R_0 axis
+    when ``frame`` is "tool" (a turn about the tool's own axis keeps that axis where it is), and
+    L the rate matrix of the rotation vector (:func:`rakcd.core.lie.rotvec_rate_times`). phi is
+    kept on the branch continuous with the start's.
+    """
+
+    rows: list[int]
+    axis: np.ndarray
+    angle: float
+    duration: float
+    frame: str = "base"
+    t0: float = 0.0
+
+    def end_time(self) -> float:
+        return self.t0 + self.duration
+
+    def world_axis(self, phi0: np.ndarray) -> np.ndarray:
+        """The axis in the base frame for the start orientation ``phi0``."""
+        a = np.asarray(self.axis, dtype=float)
+        return rotvec_to_matrix(phi0) @ a if self.frame == "tool" else a
+
+
+def nearest_branch(phi: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """The rotation vector of the same rotation as ``phi`` nearest to ``ref``: (theta + 2 pi n) u."""
+    theta = float(np.linalg.norm(phi))
+    if theta < 1e-12:
+        return phi.copy()
+    u = phi / theta
+    best = phi
+    for n in (-1, 1):
+        cand = (theta + TWO_PI * n) * u
+        if np.linalg.norm(cand - ref) < np.linalg.norm(best - ref):
+            best = cand
+    return best
+
+
+def geodesic_deviation(phi0: np.ndarray, phi1: np.ndarray, samples: int = 65) -> float:
+    """Largest angle (rad) between the orientations of a componentwise interpolation of the
+    rotation vector from ``phi0`` to ``phi1`` and the geodesic between the same two orientations
+    at the same fraction of the way."""
+    R0, R1 = rotvec_to_matrix(phi0), rotvec_to_matrix(phi1)
+    step = rotation_vector(R1 @ R0.T)
+    worst = 0.0
+    for s in np.linspace(0.0, 1.0, samples):
+        R_lin = rotvec_to_matrix(phi0 + s * (phi1 - phi0))
+        R_geo = rotvec_to_matrix(s * step) @ R0
+        worst = max(worst, float(np.linalg.norm(rotation_vector(R_lin @ R_geo.T))))
+    return worst
+
+
+Segment = Cycloidal | SpiralCircle | Sampled | Rotation
 
 
 class Trajectory:
@@ -129,22 +198,35 @@ class Trajectory:
     Rows not driven by any segment hold their initial value X(0).
     """
 
-    def __init__(self, segments: list[Segment], m: int) -> None:
+    def __init__(self, segments: list[Segment], m: int, rotation_rows: tuple[int, ...] = ()) -> None:
+        """``rotation_rows``: the three rows of the tool's rotation vector (rx, ry, rz), if any."""
         self.segments = list(segments)
         self.m = m
+        self.rotation_rows = tuple(rotation_rows)
         self.x0 = np.zeros(m)
         self._starts: list[np.ndarray] = []
+        #: what :meth:`bind` found worth saying (a move off the geodesic), one sentence each
+        self.warnings: list[str] = []
 
     def bind(self, x0: np.ndarray) -> None:
         """Fix the initial posture X(0) (SI) and the start value of every segment."""
         self.x0 = np.array(x0, dtype=float)
         current = self.x0.copy()
         self._starts = []
-        for seg in sorted(self.segments, key=lambda s: getattr(s, "t0", 0.0)):
+        self.warnings = []
+        order = sorted(range(len(self.segments)), key=lambda i: getattr(self.segments[i], "t0", 0.0))
+        for i in order:
+            seg = self.segments[i]
             self._starts.append(current.copy())
             if isinstance(seg, Cycloidal):
-                goal = seg.goal if seg.absolute else current[seg.rows] + seg.goal
+                goal = self._goal(seg, current)
+                if seg.tool_rows is None:
+                    self._check_geodesic(i, seg, current, goal)
                 current[seg.rows] = goal
+            elif isinstance(seg, Rotation):
+                phi0 = current[seg.rows]
+                end = rot(seg.angle, seg.world_axis(phi0)) @ rotvec_to_matrix(phi0)
+                current[seg.rows] = self._unwrapped_end(seg, phi0, end)
             elif isinstance(seg, SpiralCircle):
                 if seg.orientation_goal is not None:
                     current[seg.orientation_rows] = seg.orientation_goal
@@ -152,6 +234,41 @@ class Trajectory:
                 last = seg.values[-1]
                 current[seg.rows] = last if seg.absolute else self.x0[seg.rows] + last
         self.segments = sorted(self.segments, key=lambda s: getattr(s, "t0", 0.0))
+
+    @staticmethod
+    def _goal(seg: Cycloidal, current: np.ndarray) -> np.ndarray:
+        """A cycloidal segment's absolute goal (SI) from the rows' values at its start."""
+        if seg.tool_rows is not None:     # a displacement in the tool's frame at the start
+            return current[seg.rows] + rotvec_to_matrix(current[seg.tool_rows]) @ seg.goal
+        return seg.goal if seg.absolute else current[seg.rows] + seg.goal
+
+    @staticmethod
+    def _unwrapped_end(seg: Rotation, phi0: np.ndarray, end: np.ndarray) -> np.ndarray:
+        """The rotation vector of ``end`` continuous with ``phi0`` along the turn (followed in
+        steps of under half a turn)."""
+        a = seg.world_axis(phi0)
+        R0 = rotvec_to_matrix(phi0)
+        phi = phi0.copy()
+        steps = max(1, int(math.ceil(abs(seg.angle) / (math.pi / 4))))
+        for k in range(1, steps + 1):
+            phi = nearest_branch(rotation_vector(rot(seg.angle * k / steps, a) @ R0), phi)
+        return nearest_branch(rotation_vector(end), phi)
+
+    def _check_geodesic(self, i: int, seg: Cycloidal, start: np.ndarray, goal: np.ndarray) -> None:
+        rows = [r for r in self.rotation_rows if r in seg.rows]
+        if len(rows) == 0 or len(self.rotation_rows) != 3:
+            return
+        rr = list(self.rotation_rows)
+        phi0 = start[rr]
+        phi1 = phi0.copy()
+        for r in rows:
+            phi1[rr.index(r)] = goal[seg.rows.index(r)]
+        dev = geodesic_deviation(phi0, phi1)
+        if dev > GEODESIC_WARN_RAD:
+            self.warnings.append(
+                f"trajectory[{i}] moves the rotation-vector rows one by one: its orientation leaves "
+                f"the shortest rotation between its ends by up to {math.degrees(dev):.2f} deg; a "
+                f"rotate segment (about a base or tool axis) stays on it")
 
     def end_time(self) -> float:
         """Time (s) after which X_d is constant."""
@@ -166,7 +283,7 @@ class Trajectory:
         for seg, start in zip(self.segments, self._starts):
             if isinstance(seg, Cycloidal):
                 s = start[seg.rows]
-                goal = seg.goal if seg.absolute else s + seg.goal
+                goal = self._goal(seg, start)
                 v = ts - seg.t0
                 g, dg = cycloid_many(v, seg.duration)
                 on = ts >= seg.t0
@@ -189,6 +306,11 @@ class Trajectory:
                     qv = seg.orientation_goal - start[orr]
                     xd[:, orr] = start[orr] + np.outer(g, qv)
                     xdd[:, orr] = np.outer(dg, qv)
+            elif isinstance(seg, Rotation):
+                on = ts >= seg.t0
+                if on.any():
+                    xd[np.ix_(on, seg.rows)], xdd[np.ix_(on, seg.rows)] = \
+                        self._rotation_rows(seg, start[seg.rows], ts[on] - seg.t0)
             elif isinstance(seg, Sampled):
                 tc = np.clip(ts, seg.times[0], seg.times[-1])
                 base = 0.0 if seg.absolute else self.x0[seg.rows]
@@ -197,6 +319,26 @@ class Trajectory:
                 inside = (ts > seg.times[0]) & (ts < seg.times[-1])
                 xdd[:, seg.rows] = np.where(inside[:, None], slope, 0.0)
         return xd, xdd
+
+    @staticmethod
+    def _rotation_rows(seg: Rotation, phi0: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """phi(t), dphi/dt of a :class:`Rotation` at times ``v`` after its start (s)."""
+        g, dg = cycloid_many(v, seg.duration)
+        a = seg.world_axis(phi0)
+        R0 = rotvec_to_matrix(phi0)
+        phi = np.empty((len(v), 3))
+        dphi = np.empty((len(v), 3))
+        for k in range(len(v)):
+            # the branch continuous with the start: follow the turn from the start in steps of
+            # under half a turn (independent of how the times are split into blocks)
+            ang = g[k] * seg.angle
+            steps = max(1, int(math.ceil(abs(ang) / (math.pi / 4))))
+            p = phi0
+            for j in range(1, steps + 1):
+                p = nearest_branch(rotation_vector(rot(ang * j / steps, a) @ R0), p)
+            phi[k] = p
+            dphi[k] = rotvec_rate_times(p, a * (seg.angle * dg[k]))
+        return phi, dphi
 
     def evaluate(self, t: float, xd: np.ndarray, xd_dot: np.ndarray) -> None:
         """Write X_d(t) and dX_d/dt(t) (SI) into the preallocated ``xd`` and ``xd_dot``.
