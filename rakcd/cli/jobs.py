@@ -4,15 +4,16 @@ from __future__ import annotations
 import argparse
 import math
 import re
+import sys
 from pathlib import Path
 from typing import Any
 
 import yaml
 
 from rakcd.cli.common import (ExitCode, LocalError, UsageError, _client, _err, _fmt_s, _fmt_time, _job_id_arg,
-                              _print_json, _print_listing, _request)
+                              _print_json, _print_listing, _request, _socket_path)
 from rakcd.cli.follow import _follow
-from rakcd.client import RequestRefused
+from rakcd.client import Client, RequestRefused
 from rakcd.core.job.refs import referenced_files
 
 def _yaml_line_of(text: str, field: str) -> int | None:
@@ -206,8 +207,20 @@ def _started(args: argparse.Namespace, res: dict[str, Any]) -> int:
     return _follow(args, res.get("run_id")) if args.follow else ExitCode.OK
 
 
+#: seconds `rakc start --approach` waits for its answer (the approach runs before it)
+APPROACH_WAIT_S = 600.0
+
+
 def cmd_start(args: argparse.Namespace) -> int:
-    return _started(args, _request(args, "start", job_id=_job_id_arg(args.job_id)))
+    if not args.approach:
+        return _started(args, _request(args, "start", job_id=_job_id_arg(args.job_id)))
+    with Client(_socket_path(args), timeout=APPROACH_WAIT_S).connect() as c:
+        res = c.request("start", job_id=_job_id_arg(args.job_id), approach=True)
+    ap = res.get("approach")
+    if ap and not args.json:
+        print(f"approached the job's start: {ap['run_id']}, {ap['duration_s']:g} s to "
+              f"{' '.join(f'{v:.2f}' for v in ap['joints_deg'])} deg", file=sys.stderr)
+    return _started(args, res)
 
 
 def cmd_simple(args: argparse.Namespace) -> int:

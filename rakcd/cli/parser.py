@@ -132,6 +132,9 @@ def _job_commands(add: AddFn, js: argparse.ArgumentParser, follow: argparse.Argu
              "  # Without --follow it prints the run id and returns.",
              (js, follow), "rakcd.cli.jobs:cmd_start")
     sp.add_argument("job_id", metavar="JOB", help="job id from 'rakc upload' or 'rakc list'")
+    sp.add_argument("--approach", action="store_true",
+                    help="first move the arm to the job's start (its start_deg, or joints where its first "
+                         "target is) by a joint move within half the joints' limits, then run the job")
 
     add("stop", "end the running motion smoothly (the rate ramps to 0, then the run ends)",
         "  $ rakc stop   # nothing moving: nothing to do\n"

@@ -67,7 +67,10 @@ COMMANDS: dict[str, CommandSpec] = {c.name: c for c in (
         Field("files", "object", doc="the files the job refers to: {reference: text}"))),
     CommandSpec("list", "the stored jobs"),
     CommandSpec("delete_job", "delete a stored job", (Field("job_id", "string", True, doc=_JOB_ID),)),
-    CommandSpec("start", "run a stored job", (Field("job_id", "string", True, doc=_JOB_ID),)),
+    CommandSpec("start", "run a stored job", (
+        Field("job_id", "string", True, doc=_JOB_ID),
+        Field("approach", "boolean", doc="first move the arm to the job's start (a joint move within "
+                                         "half the joints' limits), then run it"))),
     CommandSpec("stop", "ramp the motion to rest and end it"),
     CommandSpec("hold", "ramp the motion to rest and keep it"),
     CommandSpec("resume", "go on with a held motion"),

@@ -14,14 +14,18 @@ import math
 import numpy as np
 
 from protocol import ACCEL_LSB_RAD_S2, max_speed_change  # the servo's own acceleration rule (PROTOCOL.md 6.5)
+from rakcd.core.motion.approach import start_offset
 from rakcd.core.motion.runs import JobRun, RunError
 
 
 class CheckResult:
     """Outcome of :func:`check_job`: ``ok``, a ``reason`` sentence, the failure time ``t_fail`` (s)."""
 
-    def __init__(self, ok: bool, reason: str = "", t_fail: float | None = None, summary: dict | None = None) -> None:
+    def __init__(self, ok: bool, reason: str = "", t_fail: float | None = None, summary: dict | None = None,
+                 start_offset: bool = False) -> None:
         self.ok, self.reason, self.t_fail, self.summary = ok, reason, t_fail, summary or {}
+        #: refused only because the job's first target is far from where the arm is
+        self.start_offset = start_offset
 
     def __repr__(self) -> str:
         return f"CheckResult(ok={self.ok}, reason={self.reason!r}, t_fail={self.t_fail})"
@@ -51,6 +55,12 @@ def check_job(job, theta0: np.ndarray | None = None, q_min: np.ndarray | None = 
         run = JobRun(job, theta0, period=period, diagnostics="off")
     except RunError as exc:
         return CheckResult(False, str(exc), 0.0)
+    off = start_offset(job.posture(), job.make_trajectory(), run.q, list(job.row_units),
+                       list(job.row_names), job.max_error_m, job.max_error_rad)
+    if off is not None:   # where the arm is, not the controller: say so, and how to get there
+        return CheckResult(False, f"the job cannot start from where the arm is: {off.text()}; "
+                           f"bring the arm to the job's start first: rakc start JOB --approach "
+                           f"(the socket's start with approach: true)", 0.0, start_offset=True)
     if qdd_max is not None and run.shaper is not None:   # the set-points bounded as the loop bounds them
         run.shaper.restrict(np.asarray(qdd_max, float)[: robot.n], run.period, resolution=ACCEL_LSB_RAD_S2)
     units = job.row_units

@@ -220,6 +220,8 @@ def _check(name: str, fmt: str, content: str, default_robot: str, n_servo: int,
         t = res.t_fail
         at = f" at t = {t:.3f} s" if t is not None and "at t =" not in res.reason else ""
         return {"ok": False, "kind": "rejected", "message": f"{res.reason}{at}",
-                "t_fail": None if t is None else float(t), "summary": _jsonable(res.summary)}
+                "t_fail": None if t is None else float(t), "summary": _jsonable(res.summary),
+                "start_offset": res.start_offset, "duration": float(job.duration),
+                "robot": job.robot_name, "files": used}
     return {"ok": True, "duration": float(job.duration), "robot": job.robot_name,
             "summary": _jsonable(res.summary), "files": used}

@@ -67,9 +67,9 @@ class Service:
         self.status = StatusCommands(cfg, self.robot.name, self.n_servo, self.link, self.view,
                                      self.runs, gate, self.storage)
         self.collector = DaemonCollector(self.link, self.view, self.status, gate)
-        jobs = JobCommands(cfg, self.n_servo, self.store, self.view, self.link, self.runs,
-                           self.checker, self.storage)
         motion = MotionCommands(self.robot, self.n_servo, self.view, self.link, self.runs)
+        jobs = JobCommands(cfg, self.n_servo, self.store, self.view, self.link, self.runs,
+                           self.checker, self.storage, motion.cmd_movej)
         live = LiveCommands(cfg, self.robot, self.store, self.view, self.link, self.runs)
         runs = RunCommands(self.store, self.runs, self.status)
         telemetry = TelemetryCommands(self.store)

@@ -15,9 +15,11 @@ not know; a deleted job's runs keep their records and telemetry.
 from __future__ import annotations
 
 import logging
+import math
 import os
+import time
 from dataclasses import replace
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -25,6 +27,7 @@ from rakcd.core.job.errors import JobError
 from rakcd.core.job.fields import fmt_num
 from rakcd.core.job.parse import Job
 from rakcd.core.job.schema import MAX_NAME_CHARS
+from rakcd.core.motion.approach import AT_START_RAD, approach_duration, approach_joints, first_target
 from rakcd.core.motion.runs import JobRun
 from rakcd.daemon.config.load import Config
 from rakcd.daemon.service import ranges as R
@@ -42,6 +45,9 @@ from rakcd.ipc.messages import JobPlan, StartJob
 from rakcd.ipc.samples import compile_job
 from rakcd.ipc.shm import diag_names, motion_capacity
 
+#: seconds an approach may take beyond its duration before the start gives up
+APPROACH_GRACE_S = 5.0
+
 log = logging.getLogger("rakcd")
 
 
@@ -49,10 +55,13 @@ class JobCommands:
     """``upload``, ``list``, ``delete_job``, ``start``."""
 
     def __init__(self, cfg: Config, n_servo: int, store: Store, view: LoopView, link: LoopLink,
-                 runs: Runs, checker: CheckerPool, storage: StorageHealth) -> None:
+                 runs: Runs, checker: CheckerPool, storage: StorageHealth,
+                 movej: Callable[[dict[str, Any]], dict[str, Any]]) -> None:
+        """``movej``: the movej command (a job's approach is one)."""
         self._cfg, self._n_servo, self._store = cfg, n_servo, store
         self._view, self._link, self._runs, self._checker = view, link, runs, checker
         self._storage = storage
+        self._movej = movej
 
     def cmd_upload(self, args: dict[str, Any]) -> dict[str, Any]:
         name = R.request_text(args, "name", MAX_NAME_CHARS, "upload")
@@ -72,19 +81,25 @@ class JobCommands:
             raise RequestError(ErrorCode.TOO_LARGE, f"the state directory already holds "
                                f"{self._cfg.max_jobs} jobs (max_jobs)")
         res = self._check(name, fmt, content, theta0, files)
-        if not res["ok"]:
+        # a job whose only problem is where the arm is now is stored: start it with approach
+        far = not res["ok"] and bool(res.get("start_offset"))
+        if not res["ok"] and not far:
             _refuse(res, "")
         try:   # the job is stored self-contained: its text and every file it referred to
             meta = self._store.save_job(name, fmt, content, {
                 "duration": res["duration"], "robot": res["robot"], "summary": res["summary"],
-                "checked_from_deg": deg(theta0)}, files=res.get("files"))
+                "checked_from_deg": None if far else deg(theta0)}, files=res.get("files"))
         except OSError as exc:
             self._storage.failed("upload", exc.strerror or str(exc))
             raise storage_error(exc, "store the job") from None
         self._storage.wrote("upload")
         log.info("job %s (%s) accepted: %.3f s", meta["job_id"], name, res["duration"])
-        return {"job_id": meta["job_id"], "name": name, "duration": res["duration"],
-                "summary": res["summary"]}
+        out = {"job_id": meta["job_id"], "name": name, "duration": res["duration"],
+               "summary": res["summary"], "warnings": list(res.get("warnings") or [])}
+        if far:
+            out["warnings"].append(f"stored, but {res['message']}".replace(
+                "rakc start JOB", f"rakc start {meta['job_id']}"))
+        return out
 
     def cmd_list(self, args: dict[str, Any]) -> dict[str, Any]:
         jobs = [{k: j.get(k) for k in ("job_id", "name", "uploaded", "duration", "robot",
@@ -122,6 +137,11 @@ class JobCommands:
         meta, content, files = found      # exactly the bytes checked at upload (digest verified)
         self._view.require_idle("start")
         theta0 = self._link.need_ready("start")
+        approach = None
+        if args.get("approach"):
+            approach = self._approach(meta, content, files, theta0)
+            if approach is not None:
+                theta0 = self._link.need_ready("start")
         checked = meta.get("checked_from_deg")
         if checked is None or max(abs(a - b) for a, b in zip(deg(theta0) or [], checked)) > 0.1:
             # The arm is elsewhere than where the upload was checked: check again from here.
@@ -147,8 +167,11 @@ class JobCommands:
             except OSError as exc:
                 raise storage_error(exc, "start a run (its record and telemetry)") from None
             try:
-                return self._link.call(StartJob(plan=plan, serial=run.serial, run_id=run.run_id,
-                                                theta0=tuple(theta0)), fds=[fd])
+                out = self._link.call(StartJob(plan=plan, serial=run.serial, run_id=run.run_id,
+                                               theta0=tuple(theta0)), fds=[fd])
+                if approach is not None:
+                    out = dict(out, approach=approach)
+                return out
             except RequestError as exc:
                 self._runs.discard(run, exc.message)
                 raise
@@ -174,6 +197,62 @@ class JobCommands:
         return {"theta0_rad": list(theta0), "robot": cfg.robot,
                 "controller": cfg.controller, "loop_backend": cfg.loop_backend,
                 "period_s": cfg.period_s, "feedback_mode": cfg.feedback_mode}
+
+    def _approach(self, meta: dict[str, Any], content: str, files: dict[str, str],
+                  theta0: tuple[float, ...]) -> dict[str, Any] | None:
+        """Move the arm to the job's start (its start_deg, else joints where its first target is)
+        by a joint move within half the joints' limits, and wait for it to arrive; None when the
+        arm is there already. RequestError when the start is out of reach or the move ends
+        otherwise than arrived."""
+        cfg = self._cfg
+        try:
+            job = parse(meta["name"], meta.get("format", "yaml"), content, cfg.robot,
+                        cfg.controller, StoredFiles(files))
+        except JobError as exc:
+            raise RequestError(ErrorCode.INVALID_JOB, str(exc)) from None
+        n = int(job.robot.n)
+        here = np.asarray(theta0[:n], dtype=float)
+        lim = self._view.servo_limits or {}
+        robot = job.robot
+
+        def servo(key: str, model: Any) -> np.ndarray:
+            got = lim.get(key)
+            return np.asarray(got[:n] if got else model[:n], dtype=float)
+        lo = np.maximum(np.asarray(robot.q_min, float), servo("q_min", robot.q_min))
+        hi = np.minimum(np.asarray(robot.q_max, float), servo("q_max", robot.q_max))
+        if job.theta0 is not None:
+            target = np.asarray(job.theta0, dtype=float)
+        else:
+            posture = job.posture()
+            xd0 = first_target(job.make_trajectory(), posture.x(here))
+            target = approach_joints(posture, xd0, here, lo, hi)
+            if target is None:
+                raise RequestError(ErrorCode.REJECTED, "rejected: the job's first target is out of "
+                                   "the arm's reach from here (no joints found for it): approach "
+                                   "it by hand (rakc movej) or change the job")
+        if float(np.max(np.abs(target - here))) < AT_START_RAD:
+            return None
+        q_to = np.array(theta0, dtype=float)
+        q_to[:n] = target
+        vmax = servo("qd_max", robot.qd_max)
+        amax = lim.get("qdd_max") or (list(robot.qdd_max) if robot.qdd_max is not None else None)
+        dur = approach_duration(here, target, vmax, None if amax is None else np.asarray(amax[:n], float))
+        started = self._movej({"joints_deg": [math.degrees(v) for v in q_to], "duration_s": dur})
+        run_id = started["run_id"]
+        log.info("approach of job %s: %s to %s deg in %.1f s", meta["job_id"], run_id,
+                 deg(tuple(q_to)), dur)
+        deadline = time.monotonic() + dur + APPROACH_GRACE_S
+        while time.monotonic() < deadline:
+            rec = self._store.read_run_meta(run_id) or {}
+            if rec.get("outcome") not in (None, "running"):
+                break
+            time.sleep(0.02)
+        rec = self._store.read_run_meta(run_id) or {}
+        if rec.get("outcome") != "completed":
+            raise RequestError(ErrorCode.BAD_STATE, f"the approach ({run_id}) ended "
+                               f"{rec.get('outcome', 'not in time')}"
+                               f"{': ' + rec['detail'] if rec.get('detail') else ''}; the job was not started")
+        return {"run_id": run_id, "joints_deg": deg(tuple(q_to)), "duration_s": dur}
 
     def _compile(self, job: Job, theta0: tuple[float, ...]) -> tuple[JobPlan, int]:
         """The job as the loop runs it: a :class:`JobPlan` and a memfd of its samples."""
