@@ -272,6 +272,14 @@ def _jog_options(sp: argparse.ArgumentParser) -> None:
                     help="joint (and tool rotation) jog speed, deg/s (default 10)")
     sp.add_argument("--speed-mm-s", type=float, default=20.0, metavar="MM_S",
                     help="tool jog speed, mm/s (default 20)")
+    sp.add_argument("--latch", action="store_true",
+                    help="a key press keeps the jog going for --hold seconds, renewed by the key's repeat "
+                         "(the default is a deadman: it stops 70 ms after the key's last repeat)")
+    sp.add_argument("--repeat-delay", type=float, default=0.6, metavar="S",
+                    help="the terminal's delay before it repeats a held key: how long a single press "
+                         "moves (default 0.6)")
+    sp.add_argument("--frame", choices=("base", "tool"), default="base",
+                    help="tool-mode jogs along the base's axes (default) or the tool's; key o toggles")
     sp.add_argument("--hold", type=float, default=0.6, metavar="S",
                     help="seconds a key press keeps the jog going (key repeat renews it; "
                     "default 0.6)")

@@ -94,7 +94,8 @@ COMMANDS: dict[str, CommandSpec] = {c.name: c for c in (
         Field("linear_mm_s", "numbers", unit="mm/s", doc="the tool's linear velocity (base frame)"),
         Field("angular_deg_s", "numbers", unit="deg/s", doc="the tool's angular velocity (base frame)"),
         Field("position_mm", "numbers", unit="mm", doc="a pose target's position"),
-        Field("rotvec_deg", "numbers", unit="deg", doc="a pose target's rotation vector")),
+        Field("rotvec_deg", "numbers", unit="deg", doc="a pose target's rotation vector"),
+        Field("frame", "string", doc="base (default) or tool: the axes of linear_mm_s and angular_deg_s")),
         exclusive=(("joints_deg_s",), ("linear_mm_s", "angular_deg_s"), ("position_mm", "rotvec_deg"))),
     CommandSpec("subscribe", "status events every so many cycles on this connection", (
         Field("every", "integer", unit="cycles", doc="cycles between events (default 25)"),)),

@@ -177,6 +177,7 @@ class LiveCmd(Message):
     values: tuple[float, ...]    # JOINT: rad/s per joint; TWIST: m/s, rad/s; POSE: m, rotation vector rad
     rx_ns: int                   # when the service read it (monotonic clock), ns
     seq: int                     # the service's sequence number of live commands
+    tool_frame: bool = False     # TWIST: the twist's axes are the tool's (else the base's)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

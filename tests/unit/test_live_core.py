@@ -173,3 +173,23 @@ def test_rate_ramp_scales_the_target_and_says_stopping() -> None:
     run(core, np.zeros(N), 40)
     out = core.step(41 * T_NS, np.zeros(N), rate=0.5)
     assert out.status == LiveStatus.STOPPING and out.v[0] < 1.0
+
+
+def test_a_joint_jog_is_not_scaled_by_the_tools_manipulability() -> None:
+    core = LiveCore(limits(), T, N)
+    core.command(LiveCommand(Mode.JOINT, (0.1, 0, 0), 0, seq=1))
+    out = core.step(0, np.zeros(N), w=0.004, w_ahead=0.003)   # a twist would halt here
+    assert out.status == LiveStatus.NO_WARNING and out.scale == 1.0
+
+
+def test_a_tool_frame_twist_is_turned_into_the_base_frame_by_the_tools_orientation() -> None:
+    """v_base = R v_tool and w_base = R w_tool, with R the tool's orientation given each cycle."""
+    from rakcd.core.lie import rot
+    lim = limits()
+    core = LiveCore(lim, T, N)
+    R = rot(math.radians(90), np.array([0.0, 0.0, 1.0]))   # tool x along base y
+    cmd = LiveCommand(Mode.TWIST, (0.01, 0, 0, 0, 0.1, 0), 0, seq=1, tool_frame=True)
+    u = core.target(cmd, None, R)
+    assert np.allclose(u, [0, 0.01, 0, -0.1, 0, 0], atol=1e-15)
+    base = LiveCommand(Mode.TWIST, (0.01, 0, 0, 0, 0.1, 0), 0, seq=2)
+    assert np.allclose(core.target(base, None, R), [0.01, 0, 0, 0, 0.1, 0])

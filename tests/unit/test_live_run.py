@@ -98,21 +98,20 @@ def test_a_seven_joint_arm_and_the_diagnostics_row() -> None:
     assert row[-3] == int(LiveStatus.NO_WARNING) and row[-2] == 1.0
 
 
-def test_the_wrist_singularity_slows_then_halts_a_jog_toward_it_not_away() -> None:
+def test_a_joint_jog_passes_the_wrist_singularity_under_joint_rules_only() -> None:
+    """Joint 5 jogged at -20 deg/s through the PUMA's wrist singularity (w = 0 at theta5 = 0): a
+    joint jog obeys joint-space rules (limits, speed, acceleration), so it is neither slowed nor
+    halted by the tool's manipulability (a twist is: test_live_core.py)."""
     run, clock = make_run()  # PUMA wrist: w = 0.029 at theta5 = 50 deg, 0 at theta5 = 0
     seen = []
-    for k in range(4000):    # 8 s of joint 5 at -20 deg/s toward 0
+    for k in range(1500):    # 3 s of joint 5 at -20 deg/s: 50 -> -10 deg
         if k % 5 == 0:
             run.command(int(Mode.JOINT), (0, 0, 0, 0, math.radians(-20), 0), clock.ns, k + 1)
         run.step(None, 1.0)
         seen.append(run.status)
         clock.ns += int(T * 1e9)
-    th5 = math.degrees(run.q[4])
-    assert LiveStatus.DECELERATE_FOR_SINGULARITY in seen and seen[-1] == LiveStatus.HALT_FOR_SINGULARITY
-    assert 4.0 < th5 < 12.0, th5     # halted where w reached w_halt (0.005: about 7.5 deg)
-    drive(run, clock, 250, Mode.JOINT, (0, 0, 0, 0, math.radians(20), 0))
-    assert run.status == LiveStatus.DECELERATE_FOR_SINGULARITY or run.status == LiveStatus.NO_WARNING
-    assert math.degrees(run.q[4]) > th5 + 3.0  # moving away is not held back
+    assert LiveStatus.DECELERATE_FOR_SINGULARITY not in seen and LiveStatus.HALT_FOR_SINGULARITY not in seen
+    assert math.degrees(run.q[4]) < -5.0, math.degrees(run.q[4])   # through it and beyond
 
 
 def test_a_joint_jog_on_a_7_joint_arm_moves_that_joint_not_the_others() -> None:

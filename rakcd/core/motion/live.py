@@ -81,6 +81,7 @@ class LiveCommand:
     values: tuple[float, ...]
     received_ns: int
     seq: int = 0
+    tool_frame: bool = False   # TWIST: along the tool's axes (the desired orientation's), not the base's
 
 
 @dataclass
@@ -169,14 +170,16 @@ class LiveCore:
 
     def step(self, now_ns: int, q: np.ndarray, jmap: np.ndarray | None = None,
              w: float = math.nan, w_ahead: float = math.nan,
-             pose_error: np.ndarray | None = None, rate: float = 1.0) -> LiveOutput:
+             pose_error: np.ndarray | None = None, rate: float = 1.0,
+             tool_rotation: np.ndarray | None = None) -> LiveOutput:
         """This cycle's velocity (rad/s per joint, or m/s + rad/s for a twist).
 
         ``q``: the commanded model joints (rad); ``jmap``: joint velocity per unit command
         (n x k; None = identity for joints, no joint-space limit for a twist); ``w``,
         ``w_ahead``: manipulability now and a little along the commanded direction (NaN:
         unknown, no singularity scaling); ``pose_error``: target - desired pose (m, rad) for a
-        POSE command; ``rate``: the daemon's stop/hold ramp (scales the target velocity).
+        POSE command; ``rate``: the daemon's stop/hold ramp (scales the target velocity);
+        ``tool_rotation``: the tool's orientation (3 x 3), for a twist in the tool's frame.
         """
         lim = self.limits
         if self._pending is not None and not np.any(self.v):
@@ -195,7 +198,7 @@ class LiveCore:
             u = np.zeros_like(self.v)
             status = LiveStatus.COMMAND_TIMEOUT
         else:
-            u = self.target(cmd, pose_error)
+            u = self.target(cmd, pose_error, tool_rotation)
             fresh = cmd.seq != self._used_seq
             self._used_seq = cmd.seq
         if rate < 1.0:
@@ -211,9 +214,12 @@ class LiveCore:
     # The per-cycle work below is in plain floats: numpy's per-call overhead on 3- and
     # 6-vectors cost ~0.2 ms a cycle in the loop (numpy path, a loaded host).
 
-    def target(self, cmd: LiveCommand, pose_error: np.ndarray | None) -> np.ndarray:
+    def target(self, cmd: LiveCommand, pose_error: np.ndarray | None,
+               tool_rotation: np.ndarray | None = None) -> np.ndarray:
         """The velocity ``cmd`` asks for before the scaling and the acceleration limit (command
-        space, SI): joint rates capped, a twist capped, a pose target's gain times its error."""
+        space, SI): joint rates capped, a twist capped (in the tool's frame turned into the
+        base's by ``tool_rotation``: v_base = R v_tool, w_base = R w_tool), a pose target's gain
+        times its error."""
         lim = self.limits
         vals = cmd.values
         if cmd.mode == Mode.JOINT:
@@ -229,6 +235,9 @@ class LiveCore:
                 _cap3(u, i0, math.sqrt(2.0 * 0.5 * a * d))
         else:
             u = [float(x) for x in vals[:6]]
+            if cmd.tool_frame and tool_rotation is not None:
+                r = tool_rotation
+                u = [sum(float(r[i, k]) * u[i0 + k] for k in range(3)) for i0 in (0, 3) for i in range(3)]
         _cap3(u, 0, lim.linear_speed)
         _cap3(u, 3, lim.angular_speed)
         return np.array(u)
@@ -240,7 +249,10 @@ class LiveCore:
         scale, why = 1.0, None
         if not u.any():
             return scale, why
-        if math.isfinite(w) and math.isfinite(w_ahead) and w_ahead < w and w < lim.w_slow:
+        # joint jogs are governed by joint-space rules only (limits, speed, acceleration): the
+        # tool's manipulability says nothing about a joint moving on its own
+        if (self.mode != Mode.JOINT and math.isfinite(w) and math.isfinite(w_ahead)
+                and w_ahead < w and w < lim.w_slow):
             if w <= lim.w_halt:
                 return 0.0, LiveStatus.HALT_FOR_SINGULARITY
             # linear to w_halt, with a floor so that w_halt is reached (a scale going to 0

@@ -118,7 +118,7 @@ class Commands:
             self.live_dropped += 1
             return
         try:
-            run.motion.command(msg.mode, msg.values, msg.rx_ns, msg.seq)
+            run.motion.command(msg.mode, msg.values, msg.rx_ns, msg.seq, msg.tool_frame)
         except Exception:  # never let a command kill the loop
             log.exception("command LiveCmd failed in the loop")
 

@@ -127,12 +127,14 @@ class LiveRun(SteppedRun):
 
     # ---------------------------------------------------------------- commands
 
-    def command(self, mode: int, values: tuple[float, ...], rx_ns: int, seq: int) -> None:
-        """The newest live command (SI; see :class:`rakcd.core.motion.live.Mode`)."""
+    def command(self, mode: int, values: tuple[float, ...], rx_ns: int, seq: int,
+                tool_frame: bool = False) -> None:
+        """The newest live command (SI; see :class:`rakcd.core.motion.live.Mode`); ``tool_frame``:
+        a twist along the tool's axes."""
         mode = Mode(mode)
         if mode == Mode.POSE:
             self.target = (np.asarray(values[:3], float), rotvec_to_matrix(np.asarray(values[3:6], float)))
-        self.core.command(LiveCommand(mode, tuple(values), rx_ns, seq))
+        self.core.command(LiveCommand(mode, tuple(values), rx_ns, seq, tool_frame))
 
     def take_latency_start(self) -> int:
         """The receive time (ns) of the command this cycle's set-point is the first to follow
@@ -163,7 +165,7 @@ class LiveRun(SteppedRun):
         if self.cycles % LOOKAHEAD_CYCLES == 0:
             self._look_ahead(jmap, pose_err)
         out = core.step(self.clock(), self.q_d if joint else self.q, jmap, self._w,
-                        self._w_ahead, pose_err, rate)
+                        self._w_ahead, pose_err, rate, self.R_d)
         self.status, self.scale, self.seq = out.status, out.scale, out.cmd_seq
         if out.fresh and core.cmd is not None:
             self._rx_pending = core.cmd.received_ns
@@ -201,7 +203,7 @@ class LiveRun(SteppedRun):
         if core.cmd is None:
             self._w = self._w_ahead = math.nan
             return
-        u = core.target(core.cmd, pose_err) if core.mode == core.cmd.mode else None
+        u = core.target(core.cmd, pose_err, self.R_d) if core.mode == core.cmd.mode else None
         q = self.q_d if core.mode == Mode.JOINT else self.q
         if u is None or not np.any(u):
             self._w = self._w_ahead = math.nan

@@ -168,10 +168,18 @@ class LiveCommands:
             raise RequestError(ErrorCode.BAD_STATE, f"no live session: state is "
                                f"{loop_state.name}; send live_start first")
         mode, values = self._live_values(args)
+        frame = args.get("frame", "base")
+        if frame not in ("base", "tool"):
+            raise RequestError(ErrorCode.BAD_REQUEST, f"live_cmd 'frame' must be base or tool, got "
+                               f"{fmt_num(frame)}")
+        if frame == "tool" and mode != Mode.TWIST:
+            raise RequestError(ErrorCode.BAD_REQUEST, "live_cmd 'frame': tool is for a twist "
+                               "(linear_mm_s / angular_deg_s); joint velocities and pose targets "
+                               "take no frame")
         seq = next(self._seq)
         try:
             self._link.send(LiveCmd(serial=serial, mode=int(mode), values=values, rx_ns=rx,
-                                    seq=seq))
+                                    seq=seq, tool_frame=frame == "tool"))
         except Exception:
             raise RequestError(ErrorCode.INTERNAL, "the control loop is not running") from None
         return {"seq": seq, **live_view(f)}
