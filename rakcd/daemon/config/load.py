@@ -73,6 +73,11 @@ class Config:
     jobs_dir: str | None = None
     metrics_file: str | None = None
     live_view: str | None = None
+    ros2: bool = False
+    ros2_domain_id: int = 0
+    ros2_namespace: str = "/servo_node"
+    ros2_commands: bool = False
+    ros2_rate_hz: float = 100.0
     max_subscribers: int = 8
     log_level: str = "info"
     config_file: str | None = field(default=None)

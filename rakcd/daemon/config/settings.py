@@ -17,6 +17,7 @@ import ipaddress
 import json
 import math
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -158,6 +159,30 @@ def _live_view(v: str | None) -> str | None:
     return None
 
 
+#: DDS domain ids a ROS 2 participant may use (the RTPS port mapping's range)
+ROS2_DOMAIN_MAX = 232
+_ROS_NAME = re.compile(r"/|(/[A-Za-z][A-Za-z0-9_]*)+")
+
+
+def default_ros2_domain() -> int:
+    """ROS_DOMAIN_ID when set (as ROS 2 itself reads it), else 0."""
+    text = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    if not text:
+        return 0
+    try:
+        return int(text, 10)
+    except ValueError:
+        raise ConfigError("ros2_domain_id", f"ROS_DOMAIN_ID={text!r} is not an integer",
+                          "environment") from None
+
+
+def _ros2_namespace(v: str) -> str | None:
+    if not _ROS_NAME.fullmatch(v):
+        return ("must be an absolute ROS name: / or /NAME[/NAME...] (letters, digits, _; each "
+                "part starting with a letter), e.g. /servo_node")
+    return None
+
+
 def _prom_file(v: str | None) -> str | None:
     if v is not None and not v.endswith(".prom"):
         return "must end in .prom (node-exporter's textfile collector reads only *.prom files)"
@@ -278,6 +303,23 @@ SETTINGS: tuple[Setting, ...] = (
             "(the MCAP file's channels; the `live-view` extra, foxglove-sdk); HOST must be a "
             "loopback address (127.0.0.1, ::1); default none: off", nullable=True,
             check=_live_view),
+    Setting("ros2", bool, False,
+            "a ROS 2 bridge in the service process (the `ros2` extra, cyclonedds; docs/ROS2.md): "
+            "joint states, tf, the robot description, live status and diagnostics as DDS topics "
+            "a ROS 2 machine on rmw_cyclonedds_cpp reads; off by default"),
+    Setting("ros2_domain_id", int, default_ros2_domain,
+            "DDS domain of the ROS 2 bridge (default: $ROS_DOMAIN_ID, else 0)",
+            check=_range(0, ROS2_DOMAIN_MAX)),
+    Setting("ros2_namespace", str, "/servo_node",
+            "namespace of the bridge's servo topics (status, joint_commands, delta_twist_cmds, "
+            "delta_joint_cmds, joint_trajectory): MoveIt Servo's node name by default, so its "
+            "teleop tools publish where the bridge listens", check=_ros2_namespace),
+    Setting("ros2_commands", bool, False,
+            "the ROS 2 bridge subscribes to twist, joint-jog and trajectory commands that move "
+            "the arm (live mode and jobs, the socket's checks and limits); off: it only publishes"),
+    Setting("ros2_rate_hz", float, 100.0,
+            "rate of the bridge's joint_states, joint_commands, tf and status messages "
+            "(diagnostics once a second)", unit="Hz", check=_range(1.0, 500.0)),
     Setting("max_subscribers", int, 8,
             "simultaneous `subscribe` streams, counted apart from max_clients", check=_positive),
     Setting("log_level", str, "info", "stderr log level", choices=LOG_LEVELS),
