@@ -26,6 +26,7 @@ watchdog (pinged by the loop) lapses, and ``reset`` starts a new loop.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from rakcd.daemon.config.load import Config
 from rakcd.daemon.service.checkerpool import CheckerPool
@@ -74,6 +75,7 @@ class Service:
         runs = RunCommands(self.store, self.runs, self.status)
         telemetry = TelemetryCommands(self.store)
         metrics = MetricsCommands(self.collector)
+        self.ros2: Any = None   # the ROS 2 bridge (started in start() when configured)
         #: the socket's commands (docs/SOCKET.md; ``subscribe`` is the server's own)
         self.commands: dict[str, Command] = {
             "status": self.status.cmd_status,
@@ -97,10 +99,15 @@ class Service:
 
     def start(self) -> None:
         """Start the live view (when configured), the checker and the real-time process; wait
-        until the loop runs (RuntimeError when it does not)."""
+        until the loop runs (RuntimeError when it does not); then the ROS 2 bridge (``ros2``)."""
         self.runs.start_live_view()
         self.checker.start()
         self.link.start()
+        if self.cfg.ros2:  # the ros2 extra, imported only when set
+            from rakcd.daemon.service.ros2 import bridge
+
+            self.ros2 = bridge.start(self.cfg, self.robot, self.n_servo, self.link.snapshot,
+                                     self.commands)
 
     def watch(self) -> None:
         """Main thread, every half second: notice a loop that died."""
@@ -113,6 +120,8 @@ class Service:
     def shutdown(self, timeout: float | None = None) -> int:
         """Stop the loop smoothly (it ends any motion and holds), drain, close. Returns the
         loop's exit code (-1 if it had to be killed)."""
+        if self.ros2 is not None:
+            self.ros2.stop()
         code = self.link.stop(timeout if timeout is not None else self.cfg.stop_time_s + 3.0)
         self.runs.end_all("stopped", "daemon stopped", self.link.shm)
         self.checker.close()
