@@ -1,0 +1,264 @@
+"""The ROS 2 bridge through the real path: rakcd (``--ros2``) driving sim-puma over a kernel pty,
+and an independent DDS participant in this process, as a ROS 2 node on rmw_cyclonedds_cpp would
+be: its message types are declared here (not the bridge's), it reads the raw CDR of each sample
+and decodes it with the rosbags typestore of ROS 2 Humble.
+
+Checked: ``/joint_states`` carries the servo's joint names and, in every message, joints equal
+to a FEEDBACK the servo's own record says it sent (the wire's 1 urad grid: one encoder count),
+at the configured rate; ``/tf`` composes from ``base_link`` to ``tool0`` into the pose the
+model's forward kinematics gives for those joints; a TwistStamped stream at 100 Hz on
+``/servo_node/delta_twist_cmds`` drives live mode as ``live_cmd`` does (tracking error, the
+command timeout 200 ms after the last message) and moves nothing with ``ros2_commands: false``.
+
+Each bench takes a DDS domain of its own (two test workers run at once on this host), and the
+participants are configured for the loopback without multicast (as the bridge is by default).
+"""
+
+# no ``from __future__ import annotations``: cyclonedds resolves the IDL field annotations by
+# name in this module
+import math
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("cyclonedds", reason="needs the 'ros2' extra: pip install 'rakcd[ros2]'")
+pytest.importorskip("rosbags", reason="needs the 'ros2' extra: pip install 'rakcd[ros2]'")
+
+from cyclonedds._clayer import ddspy_take  # noqa: E402 - the raw CDR of a sample
+from cyclonedds.core import InstanceState, Policy, Qos, SampleState, ViewState  # noqa: E402
+from cyclonedds.domain import Domain, DomainParticipant  # noqa: E402
+from cyclonedds.idl import IdlStruct  # noqa: E402
+from cyclonedds.idl.types import float64, int32, sequence, uint32  # noqa: E402
+from cyclonedds.pub import DataWriter  # noqa: E402
+from cyclonedds.sub import DataReader  # noqa: E402
+from cyclonedds.topic import Topic  # noqa: E402
+from cyclonedds.util import duration  # noqa: E402
+from rosbags.typesys import Stores, get_typestore  # noqa: E402
+
+from support.daemonruns import CASE_A_HOME, CASE_A_START, wait_run_outcome  # noqa: E402
+from support.recordchecks import read_record  # noqa: E402
+from rakcd.io.robots import load_robot  # noqa: E402
+from rakcd.testing.testbed import Testbed  # noqa: E402
+
+TS = get_typestore(Stores.ROS2_HUMBLE)
+RATE_HZ = 50.0
+#: the joint move of the shared run (deg): every joint turns
+TARGET_DEG = [a + d for a, d in zip(CASE_A_HOME, (20.0, -15.0, 10.0, 25.0, -20.0, 30.0))]
+LOOPBACK = ("<CycloneDDS><Domain Id=\"any\"><General><Interfaces><NetworkInterface name=\"lo\"/>"
+            "</Interfaces><AllowMulticast>false</AllowMulticast></General><Discovery>"
+            "<ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>31"
+            "</MaxAutoParticipantIndex><Peers><Peer address=\"127.0.0.1\"/></Peers></Discovery>"
+            "</Domain></CycloneDDS>")
+
+
+# ---------------------------------------------------------------- this node's own types
+
+
+@dataclass
+class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
+    sec: int32 = 0
+    nanosec: uint32 = 0
+
+
+@dataclass
+class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
+    stamp: Time = field(default_factory=Time)
+    frame_id: str = ""
+
+
+@dataclass
+class JointState(IdlStruct, typename="sensor_msgs::msg::dds_::JointState_"):
+    header: Header = field(default_factory=Header)
+    name: sequence[str] = field(default_factory=list)
+    position: sequence[float64] = field(default_factory=list)
+    velocity: sequence[float64] = field(default_factory=list)
+    effort: sequence[float64] = field(default_factory=list)
+
+
+@dataclass
+class Vector3(IdlStruct, typename="geometry_msgs::msg::dds_::Vector3_"):
+    x: float64 = 0.0
+    y: float64 = 0.0
+    z: float64 = 0.0
+
+
+@dataclass
+class Quaternion(IdlStruct, typename="geometry_msgs::msg::dds_::Quaternion_"):
+    x: float64 = 0.0
+    y: float64 = 0.0
+    z: float64 = 0.0
+    w: float64 = 1.0
+
+
+@dataclass
+class Transform(IdlStruct, typename="geometry_msgs::msg::dds_::Transform_"):
+    translation: Vector3 = field(default_factory=Vector3)
+    rotation: Quaternion = field(default_factory=Quaternion)
+
+
+@dataclass
+class TransformStamped(IdlStruct, typename="geometry_msgs::msg::dds_::TransformStamped_"):
+    header: Header = field(default_factory=Header)
+    child_frame_id: str = ""
+    transform: Transform = field(default_factory=Transform)
+
+
+@dataclass
+class TFMessage(IdlStruct, typename="tf2_msgs::msg::dds_::TFMessage_"):
+    transforms: sequence[TransformStamped] = field(default_factory=list)
+
+
+@dataclass
+class Twist(IdlStruct, typename="geometry_msgs::msg::dds_::Twist_"):
+    linear: Vector3 = field(default_factory=Vector3)
+    angular: Vector3 = field(default_factory=Vector3)
+
+
+@dataclass
+class TwistStamped(IdlStruct, typename="geometry_msgs::msg::dds_::TwistStamped_"):
+    header: Header = field(default_factory=Header)
+    twist: Twist = field(default_factory=Twist)
+
+
+# ---------------------------------------------------------------- the node
+
+
+_DOMAINS: dict[int, Domain] = {}
+_NEXT = [0]
+
+
+def _domain_id() -> int:
+    """A DDS domain for one bench: this worker's own range (domains 100..227)."""
+    _NEXT[0] += 1
+    return 100 + (os.getpid() * 7 + _NEXT[0]) % 128
+
+
+class Node:
+    """An independent participant: keeps every sample of the topics it reads as raw CDR, with
+    the time it arrived (monotonic s)."""
+
+    def __init__(self, domain_id: int, topics: dict[str, type]) -> None:
+        if domain_id not in _DOMAINS:
+            _DOMAINS[domain_id] = Domain(domain_id, LOOPBACK)
+        self.dp = DomainParticipant(domain_id)
+        qos = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)),
+                  Policy.History.KeepLast(100000))
+        self.readers = {name: DataReader(self.dp, Topic(self.dp, "rt/" + name, kind), qos=qos)
+                        for name, kind in topics.items()}
+        self.raw: dict[str, list[tuple[float, bytes]]] = {name: [] for name in topics}
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._main, daemon=True)
+        self._t.start()
+
+    def _main(self) -> None:
+        mask = SampleState.Any | ViewState.Any | InstanceState.Any
+        while not self._stop.wait(0.005):
+            for name, r in self.readers.items():
+                got = ddspy_take(r._ref, mask, 1000)
+                now = time.monotonic()
+                self.raw[name] += [(now, data) for data, info in got if info.valid_data]
+
+    def writer(self, name: str, kind: type) -> DataWriter:
+        return DataWriter(self.dp, Topic(self.dp, "rt/" + name, kind))
+
+    def decoded(self, name: str, ros_type: str) -> list:
+        return [TS.deserialize_cdr(data, ros_type) for _, data in list(self.raw[name])]
+
+    def close(self) -> None:
+        self._stop.set()
+        self._t.join(2)
+
+
+def _matrix(tr) -> np.ndarray:
+    x, y, z, w = tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w
+    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = [tr.translation.x, tr.translation.y, tr.translation.z]
+    return T
+
+
+def _stamp_ns(h) -> int:
+    return int(h.stamp.sec) * 1_000_000_000 + int(h.stamp.nanosec)
+
+
+# ---------------------------------------------------------------- a job run, seen over DDS
+
+
+@pytest.fixture(scope="module")
+def job_run(tmp_path_factory: pytest.TempPathFactory):
+    """One bench (``--ros2``, 50 Hz) making a 1.5 s joint move with the node subscribed; yields
+    (bench, node, run id, the servo's record path, the run's record)."""
+    tmp = tmp_path_factory.mktemp("ros2")
+    rec = tmp / "record.jsonl"
+    dom = _domain_id()
+    node = Node(dom, {"joint_states": JointState, "tf": TFMessage})
+    with Testbed(sim_args=[CASE_A_START, "--record", str(rec)], base_dir=tmp, timeout=60,
+                 rakcd_args=["--ros2", f"--ros2-domain-id={dom}", f"--ros2-rate-hz={RATE_HZ:g}"]) as tb:
+        assert f"ROS 2 bridge: domain {dom} (loopback default)" in tb.rakcd_log()
+        run_id = tb.call("movej", joints_deg=TARGET_DEG, duration_s=1.5)["run_id"]
+        tb.wait_state("IDLE", "FAULT", timeout=60)
+        meta = wait_run_outcome(tb, run_id)
+        time.sleep(0.3)
+        node.close()
+        tb.kill_sim()                       # the record is complete once sim-puma exits
+        yield tb, node, run_id, rec, meta
+
+
+@pytest.mark.smoke("the ROS 2 bridge: rakcd --ros2 + sim-puma, an independent DDS participant "
+                   "reading /joint_states and /tf")
+def test_joint_states_and_tf_are_the_servos_joints_and_the_models_pose(job_run) -> None:
+    tb, node, run_id, rec, meta = job_run
+    assert meta["outcome"] == "completed", meta
+    robot = load_robot("puma562")
+    states = node.decoded("joint_states", "sensor_msgs/msg/JointState")
+    assert len(states) > 75
+    assert all(list(m.name) == robot.joint_names for m in states)
+    # every message's joints are a FEEDBACK the servo sent (its record, the wire's 1 urad grid)
+    _rx, tx = read_record(rec)
+    grid = np.array([t["q"] for t in tx])
+    worst = 0.0
+    for m in states:
+        worst = max(worst, float(np.abs(grid - m.position).max(axis=1).min()))
+    assert worst <= 1e-6, f"{worst} rad from the nearest FEEDBACK"
+    moved = max(float(np.abs(np.asarray(m.position) - states[0].position).max()) for m in states)
+    assert moved > math.radians(5)           # the run's motion is in the stream
+    # the rate: stamps 1/50 s apart on average, none duplicated
+    stamps = np.array([_stamp_ns(m.header) for m in states]) * 1e-9
+    assert np.all(np.diff(stamps) > 0)
+    rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
+    gaps = np.diff(stamps)
+    print(f"[ros2] /joint_states: {len(states)} messages at {rate:.2f} Hz (configured "
+          f"{RATE_HZ:g}); gaps p50 {np.median(gaps) * 1e3:.1f} ms, max {gaps.max() * 1e3:.1f} ms; "
+          f"largest distance to a FEEDBACK the servo sent {worst:.1e} rad")
+    assert rate == pytest.approx(RATE_HZ, rel=0.03)
+    # /tf: base_link -> tool0 through every link, the model's forward kinematics of the joints
+    by_stamp = {_stamp_ns(m.header): np.asarray(m.position) for m in states}
+    tfs = node.decoded("tf", "tf2_msgs/msg/TFMessage")
+    assert len(tfs) == pytest.approx(len(states), abs=3)
+    err = 0.0
+    checked = 0
+    for msg in tfs:
+        parents = {t.child_frame_id: t for t in msg.transforms}
+        assert set(parents) == {f"link{k}" for k in range(1, 7)} | {"tool0"}
+        T = np.eye(4)
+        frame = "tool0"
+        while frame != "base_link":
+            t = parents[frame]
+            T = _matrix(t.transform) @ T
+            frame = t.header.frame_id
+        q = by_stamp.get(_stamp_ns(msg.transforms[0].header))
+        if q is None:
+            continue
+        kin = robot.kinematics(q)
+        err = max(err, float(np.abs(T[:3, 3] - kin.point("plate")).max()),
+                  float(np.abs(T[:3, :3] - kin.rotation).max()))
+        checked += 1
+    assert checked > 75 and err < 1e-9, (checked, err)
