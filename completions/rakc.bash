@@ -33,7 +33,7 @@ _rakc() {
         --timeout|--interval|--duration|-d|--name) return ;;
         --format) COMPREPLY=($(compgen -W "yaml csv" -- "$cur")); return ;;
         --out|-o|--keep) COMPREPLY=($(compgen -d -- "$cur")); return ;;
-        --csv|--mcap|--job) COMPREPLY=($(compgen -f -- "$cur")); return ;;
+        --csv|--mcap|--rosbag|--job) COMPREPLY=($(compgen -f -- "$cur")); return ;;
     esac
 
     # The sub-command is the first word that is not an option or an option's value.
@@ -59,7 +59,7 @@ _rakc() {
         stop|estop|hold|resume|reset|status) opts="--json" ;;
         movej)     opts="--duration -d --follow -f --interval --json" ;;
         watch)     opts="--until-done --interval --json" ;;
-        telemetry) opts="--csv --mcap --job --json" ;;
+        telemetry) opts="--csv --mcap --rosbag --job --json" ;;
         jobs)      opts="--json" ;;
         report)    opts="--out -o" ;;
         replay)    opts="--state-dir --json" ;;

@@ -212,6 +212,9 @@ def _view_commands(add: AddFn, sub: Any, js: argparse.ArgumentParser) -> None:
     sp.add_argument("--csv", metavar="FILE", help="write every row as CSV to FILE ('-' for stdout)")
     sp.add_argument("--mcap", metavar="FILE", help="write every row as MCAP to FILE (channels "
                     "for Foxglove and PlotJuggler; needs the mcap extra)")
+    sp.add_argument("--rosbag", metavar="DIR", help="write the run as a ROS 2 bag in the new "
+                    "directory DIR (MCAP storage, CDR: the ROS 2 bridge's topics; needs the ros2 "
+                    "extra; docs/ROS2.md)")
     sp.add_argument("--job", metavar="FILE", help="the run's job file: names the posture rows "
                     "and gives their units (mm, deg) in the summary")
 

@@ -139,6 +139,8 @@ def cmd_telemetry(args: argparse.Namespace) -> int:
         return ExitCode.OK
     if getattr(args, "mcap", None):
         return _export_mcap(args, run_id, columns, rows, info)
+    if getattr(args, "rosbag", None):
+        return _export_rosbag(args, run_id, columns, rows, info)
     if args.csv:
         head, flat = _flat(columns, rows)       # the posture rows by name, as in the run file
         head = header_names(head, info.get("row_names"), info.get("row_units"))
@@ -184,6 +186,42 @@ def _export_mcap(args: argparse.Namespace, run_id: str, columns: list[str],
     except OSError as exc:
         raise LocalError(f"cannot write {args.mcap}: {exc.strerror or exc}") from None
     print(f"{args.mcap}: {n} rows of run {run_id} as MCAP (open it in Foxglove or PlotJuggler)")
+    return ExitCode.OK
+
+
+def _export_rosbag(args: argparse.Namespace, run_id: str, columns: list[str],
+                   rows: list[list[Any]], info: dict[str, Any]) -> int:
+    """`rakc telemetry RUN --rosbag DIR`: the run's rows (via the daemon) as a ROS 2 bag."""
+    meta = next((r for r in _request(args, "runs").get("runs") or []
+                 if r.get("run_id") == run_id), {})
+    meta = {**meta, **{k: info[k] for k in ("robot", "row_names", "row_units") if k in info}}
+    if not columns:
+        raise LocalError(f"run {run_id} has no telemetry to export")
+    try:
+        from rakcd.daemon.service.ros2 import bag
+        from rakcd.io.description import describe
+    except ImportError as exc:
+        raise LocalError(f"--rosbag needs the ros2 extra (pip install 'rakcd[ros2]'): {exc}") \
+            from None
+    robot = tree = text = None
+    spec = meta.get("robot")
+    if spec:
+        try:
+            robot = load_robot(str(spec))
+            tree, text = describe(str(spec), robot)
+        except (RobotError, OSError) as exc:
+            _err(f"robot {spec!r} cannot be loaded here ({exc}): the bag has no /tf and no "
+                 f"/robot_description")
+    try:
+        counts = bag.export(Path(args.rosbag), columns, rows, meta, robot, tree, text)
+    except ImportError as exc:
+        raise LocalError(f"--rosbag needs the ros2 extra (pip install 'rakcd[ros2]'): {exc}") \
+            from None
+    except (OSError, ValueError) as exc:
+        raise LocalError(f"cannot write {args.rosbag}: {getattr(exc, 'strerror', None) or exc}") \
+            from None
+    per = ", ".join(f"{t} {n}" for t, n in counts.items())
+    print(f"{args.rosbag}: run {run_id} as a ROS 2 bag (MCAP storage): {per}")
     return ExitCode.OK
 
 

@@ -18,6 +18,9 @@ participants are configured for the loopback without multicast (as the bridge is
 # name in this module
 import math
 import os
+import shutil
+import subprocess
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -192,10 +195,25 @@ def _stamp_ns(h) -> int:
 # ---------------------------------------------------------------- a job run, seen over DDS
 
 
+@dataclass
+class JobRun:
+    """What the shared run left: the node's samples, the run's record and telemetry, the servo's
+    record, the run's MCAP file and the bag ``rakc telemetry RUN --rosbag`` wrote of it."""
+    node: Node
+    run_id: str
+    meta: dict
+    record: Path
+    columns: list
+    rows: list
+    mcap: Path
+    bag: Path
+    rakc_out: str
+
+
 @pytest.fixture(scope="module")
-def job_run(tmp_path_factory: pytest.TempPathFactory):
-    """One bench (``--ros2``, 50 Hz) making a 1.5 s joint move with the node subscribed; yields
-    (bench, node, run id, the servo's record path, the run's record)."""
+def job_run(tmp_path_factory: pytest.TempPathFactory) -> JobRun:
+    """One bench (``--ros2``, 50 Hz) making a 1.5 s joint move with the node subscribed, then
+    the run exported as a bag through rakc; the bench is closed (the servo's record complete)."""
     tmp = tmp_path_factory.mktemp("ros2")
     rec = tmp / "record.jsonl"
     dom = _domain_id()
@@ -208,15 +226,22 @@ def job_run(tmp_path_factory: pytest.TempPathFactory):
         meta = wait_run_outcome(tb, run_id)
         time.sleep(0.3)
         node.close()
-        tb.kill_sim()                       # the record is complete once sim-puma exits
-        yield tb, node, run_id, rec, meta
+        cols, rows = _telemetry(tb, run_id)
+        mcap = tmp / "telemetry.mcap"
+        shutil.copy(Path(tb.state_dir) / "runs" / run_id / "telemetry.mcap", mcap)
+        bag = tmp / "bag"
+        out = subprocess.run([str(Path(sys.executable).parent / "rakc"), "--socket", tb.socket,
+                              "telemetry", run_id, "--rosbag", str(bag)],
+                             capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, out.stderr
+    return JobRun(node, run_id, meta, rec, cols, rows, mcap, bag, out.stdout)
 
 
 @pytest.mark.smoke("the ROS 2 bridge: rakcd --ros2 + sim-puma, an independent DDS participant "
                    "reading /joint_states and /tf")
-def test_joint_states_and_tf_are_the_servos_joints_and_the_models_pose(job_run) -> None:
-    tb, node, run_id, rec, meta = job_run
-    assert meta["outcome"] == "completed", meta
+def test_joint_states_and_tf_are_the_servos_joints_and_the_models_pose(job_run: JobRun) -> None:
+    node, rec = job_run.node, job_run.record
+    assert job_run.meta["outcome"] == "completed", job_run.meta
     robot = load_robot("puma562")
     states = node.decoded("joint_states", "sensor_msgs/msg/JointState")
     assert len(states) > 75
@@ -262,3 +287,165 @@ def test_joint_states_and_tf_are_the_servos_joints_and_the_models_pose(job_run) 
                   float(np.abs(T[:3, :3] - kin.rotation).max()))
         checked += 1
     assert checked > 75 and err < 1e-9, (checked, err)
+
+
+# ---------------------------------------------------------------- MoveIt Servo's twist topic
+
+TWIST_HZ = 100.0
+RADIUS_MM = 30.0
+LAP_S = 6.0
+
+
+def _stream_twists(w: DataWriter, seconds: float, frame: str = "base_link",
+                   rotate: np.ndarray | None = None) -> tuple[int, float]:
+    """A tool twist along a 30 mm circle in the base x-y plane, at 100 Hz on an absolute
+    schedule (``rotate``: base -> ``frame`` rotation applied to each twist, so the motion is the
+    same whatever frame it is given in); returns (messages, the last one's monotonic time)."""
+    om = 2 * math.pi / LAP_S
+    v = RADIUS_MM * 1e-3 * om
+    t0 = time.monotonic()
+    k = 0
+    while True:
+        t = k / TWIST_HZ
+        if t > seconds:
+            break
+        delay = t0 + t - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        lin = np.array([-v * math.sin(om * t), v * math.cos(om * t), 0.0])
+        ang = np.array([0.0, 0.0, math.radians(10.0) * math.cos(om * t)])
+        if rotate is not None:
+            lin, ang = rotate @ lin, rotate @ ang
+        now = time.time_ns()
+        w.write(TwistStamped(Header(Time(now // 10**9, now % 10**9), frame),
+                             Twist(Vector3(*map(float, lin)), Vector3(*map(float, ang)))))
+        k += 1
+    return k, time.monotonic()
+
+
+def _ros2_bench(tmp: Path, commands: bool) -> tuple[Testbed, Node, int]:
+    dom = _domain_id()
+    node = Node(dom, {})
+    args = ["--ros2", f"--ros2-domain-id={dom}"] + (["--ros2-commands"] if commands else [])
+    tb = Testbed(sim_args=[CASE_A_START], base_dir=tmp, timeout=60, rakcd_args=args)
+    return tb, node, dom
+
+
+def test_a_twist_stream_drives_live_mode_as_live_cmd_does(tmp_path: Path) -> None:
+    tb, node, _dom = _ros2_bench(tmp_path, commands=True)
+    with tb:
+        w = node.writer("servo_node/delta_twist_cmds", TwistStamped)
+        time.sleep(0.5)                                     # discovery on the loopback
+        sent, _t_last = _stream_twists(w, 3.0)
+        deadline = time.monotonic() + 5.0
+        while True:
+            st = tb.status()
+            if (st["run"] or {}).get("live", {}).get("status") == "COMMAND_TIMEOUT" \
+                    or time.monotonic() > deadline:
+                break
+            time.sleep(0.05)
+        assert st["state"] == "MOVING" and st["fault"] is None, st
+        assert st["run"]["kind"] == "live" and st["run"]["live"]["status"] == "COMMAND_TIMEOUT"
+        run_id = st["run"]["run_id"]
+        # then 1 s at 20 mm/s along the base's x, given in the tool frame (tool0): the bridge
+        # turns it into the base frame with the tool's rotation from the measured joints
+        time.sleep(0.6)
+        R = load_robot("puma562").kinematics(np.radians(tb.status()["joints_deg"])).rotation
+        k_tool = len(_telemetry(tb, run_id)[1])
+        _stream_linear(w, R.T @ np.array([0.02, 0.0, 0.0]), 1.0, "tool0")
+        time.sleep(0.8)
+        tb.call("stop")
+        tb.wait_state("IDLE", timeout=10)
+        cols, rows = _telemetry(tb, run_id)
+        log = tb.rakcd_log()
+    node.close()
+    assert "live mode started for the ROS 2 commands" in log
+    ci = {c: i for i, c in enumerate(cols)}
+    seq = [int(r[ci["live_seq"]]) for r in rows]
+    status = [int(r[ci["live_status"]]) for r in rows]
+    k_last = seq.index(max(seq))
+    commands = len(set(seq) - {0})
+    pos = [math.sqrt(sum(float(r[ci[f"err_cmd_{j}"]]) ** 2 for j in (1, 2, 3))) for r in rows[:k_last]]
+    x0 = [float(rows[0][ci[f"x_{j}"]]) for j in (1, 2, 3)]
+    moved = max(math.dist([float(r[ci[f"x_{j}"]]) for j in (1, 2, 3)], x0) for r in rows[:k_last])
+    k_timeout = status.index(5, k_last)
+    T = 0.002
+    print(f"[ros2] {sent} twists at {TWIST_HZ:g} Hz, {commands} reached the loop; position error "
+          f"while streaming max {max(pos) * 1e3:.4f} mm; the tool moved up to {moved * 1e3:.1f} mm; "
+          f"COMMAND_TIMEOUT {(k_timeout - k_last) * T * 1e3:.0f} ms after the last command")
+    assert commands >= 0.8 * sent, (commands, sent)   # the bridge takes the newest of a burst
+    assert moved > 0.9 * 2 * RADIUS_MM * 1e-3 * math.sin(math.pi * 3.0 / LAP_S)
+    assert max(pos) <= 0.2e-3
+    assert (k_timeout - k_last) * T == pytest.approx(0.2, abs=0.05 + 5 * T)
+    xs = np.array([[float(r[ci[f"x_{j}"]]) for j in (1, 2, 3)] for r in rows[k_tool:]])
+    d = xs[-1] - xs[0]
+    print(f"[ros2] tool-frame twist: the tool moved {np.round(d * 1e3, 2).tolist()} mm in the base "
+          f"frame (asked: 20 mm along x)")
+    assert d[0] == pytest.approx(0.02, abs=0.003) and np.hypot(d[1], d[2]) < 0.5e-3
+
+
+def _stream_linear(w: DataWriter, v: np.ndarray, seconds: float, frame: str) -> None:
+    """A constant linear twist ``v`` (m/s, in ``frame``) at 100 Hz for ``seconds``."""
+    t0 = time.monotonic()
+    for k in range(int(seconds * TWIST_HZ) + 1):
+        delay = t0 + k / TWIST_HZ - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        w.write(TwistStamped(Header(Time(0, 0), frame), Twist(Vector3(*map(float, v)), Vector3())))
+
+
+def test_without_ros2_commands_a_twist_moves_nothing(tmp_path: Path) -> None:
+    tb, node, _dom = _ros2_bench(tmp_path, commands=False)
+    with tb:
+        before = tb.status()["joints_deg"]
+        w = node.writer("servo_node/delta_twist_cmds", TwistStamped)
+        time.sleep(0.5)
+        _stream_twists(w, 1.0)
+        time.sleep(0.3)
+        st = tb.status()
+        runs = tb.call("runs")["runs"]
+    node.close()
+    assert st["state"] == "IDLE" and st["run"] is None and runs == []
+    assert max(abs(a - b) for a, b in zip(st["joints_deg"], before)) < 1e-3
+
+
+def _telemetry(tb: Testbed, run_id: str) -> tuple[list[str], list[list]]:
+    rows: list[list] = []
+    while True:
+        r = tb.call("telemetry", run_id=run_id, offset=len(rows), limit=20000)
+        cols, rows = r["columns"], rows + r["rows"]
+        if len(rows) >= r["total"] or not r["rows"]:
+            return cols, rows
+
+
+# ---------------------------------------------------------------- the run as a ROS 2 bag
+
+
+def test_the_runs_bag_reads_back_with_rosbags(job_run: JobRun) -> None:
+    from rosbags.rosbag2 import Reader
+
+    cols, rows = job_run.columns, job_run.rows
+    ci = {c: i for i, c in enumerate(cols)}
+    with_fb = [r for r in rows if all(r[ci[f"q_meas_{j}"]] is not None for j in range(1, 7))]
+    stamps: dict[str, list[int]] = {}
+    first_js = None
+    with Reader(job_run.bag) as reader:
+        assert list(Path(job_run.bag).glob("*.mcap"))              # MCAP storage
+        for conn, t, data in reader.messages():
+            stamps.setdefault(conn.topic, []).append(t)
+            msg = TS.deserialize_cdr(data, conn.msgtype)
+            if conn.topic == "/joint_states" and first_js is None:
+                first_js = msg
+                assert _stamp_ns(msg.header) == t
+    print(f"[ros2] bag: {job_run.rakc_out.strip()}")
+    assert len(stamps["/joint_states"]) == len(with_fb) > 700        # one per cycle with FEEDBACK
+    assert len(stamps["/servo_node/joint_commands"]) == len(rows)
+    assert len(stamps["/tf"]) == len(with_fb)
+    assert len(stamps["/robot_description"]) == 1
+    span_s = (rows[-1][ci["time_unix_s"]] - rows[0][ci["time_unix_s"]])
+    assert len(stamps["/diagnostics"]) == math.floor(span_s) + 1
+    for topic, ts in stamps.items():
+        assert all(b >= a for a, b in zip(ts, ts[1:])), topic              # monotonic
+    assert first_js.position.tolist() == pytest.approx([with_fb[0][ci[f"q_meas_{j}"]]
+                                                        for j in range(1, 7)], abs=1e-12)
+    assert _stamp_ns(first_js.header) == round(with_fb[0][ci["time_unix_s"]] * 1e9)

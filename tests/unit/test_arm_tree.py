@@ -81,3 +81,15 @@ def test_quaternions_turn_vectors_as_their_matrices() -> None:
         u = np.array([x, y, z])
         rotated = v + 2 * w * np.cross(u, v) + 2 * np.cross(u, np.cross(u, v))
         assert np.allclose(rotated, Rk @ v, atol=1e-12) and w >= 0
+
+
+def test_one_rows_quaternion_transforms_are_the_matrices() -> None:
+    robot = load_robot("iiwa14")
+    tree = tree_of(robot)
+    for q in _random_q(robot, 10):
+        fast = tree.quaternion_transforms(q)
+        slow = tree.transforms(q[None, :])
+        for (j, p, qu), (j2, R, p2) in zip(fast, slow):
+            assert j is j2 and np.allclose(p, p2[0], atol=1e-15)
+            ref = quaternions(R)[0]
+            assert np.allclose(qu, ref, atol=1e-12) or np.allclose(qu, -ref, atol=1e-12)

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -78,6 +79,36 @@ class ArmTree:
                 out.append((j, np.broadcast_to(R0, (k, 3, 3)).copy(), np.broadcast_to(p0, (k, 3)).copy()))
                 continue
             out.append((j, R0 @ axis_rotations(j.axis, qs[:, j.index]), np.broadcast_to(p0, (k, 3)).copy()))
+        return out
+
+    @cached_property
+    def _origins_q(self) -> list[tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]]:
+        """Per joint, in plain floats: the origin's translation and quaternion, and the axis."""
+        out = []
+        for j in self.joints:
+            qx, qy, qz, qw = (float(v) for v in quaternions(j.origin[:3, :3])[0])
+            out.append((tuple(float(v) for v in j.origin[:3, 3]), (qx, qy, qz, qw),
+                        tuple(float(v) for v in j.axis)))
+        return out
+
+    def quaternion_transforms(self, q: np.ndarray
+                              ) -> list[tuple[TreeJoint, tuple[float, ...], tuple[float, ...]]]:
+        """For one joint vector ``q`` (rad): per joint (joint, translation (m), quaternion
+        (x, y, z, w)) of parent -> child, in plain floats (what one tf message needs, ~20 times
+        cheaper than :meth:`transforms` for a single row)."""
+        qs = [float(v) for v in q]
+        out = []
+        for j, (p, (ax, ay, az, aw), (ux, uy, uz)) in zip(self.joints, self._origins_q):
+            if j.index < 0:
+                out.append((j, p, (ax, ay, az, aw)))
+                continue
+            h = 0.5 * qs[j.index]
+            s, c = math.sin(h), math.cos(h)
+            bx, by, bz, bw = ux * s, uy * s, uz * s, c    # the joint's rotation about its axis
+            out.append((j, p, (aw * bx + ax * bw + ay * bz - az * by,
+                               aw * by - ax * bz + ay * bw + az * bx,
+                               aw * bz + ax * by - ay * bx + az * bw,
+                               aw * bw - ax * bx - ay * by - az * bz)))
         return out
 
     def poses(self, q: np.ndarray) -> dict[str, np.ndarray]:

@@ -151,7 +151,7 @@ class Bridge:
         if f[F["q_meas_valid"]]:
             q = f[base:base + self.n_servo]
             self.w_joints.write(convert.joint_state(t_ns, self.names, q))
-            self.w_tf.write(convert.tf_messages([t_ns], self.tree, q[None, :self.n])[0])
+            self.w_tf.write(convert.tf_message(t_ns, self.tree, q[:self.n]))
             self.published += 1
         if f[F["q_cmd_valid"]]:
             qc = f[base + self.n_servo:base + 2 * self.n_servo]

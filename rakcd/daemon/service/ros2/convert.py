@@ -66,6 +66,16 @@ def joint_state(t_ns: int, names: Sequence[str], q: Sequence[float]) -> M.JointS
                         position=[float(x) for x in q], velocity=[], effort=[])
 
 
+def tf_message(t_ns: int, tree: ArmTree, q: Sequence[float]) -> M.TFMessage:
+    """The TFMessage of one joint vector ``q`` (rad, the model joints), stamped ``t_ns``: every
+    joint of ``tree``, parent -> child (the same transforms as :func:`tf_messages`)."""
+    st = M.stamp(int(t_ns))
+    return M.TFMessage(transforms=[
+        M.TransformStamped(header=M.Header(stamp=st, frame_id=j.parent), child_frame_id=j.child,
+                           transform=M.Transform(M.Vector3(*p), M.Quaternion(*qu)))
+        for j, p, qu in tree.quaternion_transforms(q)])
+
+
 def tf_messages(t_ns: Sequence[int], tree: ArmTree, qs: np.ndarray) -> list[M.TFMessage]:
     """One TFMessage per joint vector of ``qs`` (rad, (k, n) of the model joints), stamped
     ``t_ns``: every joint of ``tree``, parent -> child."""
