@@ -18,6 +18,7 @@ participants are configured for the loopback without multicast (as the bridge is
 # name in this module
 import math
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -263,7 +264,10 @@ def test_joint_states_and_tf_are_the_servos_joints_and_the_models_pose(job_run: 
     print(f"[ros2] /joint_states: {len(states)} messages at {rate:.2f} Hz (configured "
           f"{RATE_HZ:g}); gaps p50 {np.median(gaps) * 1e3:.1f} ms, max {gaps.max() * 1e3:.1f} ms; "
           f"largest distance to a FEEDBACK the servo sent {worst:.1e} rad")
-    assert rate == pytest.approx(RATE_HZ, rel=0.03)
+    # the publisher keeps a 1/rate grid and skips a tick it missed (as a ROS timer does): the
+    # typical gap is the period; a loaded host (the service runs at nice 10) lowers the mean
+    assert np.median(gaps) == pytest.approx(1.0 / RATE_HZ, abs=0.001)
+    assert rate == pytest.approx(RATE_HZ, rel=0.1)
     # /tf: base_link -> tool0 through every link, the model's forward kinematics of the joints
     by_stamp = {_stamp_ns(m.header): np.asarray(m.position) for m in states}
     tfs = node.decoded("tf", "tf2_msgs/msg/TFMessage")
@@ -357,31 +361,36 @@ def test_a_twist_stream_drives_live_mode_as_live_cmd_does(tmp_path: Path) -> Non
         tb.call("stop")
         tb.wait_state("IDLE", timeout=10)
         cols, rows = _telemetry(tb, run_id)
+        tb.stop_rakcd()
         log = tb.rakcd_log()
     node.close()
     assert "live mode started for the ROS 2 commands" in log
+    taken, superseded = map(int, re.search(r"(\d+) commands taken \((\d+) superseded", log).groups())
     ci = {c: i for i, c in enumerate(cols)}
     seq = [int(r[ci["live_seq"]]) for r in rows]
     status = [int(r[ci["live_status"]]) for r in rows]
     k_last = seq.index(max(seq))
-    commands = len(set(seq) - {0})
+    commands = len(set(seq[:k_tool]) - {0})
     pos = [math.sqrt(sum(float(r[ci[f"err_cmd_{j}"]]) ** 2 for j in (1, 2, 3))) for r in rows[:k_last]]
     x0 = [float(rows[0][ci[f"x_{j}"]]) for j in (1, 2, 3)]
     moved = max(math.dist([float(r[ci[f"x_{j}"]]) for j in (1, 2, 3)], x0) for r in rows[:k_last])
     k_timeout = status.index(5, k_last)
     T = 0.002
-    print(f"[ros2] {sent} twists at {TWIST_HZ:g} Hz, {commands} reached the loop; position error "
+    print(f"[ros2] {sent + int(TWIST_HZ) + 1} twists sent, the bridge took {taken} "
+          f"({superseded} superseded by a newer one in its queue); of the circle's {sent}, "
+          f"{commands} were used by a loop cycle; position error "
           f"while streaming max {max(pos) * 1e3:.4f} mm; the tool moved up to {moved * 1e3:.1f} mm; "
           f"COMMAND_TIMEOUT {(k_timeout - k_last) * T * 1e3:.0f} ms after the last command")
-    assert commands >= 0.8 * sent, (commands, sent)   # the bridge takes the newest of a burst
+    assert taken + superseded == sent + int(TWIST_HZ) + 1             # none lost on the loopback
+    assert commands >= 0.8 * sent, (commands, sent)   # a newer one replaces the older
     assert moved > 0.9 * 2 * RADIUS_MM * 1e-3 * math.sin(math.pi * 3.0 / LAP_S)
     assert max(pos) <= 0.2e-3
     assert (k_timeout - k_last) * T == pytest.approx(0.2, abs=0.05 + 5 * T)
     xs = np.array([[float(r[ci[f"x_{j}"]]) for j in (1, 2, 3)] for r in rows[k_tool:]])
     d = xs[-1] - xs[0]
     print(f"[ros2] tool-frame twist: the tool moved {np.round(d * 1e3, 2).tolist()} mm in the base "
-          f"frame (asked: 20 mm along x)")
-    assert d[0] == pytest.approx(0.02, abs=0.003) and np.hypot(d[1], d[2]) < 0.5e-3
+          f"frame (asked: 20 mm/s along x for 1 s, then the 0.2 s timeout at that speed)")
+    assert 0.020 < d[0] < 0.026 and np.hypot(d[1], d[2]) < 0.5e-3
 
 
 def _stream_linear(w: DataWriter, v: np.ndarray, seconds: float, frame: str) -> None:
@@ -449,3 +458,65 @@ def test_the_runs_bag_reads_back_with_rosbags(job_run: JobRun) -> None:
     assert first_js.position.tolist() == pytest.approx([with_fb[0][ci[f"q_meas_{j}"]]
                                                         for j in range(1, 7)], abs=1e-12)
     assert _stamp_ns(first_js.header) == round(with_fb[0][ci["time_unix_s"]] * 1e9)
+
+
+# ---------------------------------------------------------------- Foxglove's 3D panel: the MCAP
+
+
+def test_the_runs_mcap_carries_the_urdf_and_the_frames_of_the_forward_kinematics(
+        job_run: JobRun) -> None:
+    import json
+
+    from mcap.reader import make_reader
+
+    from rakcd.core.robots.tree import tree_from_urdf
+
+    tfs: list[tuple[int, dict]] = []
+    feedback: dict[int, dict] = {}
+    urdf = None
+    schemas = {}
+    with open(job_run.mcap, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages():
+            schemas[channel.topic] = schema.name
+            doc = json.loads(message.data)
+            if channel.topic == "/tf":
+                tfs.append((message.log_time, doc))
+            elif channel.topic == "/rakcd/feedback":
+                feedback[message.log_time] = doc
+            elif channel.topic == "/robot_description":
+                urdf = doc["data"]
+    assert schemas["/tf"] == "foxglove.FrameTransforms"
+    assert schemas["/robot_description"] == "std_msgs/String"
+    robot = load_robot("puma562")
+    # the URDF read back (yourdfpy) is the arm: its tool frame at the model's pose
+    tree = tree_from_urdf(urdf)
+    q_home = np.radians(CASE_A_HOME)
+    assert np.allclose(tree.poses(q_home)["tool0"][:3, 3], robot.kinematics(q_home).point("plate"),
+                       atol=1e-8)
+    with_fb = [d for d in feedback.values() if d["q_meas_rad"]["j1"] is not None]
+    assert len(tfs) == len(with_fb) > 700                        # one per row with FEEDBACK
+    err = 0.0
+    for t, doc in tfs:
+        q = np.array([feedback[t]["q_meas_rad"][f"j{j}"] for j in range(1, 7)])
+        parents = {}
+        for tr in doc["transforms"]:
+            assert tr["timestamp"]["sec"] * 10**9 + tr["timestamp"]["nsec"] == t
+            parents[tr["child_frame_id"]] = tr
+        T = np.eye(4)
+        frame = "tool0"
+        while frame != "base_link":
+            tr = parents[frame]
+            x, y, z, w = (tr["rotation"][k] for k in "xyzw")
+            M = np.eye(4)
+            M[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+            M[:3, 3] = [tr["translation"][k] for k in "xyz"]
+            T = M @ T
+            frame = tr["parent_frame_id"]
+        kin = robot.kinematics(q)
+        err = max(err, float(np.abs(T[:3, 3] - kin.point("plate")).max()),
+                  float(np.abs(T[:3, :3] - kin.rotation).max()))
+    print(f"[ros2] MCAP: {len(tfs)} foxglove.FrameTransforms, the tool frame within {err:.1e} of "
+          f"the forward kinematics of the measured joints")
+    assert err < 1e-9

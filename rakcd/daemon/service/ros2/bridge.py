@@ -89,6 +89,7 @@ class Bridge:
         self.published = 0            # publisher ticks that wrote the joint states
         self.refused: dict[str, int] = {}   # commands refused, by kind
         self.accepted = 0
+        self.superseded = 0           # twists and jogs replaced by a newer one before they were taken
         self._stop = threading.Event()
         self._threads = [threading.Thread(target=self._publish_main, name="ros2-pub", daemon=True)]
         self.readers: dict[str, Any] = {}
@@ -117,6 +118,9 @@ class Bridge:
         self._stop.set()
         for t in self._threads:
             t.join(2.0)
+        log.info("ROS 2 bridge stopped: %d joint states published, %d commands taken "
+                 "(%d superseded by a newer one), refused %s", self.published, self.accepted,
+                 self.superseded, self.refused or "none")
 
     # ------------------------------------------------------------------ publishing
 
@@ -195,6 +199,7 @@ class Bridge:
         storage = {"state_dir": self.cfg.state_dir, "free_bytes": free,
                    "telemetry_rows_dropped": dropped}
         bridge = {"published": self.published, "commands_accepted": self.accepted,
+                  "commands_superseded": self.superseded,
                   **{f"refused_{k}": v for k, v in self.refused.items()}}
         hw = str(link.get("servo_identity") or self.cfg.port)
         status = [
@@ -233,8 +238,9 @@ class Bridge:
                 except Exception as exc:  # noqa: BLE001
                     self._refuse(key, f"cannot read: {exc}")
                     continue
-                if key in ("twist", "jog") and samples:
-                    samples = samples[-1:]    # the newest replaces the older, as live_cmd does
+                if key in ("twist", "jog") and len(samples) > 1:
+                    self.superseded += len(samples) - 1
+                    samples = samples[-1:]    # the newest replaces the older, as in the loop
                 for s in samples:
                     if getattr(s, "sample_info", None) is not None and not s.sample_info.valid_data:
                         continue

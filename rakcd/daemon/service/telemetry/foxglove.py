@@ -5,7 +5,8 @@ server of ``foxglove-sdk`` (the ``live-view`` extra) on that loopback address, a
 (``ws://127.0.0.1:8765``, or through an SSH tunnel from another host) shows the run live. The
 channels are the MCAP file's (:mod:`.mcapfile`): ``/rakcd/setpoint``, ``/rakcd/feedback``,
 ``/rakcd/posture``, ``/rakcd/diagnostics``, ``/rakcd/timing`` with the same JSON schemas and
-messages, and ``/rakcd/events`` (``foxglove.Log``: the run's start, state changes, its end).
+messages, the arm's frames (``/tf``, ``/robot_description``: :mod:`.frames`, Foxglove's 3D
+panel) and ``/rakcd/events`` (``foxglove.Log``: the run's start, state changes, its end).
 
 Fed by the service's pump thread, from the rows it drains out of the telemetry ring into the
 run's files (:meth:`.telemetry.RunFile.append`): the real-time loop knows nothing of it. A
@@ -23,7 +24,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from rakcd.daemon.service.telemetry import mcapfile
+from rakcd.daemon.service.telemetry import frames, mcapfile
 from rakcd.daemon.config.settings import parse_live_view as parse_address
 
 log = logging.getLogger("rakcd.telemetry")
@@ -41,6 +42,15 @@ class LiveRun:
         self._wall = list(columns).index("wall_s")
         self.specs = mcapfile.channels_for(columns, meta.get("row_names"), meta.get("row_units"))
         self.channels = [view.channel(c.topic, c.schema_name, c.schema) for c in self.specs]
+        self.frames = frames.for_run(meta, columns)
+        self._tf = None
+        if self.frames is not None:
+            self._tf = view.channel(frames.TF_TOPIC, "foxglove.FrameTransforms",
+                                    frames.FRAME_TRANSFORMS_SCHEMA)
+            self._description = view.channel(frames.DESCRIPTION_TOPIC, "std_msgs/String",
+                                             frames.STRING_SCHEMA)
+            self._description.log(self.frames.description(), log_time=self.start_ns)
+            self.channels += [self._tf, self._description]
         self.rows = 0
         self._last = self.start_ns
         self.view.event(self.start_ns, mcapfile.LEVEL_INFO,
@@ -56,6 +66,9 @@ class LiveRun:
                 self._last = t
                 for spec, ch in zip(self.specs, self.channels):
                     ch.log(spec.message(r, ok), log_time=t)
+                tf = self.frames.message(r, t) if self.frames is not None else None
+                if tf is not None:
+                    self._tf.log(tf, log_time=t)
             self.rows += len(vals)
         except Exception as exc:  # noqa: BLE001 - the live view must never stop the record
             self.view.failed(exc)

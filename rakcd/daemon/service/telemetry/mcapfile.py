@@ -23,6 +23,9 @@ topic                     schema              fields (SI units, named in the fie
                                               ``det_j``, ``bound`` (null when not computed)
 ``/rakcd/timing``         ``rakcd.LoopTiming``  ``cycle``, ``compute_us``, ``lateness_us``,
                                               ``rtt_us``
+``/tf``                   ``foxglove.FrameTransforms`` every link of the arm from the measured
+                                              joints, and ``/robot_description`` (its URDF,
+                                              once): Foxglove's 3D panel (:mod:`.frames`)
 ``/rakcd/events``         ``foxglove.Log``    the run's start; the daemon's state changes while it
                                               streams (HELD, STOPPING, a FAULT with its message);
                                               its end: outcome, fault detail, rows lost (from the
@@ -62,6 +65,8 @@ from pathlib import Path
 from typing import Any, BinaryIO, Sequence
 
 import numpy as np
+
+from rakcd.daemon.service.telemetry import frames
 
 log = logging.getLogger("rakcd.telemetry")
 
@@ -273,6 +278,8 @@ class McapRun:
         # and from the service's other threads (a loop that died)
         self._held: list[np.ndarray] | None = [] if await_start else None
         self.start_source = "record"
+        self.frames = frames.for_run(self.meta, self.columns)
+        self._tf_ch = 0
 
     def _open(self) -> None:
         from mcap.writer import CompressionType, Writer  # the mcap extra
@@ -286,6 +293,14 @@ class McapRun:
             ch.id = w.register_channel(ch.topic, "json", sid)
         sid = w.register_schema("foxglove.Log", "jsonschema", json.dumps(LOG_SCHEMA).encode())
         self._log_ch = w.register_channel("/rakcd/events", "json", sid)
+        if self.frames is not None:
+            sid = w.register_schema("foxglove.FrameTransforms", "jsonschema",
+                                    json.dumps(frames.FRAME_TRANSFORMS_SCHEMA).encode())
+            self._tf_ch = w.register_channel(frames.TF_TOPIC, "json", sid)
+            sid = w.register_schema("std_msgs/String", "jsonschema",
+                                    json.dumps(frames.STRING_SCHEMA).encode())
+            ch = w.register_channel(frames.DESCRIPTION_TOPIC, "json", sid)
+            w.add_message(ch, self.start_ns, self.frames.description(), self.start_ns)
         w.add_metadata("rakcd.core.motion.runs", {k: json.dumps(v) if not isinstance(v, str) else v
                                      for k, v in self.meta.items()})
         w.add_metadata("rakcd.time", {"start_unix_ns": str(self.start_ns),
@@ -334,6 +349,9 @@ class McapRun:
                 self._seq += 1
                 for ch in self.channels:
                     w.add_message(ch.id, t, ch.message(r, ok), t, self._seq)
+                tf = self.frames.message(r, t) if self.frames is not None else None
+                if tf is not None:
+                    w.add_message(self._tf_ch, t, tf, t, self._seq)
             self.rows += len(vals)
         except Exception as exc:  # noqa: BLE001 - telemetry must never stop the run
             self._failed(exc, len(vals))

@@ -1,0 +1,95 @@
+"""The arm's frames for Foxglove's 3D panel, on the run's MCAP file and the live view.
+
+Two channels beside the run's data channels (:mod:`.mcapfile`), JSON with a ``jsonschema``:
+
+- ``/tf``: ``foxglove.FrameTransforms``, one message per telemetry row: every joint of the run
+  robot's tree (:mod:`rakcd.core.robots.tree`, parent -> child, translation m, rotation
+  quaternion) from the row's measured joints (a row without FEEDBACK has none), stamped with
+  the row's time;
+- ``/robot_description``: ``std_msgs/String`` once at the start: the robot's URDF (its own file
+  for a URDF arm, a generated one otherwise: :mod:`rakcd.io.description`), the text Foxglove's
+  URDF layer reads from a topic, so the 3D panel draws the links on the transforms.
+
+The run's robot is the run record's ``robot`` (a name, a DH file or ``FILE.urdf:BASE:TIP`` on
+this host). A robot that cannot be loaded here (a job's robot sent as upload files) gives no
+frame channels (logged once); the data channels are unchanged.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from typing import Any, Sequence
+
+import numpy as np
+
+from rakcd.core.robots.tree import ArmTree
+
+log = logging.getLogger("rakcd.telemetry")
+
+TF_TOPIC = "/tf"
+DESCRIPTION_TOPIC = "/robot_description"
+_VEC = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
+FRAME_TRANSFORMS_SCHEMA = {
+    "title": "foxglove.FrameTransforms", "type": "object",
+    "properties": {"transforms": {"type": "array", "items": {
+        "title": "foxglove.FrameTransform", "type": "object",
+        "properties": {
+            "timestamp": {"type": "object", "properties": {"sec": {"type": "integer", "minimum": 0},
+                                                           "nsec": {"type": "integer", "minimum": 0}}},
+            "parent_frame_id": {"type": "string"}, "child_frame_id": {"type": "string"},
+            "translation": dict(_VEC, title="foxglove.Vector3",
+                                description="the child's origin in the parent frame, m"),
+            "rotation": {"title": "foxglove.Quaternion", "type": "object",
+                         "properties": {k: {"type": "number"} for k in "xyzw"}}}}}}}
+STRING_SCHEMA = {"title": "std_msgs/String", "type": "object",
+                 "properties": {"data": {"type": "string", "description": "the robot's URDF"}}}
+
+_failed_robots: set[str] = set()
+
+
+class ArmFrames:
+    """A run's frame messages: the tree and URDF of its robot, its measured-joint columns."""
+
+    def __init__(self, tree: ArmTree, urdf: str, columns: Sequence[str], n: int) -> None:
+        self.tree, self.urdf = tree, urdf
+        ix = {c: i for i, c in enumerate(columns)}
+        self._q = [ix[f"q_meas_{j + 1}"] for j in range(n) if f"q_meas_{j + 1}" in ix]
+        if len(self._q) != n:
+            raise ValueError(f"the telemetry has {len(self._q)} measured joints, the robot {n}")
+
+    def description(self) -> bytes:
+        """The ``/robot_description`` message."""
+        return json.dumps({"data": self.urdf}).encode()
+
+    def message(self, row: Sequence[float], t_ns: int) -> bytes | None:
+        """The ``/tf`` message of one row (CSV column order, SI), or None without FEEDBACK."""
+        q = [row[i] for i in self._q]
+        if not np.isfinite(q).all():
+            return None
+        stamp = {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
+        return json.dumps({"transforms": [
+            {"timestamp": stamp, "parent_frame_id": j.parent, "child_frame_id": j.child,
+             "translation": {"x": p[0], "y": p[1], "z": p[2]},
+             "rotation": {"x": r[0], "y": r[1], "z": r[2], "w": r[3]}}
+            for j, p, r in self.tree.quaternion_transforms(q)]}).encode()
+
+
+def for_run(meta: dict[str, Any], columns: Sequence[str]) -> ArmFrames | None:
+    """The frames of a run (its record ``meta``, its telemetry ``columns``), or None when its
+    robot cannot be described here (logged once per robot)."""
+    spec = meta.get("robot")
+    if not spec:
+        return None
+    try:
+        from rakcd.io.description import describe
+        from rakcd.io.robots import load_robot
+
+        robot = load_robot(str(spec))
+        tree, text = describe(str(spec), robot)
+        return ArmFrames(tree, text, columns, int(robot.n))
+    except Exception as exc:  # noqa: BLE001 - the frames never stop a run's telemetry
+        if str(spec) not in _failed_robots:
+            _failed_robots.add(str(spec))
+            log.warning("no 3D frames for robot %s in the runs' MCAP and live view: %s", spec, exc)
+        return None
