@@ -22,7 +22,7 @@ pytest.importorskip("mcap", reason="needs the 'mcap' extra: pip install 'rakcd[m
 from mcap.reader import make_reader  # noqa: E402
 
 from rakcd.testing.testbed import Testbed  # noqa: E402
-from support.mcapread import DATA_TOPICS, read_mcap  # noqa: E402
+from support.mcapread import DATA_TOPICS, FRAME_TOPICS, read_mcap  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 CASE_A = REPO / "examples" / "ex1_case_a_100ms.yaml"
@@ -55,7 +55,7 @@ def test_a_daemon_run_is_an_mcap_file_the_mcap_reader_opens(tmp_path: Path) -> N
             .splitlines()
         cycles = meta["cycles"]
         assert cycles == len(csv_rows) - 1 and (cycles == 1500 or not done)
-        assert set(msgs) == DATA_TOPICS | {"/rakcd/events"}
+        assert set(msgs) == DATA_TOPICS | FRAME_TOPICS | {"/rakcd/events"}
         for topic in DATA_TOPICS:
             assert counts[topic] == len(msgs[topic]) == cycles, topic
             times = [t for t, _ in msgs[topic]]

@@ -9,6 +9,8 @@ from mcap.reader import make_reader
 
 DATA_TOPICS = {"/rakcd/setpoint", "/rakcd/feedback", "/rakcd/posture", "/rakcd/diagnostics",
                "/rakcd/timing"}
+#: the arm's frames for Foxglove's 3D panel (rakcd/daemon/service/telemetry/frames.py)
+FRAME_TOPICS = {"/tf", "/robot_description"}
 
 
 def read_mcap(path: Path) -> tuple[dict[str, list[tuple[int, dict]]], dict[str, dict], dict]:

@@ -57,6 +57,13 @@ class ArmFrames:
         self._q = [ix[f"q_meas_{j + 1}"] for j in range(n) if f"q_meas_{j + 1}" in ix]
         if len(self._q) != n:
             raise ValueError(f"the telemetry has {len(self._q)} measured joints, the robot {n}")
+        # one %-template per joint (the JSON text of a FrameTransform): json.dumps of the nested
+        # dicts cost ~100 us a row, 5 % of a core at 500 rows/s
+        self._templates = [
+            '{"timestamp":{"sec":%d,"nsec":%d},"parent_frame_id":' + json.dumps(j.parent)
+            + ',"child_frame_id":' + json.dumps(j.child)
+            + ',"translation":{"x":%.17g,"y":%.17g,"z":%.17g},'
+            '"rotation":{"x":%.17g,"y":%.17g,"z":%.17g,"w":%.17g}}' for j in tree.joints]
 
     def description(self) -> bytes:
         """The ``/robot_description`` message."""
@@ -67,12 +74,10 @@ class ArmFrames:
         q = [row[i] for i in self._q]
         if not np.isfinite(q).all():
             return None
-        stamp = {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
-        return json.dumps({"transforms": [
-            {"timestamp": stamp, "parent_frame_id": j.parent, "child_frame_id": j.child,
-             "translation": {"x": p[0], "y": p[1], "z": p[2]},
-             "rotation": {"x": r[0], "y": r[1], "z": r[2], "w": r[3]}}
-            for j, p, r in self.tree.quaternion_transforms(q)]}).encode()
+        sec, nsec = divmod(int(t_ns), 1_000_000_000)
+        parts = [tm % (sec, nsec, *p, *r) for tm, (_j, p, r)
+                 in zip(self._templates, self.tree.quaternion_transforms(q))]
+        return ('{"transforms":[' + ",".join(parts) + "]}").encode()
 
 
 def for_run(meta: dict[str, Any], columns: Sequence[str]) -> ArmFrames | None:
