@@ -418,6 +418,60 @@ def test_without_ros2_commands_a_twist_moves_nothing(tmp_path: Path) -> None:
     assert max(abs(a - b) for a, b in zip(st["joints_deg"], before)) < 1e-3
 
 
+@dataclass
+class Duration(IdlStruct, typename="builtin_interfaces::msg::dds_::Duration_"):
+    sec: int32 = 0
+    nanosec: uint32 = 0
+
+
+@dataclass
+class JointTrajectoryPoint(IdlStruct, typename="trajectory_msgs::msg::dds_::JointTrajectoryPoint_"):
+    positions: sequence[float64] = field(default_factory=list)
+    velocities: sequence[float64] = field(default_factory=list)
+    accelerations: sequence[float64] = field(default_factory=list)
+    effort: sequence[float64] = field(default_factory=list)
+    time_from_start: Duration = field(default_factory=Duration)
+
+
+@dataclass
+class JointTrajectory(IdlStruct, typename="trajectory_msgs::msg::dds_::JointTrajectory_"):
+    header: Header = field(default_factory=Header)
+    joint_names: sequence[str] = field(default_factory=list)
+    points: sequence[JointTrajectoryPoint] = field(default_factory=list)
+
+
+def test_a_joint_trajectory_runs_as_a_checked_job(tmp_path: Path) -> None:
+    tb, node, _dom = _ros2_bench(tmp_path, commands=True)
+    names = load_robot("puma562").joint_names
+    home = np.radians(CASE_A_HOME)
+    goal = home + np.radians([10.0, -8.0, 6.0, 12.0, -10.0, 15.0])
+    # joint_names in another order than the arm's: the bridge maps them by name
+    order = list(reversed(range(6)))
+    pts = [JointTrajectoryPoint([float(q[k]) for k in order], [], [], [], Duration(s, ns))
+           for q, (s, ns) in ((home, (0, 0)), ((home + goal) / 2, (0, 750_000_000)),
+                              (goal, (1, 500_000_000)))]
+    bad = JointTrajectory(Header(), ["waist"], pts[:2])           # joints missing: refused
+    with tb:
+        w = node.writer("servo_node/joint_trajectory", JointTrajectory)
+        time.sleep(0.5)
+        w.write(bad)
+        w.write(JointTrajectory(Header(), [names[k] for k in order], pts))
+        st = tb.wait_until(lambda s: s["run"] is not None, timeout=30)
+        run = st["run"]
+        st = tb.wait_state("IDLE", timeout=30)
+        jobs = tb.call("list")["jobs"]
+        tb.stop_rakcd()
+        log = tb.rakcd_log()
+    node.close()
+    assert run["kind"] == "job" and run["name"] == "ros2 joint_trajectory", run
+    assert [j["name"] for j in jobs] == ["ros2 joint_trajectory"]    # uploaded, checked, stored
+    assert "trajectory command refused (1 so far): JointTrajectory lacks joint(s)" in log
+    reached = np.radians(st["joints_deg"])
+    print(f"[ros2] joint_trajectory: the arm ended within "
+          f"{np.degrees(np.abs(reached - goal)).max():.4f} deg of the last point")
+    assert np.degrees(np.abs(reached - goal)).max() < 0.05
+
+
 def _telemetry(tb: Testbed, run_id: str) -> tuple[list[str], list[list]]:
     rows: list[list] = []
     while True:

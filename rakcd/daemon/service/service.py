@@ -99,15 +99,19 @@ class Service:
 
     def start(self) -> None:
         """Start the live view (when configured), the checker and the real-time process; wait
-        until the loop runs (RuntimeError when it does not); then the ROS 2 bridge (``ros2``)."""
+        until the loop runs (RuntimeError when it does not). The ROS 2 bridge (``ros2``) is built
+        before the loop (its imports and DDS domain take seconds on a loaded host: not while the
+        arm is held) and started after it."""
         self.runs.start_live_view()
         self.checker.start()
-        self.link.start()
         if self.cfg.ros2:  # the ros2 extra, imported only when set
             from rakcd.daemon.service.ros2 import bridge
 
-            self.ros2 = bridge.start(self.cfg, self.robot, self.n_servo, self.link.snapshot,
-                                     self.commands)
+            self.ros2 = bridge.create(self.cfg, self.robot, self.n_servo, self.link.snapshot,
+                                      self.commands)
+        self.link.start()
+        if self.ros2 is not None:
+            self.ros2.start()
 
     def watch(self) -> None:
         """Main thread, every half second: notice a loop that died."""

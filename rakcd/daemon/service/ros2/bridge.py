@@ -1,8 +1,8 @@
 """The ROS 2 bridge: the arm's state as ROS 2 topics over Cyclone DDS, and (opted in) MoveIt Servo's
 command topics into live mode and jobs. Threads of the service process, never the loop's.
 
-With ``ros2: true`` (docs/CONFIG.md, docs/ROS2.md) the service starts :class:`Bridge` after the
-loop. Its publisher thread reads the loop's status block (:meth:`.looplink.LoopLink.snapshot`,
+With ``ros2: true`` (docs/CONFIG.md, docs/ROS2.md) the service builds :class:`Bridge` before the
+loop starts and starts its threads after. Its publisher thread reads the loop's status block (:meth:`.looplink.LoopLink.snapshot`,
 the joints of the latest FEEDBACK and the latest set-point) every ``1 / ros2_rate_hz`` s and
 writes, ``ns`` being ``ros2_namespace``:
 
@@ -291,9 +291,10 @@ class Bridge:
                         self.refused[key], why)
 
 
-def start(cfg: Any, robot: Robot, n_servo: int, snapshot: Callable[[], np.ndarray | None],
-          commands: dict[str, Handler]) -> Bridge | None:
-    """The bridge of the ``ros2`` setting, started, or None (off; or the extra is missing or DDS
+def create(cfg: Any, robot: Robot, n_servo: int, snapshot: Callable[[], np.ndarray | None],
+           commands: dict[str, Handler]) -> Bridge | None:
+    """The bridge of the ``ros2`` setting, its participant, writers and readers made (its
+    threads not started: :meth:`Bridge.start`), or None (off; or the extra is missing or DDS
     cannot start: logged, the daemon runs without it)."""
     if not cfg.ros2:
         return None
@@ -301,9 +302,7 @@ def start(cfg: Any, robot: Robot, n_servo: int, snapshot: Callable[[], np.ndarra
         from rakcd.io.description import describe
 
         tree, text = describe(cfg.robot, robot)
-        bridge = Bridge(cfg, robot, n_servo, tree, text, snapshot, commands)
-        bridge.start()
-        return bridge
+        return Bridge(cfg, robot, n_servo, tree, text, snapshot, commands)
     except ImportError as exc:
         log.error("ros2 is set but cyclonedds is not installed (pip install 'rakcd[ros2]'): %s; "
                   "running without the ROS 2 bridge", exc)
