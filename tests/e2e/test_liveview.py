@@ -114,6 +114,9 @@ def test_a_websocket_client_on_loopback_receives_the_channels_while_a_run_goes(
     assert TOPICS <= set(client.counts), client.counts
     assert client.schemas["/rakcd/setpoint"] == "rakcd.SetPoint"
     assert client.schemas["/rakcd/events"] == "foxglove.Log"
+    # the arm for Foxglove's 3D panel: its frames every row, its URDF once
+    assert client.schemas["/tf"] == "foxglove.FrameTransforms" and client.counts["/tf"] >= 50
+    assert client.schemas["/robot_description"] == "std_msgs/String"
     assert min(client.counts[t] for t in TOPICS - {"/rakcd/events"}) >= 50, client.counts
     sp = client.last["/rakcd/setpoint"]
     assert set(sp["q_cmd_rad"]) == {f"j{j}" for j in range(1, 7)} and sp["cycle"] > 0

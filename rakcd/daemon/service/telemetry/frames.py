@@ -17,6 +17,7 @@ frame channels (logged once); the data channels are unchanged.
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 from typing import Any, Sequence
@@ -80,6 +81,18 @@ class ArmFrames:
         return ('{"transforms":[' + ",".join(parts) + "]}").encode()
 
 
+@functools.lru_cache(maxsize=8)
+def _described(spec: str) -> tuple[ArmTree, str, int]:
+    """(tree, URDF, model joints) of a robot spec, once per spec (a URDF file is parsed once,
+    not at every run's start)."""
+    from rakcd.io.description import describe
+    from rakcd.io.robots import load_robot
+
+    robot = load_robot(spec)
+    tree, text = describe(spec, robot)
+    return tree, text, int(robot.n)
+
+
 def for_run(meta: dict[str, Any], columns: Sequence[str]) -> ArmFrames | None:
     """The frames of a run (its record ``meta``, its telemetry ``columns``), or None when its
     robot cannot be described here (logged once per robot)."""
@@ -87,12 +100,7 @@ def for_run(meta: dict[str, Any], columns: Sequence[str]) -> ArmFrames | None:
     if not spec:
         return None
     try:
-        from rakcd.io.description import describe
-        from rakcd.io.robots import load_robot
-
-        robot = load_robot(str(spec))
-        tree, text = describe(str(spec), robot)
-        return ArmFrames(tree, text, columns, int(robot.n))
+        return ArmFrames(*_described(str(spec))[:2], columns, _described(str(spec))[2])
     except Exception as exc:  # noqa: BLE001 - the frames never stop a run's telemetry
         if str(spec) not in _failed_robots:
             _failed_robots.add(str(spec))
