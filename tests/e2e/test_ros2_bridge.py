@@ -37,7 +37,7 @@ from cyclonedds._clayer import ddspy_take  # noqa: E402 - the raw CDR of a sampl
 from cyclonedds.core import InstanceState, Policy, Qos, SampleState, ViewState  # noqa: E402
 from cyclonedds.domain import Domain, DomainParticipant  # noqa: E402
 from cyclonedds.idl import IdlStruct  # noqa: E402
-from cyclonedds.idl.types import float64, int32, sequence, uint32  # noqa: E402
+from cyclonedds.idl.types import float64, int8, int32, sequence, uint8, uint32  # noqa: E402
 from cyclonedds.pub import DataWriter  # noqa: E402
 from cyclonedds.sub import DataReader  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
@@ -129,7 +129,41 @@ class TwistStamped(IdlStruct, typename="geometry_msgs::msg::dds_::TwistStamped_"
     twist: Twist = field(default_factory=Twist)
 
 
+@dataclass
+class String(IdlStruct, typename="std_msgs::msg::dds_::String_"):
+    data: str = ""
+
+
+@dataclass
+class Int8(IdlStruct, typename="std_msgs::msg::dds_::Int8_"):
+    data: int8 = 0
+
+
+@dataclass
+class KeyValue(IdlStruct, typename="diagnostic_msgs::msg::dds_::KeyValue_"):
+    key: str = ""
+    value: str = ""
+
+
+@dataclass
+class DiagnosticStatus(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticStatus_"):
+    level: uint8 = 0
+    name: str = ""
+    message: str = ""
+    hardware_id: str = ""
+    values: sequence[KeyValue] = field(default_factory=list)
+
+
+@dataclass
+class DiagnosticArray(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticArray_"):
+    header: Header = field(default_factory=Header)
+    status: sequence[DiagnosticStatus] = field(default_factory=list)
+
+
 # ---------------------------------------------------------------- the node
+
+#: topics a ROS 2 subscriber reads with transient-local durability (as the bridge writes them)
+LATCHED_TOPICS = {"robot_description"}
 
 
 _DOMAINS: dict[int, Domain] = {}
@@ -152,7 +186,10 @@ class Node:
         self.dp = DomainParticipant(domain_id)
         qos = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)),
                   Policy.History.KeepLast(100000))
-        self.readers = {name: DataReader(self.dp, Topic(self.dp, "rt/" + name, kind), qos=qos)
+        latched = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)),
+                      Policy.Durability.TransientLocal, Policy.History.KeepLast(1))
+        self.readers = {name: DataReader(self.dp, Topic(self.dp, "rt/" + name, kind),
+                                         qos=latched if name in LATCHED_TOPICS else qos)
                         for name, kind in topics.items()}
         self.raw: dict[str, list[tuple[float, bytes]]] = {name: [] for name in topics}
         self._stop = threading.Event()
@@ -218,15 +255,20 @@ def job_run(tmp_path_factory: pytest.TempPathFactory) -> JobRun:
     tmp = tmp_path_factory.mktemp("ros2")
     rec = tmp / "record.jsonl"
     dom = _domain_id()
-    node = Node(dom, {"joint_states": JointState, "tf": TFMessage})
+    node = Node(dom, {"joint_states": JointState, "tf": TFMessage,
+                      "servo_node/joint_commands": JointState, "servo_node/status": Int8,
+                      "diagnostics": DiagnosticArray})
     with Testbed(sim_args=[CASE_A_START, "--record", str(rec)], base_dir=tmp, timeout=60,
                  rakcd_args=["--ros2", f"--ros2-domain-id={dom}", f"--ros2-rate-hz={RATE_HZ:g}"]) as tb:
         assert f"ROS 2 bridge: domain {dom} (loopback default)" in tb.rakcd_log()
+        late = Node(dom, {"robot_description": String})   # joins after the bridge wrote it
         run_id = tb.call("movej", joints_deg=TARGET_DEG, duration_s=1.5)["run_id"]
         tb.wait_state("IDLE", "FAULT", timeout=60)
         meta = wait_run_outcome(tb, run_id)
         time.sleep(0.3)
         node.close()
+        late.close()
+        node.raw["robot_description"] = late.raw["robot_description"]
         cols, rows = _telemetry(tb, run_id)
         mcap = tmp / "telemetry.mcap"
         shutil.copy(Path(tb.state_dir) / "runs" / run_id / "telemetry.mcap", mcap)
@@ -291,6 +333,32 @@ def test_joint_states_and_tf_are_the_servos_joints_and_the_models_pose(job_run: 
                   float(np.abs(T[:3, :3] - kin.rotation).max()))
         checked += 1
     assert checked > 75 and err < 1e-9, (checked, err)
+
+
+@pytest.mark.smoke("the ROS 2 bridge's other topics, from the same run as the joint states")
+def test_commands_status_diagnostics_and_the_latched_description(job_run: JobRun) -> None:
+    from rakcd.core.robots.tree import tree_from_urdf
+
+    node = job_run.node
+    robot = load_robot("puma562")
+    cmd = node.decoded("servo_node/joint_commands", "sensor_msgs/msg/JointState")
+    assert len(cmd) > 75 and all(list(m.name) == robot.joint_names for m in cmd)
+    assert np.degrees(cmd[-1].position).tolist() == pytest.approx(TARGET_DEG, abs=1e-3)
+    status = node.decoded("servo_node/status", "std_msgs/msg/Int8")
+    assert len(status) > 75 and {m.data for m in status} == {-1}    # no live session: INVALID
+    diags = node.decoded("diagnostics", "diagnostic_msgs/msg/DiagnosticArray")
+    assert len(diags) >= 2
+    by_name = {s.name: s for s in diags[-1].status}
+    assert set(by_name) == {"rakcd: loop", "rakcd: servo link", "rakcd: storage",
+                            "rakcd: ros2 bridge"}
+    assert by_name["rakcd: servo link"].level == 0 and by_name["rakcd: storage"].level == 0
+    loop = {kv.key: kv.value for kv in by_name["rakcd: loop"].values}
+    assert int(loop["period_us"]) == 2000 and int(loop["cycles"]) > 500
+    # the description, to a reader that joined after the bridge wrote it (transient local)
+    (desc,) = node.decoded("robot_description", "std_msgs/msg/String")
+    tree = tree_from_urdf(desc.data)
+    q = np.radians(TARGET_DEG)
+    assert np.allclose(tree.poses(q)["tool0"][:3, 3], robot.kinematics(q).point("plate"), atol=1e-8)
 
 
 # ---------------------------------------------------------------- MoveIt Servo's twist topic
