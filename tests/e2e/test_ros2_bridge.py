@@ -513,20 +513,42 @@ class JointTrajectory(IdlStruct, typename="trajectory_msgs::msg::dds_::JointTraj
     points: sequence[JointTrajectoryPoint] = field(default_factory=list)
 
 
-def test_a_joint_trajectory_runs_as_a_checked_job(tmp_path: Path) -> None:
+@dataclass
+class JointJog(IdlStruct, typename="control_msgs::msg::dds_::JointJog_"):
+    header: Header = field(default_factory=Header)
+    joint_names: sequence[str] = field(default_factory=list)
+    displacements: sequence[float64] = field(default_factory=list)
+    velocities: sequence[float64] = field(default_factory=list)
+    duration: float64 = 0.0
+
+
+def test_a_joint_jog_then_a_joint_trajectory_as_a_checked_job(tmp_path: Path) -> None:
     tb, node, _dom = _ros2_bench(tmp_path, commands=True)
     names = load_robot("puma562").joint_names
-    home = np.radians(CASE_A_HOME)
-    goal = home + np.radians([10.0, -8.0, 6.0, 12.0, -10.0, 15.0])
-    # joint_names in another order than the arm's: the bridge maps them by name
-    order = list(reversed(range(6)))
-    pts = [JointTrajectoryPoint([float(q[k]) for k in order], [], [], [], Duration(s, ns))
-           for q, (s, ns) in ((home, (0, 0)), ((home + goal) / 2, (0, 750_000_000)),
-                              (goal, (1, 500_000_000)))]
-    bad = JointTrajectory(Header(), ["waist"], pts[:2])           # joints missing: refused
     with tb:
+        jog = node.writer("servo_node/delta_joint_cmds", JointJog)
         w = node.writer("servo_node/joint_trajectory", JointTrajectory)
         time.sleep(0.5)
+        # 0.5 s of wrist3 at 0.2 rad/s (live mode), then the command timeout halts it
+        before = np.radians(tb.status()["joints_deg"])
+        t0 = time.monotonic()
+        for k in range(51):
+            time.sleep(max(0.0, t0 + k / TWIST_HZ - time.monotonic()))
+            jog.write(JointJog(Header(), ["wrist3"], [], [0.2], 0.0))
+        tb.wait_until(lambda s: (s["run"] or {}).get("live", {}).get("status") == "COMMAND_TIMEOUT",
+                      timeout=10)
+        time.sleep(0.6)
+        jogged = np.radians(tb.status()["joints_deg"]) - before
+        tb.call("stop")
+        tb.wait_state("IDLE", timeout=10)
+        home = np.radians(tb.status()["joints_deg"])
+        goal = home + np.radians([10.0, -8.0, 6.0, 12.0, -10.0, 15.0])
+        # joint_names in another order than the arm's: the bridge maps them by name
+        order = list(reversed(range(6)))
+        pts = [JointTrajectoryPoint([float(q[k]) for k in order], [], [], [], Duration(s, ns))
+               for q, (s, ns) in ((home, (0, 0)), ((home + goal) / 2, (0, 750_000_000)),
+                                  (goal, (1, 500_000_000)))]
+        bad = JointTrajectory(Header(), ["waist"], pts[:2])       # joints missing: refused
         w.write(bad)
         w.write(JointTrajectory(Header(), [names[k] for k in order], pts))
         st = tb.wait_until(lambda s: s["run"] is not None, timeout=30)
@@ -536,6 +558,11 @@ def test_a_joint_trajectory_runs_as_a_checked_job(tmp_path: Path) -> None:
         tb.stop_rakcd()
         log = tb.rakcd_log()
     node.close()
+    print(f"[ros2] joint jog: wrist3 moved {np.degrees(jogged[5]):.2f} deg (0.2 rad/s for 0.5 s "
+          f"and the 0.2 s timeout at that speed: about {np.degrees(0.2 * 0.7):.1f}), the other "
+          f"joints at most {np.degrees(np.abs(jogged[:5]).max()):.3f} deg")
+    assert 0.8 * 0.2 * 0.5 < jogged[5] < 1.1 * 0.2 * 0.71
+    assert np.abs(jogged[:5]).max() < math.radians(0.05)
     assert run["kind"] == "job" and run["name"] == "ros2 joint_trajectory", run
     assert [j["name"] for j in jobs] == ["ros2 joint_trajectory"]    # uploaded, checked, stored
     assert "trajectory command refused (1 so far): JointTrajectory lacks joint(s)" in log
