@@ -44,3 +44,20 @@ def test_a_namespace_is_an_absolute_ros_name(monkeypatch: pytest.MonkeyPatch, ns
 def test_the_rate_has_a_range(monkeypatch: pytest.MonkeyPatch) -> None:
     with pytest.raises(ConfigError, match="ros2_rate_hz"):
         _cfg(monkeypatch, "--ros2-rate-hz", "1000")
+
+
+def test_without_the_extra_the_bridge_is_off_and_says_why(monkeypatch: pytest.MonkeyPatch,
+                                                          caplog: pytest.LogCaptureFixture) -> None:
+    import sys
+    from types import SimpleNamespace
+
+    monkeypatch.setitem(sys.modules, "cyclonedds", None)       # import cyclonedds fails
+    for name in [m for m in sys.modules if m.startswith(("cyclonedds.", "rakcd.daemon.service.ros2"))]:
+        monkeypatch.delitem(sys.modules, name)
+    from rakcd.daemon.service.ros2 import bridge
+    from rakcd.io.robots import load_robot
+
+    cfg = SimpleNamespace(ros2=True, robot="puma562")
+    assert bridge.create(cfg, load_robot("puma562"), 6, lambda: None, {}) is None
+    assert "cyclonedds is not installed (pip install 'rakcd[ros2]')" in caplog.text
+    assert bridge.create(SimpleNamespace(ros2=False), None, 6, lambda: None, {}) is None

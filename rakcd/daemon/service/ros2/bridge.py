@@ -43,10 +43,15 @@ import numpy as np
 
 from rakcd.core.robots import Robot
 from rakcd.core.robots.tree import ArmTree
-from rakcd.daemon.service.ros2 import convert, dds
-from rakcd.daemon.service.ros2 import msgs as M
 from rakcd.ipc.codes import RequestError
 from rakcd.ipc.shm import F
+
+try:  # the ros2 extra (cyclonedds): without it create() says so and the daemon runs on
+    from rakcd.daemon.service.ros2 import convert, dds
+    from rakcd.daemon.service.ros2 import msgs as M
+    _missing: ImportError | None = None
+except ImportError as exc:
+    _missing = exc
 
 log = logging.getLogger("rakcd.ros2")
 
@@ -297,6 +302,10 @@ def create(cfg: Any, robot: Robot, n_servo: int, snapshot: Callable[[], np.ndarr
     threads not started: :meth:`Bridge.start`), or None (off; or the extra is missing or DDS
     cannot start: logged, the daemon runs without it)."""
     if not cfg.ros2:
+        return None
+    if _missing is not None:
+        log.error("ros2 is set but cyclonedds is not installed (pip install 'rakcd[ros2]'): %s; "
+                  "running without the ROS 2 bridge", _missing)
         return None
     try:
         from rakcd.io.description import describe

@@ -32,6 +32,7 @@ import numpy as np
 from rakcd.core.motion.live import LiveStatus
 from rakcd.core.robots.tree import ArmTree, quaternions
 from rakcd.daemon.service.ros2 import msgs as M
+from rakcd.errors import RakcdError
 
 #: rakcd's live status -> MoveIt Servo's StatusCode (moveit_servo/utils/datatypes.hpp):
 #: INVALID -1, NO_WARNING 0, DECELERATE_FOR_APPROACHING_SINGULARITY 1, HALT_FOR_SINGULARITY 2,
@@ -50,7 +51,7 @@ MOVEIT_STATUS = {
 MOVEIT_INVALID = -1
 
 
-class CommandRefused(ValueError):
+class CommandRefused(RakcdError, ValueError):
     """A ROS command the bridge cannot turn into a request (the text says why)."""
 
 
