@@ -117,6 +117,8 @@ def test_a_websocket_client_on_loopback_receives_the_channels_while_a_run_goes(
     # the arm for Foxglove's 3D panel: its frames every row, its URDF once
     assert client.schemas["/tf"] == "foxglove.FrameTransforms" and client.counts["/tf"] >= 50
     assert client.schemas["/robot_description"] == "std_msgs/String"
+    assert client.counts.get("/robot_description", 0) >= 1    # sent again for a late viewer
+    assert "<robot" in client.last["/robot_description"]["data"]
     assert min(client.counts[t] for t in TOPICS - {"/rakcd/events"}) >= 50, client.counts
     sp = client.last["/rakcd/setpoint"]
     assert set(sp["q_cmd_rad"]) == {f"j{j}" for j in range(1, 7)} and sp["cycle"] > 0

@@ -601,6 +601,7 @@ def test_the_runs_bag_reads_back_with_rosbags(job_run: JobRun) -> None:
                 first_js = msg
                 assert _stamp_ns(msg.header) == t
     print(f"[ros2] bag: {job_run.rakc_out.strip()}")
+    assert len(rows) == job_run.meta["cycles"]
     assert len(stamps["/joint_states"]) == len(with_fb) > 700        # one per cycle with FEEDBACK
     assert len(stamps["/servo_node/joint_commands"]) == len(rows)
     assert len(stamps["/tf"]) == len(with_fb)

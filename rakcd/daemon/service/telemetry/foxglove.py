@@ -31,6 +31,8 @@ log = logging.getLogger("rakcd.telemetry")
 
 #: outgoing messages buffered per client (about 1.5 s of a run's six channels at 2 ms)
 BACKLOG = 4096
+#: the robot description is sent again this often during a run (ns)
+DESCRIPTION_EVERY_NS = 2_000_000_000
 
 
 class LiveRun:
@@ -51,6 +53,7 @@ class LiveRun:
                                              frames.STRING_SCHEMA)
             self._description.log(self.frames.description(), log_time=self.start_ns)
             self.channels += [self._tf, self._description]
+        self._description_ns = self.start_ns
         self.rows = 0
         self._last = self.start_ns
         self.view.event(self.start_ns, mcapfile.LEVEL_INFO,
@@ -69,6 +72,11 @@ class LiveRun:
                 tf = self.frames.message(r, t) if self.frames is not None else None
                 if tf is not None:
                     self._tf.log(tf, log_time=t)
+                    if t - self._description_ns >= DESCRIPTION_EVERY_NS:
+                        # again for a viewer that connected after the run began (the
+                        # WebSocket has no latched messages)
+                        self._description.log(self.frames.description(), log_time=t)
+                        self._description_ns = t
             self.rows += len(vals)
         except Exception as exc:  # noqa: BLE001 - the live view must never stop the record
             self.view.failed(exc)
