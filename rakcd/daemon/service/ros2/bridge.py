@@ -34,7 +34,6 @@ one is logged (the first of each kind, then counted in the diagnostics), never r
 from __future__ import annotations
 
 import logging
-import os
 import threading
 import time
 from typing import Any, Callable
@@ -58,8 +57,8 @@ log = logging.getLogger("rakcd.ros2")
 Handler = Callable[[dict[str, Any]], dict[str, Any]]
 #: the diagnostics' period (s)
 DIAGNOSTICS_S = 1.0
-#: free space of the state directory below which the storage diagnostic warns (bytes)
-LOW_SPACE_BYTES = 1 << 30
+#: free space of the state directory below which the storage diagnostic warns (MB)
+LOW_SPACE_MB = 1000.0
 
 
 class Bridge:
@@ -169,8 +168,9 @@ class Bridge:
         self.w_status.write(M.Int8(data=convert.moveit_status(live)))
 
     def diagnostics(self) -> M.DiagnosticArray:
-        """The loop's timing, the servo link and the state directory's storage, from the
-        socket's ``status`` answer (levels: OK 0, WARN 1, ERROR 2)."""
+        """The loop's timing, the servo link and the state directory's storage (the ``storage``
+        block: ERROR while a write fails, WARN under 1000 MB free or after telemetry rows were
+        dropped), from the socket's ``status`` answer (levels: OK 0, WARN 1, ERROR 2)."""
         st = self._commands["status"]({})
         loop = st.get("loop") or {}
         link = st.get("link") or {}
@@ -194,15 +194,17 @@ class Bridge:
                      "servo": link.get("servo_identity"), "link_losses": link.get("link_losses"),
                      "missed_feedback": loop.get("missed_feedback"),
                      "bad_frames": loop.get("bad_frames")}
-        try:
-            sv = os.statvfs(self.cfg.state_dir)
-            free = sv.f_bavail * sv.f_frsize
-        except OSError:
-            free = -1
+        store = st.get("storage") or {}
         dropped = int(loop.get("telemetry_rows_dropped") or 0)
-        storage_level = 2 if free < 0 else (1 if free < LOW_SPACE_BYTES or dropped else 0)
-        storage = {"state_dir": self.cfg.state_dir, "free_bytes": free,
-                   "telemetry_rows_dropped": dropped}
+        failing = store.get("failing") or []
+        free_mb = store.get("free_mb")
+        storage_level = 2 if failing else (
+            1 if dropped or (free_mb is not None and free_mb < LOW_SPACE_MB) else 0)
+        storage = {"state_dir": self.cfg.state_dir, "state": store.get("state"),
+                   "free_mb": free_mb, "rows_lost": store.get("rows_lost"),
+                   "telemetry_rows_dropped": dropped,
+                   **{f"failing_{f.get('what')}": f"{f.get('error')} (since {f.get('since')})"
+                      for f in failing}}
         bridge = {"published": self.published, "commands_accepted": self.accepted,
                   "commands_superseded": self.superseded,
                   **{f"refused_{k}": v for k, v in self.refused.items()}}
@@ -215,8 +217,8 @@ class Bridge:
                                hardware_id=hw, values=kv(link_vals)),
             M.DiagnosticStatus(level=storage_level, name="rakcd: storage",
                                message="ok" if storage_level == 0 else (
-                                   "state directory unreadable" if free < 0 else
-                                   "low space or telemetry rows dropped"),
+                                   "degraded: " + ", ".join(str(f.get("what")) for f in failing)
+                                   if failing else "low space or telemetry rows dropped"),
                                hardware_id=hw, values=kv(storage)),
             M.DiagnosticStatus(level=0, name="rakcd: ros2 bridge", message="ok", hardware_id=hw,
                                values=kv(bridge)),
