@@ -408,6 +408,12 @@ def test_a_twist_stream_drives_live_mode_as_live_cmd_does(tmp_path: Path) -> Non
     with tb:
         w = node.writer("servo_node/delta_twist_cmds", TwistStamped)
         time.sleep(0.5)                                     # discovery on the loopback
+        # zero twists (as a teleop node streams while idle) start live mode; then the circle
+        zeros = 0
+        while (tb.status()["run"] or {}).get("kind") != "live" and zeros < 1000:
+            w.write(TwistStamped(Header(Time(0, 0), "base_link"), Twist()))
+            zeros += 1
+            time.sleep(0.01)
         sent, _t_last = _stream_twists(w, 3.0)
         deadline = time.monotonic() + 5.0
         while True:
@@ -446,7 +452,7 @@ def test_a_twist_stream_drives_live_mode_as_live_cmd_does(tmp_path: Path) -> Non
     moved = max(math.dist([float(r[ci[f"x_{j}"]]) for j in (1, 2, 3)], x0) for r in rows[:k_last])
     k_timeout = status.index(5, k_last)
     T = 0.002
-    print(f"[ros2] {sent + int(TWIST_HZ) + 1} twists sent, the bridge took {taken} "
+    print(f"[ros2] {zeros + sent + int(TWIST_HZ) + 1} twists sent, the bridge took {taken} "
           f"({superseded} superseded by a newer one in its queue, {refused} refused); of the "
           f"circle's {sent}, "
           f"{commands} were used by a loop cycle; position error "
