@@ -454,8 +454,8 @@ def test_a_twist_stream_drives_live_mode_as_live_cmd_does(tmp_path: Path) -> Non
     T = 0.002
     print(f"[ros2] {zeros + sent + int(TWIST_HZ) + 1} twists sent, the bridge took {taken} "
           f"({superseded} superseded by a newer one in its queue, {refused} refused); of the "
-          f"circle's {sent}, "
-          f"{commands} were used by a loop cycle; position error "
+          f"{zeros} zero twists and the circle's {sent}, {commands} were used by a loop cycle; "
+          f"position error "
           f"while streaming max {max(pos) * 1e3:.4f} mm; the tool moved up to {moved * 1e3:.1f} mm; "
           f"COMMAND_TIMEOUT {(k_timeout - k_last) * T * 1e3:.0f} ms after the last command")
     # on the loopback a best-effort reader (keep last 5) may still lose one when the bridge's

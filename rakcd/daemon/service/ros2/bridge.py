@@ -25,7 +25,8 @@ carries is at most one period and the link's round trip older).
 With ``ros2_commands: true`` a second thread takes ``<ns>/delta_twist_cmds``
 (geometry_msgs/TwistStamped), ``<ns>/delta_joint_cmds`` (control_msgs/JointJog) and
 ``<ns>/joint_trajectory`` (trajectory_msgs/JointTrajectory) and calls the control socket's own
-handlers (:attr:`.service.Service.commands`) with the arguments :mod:`.convert` makes of them:
+handlers (:attr:`.service.Service.commands`, each request first held to its declared fields as
+the socket's server does) with the arguments :mod:`.convert` makes of them:
 ``live_cmd`` (after a ``live_start`` when the daemon is IDLE) and ``upload`` + ``start``. So a ROS
 command meets the same checks, limits, timeout and status codes as a socket client's; a refused
 one is logged (the first of each kind, then counted in the diagnostics), never raised.
@@ -42,6 +43,7 @@ import numpy as np
 
 from rakcd.core.robots import Robot
 from rakcd.core.robots.tree import ArmTree
+from rakcd.daemon.requests import check_request
 from rakcd.ipc.codes import RequestError
 from rakcd.ipc.shm import F
 
@@ -171,7 +173,7 @@ class Bridge:
         """The loop's timing, the servo link and the state directory's storage (the ``storage``
         block: ERROR while a write fails, WARN under 1000 MB free or after telemetry rows were
         dropped), from the socket's ``status`` answer (levels: OK 0, WARN 1, ERROR 2)."""
-        st = self._commands["status"]({})
+        st = self._call("status", {})
         loop = st.get("loop") or {}
         link = st.get("link") or {}
         late = loop.get("lateness_us") or {}
@@ -262,8 +264,8 @@ class Bridge:
                 self._live(convert.jog_request(msg, self.model_names))
             else:
                 args = convert.trajectory_job(msg, self.model_names, "ros2 joint_trajectory")
-                job = self._commands["upload"](args)
-                self._commands["start"]({"job_id": job["job_id"]})
+                job = self._call("upload", args)
+                self._call("start", {"job_id": job["job_id"]})
                 log.info("ROS 2 bridge: joint_trajectory of %d points started as job %s",
                          len(msg.points), job["job_id"])
             self.accepted += 1
@@ -275,14 +277,20 @@ class Bridge:
     def _live(self, args: dict[str, Any]) -> None:
         """``live_cmd``; when no live session runs and the daemon is IDLE, ``live_start`` first."""
         try:
-            self._commands["live_cmd"](args)
+            self._call("live_cmd", args)
         except RequestError as exc:
-            if exc.code.name != "BAD_STATE" or self._commands["status"]({}).get("state") != "IDLE":
+            if exc.code.name != "BAD_STATE" or self._call("status", {}).get("state") != "IDLE":
                 raise
-            started = self._commands["live_start"]({})
+            started = self._call("live_start", {})
             log.info("ROS 2 bridge: live mode started for the ROS 2 commands (run %s)",
                      started.get("run_id"))
-            self._commands["live_cmd"](args)
+            self._call("live_cmd", args)
+
+    def _call(self, cmd: str, args: dict[str, Any]) -> dict[str, Any]:
+        """A request as the control socket serves it: held to the command's declared fields
+        (:func:`rakcd.daemon.requests.check_request`), then its handler."""
+        check_request(cmd, args)
+        return self._commands[cmd](args)
 
     def _tool_rotation(self) -> np.ndarray | None:
         f = self._snapshot()
