@@ -6,7 +6,8 @@ and decodes it with the rosbags typestore of ROS 2 Humble.
 Checked: ``/joint_states`` carries the servo's joint names and, in every message, joints equal
 to a FEEDBACK the servo's own record says it sent (the wire's 1 urad grid: one encoder count),
 at the configured rate; ``/tf`` composes from ``base_link`` to ``tool0`` into the pose the
-model's forward kinematics gives for those joints; a TwistStamped stream at 100 Hz on
+model's forward kinematics gives for those joints (a URDF arm: its own file on
+``/robot_description``, its own links on ``/tf``); a TwistStamped stream at 100 Hz on
 ``/servo_node/delta_twist_cmds`` drives live mode as ``live_cmd`` does (tracking error, the
 command timeout 200 ms after the last message) and moves nothing with ``ros2_commands: false``.
 
@@ -681,3 +682,55 @@ def test_the_runs_mcap_carries_the_urdf_and_the_frames_of_the_forward_kinematics
     print(f"[ros2] MCAP: {len(tfs)} foxglove.FrameTransforms, the tool frame within {err:.1e} of "
           f"the forward kinematics of the measured joints")
     assert err < 1e-9
+
+
+# ---------------------------------------------------------------- a URDF arm: its own links
+
+
+def test_a_urdf_arm_publishes_its_own_file_and_every_link(tmp_path: Path) -> None:
+    pytest.importorskip("yourdfpy", reason="needs the 'urdf' extra")
+    import importlib.metadata
+
+    try:
+        erd = Path(importlib.metadata.distribution("example-robot-data").locate_file(
+            "cmeel.prefix/share/example-robot-data/robots"))
+    except importlib.metadata.PackageNotFoundError:
+        pytest.skip("needs example-robot-data (the test extra)")
+    urdf = erd / "ur_description/urdf/ur5_robot.urdf"
+    spec = f"{urdf}:base_link:tool0"
+    dom = _domain_id()
+    node = Node(dom, {"joint_states": JointState, "tf": TFMessage})
+    with Testbed(base_dir=tmp_path, config={"robot": spec}, timeout=60,
+                 sim_args=["--start-deg=0,-90,90,-90,-90,0"],
+                 rakcd_args=["--ros2", f"--ros2-domain-id={dom}"]) as tb:
+        late = Node(dom, {"robot_description": String})
+        time.sleep(1.5)
+        node.close()
+        late.close()
+    robot = load_robot(spec)
+    (desc,) = late.decoded("robot_description", "std_msgs/msg/String")
+    assert desc.data == urdf.read_text()                              # the arm's own file
+    states = node.decoded("joint_states", "sensor_msgs/msg/JointState")
+    assert list(states[-1].name) == robot.joint_names == [
+        "shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
+        "wrist_2_joint", "wrist_3_joint"]
+    by_stamp = {_stamp_ns(m.header): np.asarray(m.position) for m in states}
+    checked = 0
+    for msg in node.decoded("tf", "tf2_msgs/msg/TFMessage"):
+        parents = {t.child_frame_id: t for t in msg.transforms}
+        assert {"shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link",
+                "wrist_2_link", "wrist_3_link", "tool0"} <= set(parents)
+        q = by_stamp.get(_stamp_ns(msg.transforms[0].header))
+        if q is None:
+            continue
+        T = np.eye(4)
+        frame = "tool0"
+        while frame != "base_link":
+            t = parents[frame]
+            T = _matrix(t.transform) @ T
+            frame = t.header.frame_id
+        kin = robot.kinematics(q)
+        assert np.allclose(T[:3, 3], kin.point("tip"), atol=1e-9)
+        assert np.allclose(T[:3, :3], kin.rotation, atol=1e-9)
+        checked += 1
+    assert checked > 50
