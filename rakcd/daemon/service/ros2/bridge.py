@@ -43,6 +43,7 @@ import numpy as np
 
 from rakcd.core.robots import Robot
 from rakcd.core.robots.tree import ArmTree
+from rakcd.daemon.config.load import Config
 from rakcd.daemon.requests import check_request
 from rakcd.ipc.codes import RequestError
 from rakcd.ipc.shm import F
@@ -66,7 +67,7 @@ LOW_SPACE_MB = 1000.0
 class Bridge:
     """The DDS participant, its writers and readers, and the two threads (see module docstring)."""
 
-    def __init__(self, cfg: Any, robot: Robot, n_servo: int, tree: ArmTree, description: str,
+    def __init__(self, cfg: Config, robot: Robot, n_servo: int, tree: ArmTree, description: str,
                  snapshot: Callable[[], np.ndarray | None], commands: dict[str, Handler]) -> None:
         """``snapshot``: the loop's status block (None before the loop runs); ``commands``: the
         socket's command table."""
@@ -123,7 +124,8 @@ class Bridge:
     def stop(self) -> None:
         self._stop.set()
         for t in self._threads:
-            t.join(2.0)
+            if t.ident is not None:       # started (a loop that never came up: not)
+                t.join(2.0)
         log.info("ROS 2 bridge stopped: %d joint states published, %d commands taken "
                  "(%d superseded by a newer one), refused %s", self.published, self.accepted,
                  self.superseded, self.refused or "none")
@@ -306,7 +308,7 @@ class Bridge:
                         self.refused[key], why)
 
 
-def create(cfg: Any, robot: Robot, n_servo: int, snapshot: Callable[[], np.ndarray | None],
+def create(cfg: Config, robot: Robot, n_servo: int, snapshot: Callable[[], np.ndarray | None],
            commands: dict[str, Handler]) -> Bridge | None:
     """The bridge of the ``ros2`` setting, its participant, writers and readers made (its
     threads not started: :meth:`Bridge.start`), or None (off; or the extra is missing or DDS
