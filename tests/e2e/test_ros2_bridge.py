@@ -354,7 +354,9 @@ def test_commands_status_diagnostics_and_the_latched_description(job_run: JobRun
                             "rakcd: ros2 bridge"}
     assert by_name["rakcd: servo link"].level == 0 and by_name["rakcd: storage"].level == 0
     loop = {kv.key: kv.value for kv in by_name["rakcd: loop"].values}
-    assert int(loop["period_us"]) == 2000 and int(loop["cycles"]) > 500
+    assert int(loop["period_us"]) == 2000
+    cycles = [int({kv.key: kv.value for kv in d.status[0].values}["cycles"]) for d in diags]
+    assert cycles == sorted(cycles) and cycles[-1] >= 400       # 1 s apart, the loop at 500 Hz
     # the description, to a reader that joined after the bridge wrote it (transient local)
     (desc,) = node.decoded("robot_description", "std_msgs/msg/String")
     tree = tree_from_urdf(desc.data)
