@@ -425,7 +425,7 @@ def test_a_twist_stream_drives_live_mode_as_live_cmd_does(tmp_path: Path) -> Non
                     or time.monotonic() > deadline:
                 break
             time.sleep(0.05)
-        assert st["state"] == "MOVING" and st["fault"] is None, st
+        assert st["state"] == "MOVING" and st["fault"] is None, (st["state"], st["fault"])
         assert st["run"]["kind"] == "live" and st["run"]["live"]["status"] == "COMMAND_TIMEOUT"
         run_id = st["run"]["run_id"]
         # then 1 s at 20 mm/s along the base's x, given in the tool frame (tool0): the bridge

@@ -20,7 +20,8 @@ topic                       type                           what
 ==========================  =============================  =========================================
 
 Each message is stamped with the wall clock when the status block was read (the FEEDBACK it
-carries is at most one period and the link's round trip older).
+carries is at most one period and the link's round trip older). A topic nobody subscribes to
+is not built nor written (the description excepted: it is latched for later subscribers).
 
 With ``ros2_commands: true`` a second thread takes ``<ns>/delta_twist_cmds``
 (geometry_msgs/TwistStamped), ``<ns>/delta_joint_cmds`` (control_msgs/JointJog) and
@@ -93,7 +94,7 @@ class Bridge:
         self.w_diag = writer("/diagnostics", M.DiagnosticArray, dds.DEFAULT)
         self.w_description = writer("/robot_description", M.String, dds.LATCHED)
         self.w_description.write(M.String(data=description))
-        self.published = 0            # publisher ticks that wrote the joint states
+        self.published = 0            # joint states written (to a subscriber)
         self.refused: dict[str, int] = {}   # commands refused, by kind
         self.accepted = 0
         self.superseded = 0           # twists and jogs replaced by a newer one before they were taken
@@ -141,7 +142,8 @@ class Bridge:
                 self._publish_once()
                 if time.monotonic() >= next_diag:
                     next_diag += DIAGNOSTICS_S
-                    self.w_diag.write(self.diagnostics())
+                    if _wanted(self.w_diag):
+                        self.w_diag.write(self.diagnostics())
                 failed = False
             except Exception as exc:  # noqa: BLE001 - the bridge never stops the service
                 if not failed:
@@ -155,6 +157,8 @@ class Bridge:
             self._stop.wait(max(0.0, delay))
 
     def _publish_once(self) -> None:
+        """One tick: each topic that has a subscriber (a message nobody reads is not built:
+        cyclonedds' Python serialiser is most of the bridge's cost)."""
         f = self._snapshot()
         if f is None:
             return
@@ -162,14 +166,18 @@ class Bridge:
         base = len(F)
         if f[F["q_meas_valid"]]:
             q = f[base:base + self.n_servo]
-            self.w_joints.write(convert.joint_state(t_ns, self.names, q))
-            self.w_tf.write(convert.tf_message(t_ns, self.tree, q[:self.n]))
-            self.published += 1
-        if f[F["q_cmd_valid"]]:
+            if _wanted(self.w_joints):
+                self.w_joints.write(convert.joint_state(t_ns, self.names, q))
+                self.published += 1
+            if _wanted(self.w_tf):
+                self.w_tf.write(convert.tf_message(t_ns, self.tree, q[:self.n]))
+        if f[F["q_cmd_valid"]] and _wanted(self.w_commanded):
             qc = f[base + self.n_servo:base + 2 * self.n_servo]
             self.w_commanded.write(convert.joint_state(t_ns, self.names, qc))
-        live = int(f[F["live_status"]]) if f[F["run_serial"]] and f[F["live_status"]] >= 0 else None
-        self.w_status.write(M.Int8(data=convert.moveit_status(live)))
+        if _wanted(self.w_status):
+            live = int(f[F["live_status"]]) if f[F["run_serial"]] and f[F["live_status"]] >= 0 \
+                else None
+            self.w_status.write(M.Int8(data=convert.moveit_status(live)))
 
     def diagnostics(self) -> M.DiagnosticArray:
         """The loop's timing, the servo link and the state directory's storage (the ``storage``
@@ -306,6 +314,11 @@ class Bridge:
         if self.refused[key] == 1 or self.refused[key] % 1000 == 0:
             log.warning("ROS 2 bridge: %s command refused (%d so far): %s", key,
                         self.refused[key], why)
+
+
+def _wanted(writer: Any) -> bool:
+    """Whether a writer has a matched subscriber (a C call, ~1 us)."""
+    return writer.get_publication_matched_status().current_count > 0
 
 
 def create(cfg: Config, robot: Robot, n_servo: int, snapshot: Callable[[], np.ndarray | None],
