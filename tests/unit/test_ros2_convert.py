@@ -12,7 +12,7 @@ import pytest
 pytest.importorskip("cyclonedds", reason="needs the 'ros2' extra: pip install 'rakcd[ros2]'")
 
 from rakcd.core.motion.live import LiveStatus  # noqa: E402
-from rakcd.core.robots.tree import axis_rotations, tree_of  # noqa: E402
+from rakcd.core.robots.tree import tree_of  # noqa: E402
 from rakcd.daemon.service.ros2 import convert as C  # noqa: E402
 from rakcd.daemon.service.ros2 import dds  # noqa: E402
 from rakcd.daemon.service.ros2 import msgs as M  # noqa: E402
@@ -25,16 +25,17 @@ def _twist(frame: str, v=(0.01, 0.0, 0.0), w=(0.0, 0.0, 0.5)) -> M.TwistStamped:
 
 def test_a_base_frame_twist_is_live_cmd_in_the_sockets_units() -> None:
     for frame in ("", "base_link"):
-        req = C.twist_request(_twist(frame), "base_link", "tool0", None)
+        req = C.twist_request(_twist(frame), "base_link", "tool0")
+        assert req["frame"] == "base"
         assert req["linear_mm_s"] == pytest.approx([10.0, 0.0, 0.0])
         assert req["angular_deg_s"] == pytest.approx([0.0, 0.0, math.degrees(0.5)])
 
 
-def test_a_tool_frame_twist_is_turned_into_the_base_frame() -> None:
-    R = axis_rotations(np.array([0.0, 0.0, 1.0]), [math.pi / 2])[0]   # tool x = base y
-    req = C.twist_request(_twist("tool0", w=(0.1, 0.0, 0.0)), "base_link", "tool0", R)
-    assert req["linear_mm_s"] == pytest.approx([0.0, 10.0, 0.0], abs=1e-12)
-    assert req["angular_deg_s"] == pytest.approx([0.0, math.degrees(0.1), 0.0], abs=1e-12)
+def test_a_tool_frame_twist_goes_to_live_mode_in_the_tool_frame() -> None:
+    req = C.twist_request(_twist("tool0", w=(0.1, 0.0, 0.0)), "base_link", "tool0")
+    assert req["frame"] == "tool"
+    assert req["linear_mm_s"] == pytest.approx([10.0, 0.0, 0.0], abs=1e-12)
+    assert req["angular_deg_s"] == pytest.approx([math.degrees(0.1), 0.0, 0.0], abs=1e-12)
 
 
 @pytest.mark.parametrize("msg,why", [
@@ -43,9 +44,7 @@ def test_a_tool_frame_twist_is_turned_into_the_base_frame() -> None:
 ])
 def test_a_twist_the_bridge_cannot_take_is_refused(msg, why: str) -> None:
     with pytest.raises(C.CommandRefused, match=why):
-        C.twist_request(msg, "base_link", "tool0", np.eye(3))
-    with pytest.raises(C.CommandRefused, match="measured joints"):
-        C.twist_request(_twist("tool0"), "base_link", "tool0", None)
+        C.twist_request(msg, "base_link", "tool0")
 
 
 def test_a_joint_jog_is_live_cmd_joints_deg_s() -> None:

@@ -268,8 +268,7 @@ class Bridge:
     def _command(self, key: str, msg: Any) -> None:
         try:
             if key == "twist":
-                R = self._tool_rotation() if msg.header.frame_id == self.tree.tool else None
-                self._live(convert.twist_request(msg, self.tree.base, self.tree.tool, R))
+                self._live(convert.twist_request(msg, self.tree.base, self.tree.tool))
             elif key == "jog":
                 self._live(convert.jog_request(msg, self.model_names))
             else:
@@ -301,13 +300,6 @@ class Bridge:
         (:func:`rakcd.daemon.requests.check_request`), then its handler."""
         check_request(cmd, args)
         return self._commands[cmd](args)
-
-    def _tool_rotation(self) -> np.ndarray | None:
-        f = self._snapshot()
-        if f is None or not f[F["q_meas_valid"]]:
-            return None
-        q = f[len(F):len(F) + self.n]
-        return self.tree.poses(q)[self.tree.tool][:3, :3]
 
     def _refuse(self, key: str, why: str) -> None:
         self.refused[key] = self.refused.get(key, 0) + 1

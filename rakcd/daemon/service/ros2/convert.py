@@ -15,8 +15,7 @@ Commands -> requests (the socket's own arguments, in its user units: mm/s, deg/s
 ROS command goes through the same checks, limits and status codes as a socket client's:
 
 - :func:`twist_request`: geometry_msgs/TwistStamped -> ``live_cmd`` ``linear_mm_s`` /
-  ``angular_deg_s``; a twist given in the tool frame is turned into the base frame here with the
-  tool's rotation from the measured joints (live mode takes base-frame twists);
+  ``angular_deg_s``; a twist given in the tool frame goes to live mode as ``frame: tool``;
 - :func:`jog_request`: control_msgs/JointJog velocities -> ``live_cmd`` ``joints_deg_s``;
 - :func:`trajectory_job`: trajectory_msgs/JointTrajectory -> an ``upload`` of a CSV job of
   absolute joint samples (``thetaJ_deg`` columns, docs/JOBS.md), checked like any upload.
@@ -106,25 +105,21 @@ def moveit_status(live_status: int | None) -> int:
         return MOVEIT_INVALID
 
 
-def twist_request(msg: M.TwistStamped, base_frame: str, tool_frame: str,
-                  tool_rotation: np.ndarray | None) -> dict[str, Any]:
-    """``live_cmd`` arguments of a twist: ``header.frame_id`` empty or the base frame: as is;
-    the tool frame: turned into the base frame by ``tool_rotation`` (the tool's rotation in the
-    base frame, 3 x 3, from the measured joints); any other frame: :class:`CommandRefused`."""
+def twist_request(msg: M.TwistStamped, base_frame: str, tool_frame: str) -> dict[str, Any]:
+    """``live_cmd`` arguments of a twist: ``header.frame_id`` empty or the base frame: a base
+    twist; the tool frame: live mode's ``frame: tool`` (it turns the twist by the tool's
+    orientation every cycle); any other frame: :class:`CommandRefused`."""
     v = np.array([msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z], dtype=float)
     w = np.array([msg.twist.angular.x, msg.twist.angular.y, msg.twist.angular.z], dtype=float)
     if not (np.isfinite(v).all() and np.isfinite(w).all()):
         raise CommandRefused("a twist with a NaN or infinite component")
     frame = msg.header.frame_id
-    if frame == tool_frame and frame:
-        if tool_rotation is None:
-            raise CommandRefused(f"a twist in {tool_frame!r} needs the measured joints")
-        v, w = tool_rotation @ v, tool_rotation @ w
-    elif frame not in ("", base_frame):
+    tool = bool(frame) and frame == tool_frame
+    if not tool and frame not in ("", base_frame):
         raise CommandRefused(f"twist frame_id {frame!r}: the bridge takes {base_frame!r} (or empty) "
                              f"and {tool_frame!r}")
     return {"linear_mm_s": [float(x) * 1000.0 for x in v],
-            "angular_deg_s": [math.degrees(float(x)) for x in w]}
+            "angular_deg_s": [math.degrees(float(x)) for x in w], "frame": "tool" if tool else "base"}
 
 
 def jog_request(msg: M.JointJog, model_names: Sequence[str]) -> dict[str, Any]:
