@@ -23,7 +23,7 @@ _rakc() {
         words=("${COMP_WORDS[@]}"); cword=$COMP_CWORD
     fi
 
-    local commands="upload list jobs start stop estop hold resume reset movej status watch runs telemetry report sim demo jog teach sweep replay schema"
+    local commands="upload list jobs start stop estop hold resume reset speed movej metrics status watch runs telemetry report sim demo jog teach sweep replay schema"
     local common="--socket --instance -i --timeout --no-color --help -h"
 
     case "$prev" in
@@ -55,7 +55,8 @@ _rakc() {
     case "$cmd" in
         upload)    opts="--name --format --start --follow -f --interval --json" ;;
         list|runs) opts="--json -q --quiet" ;;
-        start)     opts="--follow -f --interval --json" ;;
+        start)     opts="--approach --follow -f --interval --json" ;;
+        speed)     opts="--json" ;;
         stop|estop|hold|resume|reset|status) opts="--json" ;;
         movej)     opts="--duration -d --follow -f --interval --json" ;;
         watch)     opts="--until-done --interval --json" ;;
@@ -63,11 +64,11 @@ _rakc() {
         jobs)      opts="--json" ;;
         report)    opts="--out -o" ;;
         replay)    opts="--state-dir --json" ;;
-        schema)    opts="--out" ;;
+        schema)    opts="--out --requests" ;;
         demo)      opts="--job --keep --json" ;;
-        jog)       opts="--tool --speed-deg-s --speed-mm-s --hold" ;;
+        jog)       opts="--tool --frame --speed-deg-s --speed-mm-s --latch --repeat-delay --hold" ;;
         teach)     COMPREPLY=($(compgen -f -- "$cur" 2>/dev/null)); [[ "$cur" == -* ]] || return
-                   opts="--force --move-speed-deg-s --min-leg-s --tool --speed-deg-s --speed-mm-s --hold" ;;
+                   opts="--force --move-speed-deg-s --min-leg-s --tool --frame --speed-deg-s --speed-mm-s --latch --repeat-delay --hold" ;;
         sim)       COMPREPLY=($(compgen -f -- "$cur")); return ;;
         sweep)     COMPREPLY=($(compgen -f -- "$cur" 2>/dev/null)); [[ "$cur" == -* ]] || return
                    opts="--grid --mc --samples --seed --robot --workers --dask --out --json" ;;

@@ -223,6 +223,18 @@ def cmd_start(args: argparse.Namespace) -> int:
     return _started(args, res)
 
 
+def cmd_speed(args: argparse.Namespace) -> int:
+    """`rakc speed PERCENT`: the speed override of jobs."""
+    if not 1.0 <= args.percent <= 100.0:
+        raise UsageError(f"speed: PERCENT must be 1-100, not {args.percent:g}")
+    res = _request(args, "speed", percent=args.percent)
+    if args.json:
+        _print_json(res)
+    else:
+        print(f"speed {res['speed_pct']:g} %")
+    return ExitCode.OK
+
+
 def cmd_simple(args: argparse.Namespace) -> int:
     """`rakc stop|estop|hold|resume|reset`: the request of the command's name, no arguments."""
     res = _request(args, args.command)

@@ -157,6 +157,11 @@ def _job_commands(add: AddFn, js: argparse.ArgumentParser, follow: argparse.Argu
         "  $ rakc reset\n  $ rakc status | head -1\n  state:      IDLE  (cause: RESET)",
         (js,), "rakcd.cli.jobs:cmd_simple")
 
+    sp = add("speed", "set the speed override of jobs, PERCENT of their own speed (1-100)",
+             "  $ rakc speed 50   # the running job slows to half speed smoothly, and so do later ones\n"
+             "  speed 50 %\n  $ rakc speed 100", (js,), "rakcd.cli.jobs:cmd_speed")
+    sp.add_argument("percent", metavar="PERCENT", type=_positive_float, help="1-100")
+
     sp = add("movej", "move the joints to DEG... (degrees) with a smooth (cycloidal) joint move",
              "  $ rakc movej -40 -20 -5 0 50 0 --duration 2 --follow   # watch it\n"
              "  r20261218T124022-002\n  ...\n  run r20261218T124022-002 ended: completed, 1000 cycles\n"
@@ -171,6 +176,9 @@ def _job_commands(add: AddFn, js: argparse.ArgumentParser, follow: argparse.Argu
 
 def _view_commands(add: AddFn, sub: Any, js: argparse.ArgumentParser) -> None:
     """What the daemon knows and offline tools: status, watch, runs, telemetry, report, sim, demo."""
+    add("metrics", "print the daemon's Prometheus metrics (the text node-exporter scrapes)",
+        "  $ rakc metrics | grep rakcd_state\n  # HELP rakcd_state the daemon's state (1: current)\n  ...",
+        (), "rakcd.cli.status:cmd_metrics")
     add("status", "show the daemon's state, the arm's joints, the run and loop statistics",
         "  $ rakc status\n  state:      IDLE  (cause: MOTION_DONE)\n"
         "  link:       /dev/ttyUSB0  connected  servo: sim-puma 0.1 (PUMA 560 emulator)\n"

@@ -74,9 +74,12 @@ def run_lines(run: dict[str, Any] | None, width: int = 28) -> list[str]:
         t, d = run.get("t"), run.get("duration")
         prog = (t / d) if isinstance(t, (int, float)) and isinstance(d, (int, float)) and d > 0 else None
     pct = _num(100 * prog, ".0f", "%") if isinstance(prog, (int, float)) else "-"
-    return [f"{run.get('run_id', '?')}  {run.get('name', '')}"[:68],
-            f"t {_num(run.get('t'), '.2f')}/{_num(run.get('duration'), '.2f')} s  "
-            f"{progress_bar(prog, width)} {pct:>4}  rate {_num(run.get('rate'), '.2f')}",
+    if run.get("kind") == "live":   # no end: the time it has been running, no progress bar
+        timing = f"live for {_num(run.get('t'), '.2f')} s  rate {_num(run.get('rate'), '.2f')}"
+    else:
+        timing = (f"t {_num(run.get('t'), '.2f')}/{_num(run.get('duration'), '.2f')} s  "
+                  f"{progress_bar(prog, width)} {pct:>4}  rate {_num(run.get('rate'), '.2f')}")
+    return [f"{run.get('run_id', '?')}  {run.get('name', '')}"[:68], timing,
             ] + (["now -  (a joint move has no posture rows)"] if run.get("kind") == "movej" else [
             f"commanded now {_num(run.get('err_cmd_mm'), '.3f', ' mm')}  "
             f"max {_num(run.get('err_cmd_mm_max'), '.3f', ' mm')}{_deg_max(run, 'cmd')}",
@@ -154,6 +157,9 @@ def status_lines(st: dict[str, Any], tty: bool = False) -> list[str]:
                      + (f"  servo: {ident}" if ident else ""))
     lines.append(f"joints:     {fmt_deg(st.get('joints_deg'))}")
     lines.append(f"commanded:  {fmt_deg(st.get('commanded_deg'))}")
+    speed = st.get("speed_pct")
+    if isinstance(speed, (int, float)) and speed < 100.0:
+        lines.append(f"speed:      {speed:g} % (the jobs' speed override: rakc speed)")
     rl = run_lines(st.get("run"))
     lines.append(f"run:        {rl[0]}")
     lines += [f"{'error:' if k == 1 else '':<12}{x}" for k, x in enumerate(rl[1:])]
@@ -180,7 +186,7 @@ def watch_plain(ev: dict[str, Any]) -> str:
     late = loop.get("lateness_us") or {}
     parts = [time.strftime("%H:%M:%S"), f"state={state_name(ev)}"]
     if run:
-        prog = run.get("progress")
+        prog = run.get("progress") if run.get("kind") != "live" else None   # live: no end
         parts += [f"run={run.get('run_id', '?')}", f"t_s={_num(run.get('t'), '.3f')}",
                   f"progress_pct={_num(100 * prog, '.1f') if isinstance(prog, (int, float)) else '-'}",
                   f"err_cmd_mm={_num(run.get('err_cmd_mm'), '.3f')}",

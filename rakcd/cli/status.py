@@ -32,6 +32,12 @@ def cmd_watch(args: argparse.Namespace) -> int:
     return ExitCode.OK
 
 
+def cmd_metrics(args: argparse.Namespace) -> int:
+    """`rakc metrics`: the Prometheus text of the daemon (its ``metrics`` command)."""
+    sys.stdout.write(_request(args, "metrics")["text"])
+    return ExitCode.OK
+
+
 def cmd_runs(args: argparse.Namespace) -> int:
     runs = _request(args, "runs").get("runs") or []
     return _print_listing(

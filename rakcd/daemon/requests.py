@@ -85,6 +85,8 @@ COMMANDS: dict[str, CommandSpec] = {c.name: c for c in (
         Field("offset", "integer", unit="rows", doc="first row (default 0)"),
         Field("limit", "integer", unit="rows", doc="rows at most (default 1000)"))),
     CommandSpec("reset_stats", "start the loop's statistics again"),
+    CommandSpec("speed", "the speed override of jobs", (
+        Field("percent", "number", True, "%", "1-100: the share of its own speed a job runs at"),)),
     CommandSpec("metrics", "the Prometheus text"),
     CommandSpec("live_start", "start live mode from the arm's joints", (
         Field("job_id", "string", doc="a stored job whose tasks and parameters live mode "

@@ -206,6 +206,13 @@ class Estop(Request):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class SetSpeed(Request):
+    """The speed override: the share of the trajectory's own speed a job runs at, 0 < speed <= 1."""
+
+    speed: float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class ResetStats(Request):
     """Start the loop's timing histograms and lateness counters again."""
 

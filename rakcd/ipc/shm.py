@@ -34,7 +34,7 @@ FIELDS = (
     "q_meas_valid", "q_cmd_valid", "run_serial", "run_t", "run_rate", "run_cycles",
     "run_err_max_m", "fault_serial", "loop_exiting", "fb_age_cycles",
     "live_status", "live_mode", "live_scale", "live_seq",
-    "run_accel_ratio", "accel_ratio_max",
+    "run_accel_ratio", "accel_ratio_max", "speed",
 )
 F = {name: i for i, name in enumerate(FIELDS)}
 

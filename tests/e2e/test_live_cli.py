@@ -101,7 +101,7 @@ def test_jog_on_a_pty_moves_joint_1_and_shows_the_live_status(bench: Testbed) ->
         term.wait_for("live mode (run")
         term.wait_for("NO_WARNING")
         term.hold_key(b"q", 1.0)  # joint 1 + at 10 deg/s for ~1 s
-        text = term.read(1.0)     # released: the jog stops within --hold (0.6 s)
+        text = term.read(1.0)     # released: the deadman stops it 70 ms after the last repeat
         q1 = tb.status()["joints_deg"]
         term.type(b"x")
         code = term.close()
@@ -111,11 +111,74 @@ def test_jog_on_a_pty_moves_joint_1_and_shows_the_live_status(bench: Testbed) ->
     lines = _status_lines(term.out.decode(errors="replace"))
     assert any("| j1+ |" in s and "NO_WARNING" in s for s in lines), lines[-5:]
     assert code == 0, term.out[-1000:]
-    assert 8.0 < q1[0] - q0[0] < 20.0, (q0, q1)  # ~1 s of keys + the 0.6 s --hold at 10 deg/s
+    assert 8.0 < q1[0] - q0[0] < 13.0, (q0, q1)  # ~1 s of keys at 10 deg/s, then the deadman
     assert all(abs(a - b) < 0.05 for a, b in zip(q1[1:], q0[1:]))
     st = tb.status()
     assert st["state"] == "IDLE" and st["cause"] == "STOPPED", st
     assert "stopped: state IDLE" in text + term.out.decode(errors="replace")
+
+
+def _stop_after_release(tb: Testbed, term: Terminal, repeat_delay_s: float, repeat_s: float,
+                        held_s: float) -> tuple[float, float]:
+    """A key held as a terminal repeats it (the press, ``repeat_delay_s``, then every
+    ``repeat_s``) for ``held_s``, released: (seconds from the last key byte to the commanded
+    joint 1 coming to rest, joint 1's travel in deg)."""
+    q0 = tb.status()["commanded_deg"][0]
+    t0 = time.monotonic()
+    os.write(term.master, b"q")
+    time.sleep(repeat_delay_s)
+    while time.monotonic() - t0 < held_s:
+        os.write(term.master, b"q")
+        time.sleep(repeat_s)
+    last = time.monotonic()
+    # stopped: joint 1's commanded speed under 0.5 deg/s (5 % of the jog's) for 50 ms; the
+    # controller's own convergence onto the halted target moves it by less than that
+    prev, t_prev, still_since = None, None, None
+    while time.monotonic() - last < 2.0:
+        q = tb.status()["commanded_deg"][0]
+        now = time.monotonic()
+        if prev is not None and abs(q - prev) / (now - t_prev) < 0.5:
+            if still_since is None:
+                still_since = t_prev
+            elif now - still_since > 0.05:
+                break
+        elif prev is not None:
+            still_since = None
+        prev, t_prev = q, now
+        time.sleep(0.004)
+    assert still_since is not None
+    return still_since - last, prev - q0
+
+
+@pytest.mark.smoke("the deadman jog: real key bytes with a terminal's repeat on a pty, the stop after release")
+def test_jog_stops_within_100_ms_of_the_keys_last_repeat(bench: Testbed) -> None:
+    """A terminal's repeat (0.5 s delay, then 30 Hz) for 1.5 s, released: the commanded joint is
+    still within 100 ms of the last repeat (the deadman's 70 ms, then the deceleration); with
+    --latch the jog goes on for --hold (0.6 s) after it."""
+    tb = bench
+    term = Terminal(tb.socket, "jog", "--speed-deg-s", "10")
+    try:
+        term.wait_for("NO_WARNING")
+        stop_s, moved = _stop_after_release(tb, term, 0.5, 1 / 30, 1.5)
+        term.type(b"x")
+        assert term.close() == 0
+    finally:
+        if term.proc.poll() is None:
+            stop_process(term.proc)
+    latch = Terminal(tb.socket, "jog", "--speed-deg-s", "10", "--latch")
+    try:
+        latch.wait_for("NO_WARNING")
+        latch_s, _ = _stop_after_release(tb, latch, 0.5, 1 / 30, 1.5)
+        latch.type(b"x")
+        assert latch.close() == 0
+    finally:
+        if latch.proc.poll() is None:
+            stop_process(latch.proc)
+    print(f"[jog] deadman: still {stop_s * 1000:.0f} ms after the last repeat ({moved:.2f} deg "
+          f"travelled); --latch: {latch_s * 1000:.0f} ms")
+    assert 12.0 < moved < 17.0, moved                 # ~1.5 s at 10 deg/s
+    assert stop_s < 0.1 + 0.05, stop_s                # 100 ms, and a status poll's age
+    assert latch_s > 0.45, latch_s                    # the latch goes on for --hold
 
 
 def test_teach_on_a_pty_writes_a_job_that_uploads_and_runs(bench: Testbed, tmp_path: Path) -> None:

@@ -22,7 +22,8 @@ from rakcd.cli.parser import build_parser
 from rakcd.cli.telemetry import telemetry_arrays, tracking_summary
 
 REPO = Path(__file__).resolve().parents[2]
-COMMANDS = ("upload", "list", "jobs", "start", "stop", "estop", "hold", "resume", "reset", "movej", "status",
+COMMANDS = ("upload", "list", "jobs", "start", "stop", "estop", "hold", "resume", "reset", "speed", "movej",
+            "metrics", "status",
             "watch", "runs", "telemetry", "report", "sim", "demo", "replay", "jog", "teach", "sweep", "schema")
 
 

@@ -81,7 +81,7 @@ def _examples() -> list[M.Message]:
         M.LiveStart(id=3, plan=_live_plan(), serial=5, run_id="r5", theta0=Q0),
         M.LiveCmd(serial=5, mode=int(Mode.TWIST), values=(0.01, 0, 0, 0, 0, 0.1), rx_ns=123, seq=7),
         M.Stop(id=4), M.Hold(id=5), M.Resume(id=6), M.Reset(id=7), M.Estop(id=8),
-        M.ResetStats(id=9), M.Shutdown(id=10),
+        M.ResetStats(id=9), M.Shutdown(id=10), M.SetSpeed(id=11, speed=0.5),
         M.Reply(id=4, ok=True, result={"state": "STOPPING"}),
         M.LoopUp(pid=42, rt={"fifo": True, "cpu": 1}, controller_path="controller: numpy"),
         M.Log(level=logging.WARNING, name="rakcd", text="link lost: EIO"),

@@ -72,7 +72,7 @@ class InProcess:
 #: the socket's commands (docs/SOCKET.md)
 COMMANDS = ("status", "upload", "list", "start", "stop", "estop", "hold", "resume", "reset",
             "movej", "runs", "telemetry", "reset_stats", "metrics", "delete_job", "live_start",
-            "live_cmd")
+            "live_cmd", "speed")
 
 
 @pytest.fixture(scope="module")

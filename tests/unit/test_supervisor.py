@@ -618,3 +618,33 @@ def test_a_servo_fault_at_speed_leaves_braking_to_the_servo() -> None:
     kinds = [type(f).__name__ for f in b.sent[n0:]]
     assert b.sup.state == State.FAULT and b.sup.cause == Cause.SERVO_FAULT
     assert "Setpoint" not in kinds[1:]
+
+
+def test_the_speed_override_ramps_a_job_to_it_and_leaves_a_movej_alone() -> None:
+    """speed 50 %: a running job's rate ramps to 0.5 over stop_time_s and its trajectory time
+    advances at half the wall rate; a movej keeps its own speed; out of range is refused."""
+    b = Bench()
+    b.to_idle()
+    b.movej(dq=0.2, duration=1.0)
+    b.sup.set_speed(0.5)
+    b.step()
+    assert b.sup.current_rate() == 1.0                 # a movej keeps its own speed
+    with pytest.raises(RequestError, match=r"speed must be in \(0, 1\]"):
+        b.sup.set_speed(1.5)
+    for _ in range(1000):
+        b.step()
+        if b.sup.state == State.IDLE and b.sup.run is None:
+            break
+    job = load_job(Path(__file__).resolve().parents[2] / "examples" / "ex1_case_a_100ms.yaml")
+    motion = JobRun(job, theta0=np.asarray(b.q[:5]))
+    b.sup.install_run(Run(serial=2, run_id="r2", kind="job", motion=motion, n_model=5),
+                      Cause.JOB_STARTED, tuple(b.q), b.now)
+    assert b.sup.current_rate() == 0.5                 # a job starts at the override
+    t0 = motion.t
+    for _ in range(100):
+        b.step()
+    assert motion.t - t0 == pytest.approx(100 * 0.002 * 0.5, rel=1e-6)   # half the wall time
+    b.sup.set_speed(1.0)                               # back up: ramps over stop_time_s
+    for _ in range(300):
+        b.step()
+    assert b.sup.current_rate() == 1.0

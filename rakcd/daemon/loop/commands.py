@@ -28,7 +28,7 @@ from rakcd.daemon.loop.stats import LoopStats
 from rakcd.daemon.loop.supervisor.arm import Run
 from rakcd.daemon.loop.supervisor.supervisor import Supervisor
 from rakcd.ipc.codes import Cause, ErrorCode, RequestError
-from rakcd.ipc.messages import (Estop, Hold, LiveCmd, LiveStart, MoveJ, Reply, Request, Reset,
+from rakcd.ipc.messages import (Estop, Hold, LiveCmd, LiveStart, MoveJ, Reply, Request, Reset, SetSpeed,
                                 ResetStats, Resume, Shutdown, StartJob, Stop)
 
 log = logging.getLogger("rakcd")
@@ -59,6 +59,7 @@ class Commands:
             Resume: lambda m, fds, now: self.sup.resume(),
             Reset: lambda m, fds, now: self.sup.reset(now),
             Estop: self._estop, ResetStats: self._reset_stats, Shutdown: self._shutdown,
+            SetSpeed: lambda m, fds, now: self.sup.set_speed(m.speed),
         }
 
     def answer(self, msg: object, fds: list[int], now: int) -> Reply | None:

@@ -251,7 +251,7 @@ class Loop:
             run.serial if run else 0, run.motion.t if run else 0.0, sup.current_rate(),
             run.cycles if run else 0, run.err_max_m if run else 0.0, sup.fault_serial,
             f[F["loop_exiting"]], sup.periods_since_feedback, *live,
-            run.accel_ratio_max if run else 0.0, sup.accel_ratio_max)
+            run.accel_ratio_max if run else 0.0, sup.accel_ratio_max, sup.speed)
         if sup.q_meas is not None:
             shm.q_meas[:] = sup.q_meas
         q_cmd = sup.q_cmd

@@ -91,6 +91,7 @@ class Service:
             "runs": runs.cmd_runs,
             "telemetry": telemetry.cmd_telemetry,
             "reset_stats": motion.cmd_reset_stats,
+            "speed": motion.cmd_speed,
             "metrics": metrics.cmd_metrics,
             "delete_job": jobs.cmd_delete_job,
             "live_start": live.cmd_live_start,

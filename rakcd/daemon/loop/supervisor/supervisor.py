@@ -105,6 +105,8 @@ class Supervisor:
         self.accel_ratio_max = 0.0
         self._accel_inv: tuple[object, list[float]] | None = None  # (servo limits, 1 / (qdd T^2))
         self._tail_v: list[float] | None = None  # rad per period: braking after a motion at speed
+        #: the speed override: the share of its own speed a run moves at (the rate it ramps to)
+        self.speed = 1.0
 
     # ================================================================== what it shows
 
@@ -649,7 +651,7 @@ class Supervisor:
                             q_max=None if lim.get("q_max") is None else np.asarray(lim["q_max"][:n], float))
         run.t0_ns = now
         self.run = run
-        self.ramp.set(1.0)
+        self.ramp.set(self._full(run))
         self._set_state(State.MOVING, cause)
         log.info("run %s started", run.run_id)
         return {"run_id": run.run_id}
@@ -679,9 +681,24 @@ class Supervisor:
         if self.state != State.HELD:
             raise RequestError(ErrorCode.BAD_STATE, f"cannot resume: state is "
                                f"{self.state.name} (only a held run resumes)")
-        self.ramp.start(1.0, self.cycles)
+        self.ramp.start(self._full(self.run), self.cycles)
         self._set_state(State.MOVING, Cause.RESUMED)
         return {"state": self.state.name}
+
+    def set_speed(self, speed: float) -> dict:
+        """The speed override (0 < ``speed`` <= 1) of jobs: a moving job ramps to it over
+        stop_time_s; every later job and resume moves at it (a movej or live run at its own). The set-points stay within the acceleration
+        bound (a slower trajectory time is a gentler stream)."""
+        if not 0.0 < speed <= 1.0:
+            raise RequestError(ErrorCode.BAD_REQUEST, f"speed must be in (0, 1], got {speed:g}")
+        self.speed = float(speed)
+        if self.state == State.MOVING and self.run is not None and self.run.kind == "job":
+            self.ramp.start(self.speed, self.cycles)
+        return {"speed_pct": round(self.speed * 100.0, 3), "state": self.state.name}
+
+    def _full(self, run: Run | None) -> float:
+        """The rate a run moves at: a job's the speed override, other runs' (movej, live) 1."""
+        return self.speed if run is not None and run.kind == "job" else 1.0
 
     def reset(self, now: int) -> dict:
         if self.state != State.FAULT:

@@ -24,7 +24,7 @@ from rakcd.daemon.service.looplink import LoopLink
 from rakcd.daemon.service.loopview import LoopView
 from rakcd.daemon.service.runs import Runs
 from rakcd.ipc.codes import ErrorCode, RequestError
-from rakcd.ipc.messages import Estop, Hold, MoveJ, Reset, ResetStats, Resume, Stop
+from rakcd.ipc.messages import Estop, Hold, MoveJ, Reset, ResetStats, Resume, SetSpeed, Stop
 
 log = logging.getLogger("rakcd")
 
@@ -116,3 +116,8 @@ class MotionCommands:
 
     def cmd_reset_stats(self, args: dict[str, Any]) -> dict[str, Any]:
         return self._link.call(ResetStats())
+
+    def cmd_speed(self, args: dict[str, Any]) -> dict[str, Any]:
+        """``{percent}`` (1-100): the speed override of jobs -> ``{speed_pct, state}``."""
+        pct = R.request_number(args, "percent", 1.0, 100.0, "%", "speed")
+        return self._link.call(SetSpeed(speed=pct / 100.0))

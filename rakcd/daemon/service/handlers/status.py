@@ -96,6 +96,7 @@ class StatusCommands:
                      "servo_status": status_bits,
                      "servo_status_flags": [s.name for s in P.Status if status_bits & s],
                      "link_losses": int(f[F["link_losses"]]) if f is not None else 0},
+            "speed_pct": round(float(f[F["speed"]]) * 100.0, 3) if f is not None else 100.0,
             "robot": self._robot_name, "feedback_mode": self._cfg.feedback_mode,
             "cycle": int(f[F["cycles"]]) if f is not None else 0,
         }
