@@ -6,7 +6,7 @@ log shows a host stall's fault (a 20 ms watchdog fault: the servo's COMM_TIMEOUT
 FEEDBACK_TIMEOUT at the servo's miss limit; or a following-error fault within 1 s after the loop
 logged a wake-up 10 ms or more late: the arm fell behind while the host held the stream back)
 gets that log line attached as the failure's cause (:func:`rakcd.testing.testbed.watchdog_fault_lines`). With
-``--host-stall-reruns 3`` (what ``make test`` passes) such a test runs up to three times more; any
+``--host-stall-reruns 5`` (what ``make test`` passes) such a test runs up to five times more; any
 other failure, or a fourth watchdog fault, fails; the summary counts the reruns ("N rerun"). This VM's
 hypervisor stalls a process now and then for 20-60 ms, as long as the protocol's default
 watchdog; tests keep that default (bench/bench_isolation.py counts these faults per phase).
