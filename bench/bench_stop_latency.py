@@ -32,7 +32,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from rakcd.testing.testbed import JsonLinesClient, Testbed  # noqa: E402
+from rakcd.testing.testbed import JsonLinesClient, Testbed, gate_pid  # noqa: E402
 
 SMALL = """name: small
 robot: puma562
@@ -65,21 +65,6 @@ def figures(ms: list[float], target: float = 100.0, base: list[float] | None = N
     return (f"median {at(0.5):7.2f}  p99 {at(0.99):7.2f}  p99.9 {at(0.999):7.2f}  "
             f"max {ys[-1]:7.2f} ms  ({len(ys)} probes; target {target:g} ms "
             f"{'met' if ys[-1] <= target else 'NOT met'}{ratio})")
-
-
-def gate_pid(rakcd_pid: int) -> int | None:
-    """The pid of rakcd's gate process, or None."""
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            stat = (d / "stat").read_text()
-            cmd = (d / "cmdline").read_bytes()
-        except OSError:
-            continue
-        if int(stat.rsplit(")", 1)[1].split()[1]) == rakcd_pid and b"rakcd.daemon.gate.process" in cmd:
-            return int(d.name)
-    return None
 
 
 def killed_gate_probe(tb: Testbed) -> float:

@@ -170,14 +170,21 @@ def cmd_telemetry(args: argparse.Namespace) -> int:
     return ExitCode.OK
 
 
+def _export_meta(args: argparse.Namespace, run_id: str, columns: list[str],
+                 info: dict[str, Any]) -> dict[str, Any]:
+    """The run's record (from the daemon) with the telemetry's robot and row names, for an
+    export; LocalError when the run has no telemetry."""
+    if not columns:
+        raise LocalError(f"run {run_id} has no telemetry to export")
+    meta = next((r for r in _request(args, "runs").get("runs") or []
+                 if r.get("run_id") == run_id), {})
+    return {**meta, **{k: info[k] for k in ("robot", "row_names", "row_units") if k in info}}
+
+
 def _export_mcap(args: argparse.Namespace, run_id: str, columns: list[str],
                  rows: list[list[Any]], info: dict[str, Any]) -> int:
     """`rakc telemetry RUN --mcap FILE`: the run's rows (from its CSV, via the daemon) as MCAP."""
-    meta = next((r for r in _request(args, "runs").get("runs") or []
-                 if r.get("run_id") == run_id), {})
-    meta = {**meta, **{k: info[k] for k in ("robot", "row_names", "row_units") if k in info}}
-    if not columns:
-        raise LocalError(f"run {run_id} has no telemetry to export")
+    meta = _export_meta(args, run_id, columns, info)
     try:
         n = mcapfile.export(Path(args.mcap), columns, rows, meta)
     except ImportError as exc:
@@ -192,11 +199,7 @@ def _export_mcap(args: argparse.Namespace, run_id: str, columns: list[str],
 def _export_rosbag(args: argparse.Namespace, run_id: str, columns: list[str],
                    rows: list[list[Any]], info: dict[str, Any]) -> int:
     """`rakc telemetry RUN --rosbag DIR`: the run's rows (via the daemon) as a ROS 2 bag."""
-    meta = next((r for r in _request(args, "runs").get("runs") or []
-                 if r.get("run_id") == run_id), {})
-    meta = {**meta, **{k: info[k] for k in ("robot", "row_names", "row_units") if k in info}}
-    if not columns:
-        raise LocalError(f"run {run_id} has no telemetry to export")
+    meta = _export_meta(args, run_id, columns, info)
     try:
         from rakcd.daemon.service.ros2 import bag
         from rakcd.io.description import describe

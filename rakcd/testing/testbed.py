@@ -66,6 +66,21 @@ def stop_process(p: subprocess.Popen, sig: int = signal.SIGTERM, timeout: float 
     return p.returncode
 
 
+def gate_pid(rakcd_pid: int) -> int | None:
+    """The pid of rakcd's gate process (its child running rakcd.daemon.gate.process), or None."""
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+            cmd = (d / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(stat.rsplit(")", 1)[1].split()[1]) == rakcd_pid and b"rakcd.daemon.gate.process" in cmd:
+            return int(d.name)
+    return None
+
+
 def _python_env(extra: dict[str, str] | None) -> dict[str, str]:
     env = dict(os.environ)
     repo = str(Path(__file__).resolve().parent.parent)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from rakcd.testing.testbed import JsonLinesClient, Testbed
+from rakcd.testing.testbed import JsonLinesClient, Testbed, gate_pid
 
 START = [-45.0, -20.0, -5.0, 0.0, 50.0, 0.0]
 START_ARG = "--start-deg=" + ",".join(f"{x:g}" for x in START)
@@ -30,18 +30,10 @@ def _ask(path: str, req: bytes, timeout: float = 5.0) -> dict:
 
 
 def _gate_pid(rakcd_pid: int) -> int:
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            stat = (d / "stat").read_text()
-            cmd = (d / "cmdline").read_bytes()
-        except OSError:
-            continue
-        ppid = int(stat.rsplit(")", 1)[1].split()[1])
-        if ppid == rakcd_pid and b"rakcd.daemon.gate.process" in cmd:
-            return int(d.name)
-    raise AssertionError("no gate process under rakcd")
+    pid = gate_pid(rakcd_pid)
+    if pid is None:
+        raise AssertionError("no gate process under rakcd")
+    return pid
 
 
 def _proc_state(pid: int) -> str:
