@@ -149,8 +149,16 @@ def _parquet_value(v: Any) -> Any:
     return None if v == "" else v
 
 
+def log_axis(values: list[Any]) -> bool:
+    """Whether an axis is drawn on a log scale: every value positive and the largest at least 20
+    times the smallest (a grid such as alpha 1e7..1e11)."""
+    xs = [float(v) for v in values if isinstance(v, (int, float)) and math.isfinite(v)]
+    return bool(xs) and min(xs) > 0 and max(xs) >= 20 * min(xs)
+
+
 def summary_plot(rows: list[dict], axes: list[str], path: Path) -> Path | None:
-    """The worst length error (mm, log scale) against each swept axis, diverged points in red."""
+    """The worst length error (mm, log scale) against each swept axis (a log axis where the grid
+    spans decades), diverged points in red; with two axes also a heatmap of it over the grid."""
     try:
         import matplotlib
         matplotlib.use("Agg")
@@ -158,7 +166,9 @@ def summary_plot(rows: list[dict], axes: list[str], path: Path) -> Path | None:
     except ImportError:
         return None
     axes = [a for a in axes if a != "seed"] or ["point"]
-    fig, ax = plt.subplots(1, len(axes), figsize=(4.2 * len(axes), 3.6), squeeze=False)
+    heat = len(axes) == 2
+    panels = len(axes) + (1 if heat else 0)
+    fig, ax = plt.subplots(1, panels, figsize=(4.2 * panels, 3.6), squeeze=False)
     for a, name in zip(ax[0], axes):
         xs = [r.get(name, i) if name != "point" else i for i, r in enumerate(rows)]
         ys = [r.get("max_mm", math.nan) for r in rows]
@@ -167,15 +177,40 @@ def summary_plot(rows: list[dict], axes: list[str], path: Path) -> Path | None:
         a.scatter([x for x, k in zip(xs, ok) if not k], [min(y, 1e4) if y == y else 1e4 for y, k in zip(ys, ok) if not k],
                   s=18, c="tab:red", marker="x", label="diverged")
         a.set_yscale("log")
+        if name != "point" and log_axis(xs):
+            a.set_xscale("log")
         a.set_xlabel(name + (" (0 = never)" if name == "tj_ms" else ""))
         a.set_ylabel("max |e| of length rows (mm)")
         a.grid(True, which="both", alpha=0.3)
+    if heat:
+        _heatmap(ax[0][-1], rows, axes)
     ax[0][0].legend(fontsize=8)
     fig.suptitle(f"rakc sweep: {len(rows)} points")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _heatmap(a: Any, rows: list[dict], axes: list[str]) -> None:
+    """log10 of the worst length error (mm) over the grid of two axes; diverged cells marked x."""
+    xa, ya = axes
+    xs = sorted({r.get(xa) for r in rows if r.get(xa) is not None})
+    ys = sorted({r.get(ya) for r in rows if r.get(ya) is not None})
+    grid = np.full((len(ys), len(xs)), np.nan)
+    for r in rows:
+        if r.get(xa) in xs and r.get(ya) in ys:
+            v = r.get("max_mm", math.nan)
+            j, i = xs.index(r[xa]), ys.index(r[ya])
+            grid[i, j] = math.log10(min(v, 1e4)) if v == v and v > 0 else 4.0
+            if r.get("diverged"):
+                a.text(j, i, "x", ha="center", va="center", color="tab:red")
+    im = a.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+    a.set_xticks(range(len(xs)), [f"{v:g}" for v in xs], rotation=45, fontsize=7)
+    a.set_yticks(range(len(ys)), [f"{v:g}" for v in ys], fontsize=7)
+    a.set_xlabel(xa)
+    a.set_ylabel(ya)
+    a.figure.colorbar(im, ax=a, label="log10 max |e| (mm)")
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:

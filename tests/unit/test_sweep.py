@@ -89,3 +89,28 @@ def test_usage_errors(capsys):
     assert "not an axis" in capsys.readouterr().err
     assert main(["sweep", CASE_A, "--mc", "kp=0:1"]) == 2                 # no --samples
     assert main(["sweep", str(EX / "missing.yaml"), "--grid", "kp=0"]) == 1
+
+
+def test_an_axis_that_spans_decades_is_drawn_on_a_log_scale_and_two_axes_get_a_heatmap(tmp_path) -> None:
+    from rakcd.cli.sweep import log_axis, summary_plot
+    assert log_axis([1e7, 1e8, 1e9, 1e10, 1e11]) and not log_axis([0, 2, 100]) and not log_axis([1, 2, 5])
+    rows = [{"alpha": a, "tj_ms": t, "max_mm": 1.0 + t / 100 + (a < 1e8) * 5, "diverged": a < 1e8 and t > 50}
+            for a in (1e7, 1e8, 1e9) for t in (0, 20, 100)]
+    pytest.importorskip("matplotlib")
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    made = []
+    real = plt.Figure.savefig
+
+    def keep(fig, *a, **k):
+        made.append([(ax.get_xscale(), ax.get_xlabel()) for ax in fig.axes])
+        return real(fig, *a, **k)
+    plt.Figure.savefig = keep
+    try:
+        assert summary_plot(rows, ["alpha", "tj_ms"], tmp_path / "s.png") == tmp_path / "s.png"
+    finally:
+        plt.Figure.savefig = real
+    scales = made[0]
+    assert ("log", "alpha") in scales and ("linear", "tj_ms (0 = never)") in scales
+    assert any(lbl == "alpha" and sc == "linear" for sc, lbl in scales)   # the heatmap's grid axis
