@@ -185,19 +185,30 @@ def _stamp(line: str) -> float | None:
 
 def watchdog_fault_lines(log_text: str) -> list[str]:
     """The lines of a rakcd log that latched a fault of a host stall: a 20 ms watchdog fault, or
-    a following-error fault within STALL_FOLLOWING_S of a late wake-up the loop logged (the arm
-    fell behind the set-points while the host held it or the servo back)."""
+    a following-error fault within STALL_FOLLOWING_S after a late wake-up the loop logged, or
+    before a watchdog fault (the arm fell behind the set-points while the host held the loop,
+    the pty or the servo back; a stall the servo had shows only as its COMM_TIMEOUT after it)."""
     out, stall_t = [], None
+    following: list[tuple[float | None, str]] = []
+    watchdog_t: list[float] = []
     for ln in log_text.splitlines():
         if "woke" in ln and "(a host stall)" in ln:
             stall_t = _stamp(ln)
-        elif "FAULT:" in ln:
-            if any(w in ln for w in WATCHDOG_FAULT_WORDS):
+        elif "FAULT" in ln and any(w in ln for w in WATCHDOG_FAULT_WORDS):
+            if "FAULT:" in ln:
                 out.append(ln)
-            elif "following error" in ln and stall_t is not None:
-                t = _stamp(ln)
-                if t is not None and 0.0 <= t - stall_t <= STALL_FOLLOWING_S:
-                    out.append(ln)
+            t = _stamp(ln)
+            if t is not None:
+                watchdog_t.append(t)
+        elif "FAULT:" in ln and "following error" in ln:
+            t = _stamp(ln)
+            if t is not None and stall_t is not None and 0.0 <= t - stall_t <= STALL_FOLLOWING_S:
+                out.append(ln)
+            else:
+                following.append((t, ln))
+    for t, ln in following:
+        if t is not None and any(0.0 <= w - t <= STALL_FOLLOWING_S for w in watchdog_t):
+            out.append(ln)
     return out
 
 

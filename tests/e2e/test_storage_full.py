@@ -57,8 +57,8 @@ def test_a_full_state_directory_is_shown_in_status_and_a_refused_upload_leaves_n
     with FullDiskTestbed(base_dir=tmp_path) as tb:
         assert tb.status()["storage"]["state"] == "ok"
         run_id = tb.call("movej", joints_deg=[20, -10, 30, 0, 20, 0], duration_s=4.0)["run_id"]
-        st = tb.wait_until(lambda s: s["storage"]["state"] == "degraded", timeout=20,
-                           what="storage degraded")
+        st = tb.wait_until(lambda s: "telemetry" in {f["what"] for f in s["storage"]["failing"]},
+                           timeout=20, what="telemetry failing")   # (the MCAP may fail first)
         assert st["state"] == "MOVING", st["state"]                 # the motion goes on
         failing = {f["what"]: f for f in st["storage"]["failing"]}
         assert "telemetry" in failing and "No space left" in failing["telemetry"]["error"]

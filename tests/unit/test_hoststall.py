@@ -123,3 +123,14 @@ def test_a_following_error_counts_only_soon_after_a_logged_stall():
     assert watchdog_fault_lines("\n".join([STALL, late])) == []   # 2.5 s after it: not the stall's
     other = "2026-12-25T05:36:11.300Z rakcd: ERROR rakcd: FAULT: set-point of joint 5 is outside the servo's limits"
     assert watchdog_fault_lines("\n".join([STALL, other])) == []
+
+
+def test_a_following_error_just_before_a_servo_watchdog_fault_is_the_stalls():
+    """A stall the servo had (not the loop) shows only as its COMM_TIMEOUT after the following
+    error; a following error with no watchdog fault within a second after it is a real fault."""
+    soon = FOLLOW.format(ms=400)
+    frame = "2026-12-25T05:36:11.950Z rakcd: WARNING rakcd: servo FAULT frame: COMM_TIMEOUT joint -1 10 consecutive periods without a frame (miss limit 10)"
+    assert watchdog_fault_lines("\n".join([soon, frame])) == [soon]
+    assert watchdog_fault_lines("\n".join([soon, COMM])) == [COMM, soon]
+    much_later = "2026-12-25T05:36:14.000Z rakcd: ERROR rakcd: FAULT: servo fault COMM_TIMEOUT: 10 consecutive periods without a set-point (miss limit 10)"
+    assert watchdog_fault_lines("\n".join([soon, much_later])) == [much_later]

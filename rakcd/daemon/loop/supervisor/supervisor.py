@@ -593,8 +593,8 @@ class Supervisor:
                     v = [a - b for a, b in zip(last, prev)]
                     if needs_brake(v, self._qdd_max(), self.cfg.period_s):
                         self._tail_v = v
+                        log.warning("controlled stop: braking every joint to rest, then HOLD")
             if self._tail_v is not None:
-                log.warning("controlled stop: braking every joint to rest, then HOLD")
                 self._set_state(State.FAULT, cause)
                 return
         if self.streaming and self.phase == Phase.READY and hold:
