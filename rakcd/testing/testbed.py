@@ -202,7 +202,9 @@ def watchdog_fault_lines(log_text: str) -> list[str]:
                 watchdog_t.append(t)
         elif "FAULT:" in ln and "following error" in ln:
             t = _stamp(ln)
-            if t is not None and stall_t is not None and 0.0 <= t - stall_t <= STALL_FOLLOWING_S:
+            if "(a stall of the servo, the line or the host)" in ln:   # the servo said it missed periods
+                out.append(ln)
+            elif t is not None and stall_t is not None and 0.0 <= t - stall_t <= STALL_FOLLOWING_S:
                 out.append(ln)
             else:
                 following.append((t, ln))

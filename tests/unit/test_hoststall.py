@@ -134,3 +134,9 @@ def test_a_following_error_just_before_a_servo_watchdog_fault_is_the_stalls():
     assert watchdog_fault_lines("\n".join([soon, COMM])) == [COMM, soon]
     much_later = "2026-12-25T05:36:14.000Z rakcd: ERROR rakcd: FAULT: servo fault COMM_TIMEOUT: 10 consecutive periods without a set-point (miss limit 10)"
     assert watchdog_fault_lines("\n".join([soon, much_later])) == [much_later]
+
+
+def test_a_following_error_the_servo_explains_with_missed_periods_is_the_stalls():
+    ln = ("2026-12-25T05:36:11.400Z rakcd: ERROR rakcd: FAULT: following error on joint 5: 2.1 deg > 2 deg; "
+          "the servo had just missed 7 periods (a stall of the servo, the line or the host)")
+    assert watchdog_fault_lines(ln) == [ln]

@@ -46,6 +46,7 @@ class Bench:
         self.lag = 0  # answer the set-point this many periods old
         self.hello_answered = True
         self.stuck: int | None = None  # a joint that does not follow
+        self.missed = 0   # the servo's missed-period counter (FEEDBACK.missed)
 
     def step(self) -> P.Message | None:
         """One period: the servo's answers to the last frame arrive, then the supervisor's cycle."""
@@ -85,8 +86,8 @@ class Bench:
             c = self.applied if self.forge_cycle is None else self.forge_cycle
             if self.lag:
                 c = max(0, self.applied - self.lag)
-            self.sup.on_message(P.Feedback(applied_cycle=c, q=tuple(self.q),
-                                           status=self.status), self.now + T // 4)
+            self.sup.on_message(P.Feedback(applied_cycle=c, q=tuple(self.q), status=self.status,
+                                           missed=self.missed), self.now + T // 4)
 
     def to_idle(self) -> None:
         self.sup.link_opened(self.now)
@@ -237,6 +238,26 @@ def test_following_error_names_the_joint() -> None:
     assert math.degrees(abs(b.sent[-2].q[0] - stuck)) > 2.0
     msg = b.sup.fault["message"]  # the default limit, 2 deg, named with the joint
     assert msg.startswith("following error on joint 1: ") and "deg > 2 deg" in msg, msg
+    assert "missed" not in msg                           # the servo missed nothing: not a stall
+
+
+def test_a_following_error_after_the_servo_missed_periods_says_so() -> None:
+    """The servo's FEEDBACK counts the periods it missed (its watchdog, PROTOCOL.md 6.4): a
+    following error soon after new ones names them, a stall of the servo, the line or the host."""
+    b = Bench()
+    b.to_idle()
+    b.movej()
+    stuck = b.q[0]
+    b.stuck = 0
+    for _ in range(400):
+        b.step()
+        if not b.missed and math.degrees(abs(b.sent[-1].q[0] - stuck)) > 1.8:
+            b.missed = 7                                  # the servo stalled: 7 periods missed
+        if b.sup.state == State.FAULT:
+            break
+    msg = b.sup.fault["message"]
+    assert b.sup.cause == Cause.FOLLOWING_ERROR
+    assert "the servo had just missed 7 periods (a stall of the servo, the line or the host)" in msg, msg
 
 
 def test_the_link_lost_mid_run_latches_and_reconnect_keeps_it() -> None:

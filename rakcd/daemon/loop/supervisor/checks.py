@@ -54,6 +54,11 @@ class FeedbackChecks:
     def periods_since_feedback(self) -> int:
         return self._since
 
+    @property
+    def last_arrival(self) -> int:
+        """When the newest FEEDBACK arrived (ns)."""
+        return self._last_ns
+
     def arrived(self, t_arr: int) -> None:
         """A FEEDBACK arrived at ``t_arr`` (or the handshake restarts the clock)."""
         self._last_ns = t_arr

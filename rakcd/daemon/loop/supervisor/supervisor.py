@@ -53,6 +53,8 @@ log = logging.getLogger("rakcd")
 
 #: a run is refused when the arm moved more than this since it was prepared (rad)
 MOVED_LIMIT_RAD = math.radians(0.5)
+#: a following error this soon (ns) after the servo reported missed periods names them
+SERVO_MISSED_RECENT_NS = 500_000_000
 #: faults of rakcd's own stream: a moving arm is braked to rest by the set-points, then held
 CONTROLLED_STOP_CAUSES = frozenset({Cause.SETPOINT_INVALID, Cause.CONTROLLER_ERROR,
                                     Cause.FOLLOWING_ERROR})
@@ -107,6 +109,7 @@ class Supervisor:
         self._tail_v: list[float] | None = None  # rad per period: braking after a motion at speed
         #: the speed override: the share of its own speed a run moves at (the rate it ramps to)
         self.speed = 1.0
+        self._servo_missed_recent: tuple[int, int] = (0, 0)   # (periods, when: ns) the servo last missed
 
     # ================================================================== what it shows
 
@@ -333,6 +336,9 @@ class Supervisor:
         self.q_meas_ref = self.sent.q_of(fb.applied_cycle)
         self.servo_status = fb.status
         self.servo_bad_frames = fb.bad_frames
+        if self.feedback_received > len(new) and (fb.missed - self.servo_missed) & 0xFFFFFFFF:
+            # the servo counted periods without the frame it expected (its watchdog, 6.4)
+            self._servo_missed_recent = ((fb.missed - self.servo_missed) & 0xFFFFFFFF, t_arr)
         self.servo_missed = fb.missed
         if len(fb.q) != self.n_servo:
             self.latch_fault(Cause.HANDSHAKE_FAILED, f"FEEDBACK carries {len(fb.q)} joints, "
@@ -397,10 +403,16 @@ class Supervisor:
             self.events.append(event)
             self.checks.forgive()
             return
+        missed, when = self._servo_missed_recent
+        why = ""
+        if missed and self.checks.last_arrival - when < SERVO_MISSED_RECENT_NS:
+            # the servo (or the line, or the host) stalled: it says so in its missed count
+            why = (f"; the servo had just missed {missed} period{'s' if missed > 1 else ''} "
+                   f"(a stall of the servo, the line or the host)")
         self.latch_fault(Cause.FOLLOWING_ERROR,
                          f"following error on joint {ex.joint + 1}: "
                          f"{math.degrees(ex.deviation):.1f} deg > "
-                         f"{self.cfg.following_error_deg:g} deg", joint=ex.joint + 1)
+                         f"{self.cfg.following_error_deg:g} deg{why}", joint=ex.joint + 1)
 
     def _tolerated(self, j: int, dev: float) -> bool:
         """An absorbed joint on its ramp, within its margin: left out of the following error."""
