@@ -43,7 +43,7 @@ socat:
 # at a time (pytest-xdist): a file is a group (its shared bench, tests/support/sharedbench.py, serves all
 # its tests); the longest first, by tests/support/durations.txt
 # (`make durations` measures them again; tests/support/schedule.py). A failure during a 20 ms watchdog
-# fault of this VM's host stalls runs up to five times more (tests/support/hoststall.py; not pytest-rerunfailures,
+# fault of this VM's host stalls runs up to eight times more, later attempts after a pause (tests/support/hoststall.py; not pytest-rerunfailures,
 # whose xdist status socket cost ~40 ms a test). Bytecode is cached for the test run (this machine sets
 # PYTHONDONTWRITEBYTECODE): every worker and every daemon the tests start would otherwise compile
 # the same sources again.
@@ -51,7 +51,7 @@ socat:
 TEST_JOBS ?= 2
 PYTEST_ARGS ?=
 FAST_TIER := (unit or smoke) and not full_only
-PYTEST := PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -q -p no:cacheprovider -p no:rerunfailures --host-stall-reruns 5
+PYTEST := PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -q -p no:cacheprovider -p no:rerunfailures --host-stall-reruns 8
 XDIST := -n $(TEST_JOBS) --dist loadgroup --no-loadscope-reorder
 test: $(STAMP) socat
 	$(PYTEST) $(XDIST) -m '$(FAST_TIER)' $(PYTEST_ARGS)

@@ -6,8 +6,8 @@ log shows a host stall's fault (a 20 ms watchdog fault: the servo's COMM_TIMEOUT
 FEEDBACK_TIMEOUT at the servo's miss limit; or a following-error fault within 1 s after the loop
 logged a wake-up 10 ms or more late: the arm fell behind while the host held the stream back)
 gets that log line attached as the failure's cause (:func:`rakcd.testing.testbed.watchdog_fault_lines`). With
-``--host-stall-reruns 5`` (what ``make test`` passes) such a test runs up to five times more; any
-other failure, or a fourth watchdog fault, fails; the summary counts the reruns ("N rerun"). This VM's
+``--host-stall-reruns 8`` (what ``make test`` passes) such a test runs up to eight times more; any
+other failure, or a ninth watchdog fault, fails; the summary counts the reruns ("N rerun"). This VM's
 hypervisor stalls a process now and then for 20-60 ms, as long as the protocol's default
 watchdog; tests keep that default (bench/bench_isolation.py counts these faults per phase).
 
@@ -29,6 +29,11 @@ from rakcd.testing import testbed as _testbed
 
 class HostStallFault(Exception):
     """A test failure that coincided with a 20 ms watchdog fault in rakcd's log."""
+
+
+#: seconds before the n-th rerun: n x this, at most RERUN_PAUSE_MAX_S
+RERUN_PAUSE_S = 2.0
+RERUN_PAUSE_MAX_S = 10.0
 
 
 def pytest_addoption(parser) -> None:
@@ -111,6 +116,9 @@ def pytest_runtest_protocol(item, nextitem):
         if not again:
             break
         _forget_failed_fixtures(item)
+        # the stalls come in bursts of a minute or so, every few seconds: the later attempts
+        # wait longer, so that the last ones run after the burst
+        time.sleep(min(RERUN_PAUSE_S * attempt, RERUN_PAUSE_MAX_S))
     item.ihook.pytest_runtest_logfinish(nodeid=item.nodeid, location=item.location)
     return True
 
