@@ -110,6 +110,7 @@ def test_rakcd_sigkill_mid_run_then_restart(tmp_path: Path) -> None:
         assert st["state"] == "IDLE" and st["joints_deg"][0] == pytest.approx(-40, abs=0.05)
         tb.kill_sim(signal.SIGTERM)
         rx, tx = read_record(rec)
+        log_tail = tb.rakcd_log()[-4000:]
     first, second = _split_lifetimes(rx)
     # what the first loop sent and the servo applied, against the telemetry on disk
     q_rows = [tuple(float(r[cols.index(f"q_cmd_{j}")]) for j in range(1, 7)) for r in rows]
@@ -129,7 +130,9 @@ def test_rakcd_sigkill_mid_run_then_restart(tmp_path: Path) -> None:
     acc_before, acc_after = max(acc[:k_kill]), max(acc[k_kill:])
     assert acc_after <= max(2 * acc_before, math.radians(1000) * 0.002 ** 2) + TOL, \
         (acc_after, acc_before)
-    assert steps[-1] < 1e-5  # at rest when it stopped streaming
+    # at rest when it stopped streaming: the ramp ends at 0; a braking tail (a controlled stop)
+    # ends with a step of at most its deceleration per period (0.9 qdd_max T^2, ~3e-5 rad here)
+    assert steps[-1] < 5e-5, (steps[-12:], first[-3:], log_tail)
     # the loop closed the session (PROTOCOL.md 6.6): the first FEEDBACK to the new daemon shows
     # the servo disabled with no fault (no COMM_TIMEOUT: a disabled servo runs no watchdog)
     t_end = first[-1]["t"]

@@ -60,7 +60,10 @@ class ChannelLogHandler(logging.Handler):
                 text += "\n" + "".join(traceback.format_exception(*record.exc_info)).rstrip()
             if not self.channel.closed:
                 self.channel.send(Log(level=record.levelno, name=record.name, text=text))
-                return
+                if not self.channel.backlog:
+                    return
+                # queued: the service is not reading (stuck, or killed and not yet noticed):
+                # say it on stderr too, so that it is not lost with the queue
         except Exception:
             pass
         try:  # no service: straight to stderr, best effort
