@@ -60,7 +60,9 @@ def main() -> int:
     if shutil.which("strace") is None:
         print("strace is not installed (apt-get install strace)")
         return 2
-    with Testbed(sim_args=[START], miss_limit=250) as tb:  # traced, the loop is slower
+    # strace stops the loop at every call: with the 20 ms default the servo would time out; this
+    # bench counts calls and judges no timing (the e2e tests hold the default)
+    with Testbed(sim_args=[START], miss_limit=250) as tb:  # wider on purpose: traced, see above
         idle = trace(tb, args.seconds)
         tb.upload_file(CASE_A)
         job_id = tb.call("list")["jobs"][0]["job_id"]

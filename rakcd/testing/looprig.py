@@ -153,13 +153,6 @@ class LoopRig:
         """Compile the job file ``path`` and send it to the loop."""
         self.send(*self.prepare_job(path))
 
-    def service_messages(self) -> list[Any]:
-        """What the loop sent the service so far (events, replies, log records)."""
-        self.service.sock.setblocking(False)
-        self.service.blocking = False
-        out = [m for m, _ in self.service.poll(most=1 << 16)]
-        return out
-
     def close(self) -> None:
         self.loop.link.close()
         for fd in (self.master, self._slave):

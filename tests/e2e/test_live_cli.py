@@ -150,30 +150,29 @@ def _stop_after_release(tb: Testbed, term: Terminal, repeat_delay_s: float, repe
     return still_since - last, prev - q0
 
 
+def _jog_and_release(tb: Testbed, *options: str) -> tuple[float, float]:
+    """``rakc jog`` on a pty, joint 1 held as a terminal repeats it for 1.5 s, released:
+    :func:`_stop_after_release`'s (seconds to rest, travel in deg); then quit."""
+    term = Terminal(tb.socket, "jog", "--speed-deg-s", "10", *options)
+    try:
+        term.wait_for("NO_WARNING")
+        got = _stop_after_release(tb, term, 0.5, 1 / 30, 1.5)
+        term.type(b"x")
+        assert term.close() == 0
+    finally:
+        if term.proc.poll() is None:
+            stop_process(term.proc)
+    return got
+
+
 @pytest.mark.smoke("the deadman jog: real key bytes with a terminal's repeat on a pty, the stop after release")
 def test_jog_stops_within_100_ms_of_the_keys_last_repeat(bench: Testbed) -> None:
     """A terminal's repeat (0.5 s delay, then 30 Hz) for 1.5 s, released: the commanded joint is
     still within 100 ms of the last repeat (the deadman's 70 ms, then the deceleration); with
     --latch the jog goes on for --hold (0.6 s) after it."""
     tb = bench
-    term = Terminal(tb.socket, "jog", "--speed-deg-s", "10")
-    try:
-        term.wait_for("NO_WARNING")
-        stop_s, moved = _stop_after_release(tb, term, 0.5, 1 / 30, 1.5)
-        term.type(b"x")
-        assert term.close() == 0
-    finally:
-        if term.proc.poll() is None:
-            stop_process(term.proc)
-    latch = Terminal(tb.socket, "jog", "--speed-deg-s", "10", "--latch")
-    try:
-        latch.wait_for("NO_WARNING")
-        latch_s, _ = _stop_after_release(tb, latch, 0.5, 1 / 30, 1.5)
-        latch.type(b"x")
-        assert latch.close() == 0
-    finally:
-        if latch.proc.poll() is None:
-            stop_process(latch.proc)
+    stop_s, moved = _jog_and_release(tb)
+    latch_s, _ = _jog_and_release(tb, "--latch")
     print(f"[jog] deadman: still {stop_s * 1000:.0f} ms after the last repeat ({moved:.2f} deg "
           f"travelled); --latch: {latch_s * 1000:.0f} ms")
     assert 12.0 < moved < 17.0, moved                 # ~1.5 s at 10 deg/s

@@ -16,7 +16,6 @@ from __future__ import annotations
 import json
 import os
 import socket
-import time
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +26,7 @@ from hypothesis.stateful import (RuleBasedStateMachine, initialize, invariant, p
 
 from rakcd.daemon.requests import COMMANDS
 from rakcd.testing.testbed import Testbed
+from support.sockline import ask_line
 
 EX = Path(__file__).resolve().parents[2] / "examples"
 CASE_A = (EX / "ex1_case_a_100ms.yaml").read_text()
@@ -49,19 +49,8 @@ class Bench:
     refusals = 0   # malformed requests sent (and refused) over the whole test
 
 
-def _line(sock: socket.socket, data: bytes, timeout: float = 5.0) -> dict[str, Any]:
-    sock.sendall(data + b"\n")
-    sock.settimeout(timeout)
-    buf = b""
-    t0 = time.monotonic()
-    while b"\n" not in buf:
-        chunk = sock.recv(65536)
-        assert chunk, f"connection closed without an answer to {data[:80]!r}"
-        buf += chunk
-    assert time.monotonic() - t0 < timeout, f"no answer within {timeout} s to {data[:80]!r}"
-    first, rest = buf.split(b"\n", 1)
-    assert rest == b"", f"more than one answer line to {data[:80]!r}: {rest[:120]!r}"
-    return json.loads(first)
+def _line(sock: socket.socket, data: bytes) -> dict[str, Any]:
+    return ask_line(sock, data, only=True)
 
 
 class SocketMachine(RuleBasedStateMachine):

@@ -5,30 +5,15 @@ problem at once, nothing is stored and the arm does not move."""
 
 from __future__ import annotations
 
-import json
 import socket
-import time
 from pathlib import Path
 
 import pytest
 
 from rakcd.testing.testbed import Testbed
+from support.sockline import ask_line as _ask
 
 EX = Path(__file__).resolve().parents[2] / "examples"
-
-
-def _ask(sock: socket.socket, line: bytes, timeout: float = 5.0) -> dict:
-    """Send one raw line, read one answer line (within ``timeout`` s)."""
-    sock.sendall(line + b"\n")
-    sock.settimeout(timeout)
-    buf = b""
-    t0 = time.monotonic()
-    while b"\n" not in buf:
-        chunk = sock.recv(65536)
-        assert chunk, f"connection closed without an answer to {line[:60]!r}"
-        buf += chunk
-    assert time.monotonic() - t0 < timeout
-    return json.loads(buf.split(b"\n", 1)[0])
 
 
 @pytest.mark.smoke("every request answered, nothing guessed")

@@ -175,6 +175,18 @@ def nearest_branch(phi: np.ndarray, ref: np.ndarray) -> np.ndarray:
     return best
 
 
+def turned(phi0: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
+    """The rotation vector of rot(angle, axis) exp(phi0) on the branch continuous with ``phi0``:
+    the turn followed from ``phi0`` in steps of at most 45 deg (a pure function of its arguments,
+    so X_d is the same however the times are split into blocks)."""
+    R0 = rotvec_to_matrix(phi0)
+    steps = max(1, int(math.ceil(abs(angle) / (math.pi / 4))))
+    p = np.asarray(phi0, dtype=float)
+    for j in range(1, steps + 1):
+        p = nearest_branch(rotation_vector(rot(angle * j / steps, axis) @ R0), p)
+    return p
+
+
 def geodesic_deviation(phi0: np.ndarray, phi1: np.ndarray, samples: int = 65) -> float:
     """Largest angle (rad) between the orientations of a componentwise interpolation of the
     rotation vector from ``phi0`` to ``phi1`` and the geodesic between the same two orientations
@@ -225,8 +237,7 @@ class Trajectory:
                 current[seg.rows] = goal
             elif isinstance(seg, Rotation):
                 phi0 = current[seg.rows]
-                end = rot(seg.angle, seg.world_axis(phi0)) @ rotvec_to_matrix(phi0)
-                current[seg.rows] = self._unwrapped_end(seg, phi0, end)
+                current[seg.rows] = turned(phi0, seg.world_axis(phi0), seg.angle)
             elif isinstance(seg, SpiralCircle):
                 if seg.orientation_goal is not None:
                     current[seg.orientation_rows] = seg.orientation_goal
@@ -241,18 +252,6 @@ class Trajectory:
         if seg.tool_rows is not None:     # a displacement in the tool's frame at the start
             return current[seg.rows] + rotvec_to_matrix(current[seg.tool_rows]) @ seg.goal
         return seg.goal if seg.absolute else current[seg.rows] + seg.goal
-
-    @staticmethod
-    def _unwrapped_end(seg: Rotation, phi0: np.ndarray, end: np.ndarray) -> np.ndarray:
-        """The rotation vector of ``end`` continuous with ``phi0`` along the turn (followed in
-        steps of under half a turn)."""
-        a = seg.world_axis(phi0)
-        R0 = rotvec_to_matrix(phi0)
-        phi = phi0.copy()
-        steps = max(1, int(math.ceil(abs(seg.angle) / (math.pi / 4))))
-        for k in range(1, steps + 1):
-            phi = nearest_branch(rotation_vector(rot(seg.angle * k / steps, a) @ R0), phi)
-        return nearest_branch(rotation_vector(end), phi)
 
     def _check_geodesic(self, i: int, seg: Cycloidal, start: np.ndarray, goal: np.ndarray) -> None:
         rows = [r for r in self.rotation_rows if r in seg.rows]
@@ -325,17 +324,10 @@ class Trajectory:
         """phi(t), dphi/dt of a :class:`Rotation` at times ``v`` after its start (s)."""
         g, dg = cycloid_many(v, seg.duration)
         a = seg.world_axis(phi0)
-        R0 = rotvec_to_matrix(phi0)
         phi = np.empty((len(v), 3))
         dphi = np.empty((len(v), 3))
         for k in range(len(v)):
-            # the branch continuous with the start: follow the turn from the start in steps of
-            # under half a turn (independent of how the times are split into blocks)
-            ang = g[k] * seg.angle
-            steps = max(1, int(math.ceil(abs(ang) / (math.pi / 4))))
-            p = phi0
-            for j in range(1, steps + 1):
-                p = nearest_branch(rotation_vector(rot(ang * j / steps, a) @ R0), p)
+            p = turned(phi0, a, g[k] * seg.angle)
             phi[k] = p
             dphi[k] = rotvec_rate_times(p, a * (seg.angle * dg[k]))
         return phi, dphi
