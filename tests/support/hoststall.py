@@ -32,8 +32,8 @@ class HostStallFault(Exception):
 
 
 #: seconds before the n-th rerun: n x this, at most RERUN_PAUSE_MAX_S
-RERUN_PAUSE_S = 2.0
-RERUN_PAUSE_MAX_S = 10.0
+RERUN_PAUSE_S = 3.0
+RERUN_PAUSE_MAX_S = 15.0
 
 
 def pytest_addoption(parser) -> None:
