@@ -226,6 +226,7 @@ def test_sigterm_idle_and_mid_motion_close_the_session_without_a_servo_fault(tmp
         assert tb.stop_rakcd(sig=signal.SIGTERM) == 0
         time.sleep(0.1)
         assert _meta(tb, run_id)["outcome"] == "stopped"
+        closed = [ln for ln in tb.rakcd_log().splitlines() if "session closed" in ln]
         tb.kill_sim(signal.SIGTERM)
         frames = read_lines(rec, "rx", "cmd")
         faults = read_lines(rec, "fault")
@@ -235,7 +236,7 @@ def test_sigterm_idle_and_mid_motion_close_the_session_without_a_servo_fault(tmp
     assert len(sessions) == 2, [len(x) for x in sessions]
     for frames_of in sessions:
         kinds = [f["type"] for f in frames_of]
-        assert kinds[-1] == "RESET", kinds[-5:]                   # the disable is the last frame
+        assert kinds[-1] == "RESET", (kinds[-5:], closed)         # the disable is the last frame
         assert "HOLD" in kinds[-40:], kinds[-40:]                  # after a HOLD (at rest)
         assert frames_too_close(frames_of, 2000) == []
         last = frames_of[-1]

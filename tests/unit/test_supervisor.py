@@ -18,6 +18,7 @@ from rakcd.daemon.config.load import Config
 from rakcd.daemon.service.looplink import loop_settings
 from rakcd.ipc.codes import Cause, Phase, RequestError, State
 from rakcd.ipc.messages import JointAbsorbed, RunFinished, StateChanged
+from rakcd.daemon.loop.supervisor.closing import CLOSE_TIMEOUT_S
 from rakcd.daemon.loop.supervisor.supervisor import Run, Supervisor
 from rakcd.core.controller.frozen import FrozenJointController
 from rakcd.core.robots.descriptions import load_robot
@@ -493,10 +494,10 @@ def test_goodbye_waits_while_the_servo_is_in_motion_and_gives_up_after_its_timeo
     b = Bench()
     b.to_idle()
     b.status |= int(P.Status.IN_MOTION)   # a servo that never comes to rest
-    kinds = _goodbye(b, periods=400)
+    kinds = _goodbye(b, periods=1000)
     assert kinds[0] == "Hold" and set(kinds[1:-1]) == {"Heartbeat"}, kinds
     assert kinds[-1] is None and b.sup.session_closed
-    assert len(kinds) == pytest.approx(0.5 / 0.002, abs=3)  # CLOSE_TIMEOUT_S
+    assert len(kinds) == pytest.approx(CLOSE_TIMEOUT_S / 0.002, abs=3)
 
 
 def test_no_goodbye_for_a_servo_that_is_not_enabled() -> None:

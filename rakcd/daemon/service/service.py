@@ -127,7 +127,8 @@ class Service:
         loop's exit code (-1 if it had to be killed)."""
         if self.ros2 is not None:
             self.ros2.stop()
-        code = self.link.stop(timeout if timeout is not None else self.cfg.stop_time_s + 3.0)
+        # the loop: the stop ramp and its grace (SHUTDOWN_GRACE_S), then the goodbye (CLOSE_TIMEOUT_S)
+        code = self.link.stop(timeout if timeout is not None else self.cfg.stop_time_s + 4.5)
         self.runs.end_all("stopped", "daemon stopped", self.link.shm)
         self.checker.close()
         self.link.close()

@@ -20,7 +20,7 @@ import protocol as P
 log = logging.getLogger("rakcd")
 
 #: the goodbye may take this long (s) before the loop ends anyway (the servo then times out)
-CLOSE_TIMEOUT_S = 0.5
+CLOSE_TIMEOUT_S = 1.5
 
 
 class Step(Enum):
