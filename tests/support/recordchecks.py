@@ -20,18 +20,8 @@ class RecordError(RuntimeError):
 def read_record(path: str | Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """(rx, tx) lines of a ``sim-puma --record`` file, in file order (the header and a torn last
     line are skipped)."""
-    rx: list[dict[str, Any]] = []
-    tx: list[dict[str, Any]] = []
-    with open(path, encoding="utf-8") as f:
-        for line in f:
-            if not line.endswith("\n"):
-                break
-            o = json.loads(line)
-            if o["dir"] == "rx":
-                rx.append(o)
-            elif o["dir"] == "tx":
-                tx.append(o)
-    return rx, tx
+    lines = read_lines(path, "rx", "tx")
+    return [o for o in lines if o["dir"] == "rx"], [o for o in lines if o["dir"] == "tx"]
 
 
 def read_lines(path: str | Path, *dirs: str) -> list[dict[str, Any]]:

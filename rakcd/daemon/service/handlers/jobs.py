@@ -137,9 +137,10 @@ class JobCommands:
         meta, content, files = found      # exactly the bytes checked at upload (digest verified)
         self._view.require_idle("start")
         theta0 = self._link.need_ready("start")
+        job = self._parse(meta, content, files)
         approach = None
         if args.get("approach"):
-            approach = self._approach(meta, content, files, theta0)
+            approach = self._approach(meta["job_id"], job, theta0)
             if approach is not None:
                 theta0 = self._link.need_ready("start")
         checked = meta.get("checked_from_deg")
@@ -149,12 +150,6 @@ class JobCommands:
                               stored=True)
             if not res["ok"]:
                 _refuse(res, "from the arm's current joints: ")
-        cfg = self._cfg
-        try:
-            job = parse(meta["name"], meta.get("format", "yaml"), content, cfg.robot,
-                        cfg.controller, StoredFiles(files))
-        except JobError as exc:
-            raise RequestError(ErrorCode.INVALID_JOB, str(exc)) from None
         plan, fd = self._compile(job, theta0)
         try:
             try:
@@ -198,18 +193,20 @@ class JobCommands:
                 "controller": cfg.controller, "loop_backend": cfg.loop_backend,
                 "period_s": cfg.period_s, "feedback_mode": cfg.feedback_mode}
 
-    def _approach(self, meta: dict[str, Any], content: str, files: dict[str, str],
-                  theta0: tuple[float, ...]) -> dict[str, Any] | None:
+    def _parse(self, meta: dict[str, Any], content: str, files: dict[str, str]) -> Job:
+        """A stored job as uploaded (INVALID_JOB when it no longer parses)."""
+        cfg = self._cfg
+        try:
+            return parse(meta["name"], meta.get("format", "yaml"), content, cfg.robot,
+                         cfg.controller, StoredFiles(files))
+        except JobError as exc:
+            raise RequestError(ErrorCode.INVALID_JOB, str(exc)) from None
+
+    def _approach(self, job_id: str, job: Job, theta0: tuple[float, ...]) -> dict[str, Any] | None:
         """Move the arm to the job's start (its start_deg, else joints where its first target is)
         by a joint move within half the joints' limits, and wait for it to arrive; None when the
         arm is there already. RequestError when the start is out of reach or the move ends
         otherwise than arrived."""
-        cfg = self._cfg
-        try:
-            job = parse(meta["name"], meta.get("format", "yaml"), content, cfg.robot,
-                        cfg.controller, StoredFiles(files))
-        except JobError as exc:
-            raise RequestError(ErrorCode.INVALID_JOB, str(exc)) from None
         n = int(job.robot.n)
         here = np.asarray(theta0[:n], dtype=float)
         lim = self._view.servo_limits or {}
@@ -239,7 +236,7 @@ class JobCommands:
         dur = approach_duration(here, target, vmax, None if amax is None else np.asarray(amax[:n], float))
         started = self._movej({"joints_deg": [math.degrees(v) for v in q_to], "duration_s": dur})
         run_id = started["run_id"]
-        log.info("approach of job %s: %s to %s deg in %.1f s", meta["job_id"], run_id,
+        log.info("approach of job %s: %s to %s deg in %.1f s", job_id, run_id,
                  deg(tuple(q_to)), dur)
         deadline = time.monotonic() + dur + APPROACH_GRACE_S
         while time.monotonic() < deadline:
