@@ -147,7 +147,11 @@ def test_a_job_through_180_deg_reports_both_errors_and_continuous_angles(tmp_pat
               f"{meta['err_meas_mm_max']} mm, following max "
               f"{max(v for v in meta['follow_err_deg_max'] if v is not None):.4f} deg")
         assert meta["err_meas_mm_max"] == pytest.approx(e_meas * 1e3, abs=1e-3)
-        assert e_meas > e_cmd          # the arm lags its set-points: the measured error is larger
+        # the arm lags its set-points: what the arm did is not what the daemon meant (either
+        # maximum may be the larger one; where the lag points decides)
+        err_cmd = body[:, [col[f"err_cmd_{r}"] for r in rows[:3]]]
+        lag_mm = np.nanmax(np.abs(got[:, :3] - err_cmd)) * 1e3
+        assert lag_mm > 1e-3, f"measured and commanded errors differ by {lag_mm:.6f} mm at most"
 
         # the orientation passed 180 deg: |xd| went beyond it, and no angle column jumps
         ori = [col[f"{k}_{r}"] for k in ("xd", "x") for r in rows[3:]]

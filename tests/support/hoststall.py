@@ -42,8 +42,19 @@ def pytest_addoption(parser) -> None:
                           "up to N times more (tests/support/hoststall.py)")
 
 
+#: (fixturedef, request) of the fixtures set up during the current attempt of a test
+_SET_UP: list = []
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_fixture_setup(fixturedef, request):
+    yield
+    _SET_UP.append((fixturedef, request))
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_runtest_setup(item) -> None:
+    _SET_UP.clear()
     item._watchdog_mark = len(_testbed.WATCHDOG_FAULT_LINES)
     item._watchdog_live = {id(tb): len(tb.watchdog_faults()) for tb in list(_testbed.LIVE)}
     item._watchdog_t0 = time.time()
@@ -85,7 +96,13 @@ def pytest_runtest_makereport(item, call):
 
 def _forget_failed_fixtures(item) -> None:
     """Before a rerun: fixtures whose set-up failed (a bench that did not come up) are set up
-    again, not answered from their cached error; the item gets fresh function arguments."""
+    again, not answered from their cached error; so are the wider-scoped fixtures set up during
+    the failed attempt (a module's shared run that the stall faulted: the next tests of the
+    module get the new run); the item gets fresh function arguments."""
+    for fixturedef, request in list(_SET_UP):
+        if fixturedef.scope != "function" and fixturedef.cached_result is not None:
+            fixturedef.finish(request)
+    _SET_UP.clear()
     info = getattr(item, "_fixtureinfo", None)
     for defs in (info.name2fixturedefs.values() if info is not None else ()):
         for fixturedef in defs:

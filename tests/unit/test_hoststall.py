@@ -70,6 +70,22 @@ def bench():
 
 def test_a_bench_that_failed_to_come_up_is_set_up_again(bench):
     assert bench == "up"
+
+
+@pytest.fixture(scope="module")
+def shared_run():
+    n = _count("shared")
+    if n == 1:
+        testbed.WATCHDOG_FAULT_LINES.append(FAULT)   # the run came up, and the stall faulted it
+    return "fault" if n == 1 else "completed"
+
+
+def test_a_shared_run_that_a_stall_faulted_is_run_again(shared_run):
+    assert shared_run == "completed"
+
+
+def test_the_next_test_of_the_module_gets_the_new_run(shared_run):
+    assert shared_run == "completed" and RUNS["shared"] == 2
 '''
 
 
@@ -77,7 +93,7 @@ def _run(tmp_path: Path, *args: str) -> subprocess.CompletedProcess:
     (tmp_path / "conftest.py").write_text(
         f"import sys\nsys.path.insert(0, {str(TESTS)!r})\n"
         "from support.hoststall import pytest_addoption, pytest_report_teststatus, pytest_runtest_makereport, "
-        "pytest_runtest_protocol, pytest_runtest_setup, pytest_terminal_summary  # noqa: F401\n")
+        "pytest_runtest_protocol, pytest_runtest_setup, pytest_terminal_summary, pytest_fixture_setup  # noqa: F401\n")
     (tmp_path / "test_cases.py").write_text(CASES)
     return subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:rerunfailures",
                            "-rA", *args, str(tmp_path / "test_cases.py")],
@@ -88,7 +104,9 @@ def test_only_a_failure_during_a_watchdog_fault_runs_once_more(tmp_path: Path) -
     p = _run(tmp_path, "--host-stall-reruns", "1")
     out = p.stdout
     assert p.returncode == 1, out + p.stderr
-    assert "3 failed, 3 passed, 3 rerun" in out, out
+    assert "3 failed, 5 passed, 4 rerun" in out, out
+    assert "PASSED test_cases.py::test_a_shared_run_that_a_stall_faulted_is_run_again" in out
+    assert "PASSED test_cases.py::test_the_next_test_of_the_module_gets_the_new_run" in out
     assert "PASSED test_cases.py::test_a_bench_that_failed_to_come_up_is_set_up_again" in out
     assert "PASSED test_cases.py::test_stalled_once" in out
     assert "FAILED test_cases.py::test_stalled_twice" in out and "HostStallFault" in out
@@ -100,7 +118,7 @@ def test_only_a_failure_during_a_watchdog_fault_runs_once_more(tmp_path: Path) -
 
 def test_without_the_option_nothing_runs_again(tmp_path: Path) -> None:
     p = _run(tmp_path)
-    assert "4 failed, 1 passed, 1 error in" in p.stdout, p.stdout + p.stderr
+    assert "6 failed, 1 passed, 1 error in" in p.stdout, p.stdout + p.stderr
     assert "rerun" not in p.stdout.splitlines()[-1]
 
 
