@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Controller compute per cycle on Example 1 Case A, both backends, update cycles shown separately.
 
-1. The real-time loop's cycle: ``AdaptiveController.step`` with X_d read from precomputed samples (as
-   the daemon's loop reads them, rakcd/daemon/loop/runners/plan.py), measured mode (X from the last set-point plus
+1. The real-time loop's cycle: the loop runner's step (``PlanRun.step``,
+   rakcd/daemon/loop/runners/plan.py: X_d read from the job's samples as the daemon's loop reads
+   them, the controller, the acceleration bound), measured mode (X from the last set-point plus
    a deviation), basic diagnostics, for T_J = 2 ms, 100 ms, never and the event trigger, on the numpy
    and the compiled backend (the C kernels, rakcd/compiled/_kernels.c). "update" rows are the cycles that recompute G-hat (on the numpy
    backend with eq 39's delay: the cycle it is due; its stages run in the next three cycles, which
@@ -39,6 +40,8 @@ from rakcd.compiled.backend import available, unavailable  # noqa: E402
 from rakcd.core.controller.pinv import controller_inverse  # noqa: E402
 from rakcd.io.jobs import load_job  # noqa: E402
 from rakcd.core.motion.runs import JobRun  # noqa: E402
+from rakcd.daemon.loop.runners.plan import PlanRun  # noqa: E402
+from rakcd.ipc.samples import compile_job  # noqa: E402
 from rakcd.offline.simulate import simulate  # noqa: E402
 
 SCHEDULES = (("T_J = 2 ms", dict(jacobian_period=0.002)), ("T_J = 100 ms", dict(jacobian_period=0.1)),
@@ -71,27 +74,31 @@ def stats(us: np.ndarray) -> str:
 
 
 def loop_cycles(job, repeat: int) -> tuple[np.ndarray, np.ndarray, int]:
-    """(all cycle times, update cycle times) in us, and inversions per run, over ``repeat`` runs."""
+    """(all cycle times, update cycle times) in us, and inversions per run, over ``repeat`` runs:
+    the loop runner's step (:class:`PlanRun`, what the loop times as a cycle's compute), X_d read
+    from the samples' memfd as in the daemon, measured mode (the FEEDBACK of the last set-point,
+    off by a small deviation), the acceleration bound on."""
     n = int(round(job.duration / job.params.period))
-    probe = JobRun(job, diagnostics="basic")
-    xd, xdd = probe.trajectory.evaluate_many(np.arange(n) * job.params.period)
-    xd, xdd = np.ascontiguousarray(xd), np.ascontiguousarray(xdd)
     times, upd = [], []
     perf = time.perf_counter
     inv = 0
     for _ in range(repeat):
-        c = JobRun(job, diagnostics="basic").controller
-        q = c.theta.copy()
-        dev = np.full(q.shape, 1e-6)
-        for i in range(n):
-            qf = q + dev
+        plan, fd = compile_job(job, job.theta0, job.params.period)
+        run = PlanRun(plan, fd)
+        c = run.controller
+        q_ref = run.q.copy()
+        dev = np.full(q_ref.shape, 1e-6)
+        for _i in range(n):
+            q_meas = q_ref + dev
             t0 = perf()
-            q = c.step(xd[i], xdd[i], qf)
+            q = run.step(q_meas, 1.0, q_ref)
             dt = (perf() - t0) * 1e6
             times.append(dt)
             if c.diag.updated:
                 upd.append(dt)
+            q_ref = q
         inv = c.inversions
+        run.close()
     return np.array(times), np.array(upd), inv
 
 

@@ -1329,28 +1329,12 @@ PyDoc_STRVAR(shape_doc,
 "min(sqrt(2 b room + b^2/4) - b/2, room) of the room left to each limit. q_next (n,) is changed in\n"
 "place, q_prev (n,) becomes q. Returns whether the step was changed and r. rad.");
 
-static PyObject *py_shape_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+/* The acceleration bound and the braking curve of one step (the operations shape_doc names):
+ * q_next changed in place, q_prev := q; returns whether the step was changed, *ratio the demand r. */
+static int shape_core(Py_ssize_t n, double *qn, const double *qc, double *qp, const double *inv, const double *lo,
+                      const double *hi, const double *brake, double *ratio)
 {
-    args_t as = {.fn = "shape_step"};
-    double *qn, *qc, *qp, *inv, *lo, *hi, *brake;
     double d[MAX_SHAPE_JOINTS];
-    Py_buffer *v;
-    if (check_nargs(&as, nargs, 7) < 0)
-        return NULL;
-    if (!(v = arg_array(&as, args[0], "q_next", 0, 1, 1, -1, -1, -1)))
-        goto fail;
-    qn = v->buf;
-    Py_ssize_t n = dim(v, 0);
-    if (n > MAX_SHAPE_JOINTS) {
-        PyErr_Format(PyExc_ValueError, "shape_step: at most %d joints, got %zd", MAX_SHAPE_JOINTS, n);
-        goto fail;
-    }
-    ARR(qc, 1, "q", 0, 0, 1, n, -1, -1);
-    ARR(qp, 2, "q_prev", 0, 1, 1, n, -1, -1);
-    ARR(inv, 3, "inv_bound", 0, 0, 1, n, -1, -1);
-    ARR(lo, 4, "q_lo", 0, 0, 1, n, -1, -1);
-    ARR(hi, 5, "q_hi", 0, 0, 1, n, -1, -1);
-    ARR(brake, 6, "brake", 0, 0, 1, n, -1, -1);
     double r = 0.0;
     for (Py_ssize_t j = 0; j < n; j++) {
         d[j] = qn[j] - 2.0 * qc[j] + qp[j];
@@ -1385,10 +1369,241 @@ static PyObject *py_shape_step(PyObject *self, PyObject *const *args, Py_ssize_t
     }
     for (Py_ssize_t j = 0; j < n; j++)
         qp[j] = qc[j];
+    *ratio = r;
+    return limited;
+}
+
+static PyObject *py_shape_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    args_t as = {.fn = "shape_step"};
+    double *qn, *qc, *qp, *inv, *lo, *hi, *brake;
+    Py_buffer *v;
+    if (check_nargs(&as, nargs, 7) < 0)
+        return NULL;
+    if (!(v = arg_array(&as, args[0], "q_next", 0, 1, 1, -1, -1, -1)))
+        goto fail;
+    qn = v->buf;
+    Py_ssize_t n = dim(v, 0);
+    if (n > MAX_SHAPE_JOINTS) {
+        PyErr_Format(PyExc_ValueError, "shape_step: at most %d joints, got %zd", MAX_SHAPE_JOINTS, n);
+        goto fail;
+    }
+    ARR(qc, 1, "q", 0, 0, 1, n, -1, -1);
+    ARR(qp, 2, "q_prev", 0, 1, 1, n, -1, -1);
+    ARR(inv, 3, "inv_bound", 0, 0, 1, n, -1, -1);
+    ARR(lo, 4, "q_lo", 0, 0, 1, n, -1, -1);
+    ARR(hi, 5, "q_hi", 0, 0, 1, n, -1, -1);
+    ARR(brake, 6, "brake", 0, 0, 1, n, -1, -1);
+    double r;
+    int limited = shape_core(n, qn, qc, qp, inv, lo, hi, brake, &r);
     release_all(&as);
     return Py_BuildValue("(Nd)", PyBool_FromLong(limited), r);
 fail:
     release_all(&as);
+    return NULL;
+}
+
+/* ------------------------------------------------------------------ the bound cycle */
+
+/* A run's whole cycle, bound once to its arrays: the measured-mode deviation, the controller cycle
+ * (cycle_core), the acceleration bound (shape_core) and the trapezoid's bookkeeping, in one call. The
+ * arrays stay owned by the Python objects they belong to; the object holds their buffers (and so
+ * keeps them alive) until it is freed. */
+typedef struct {
+    PyObject_HEAD
+    args_t as;
+    chain_t c;
+    cycle_t a;
+    double *theta, *theta_next, *omega, *omega_prev, *e, *e_prev, *qx, *dev, *qd;
+    double dev_gain;
+    int have_dev, shape;
+    double *prev;
+    const double *inv, *lo, *hi, *brake;
+} StepperObject;
+
+static void stepper_dealloc(StepperObject *self)
+{
+    release_all(&self->as);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+PyDoc_STRVAR(stepper_step_doc,
+"step(q_meas, q_ref, first, gamma_eff) -> (k_norm, limited, ratio)\n\n"
+"One cycle of the bound run on this cycle's X_d, dX_d (the bound xd, xd_dot), X from the joints\n"
+"written to qx: Theta_i (q_meas None), q_meas (q_ref None), or Theta_i + D with\n"
+"D += gain (q_meas - q_ref - D) (D set to the first deviation; the runner's measured mode). Then the cycle\n"
+"(``cycle``), the bound of the step Theta_i -> Theta_i+1 (``shape_step``, when bound with shape),\n"
+"qd = (Theta_i+1 - Theta_i) / dt when it limited the step, else Omega_i, and Omega_i-1 := Omega_i,\n"
+"E_i-1 := E_i, Theta_i := Theta_i+1. Returns ||K||_F, whether the step was limited and the demand r.");
+
+static PyObject *stepper_step(StepperObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    args_t as = {.fn = "Stepper.step"};
+    Py_ssize_t n = self->c.n, m = self->c.m;
+    cycle_t *a = &self->a;
+    if (check_nargs(&as, nargs, 4) < 0)
+        return NULL;
+    const double *qm = NULL, *qr = NULL;
+    Py_buffer *v;
+    if (args[0] != Py_None) {
+        if (!(v = arg_array(&as, args[0], "q_meas", 0, 0, 1, n, -1, -1)))
+            goto fail;
+        qm = v->buf;
+        if (args[1] != Py_None) {
+            if (!(v = arg_array(&as, args[1], "q_ref", 0, 0, 1, n, -1, -1)))
+                goto fail;
+            qr = v->buf;
+        }
+    }
+    if (arg_bool(&as, args[2], "first", &a->first) < 0 || arg_double(&as, args[3], "gamma_eff", &a->gamma_eff) < 0)
+        goto fail;
+    for (Py_ssize_t j = 0; j < n; j++) {   /* the joints X comes from, kept in qx */
+        if (qm == NULL) {
+            self->qx[j] = self->theta[j];
+        } else if (qr == NULL) {
+            self->qx[j] = qm[j];
+        } else {
+            double d = qm[j] - qr[j];
+            self->dev[j] = self->have_dev ? self->dev[j] + self->dev_gain * (d - self->dev[j]) : d;
+            self->qx[j] = self->theta[j] + self->dev[j];
+        }
+    }
+    if (qm != NULL && qr != NULL)
+        self->have_dev = 1;
+    a->q_x = self->qx;
+    double kf = cycle_core(&self->c, a);
+    double r = 0.0;
+    int limited = 0;
+    if (self->shape)
+        limited = shape_core(n, self->theta_next, self->theta, self->prev, self->inv, self->lo, self->hi,
+                             self->brake, &r);
+    for (Py_ssize_t j = 0; j < n; j++) {
+        self->qd[j] = limited ? (self->theta_next[j] - self->theta[j]) / a->dt : self->omega[j];
+        self->omega_prev[j] = self->omega[j];
+        self->theta[j] = self->theta_next[j];
+    }
+    for (Py_ssize_t r_ = 0; r_ < m; r_++)
+        self->e_prev[r_] = self->e[r_];
+    release_all(&as);
+    return Py_BuildValue("(dNd)", kf, PyBool_FromLong(limited), r);
+fail:
+    release_all(&as);
+    return NULL;
+}
+
+static PyMethodDef stepper_methods[] = {
+    {"step", (PyCFunction)(void (*)(void))stepper_step, METH_FASTCALL, stepper_step_doc},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyTypeObject StepperType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "rakcd.compiled._kernels.Stepper",
+    .tp_basicsize = sizeof(StepperObject),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "A run's cycle bound to its arrays (made by ``stepper``).",
+    .tp_dealloc = (destructor)stepper_dealloc,
+    .tp_methods = stepper_methods,
+};
+
+PyDoc_STRVAR(stepper_doc,
+"stepper(a, ca, sa, d, off, nf, Rs, os_, ttype, tframe, toff, trow, tjoint, end_frame, baseline,\n"
+"        baseline_k, k_i, kp, c1, c2, g, j_hat, ctype, cvec1, cvec2, dt, theta, theta_next, omega,\n"
+"        omega_prev, e, e_prev, x, k, z, xd, xd_dot, qx, dev, dev_gain, qd, shape, q_prev, inv_bound,\n"
+"        q_lo, q_hi, brake) -> Stepper\n\n"
+"Bind one run's cycle to its arrays (``cycle``'s, the runner's X_d, dX_d, measured-mode joints\n"
+"qx, deviation dev (its first value taken as it is: the first step with q_ref starts the filter) with\n"
+"its filter gain, joint rates qd, and ``shape_step``'s when ``shape``): the\n"
+"arrays are read and written in place by every Stepper.step, so none of them may be replaced\n"
+"while it lives. Theta_i+1 goes to theta_next, then to theta; SI units.");
+
+static PyObject *py_stepper(PyObject *self_, PyObject *const *args, Py_ssize_t nargs)
+{
+    StepperObject *s = PyObject_New(StepperObject, &StepperType);
+    if (!s)
+        return NULL;
+    s->as = (args_t){.fn = "stepper"};
+    args_t *as = &s->as;
+    cycle_t *a = &s->a;
+    Py_buffer *v;
+    if (check_nargs(as, nargs, 47) < 0)
+        goto fail;
+    if (!(v = arg_array(as, args[26], "theta", 0, 1, 1, -1, -1, -1)))
+        goto fail;
+    s->theta = v->buf;
+    a->theta = s->theta;
+    Py_ssize_t n = dim(v, 0);
+    if (n > MAX_SHAPE_JOINTS) {
+        PyErr_Format(PyExc_ValueError, "stepper: at most %d joints, got %zd", MAX_SHAPE_JOINTS, n);
+        goto fail;
+    }
+    if (!(v = arg_array(as, args[32], "x", 0, 1, 1, -1, -1, -1)))
+        goto fail;
+    a->x = v->buf;
+    Py_ssize_t m = dim(v, 0);
+    if (arg_chain(as, args, 0, m, n, &s->c) < 0)
+        goto fail;
+#define SARR(var, idx, name, writable, ndim, d0, d1)                                          \
+    do {                                                                                  \
+        Py_buffer *v_ = arg_array(as, args[idx], name, 0, writable, ndim, d0, d1, -1);      \
+        if (!v_)                                                                          \
+            goto fail;                                                                    \
+        var = v_->buf;                                                                    \
+    } while (0)
+    if (arg_bool(as, args[14], "baseline", &a->baseline) < 0 || arg_double(as, args[15], "baseline_k", &a->baseline_k) < 0)
+        goto fail;
+    SARR(a->k_i, 16, "k_i", 1, 2, m, m);
+    SARR(a->kp, 17, "kp", 0, 2, m, m);
+    if (arg_double(as, args[18], "c1", &a->c1) < 0 || arg_double(as, args[19], "c2", &a->c2) < 0)
+        goto fail;
+    SARR(a->g, 20, "g", 0, 2, n, m);
+    SARR(a->j_hat, 21, "j_hat", 0, 2, m, n);
+    Py_ssize_t ctype;
+    if (arg_int(as, args[22], "ctype", &ctype) < 0)
+        goto fail;
+    a->ctype = ctype;
+    SARR(a->cvec1, 23, "cvec1", 0, 1, n, -1);
+    SARR(a->cvec2, 24, "cvec2", 0, 1, n, -1);
+    if (arg_double(as, args[25], "dt", &a->dt) < 0)
+        goto fail;
+    SARR(s->theta_next, 27, "theta_next", 1, 1, n, -1);
+    SARR(s->omega, 28, "omega", 1, 1, n, -1);
+    SARR(s->omega_prev, 29, "omega_prev", 1, 1, n, -1);
+    SARR(s->e, 30, "e", 1, 1, m, -1);
+    SARR(s->e_prev, 31, "e_prev", 1, 1, m, -1);
+    SARR(a->k, 33, "k", 1, 2, m, m);
+    SARR(a->z, 34, "z", 1, 1, n, -1);
+    const double *xd, *xd_dot;
+    SARR(xd, 35, "xd", 0, 1, m, -1);
+    SARR(xd_dot, 36, "xd_dot", 0, 1, m, -1);
+    a->xd = xd;
+    a->xd_dot = xd_dot;
+    SARR(s->qx, 37, "qx", 1, 1, n, -1);
+    SARR(s->dev, 38, "dev", 1, 1, n, -1);
+    if (arg_double(as, args[39], "dev_gain", &s->dev_gain) < 0)
+        goto fail;
+    SARR(s->qd, 40, "qd", 1, 1, n, -1);
+    if (arg_bool(as, args[41], "shape", &s->shape) < 0)
+        goto fail;
+    SARR(s->prev, 42, "q_prev", 1, 1, n, -1);
+    SARR(s->inv, 43, "inv_bound", 0, 1, n, -1);
+    SARR(s->lo, 44, "q_lo", 0, 1, n, -1);
+    SARR(s->hi, 45, "q_hi", 0, 1, n, -1);
+    SARR(s->brake, 46, "brake", 0, 1, n, -1);
+#undef SARR
+    a->theta_next = s->theta_next;
+    a->omega = s->omega;
+    a->omega_prev = s->omega_prev;
+    a->e = s->e;
+    a->e_prev = s->e_prev;
+    a->q_x = s->theta;
+    a->first = 1;
+    a->gamma_eff = 0.0;
+    s->have_dev = 0;
+    return (PyObject *)s;
+fail:
+    release_all(as);
+    Py_TYPE(s)->tp_free((PyObject *)s);
     return NULL;
 }
 
@@ -1403,6 +1618,7 @@ static PyMethodDef methods[] = {
     {"diagnose_cycle", (PyCFunction)(void (*)(void))py_diagnose_cycle, METH_FASTCALL, diagnose_doc},
     {"run_periodic", (PyCFunction)(void (*)(void))py_run_periodic, METH_FASTCALL, run_periodic_doc},
     {"shape_step", (PyCFunction)(void (*)(void))py_shape_step, METH_FASTCALL, shape_doc},
+    {"stepper", (PyCFunction)(void (*)(void))py_stepper, METH_FASTCALL, stepper_doc},
     {NULL, NULL, 0, NULL},
 };
 
@@ -1418,6 +1634,8 @@ static struct PyModuleDef module = {
 
 PyMODINIT_FUNC PyInit__kernels(void)
 {
+    if (PyType_Ready(&StepperType) < 0)
+        return NULL;
     PyObject *mod = PyModule_Create(&module);
     if (!mod)
         return NULL;

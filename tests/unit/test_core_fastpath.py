@@ -188,3 +188,34 @@ def test_backend_compiled_refuses_full_diagnostics():
     base = load_job(EX / "ex1_case_a_100ms.yaml")
     with pytest.raises(ControllerError, match="full diagnostics"):
         JobRun(replace(base, params=replace(base.params, backend="compiled")), diagnostics="full")
+
+
+@pytest.mark.parametrize("mode", ["periodic", "event"])
+def test_the_bound_cycle_equals_the_compiled_step_bit_for_bit(mode):
+    """A run's cycle bound as one kernel call (AdaptiveController.bind_cycle) gives the set-points,
+    rates, E, the shaper's counts and the deviation filter of the step-by-step compiled path (the
+    controller's kernel, then the shaper's), exactly: measured mode with a reference (the filter
+    starts on the first deviation), without one, and none; time scaling; steps the shaper limits."""
+    from dataclasses import replace
+    base = load_job(EX / "ex1_case_a_100ms.yaml")
+    job = replace(base, params=replace(base.params, jacobian_update=mode))
+    bound, plain = JobRun(job, diagnostics="basic"), JobRun(job, diagnostics="basic")
+    plain._unbound = True
+    rng = np.random.default_rng(1)
+    i = 0
+    while not plain.done:
+        rate = 1.0 if i < 400 else max(0.2, 1.0 - (i - 400) / 200)
+        q_ref = plain.q.copy()
+        q_meas = q_ref + rng.normal(scale=2e-5, size=q_ref.shape)
+        args = [(q_meas, q_ref), (q_meas, None), (None, None)][0 if i % 7 else 1 + (i // 7) % 2]
+        a, b = bound.step(args[0], rate, args[1]), plain.step(args[0], rate, args[1])
+        assert np.array_equal(a, b) and np.array_equal(bound.qd, plain.qd), i
+        assert np.array_equal(bound.controller.diag.e, plain.controller.diag.e), i
+        assert bound.controller.diag.k_norm == plain.controller.diag.k_norm, i
+        i += 1
+    assert bound._cycle is not None and plain._cycle is None and plain.controller.compiled
+    assert bound.shaper.limited == plain.shaper.limited > 0
+    assert np.array_equal(bound._dev, plain._dev)
+    assert bound.controller.inversions == plain.controller.inversions
+    with pytest.raises(Exception, match="bound to a run"):
+        bound.controller.step(bound.xd, bound.xd_dot)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Iterator
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -135,6 +135,8 @@ class AdaptiveController:
             self._kbuf = np.zeros((m, m))
             self._flip = 0
             self._cycle = backend.kernels().cycle
+        #: a run's compiled cycle is bound to this controller's arrays (:meth:`bind_cycle`)
+        self.bound = False
 
     def continue_from(self, other: "AdaptiveController") -> None:
         """Carry ``other``'s adaptive state over to the leading rows of this controller (same law,
@@ -145,7 +147,7 @@ class AdaptiveController:
         self.k = self.kp + self.k_i
         self.e_prev[:k] = other.e_prev
         self._ee_prev[:k, :k] = other._ee_prev
-        self.omega_prev = np.array(other.omega_prev, dtype=float)
+        self.omega_prev[:] = other.omega_prev
         self.omega = self.omega_prev.copy()
 
     def _can_stage(self) -> bool:
@@ -230,7 +232,13 @@ class AdaptiveController:
             else:
                 jac = self.posture.jacobian(self.robot.kinematics(self.theta) if kin is None else kin)
                 g, self.w, self.beta = controller_inverse(jac, self.p)
-            if i == 0 or not self.p.delay or self.p.baseline or self._event:
+            now = i == 0 or not self.p.delay or self.p.baseline or self._event
+            if self._plan is not None:                # in place: the compiled cycle reads these arrays
+                self.g_hat[:] = g if now else self._g_pending
+                self.j_hat[:] = jac if now else self._j_pending
+                self._g_pending[:] = g
+                self._j_pending[:] = jac
+            elif now:
                 self.g_hat, self.j_hat = g, jac
                 self._g_pending, self._j_pending = g, jac
             else:                                     # eq 39: the one computed a T_J ago
@@ -272,6 +280,8 @@ class AdaptiveController:
             null_scale: factor on the null-space term (the daemon's time scaling brings it to 0 at rest).
         """
         if self._plan is not None:
+            if self.bound:
+                raise ControllerError("this controller's cycle is bound to a run (bind_cycle): step the run")
             return self._step_fast(xd, xd_dot, q_feedback, null_scale)
         p = self.p
         q_x = self.theta if q_feedback is None else q_feedback
@@ -317,7 +327,7 @@ class AdaptiveController:
                    null_scale: float) -> np.ndarray:
         """:meth:`step` through the compiled kernel of :mod:`rakcd.compiled.backend` (same equations)."""
         p, pl = self.p, self._plan
-        updated = self._update_inverse(None)
+        updated = self.begin_cycle()
         f = self._flip
         omega, theta_next, e = self._bufs[f], self._theta_bufs[f], self._e_bufs[f]
         q_x = self.theta if q_feedback is None else np.ascontiguousarray(q_feedback, dtype=np.float64)
@@ -327,20 +337,68 @@ class AdaptiveController:
                    self.k_i, self.kp, self.e_prev, self.c1, self.c2, self.g_hat, self.j_hat,
                    pl.ctype, pl.cvec1, pl.cvec2, p.gamma * null_scale, self.omega_prev, p.period,
                    self._x, e, self._kbuf, self.z, omega, theta_next)
-        self.k = self._kbuf
-        if p.diagnostics != "off":
-            d = self.diag
-            d.e, d.x, d.updated, d.w, d.beta, d.k_norm = e, self._x, updated, self.w, self.beta, kf
-            d.inversions = self.inversions
-        if self._event:
-            self._observe(self._x, q_x)
+        self.end_cycle(kf, updated, e, q_x)
         self.omega_prev = omega
         self.omega = omega
         self.e_prev = e
         self.theta = theta_next
         self._flip = 1 - f
-        self.i += 1
         return theta_next
+
+    # -- the compiled cycle of a run -----------------------------------------------------
+    def begin_cycle(self) -> bool:
+        """Before a compiled cycle: the pseudoinverse update when due (eqs 37-39); True when a new
+        G-hat is in use from this cycle."""
+        return self._update_inverse(None)
+
+    def end_cycle(self, k_norm: float, updated: bool, e: np.ndarray, q_x: np.ndarray) -> None:
+        """After a compiled cycle: K, the diagnostics (E ``e``, X, ||K||_F ``k_norm``), the event
+        trigger's observation at the joints X came from (``q_x``), and the cycle count."""
+        self.k = self._kbuf
+        if self.p.diagnostics != "off":
+            d = self.diag
+            d.e, d.x, d.updated, d.w, d.beta, d.k_norm = e, self._x, updated, self.w, self.beta, k_norm
+            d.inversions = self.inversions
+        if self._event:
+            self._observe(self._x, q_x)
+        self.i += 1
+
+    def end_bound_cycle(self, k_norm: float, updated: bool) -> None:
+        """:meth:`end_cycle` after a cycle of the bound kernel (:meth:`bind_cycle`), on its arrays."""
+        self.end_cycle(k_norm, updated, self._e_bound, self._qx_bound)
+
+    def bind_cycle(self, xd: np.ndarray, xd_dot: np.ndarray, dev: np.ndarray, dev_gain: float,
+                   qd: np.ndarray, shaper: Any | None) -> Any:
+        """A run's whole cycle compiled as one call (``stepper`` of :mod:`rakcd.compiled._kernels`),
+        bound to this controller's state and the run's arrays: X_d, dX_d (``xd``, ``xd_dot``, m),
+        the measured-mode deviation ``dev`` (n) low-passed with ``dev_gain``, the joint rates it
+        writes (``qd``, n) and ``shaper``'s acceleration bound (an
+        :class:`~rakcd.core.motion.shaping.AccelLimiter`, or None). Theta, Omega and E move to
+        fixed arrays the kernel updates in place; :meth:`step` refuses from then on. Compiled
+        path only (:attr:`compiled`); the same operations as :meth:`step` and the shaper's
+        ``apply``, bit for bit."""
+        if self._plan is None:
+            raise ControllerError("bind_cycle needs the compiled backend")
+        p, pl, n, m = self.p, self._plan, self.n, self.m
+        self.theta = np.array(self.theta, dtype=float)
+        self.omega_prev = np.array(self.omega_prev, dtype=float)
+        self.omega = np.array(self.omega, dtype=float)
+        self.e_prev = np.array(self.e_prev, dtype=float)
+        self._e_bound = np.zeros(m)
+        self._qx_bound = np.zeros(n)
+        theta_next = np.zeros(n)
+        if shaper is not None:
+            q_prev, inv, q_lo, q_hi, brake = shaper.kernel_arrays()
+        else:
+            q_prev, inv, q_lo, q_hi, brake = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+        stepper = backend.kernels().stepper(
+            pl.a, pl.ca, pl.sa, pl.d, pl.off, pl.nf, pl.Rs, pl.os, pl.ttype, pl.tframe, pl.toff, pl.trow,
+            pl.tjoint, pl.end_frame, p.baseline, p.baseline_k, self.k_i, self.kp, self.c1, self.c2,
+            self.g_hat, self.j_hat, pl.ctype, pl.cvec1, pl.cvec2, p.period, self.theta, theta_next,
+            self.omega, self.omega_prev, self._e_bound, self.e_prev, self._x, self._kbuf, self.z, xd, xd_dot,
+            self._qx_bound, dev, dev_gain, qd, shaper is not None, q_prev, inv, q_lo, q_hi, brake)
+        self.bound = True
+        return stepper
 
     def _diagnose(self, kin: Kinematics, x: np.ndarray, e: np.ndarray, xd_dot: np.ndarray, updated: bool) -> None:
         d = self.diag

@@ -73,10 +73,15 @@ class SteppedRun:
     measured-mode correction, the controller step and the trajectory-time bookkeeping, and the
     diagnostics row. Subclasses set ``controller``, ``xd``, ``xd_dot``, ``q``, ``period`` and the
     grid state (``_t_anchor``, ``_k``) and the acceleration bound (:meth:`_bound_acceleration`),
-    and call :meth:`_measured` and :meth:`_advance`."""
+    write this cycle's X_d and dX_d into ``xd``, ``xd_dot`` in place (the compiled cycle is bound
+    to those arrays) and call :meth:`_advance`."""
 
     shaper: AccelLimiter | None = None
     controller: AdaptiveController
+    _dev: np.ndarray | None = None
+    _cycle: Any = None          # the compiled cycle bound to this run (:meth:`_bind`)
+    _bound_to: Any = None       # the controller it is bound to
+    _unbound = False            # this run steps in Python
 
     def _bound_acceleration(self, robot: Any, q0: np.ndarray) -> None:
         """Bound every set-point's acceleration by the joints' limits and keep each joint on its
@@ -104,17 +109,40 @@ class SteppedRun:
     def _left_grid(self) -> None:
         """The trajectory time left the period grid (a ramp): evaluate off-grid from now on."""
 
-    def _advance(self, q_measured: np.ndarray | None, rate: float) -> np.ndarray:
-        """One controller step on this cycle's X_d; returns Theta_i+1 and advances the time."""
+    def _advance(self, q_measured: np.ndarray | None, q_reference: np.ndarray | None,
+                 rate: float) -> np.ndarray:
+        """One controller step on this cycle's X_d (measured mode from ``q_measured``,
+        ``q_reference``: :meth:`_measured`); returns Theta_i+1 and advances the time. On the
+        compiled path the whole step is one call of the cycle bound to this run (:meth:`_bind`)."""
         self._t_step = self.t
         ctl = self.controller
-        q_next = ctl.step(self.xd, self.xd_dot, q_measured, null_scale=rate).copy()
-        limited = self.shaper is not None and self.shaper.apply(q_next, self.q)
-        if limited:
-            ctl.theta[:] = q_next              # Theta_i+1 is what the arm is told
-            self.qd = (q_next - self.q) / self.period
+        if self._cycle is None and not self._unbound:
+            self._bind()
+        if self._cycle is not None and self._bound_to is ctl:
+            updated = ctl.begin_cycle()
+            if q_measured is not None:
+                q_measured = np.ascontiguousarray(q_measured, dtype=float)
+                if q_reference is not None:
+                    q_reference = np.ascontiguousarray(q_reference, dtype=float)
+            k_norm, limited, ratio = self._cycle.step(q_measured, q_reference, ctl.i == 0 or not ctl.adapt,
+                                                      ctl.p.gamma * rate)
+            ctl.end_bound_cycle(k_norm, updated)
+            if q_measured is not None and q_reference is not None:
+                self._dev = self._dev_bound     # the filter's state, where the kernel keeps it
+            if self.shaper is not None:
+                self.shaper.limited += limited
+                self.shaper.ratio = ratio
+            q_next = ctl.theta.copy()
+            self.qd = self._qd_bound
         else:
-            self.qd = ctl.omega.copy()
+            q_measured = self._measured(q_measured, q_reference)
+            q_next = ctl.step(self.xd, self.xd_dot, q_measured, null_scale=rate).copy()
+            limited = self.shaper is not None and self.shaper.apply(q_next, self.q)
+            if limited:
+                ctl.theta[:] = q_next              # Theta_i+1 is what the arm is told
+                self.qd = (q_next - self.q) / self.period
+            else:
+                self.qd = ctl.omega.copy()
         ctl.adapt = not limited                # K_I held while E carries the limit's deficit
         self.q = q_next
         self.cycles += 1
@@ -126,6 +154,21 @@ class SteppedRun:
             self._t_anchor, self._k = self.t, 0
             self._left_grid()
         return q_next
+
+    def _bind(self) -> None:
+        """Bind the compiled cycle to this run's arrays (its controller's, X_d and dX_d, the
+        deviation filter's, the shaper's) on the compiled path, before the first step; a run on
+        the numpy path, or whose controller is another law, steps in Python."""
+        ctl = self.controller
+        if not (isinstance(ctl, AdaptiveController) and ctl.compiled and self._dev is None
+                and (self.shaper is None or self.shaper.compiled)):
+            self._unbound = True
+            return
+        self._dev_bound = np.zeros(len(self.q))
+        self._qd_bound = np.zeros(len(self.q))
+        self._cycle = ctl.bind_cycle(self.xd, self.xd_dot, self._dev_bound, self._dev_gain, self._qd_bound,
+                                     self.shaper)
+        self._bound_to = ctl
 
     def write_diag(self, out: np.ndarray) -> int:
         """This cycle's diagnostics into ``out``, a telemetry ring row's motion columns (SI):
@@ -219,7 +262,6 @@ class JobRun(SteppedRun):
         the transport delay and without the servo's own dynamic lag, which the adaptive gain
         would otherwise amplify into a divergence.
         """
-        q_measured = self._measured(q_measured, q_reference)
         if rate == 1.0:
             k = self._k
             if self._block_start is None or not self._block_start <= k < self._block_start + self.BLOCK:
@@ -233,7 +275,7 @@ class JobRun(SteppedRun):
         else:                                  # a hold / stop / resume ramp
             self.trajectory.evaluate(self.t, self.xd, self.xd_dot)
             self.xd_dot *= rate
-        return self._advance(q_measured, rate)
+        return self._advance(q_measured, q_reference, rate)
 
     def _left_grid(self) -> None:
         self._block_start = None

@@ -90,7 +90,11 @@ class AccelLimiter:
         self._brake = np.where(self._on_curve, brake, 1.0)   # (1.0: not used)
         # the same as plain floats, for apply (numpy's per-call cost dominates on 6-vectors)
         self._inv_f = self._inv.tolist()
-        self._brake_c = np.ascontiguousarray(np.where(self._on_curve, self._brake, np.inf))
+        brake_c = np.where(self._on_curve, self._brake, np.inf)
+        if getattr(self, "_brake_c", None) is None:
+            self._brake_c = np.ascontiguousarray(brake_c)
+        else:
+            self._brake_c[:] = brake_c        # in place: a bound compiled cycle reads it
         self._curve_f = [(j, b, lo, hi) for j, (on, b, lo, hi) in enumerate(zip(
             self._on_curve.tolist(), self._brake.tolist(), self.q_min.tolist(), self.q_max.tolist())) if on]
 
@@ -105,13 +109,25 @@ class AccelLimiter:
         scale = share * period * period
         given = np.asarray(qdd_max, float) * scale
         lower = given < self.bound - resolution * scale
-        self.bound = np.where(lower, given, self.bound)
-        self._inv = 1.0 / self.bound
+        self.bound[:] = np.where(lower, given, self.bound)   # in place (kernel_arrays)
+        self._inv[:] = 1.0 / self.bound
         if q_min is not None:
-            self.q_min = np.maximum(self.q_min, np.asarray(q_min, float))
+            np.maximum(self.q_min, np.asarray(q_min, float), out=self.q_min)
         if q_max is not None:
-            self.q_max = np.minimum(self.q_max, np.asarray(q_max, float))
+            np.minimum(self.q_max, np.asarray(q_max, float), out=self.q_max)
         self._curve()
+
+    @property
+    def compiled(self) -> bool:
+        """:meth:`apply` runs the C kernel (``shape_step``)."""
+        return self._kernel is not None
+
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(the set-point before the last, 1 / bound, q_min, q_max, the braking curve's deceleration
+        per period, inf off the curve): the arrays :meth:`apply` works on, which a run's compiled
+        cycle binds (:meth:`rakcd.core.controller.adaptive.AdaptiveController.bind_cycle`) and
+        :meth:`restrict` changes in place."""
+        return self._prev, self._inv, self.q_min, self.q_max, self._brake_c
 
     def curve(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(q_min, q_max, the braking curve's deceleration per period; inf off the curve): what

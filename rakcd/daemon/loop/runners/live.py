@@ -151,7 +151,6 @@ class LiveRun(SteppedRun):
     def step(self, q_measured: np.ndarray | None = None, rate: float = 1.0,
              q_reference: np.ndarray | None = None) -> np.ndarray:
         """One cycle: the live velocity, X_d / dX_d from it, one controller step (rad)."""
-        q_measured = self._measured(q_measured, q_reference)
         ctl, core, T = self.controller, self.core, self.period
         if core.mode != self._mode and core.mode != Mode.NONE:  # a new mode starts at rest
             self._mode = core.mode
@@ -195,7 +194,7 @@ class LiveRun(SteppedRun):
         self.xd[:3], self.xd[3:6] = self.p_d, phi
         self.xd_dot[:3] = vel[:3]
         self.xd_dot[3:6] = rotvec_rate_times(phi, vel[3:6])
-        return self._advance(q_measured, rate)
+        return self._advance(q_measured, q_reference, rate)
 
     def _look_ahead(self, jmap: np.ndarray | None, pose_err: np.ndarray | None) -> None:
         """Manipulability now and a little along the commanded joint direction."""

@@ -112,7 +112,6 @@ class PlanRun(SteppedRun):
     def step(self, q_measured: np.ndarray | None = None, rate: float = 1.0,
              q_reference: np.ndarray | None = None) -> np.ndarray:
         """One cycle (see :meth:`rakcd.core.motion.runs.JobRun.step`); returns Theta_i+1 (rad)."""
-        q_measured = self._measured(q_measured, q_reference)
         m = self.m
         if rate == 1.0 and self._on_grid:
             r = self._row(self._k)
@@ -122,7 +121,7 @@ class PlanRun(SteppedRun):
             self._sample_at(self.t)
             if rate != 1.0:
                 self.xd_dot *= rate
-        return self._advance(q_measured, rate)
+        return self._advance(q_measured, q_reference, rate)
 
     def _left_grid(self) -> None:
         self._on_grid = False
