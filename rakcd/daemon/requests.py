@@ -91,14 +91,18 @@ COMMANDS: dict[str, CommandSpec] = {c.name: c for c in (
     CommandSpec("live_start", "start live mode from the arm's joints", (
         Field("job_id", "string", doc="a stored job whose tasks and parameters live mode "
                                       "uses; left out: the default tool posture"),)),
-    CommandSpec("live_cmd", "one live command: joint velocities, a twist or a pose target", (
+    CommandSpec("live_cmd", "one live command: joint velocities, a twist, a pose target or a "
+                            "joint-position target", (
         Field("joints_deg_s", "numbers", unit="deg/s", doc="joint velocities, one per model joint"),
         Field("linear_mm_s", "numbers", unit="mm/s", doc="the tool's linear velocity (base frame)"),
         Field("angular_deg_s", "numbers", unit="deg/s", doc="the tool's angular velocity (base frame)"),
         Field("position_mm", "numbers", unit="mm", doc="a pose target's position"),
         Field("rotvec_deg", "numbers", unit="deg", doc="a pose target's rotation vector"),
+        Field("joints_deg", "numbers", unit="deg", doc="a joint-position target, one per model "
+                                                       "joint, followed jerk-limited"),
         Field("frame", "string", doc="base (default) or tool: the axes of linear_mm_s and angular_deg_s")),
-        exclusive=(("joints_deg_s",), ("linear_mm_s", "angular_deg_s"), ("position_mm", "rotvec_deg"))),
+        exclusive=(("joints_deg_s",), ("linear_mm_s", "angular_deg_s"), ("position_mm", "rotvec_deg"),
+                   ("joints_deg",))),
     CommandSpec("subscribe", "status events every so many cycles on this connection", (
         Field("every", "integer", unit="cycles", doc="cycles between events (default 25)"),)),
 )}

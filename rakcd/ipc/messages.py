@@ -174,7 +174,8 @@ class LiveCmd(Message):
 
     serial: int
     mode: int                    # rakcd.core.motion.live.Mode
-    values: tuple[float, ...]    # JOINT: rad/s per joint; TWIST: m/s, rad/s; POSE: m, rotation vector rad
+    values: tuple[float, ...]    # JOINT: rad/s per joint; TWIST: m/s, rad/s; POSE: m, rotation vector rad;
+                                 # JOINT_POSITION: rad per joint
     rx_ns: int                   # when the service read it (monotonic clock), ns
     seq: int                     # the service's sequence number of live commands
     tool_frame: bool = False     # TWIST: the twist's axes are the tool's (else the base's)

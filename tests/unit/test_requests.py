@@ -56,6 +56,9 @@ def test_unknown_null_wrong_type_missing_and_two_modes_are_refused_naming_the_fi
     msg = _refused("live_cmd", {"angular_deg_s": [0, 0, 1], "position_mm": [0, 0, 0]})
     assert "exactly one of" in msg and "linear_mm_s / angular_deg_s and position_mm / rotvec_deg" in msg
     check_request("live_cmd", {"cmd": "live_cmd", "linear_mm_s": [1, 0, 0], "angular_deg_s": [0, 0, 1]})
+    msg = _refused("live_cmd", {"joints_deg": [0] * 6, "joints_deg_s": [0] * 6})
+    assert "exactly one of" in msg and "joints_deg_s and joints_deg" in msg
+    check_request("live_cmd", {"cmd": "live_cmd", "joints_deg": [0] * 6})
     check_request("status", {"cmd": "status", "id": 3})
     check_request("teleport", {"cmd": "teleport", "x": 1})  # unknown commands: the caller's answer
 
@@ -80,6 +83,7 @@ def test_no_handler_reads_a_field_its_command_does_not_declare() -> None:
         src = sources[meth]
         if cmd == "live_cmd":   # the values are read by its helper
             src += inspect.getsource(handlers.live.LiveCommands._live_values)
+            src += inspect.getsource(handlers.live.LiveCommands._joint_target)
         read = {a or b or c for a, b, c in _READS.findall(src)}
         assert read <= COMMANDS[cmd].names, (cmd, sorted(read - COMMANDS[cmd].names))
 

@@ -157,6 +157,8 @@ def test_an_id_that_cannot_be_echoed_is_answered_with_id_null(ip: InProcess, raw
     (b'{"id": 1, "cmd": "telemetry", "run_id": "r", "limit": 1.5}', "telemetry 'limit' must be an integer"),
     (b'{"id": 1, "cmd": "live_cmd", "joints_deg_s": [0], "linear_mm_s": [0, 0, 0]}',
      "live_cmd takes exactly one of"),
+    (b'{"id": 1, "cmd": "live_cmd", "joints_deg": [0], "position_mm": [0, 0, 0]}',
+     "live_cmd takes exactly one of"),
 ])
 def test_nothing_is_guessed(ip: InProcess, raw: bytes, says: str) -> None:
     """An empty line, a duplicate key, an unknown field, a null for a value: BAD_REQUEST naming it."""

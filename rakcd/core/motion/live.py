@@ -10,7 +10,11 @@ A command is one of (:class:`Mode`):
 - ``TWIST``: a tool twist in the base frame, (v_x, v_y, v_z) m/s then (w_x, w_y, w_z) rad/s;
 - ``POSE``: a pose target, position (m) and rotation vector (rad) in the base frame; the
   velocity toward it is ``pose_gain`` times the error, capped by the speeds and by the speed
-  from which the acceleration limit can still stop at the target (no overshoot).
+  from which the acceleration limit can still stop at the target (no overshoot);
+- ``JOINT_POSITION``: a joint-position target (rad), one per model joint, followed by a
+  jerk-limited online trajectory (:mod:`rakcd.core.motion.jointstream`, ruckig) from the
+  joints' position, velocity and acceleration to the newest target, arriving at rest; its
+  output carries the joint positions as well as their velocities.
 
 Each cycle :meth:`LiveCore.step` turns the latest command into a target velocity ``u`` in the
 command's space (n joint rates, or the 6 twist rows), then
@@ -32,6 +36,14 @@ command's space (n joint rates, or the 6 twist rows), then
    direction of a decelerating motion is kept and its speed falls monotonically: a timeout or a
    halt is a ramp within the acceleration limits, never a jump.
 
+A ``JOINT_POSITION`` target goes through none of the steps above: a target beyond a joint's
+bound less ``joint_margin_rad`` is clamped to it (``JOINT_BOUND``; the socket refuses such a
+target before it gets here), and the trajectory keeps the speed, acceleration and jerk limits
+(``joint_cap``, ``accel_share`` of ``qdd_max``, :attr:`LiveLimits.jerk_l`); a timeout, a
+stop/hold ramp (``rate`` < 1) and a pending mode switch each stop it along ruckig's
+jerk-limited stop from its current state (``COMMAND_TIMEOUT``, ``STOPPING``), which ends
+within the stop ramp's ``stop_time_s``.
+
 A new mode (joint -> twist) is taken once the old motion is at rest (it decelerates first).
 
 The status codes (:class:`LiveStatus`) are stable numbers, published every cycle; the names
@@ -45,6 +57,8 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 
 import numpy as np
+
+from rakcd.core.motion.jointstream import JointStream
 
 
 #: the smallest speed scale while decelerating for a singularity (then the halt at w_halt)
@@ -71,6 +85,7 @@ class Mode(IntEnum):
     JOINT = 1
     TWIST = 2
     POSE = 3
+    JOINT_POSITION = 4
 
 
 @dataclass
@@ -105,6 +120,7 @@ class LiveLimits:
     pose_gain: float = 4.0  # 1/s: velocity toward a pose target per unit of its error
     unbounded_accel: float = 20.0  # rad/s^2 used where a joint has no acceleration limit
     stop_time_s: float = 0.5  # the daemon's stop ramp (half-cosine): speeds it can follow
+    jerk_time_s: float = 0.08  # s: a joint-position stream's acceleration from 0 to its limit
 
     def __post_init__(self) -> None:
         for name in ("q_min", "q_max", "qd_max", "qdd_max"):
@@ -123,6 +139,12 @@ class LiveLimits:
         self.q_min_l, self.q_max_l = self.q_min.tolist(), self.q_max.tolist()
         self.brake_l = (0.5 * self.accel_share * a).tolist()  # rad/s^2: stopping before a bound
         self.accel_room_l = (self.accel_share * a).tolist()   # rad/s^2: the rate limit
+        # rad/s^3: a joint-position stream's jerk limit, the acceleration limit reached in
+        # jerk_time_s, and in at most a sixth of the stop ramp: a stop from any state within
+        # the limits (speed <= joint_cap) then takes at most v/a + 2 a/j <= 0.64 + 0.33 of
+        # stop_time_s, and ends at rest within the ramp
+        t_j = min(self.jerk_time_s, self.stop_time_s / 6.0)
+        self.jerk_l = [x / t_j for x in self.accel_room_l]
 
 
 @dataclass
@@ -135,6 +157,7 @@ class LiveOutput:
     mode: Mode
     cmd_seq: int = 0
     fresh: bool = False  # the first cycle that used the newest command
+    q: np.ndarray | None = None  # JOINT_POSITION: this cycle's joint positions (rad)
 
 
 @dataclass
@@ -149,9 +172,19 @@ class LiveCore:
     v: np.ndarray = field(default_factory=lambda: np.zeros(0))
     _used_seq: int = -1
     _pending: LiveCommand | None = None
+    stream: JointStream = field(init=False)
+    _stream_from_q: bool = False  # JOINT_POSITION just taken: start the stream at the next q
 
     def __post_init__(self) -> None:
         self.v = np.zeros(0)
+        lim, n = self.limits, self.n
+        self.stream = JointStream(lim.joint_cap_l[:n], lim.accel_room_l[:n], lim.jerk_l[:n],
+                                  self.period)
+        lo = [x + lim.joint_margin_rad for x in lim.q_min_l[:n]]
+        hi = [x - lim.joint_margin_rad for x in lim.q_max_l[:n]]
+        #: rad: the bounds of a joint-position target (the limits less the margin)
+        self.target_lo = [min(a, b) for a, b in zip(lo, hi)]
+        self.target_hi = [max(a, b) for a, b in zip(lo, hi)]
 
     def command(self, cmd: LiveCommand) -> None:
         """The newest command (replaces any earlier one)."""
@@ -164,7 +197,8 @@ class LiveCore:
     def _switch(self, mode: Mode) -> None:
         if mode != self.mode:
             self.mode = mode
-            self.v = np.zeros(self.n if mode == Mode.JOINT else 6)
+            self.v = np.zeros(self.n if mode in (Mode.JOINT, Mode.JOINT_POSITION) else 6)
+            self._stream_from_q = mode == Mode.JOINT_POSITION
 
     # ---------------------------------------------------------------- one cycle
 
@@ -190,6 +224,8 @@ class LiveCore:
         fresh = False
         if cmd is None:
             return LiveOutput(np.zeros(self.n), LiveStatus.WAITING_FOR_COMMAND, 0.0, Mode.NONE)
+        if self.mode == Mode.JOINT_POSITION:
+            return self._step_position(now_ns, q, rate)
         if self.mode == Mode.JOINT and jmap is None:
             jmap = np.eye(self.n)
         if self._pending is not None:
@@ -210,6 +246,34 @@ class LiveCore:
             status = why
         self.v = self._accelerate(self.v, scale * u, jmap)
         return LiveOutput(self.v, status, scale, self.mode, cmd.seq, fresh)
+
+    def _step_position(self, now_ns: int, q: np.ndarray, rate: float) -> LiveOutput:
+        """One cycle of a joint-position target (see the module docstring); ``q``: the commanded
+        model joints (rad), where a new stream starts at rest."""
+        lim, stream, cmd = self.limits, self.stream, self.cmd
+        assert cmd is not None
+        if self._stream_from_q:
+            stream.reset(q.tolist())
+            self._stream_from_q = False
+        status, fresh = LiveStatus.NO_WARNING, False
+        if self._pending is not None:
+            stream.brake()   # a new mode waits for rest
+        elif now_ns - cmd.received_ns > lim.timeout_s * 1e9:
+            stream.brake()
+            status = LiveStatus.COMMAND_TIMEOUT
+        elif rate < 1.0:
+            stream.brake()
+            status = LiveStatus.STOPPING
+        else:
+            lo, hi = self.target_lo, self.target_hi
+            target = [min(h, max(l, float(x))) for x, l, h in zip(cmd.values[:self.n], lo, hi)]
+            if target != [float(x) for x in cmd.values[:self.n]]:
+                status = LiveStatus.JOINT_BOUND
+            stream.follow(target)
+            fresh = cmd.seq != self._used_seq
+            self._used_seq = cmd.seq
+        self.v = np.array(stream.velocity)
+        return LiveOutput(self.v, status, 1.0, self.mode, cmd.seq, fresh, np.array(stream.position))
 
     # The per-cycle work below is in plain floats: numpy's per-call overhead on 3- and
     # 6-vectors cost ~0.2 ms a cycle in the loop (numpy path, a loaded host).

@@ -13,7 +13,8 @@ received, a sequence number): the loop never parses client data.
 (:mod:`rakcd.core.motion.live`) for this cycle's velocity and integrates it into X_d / dX_d, then steps the
 adaptive controller (eq 34) as a job run does. A twist or a pose target moves the desired tool
 pose (p_d += v T, R_d = exp(w T) R_d); a joint jog moves desired joints q_d and X_d = f(q_d),
-dX_d = J(q_d) qd_d. The rotation rows' feedforward is dphi_d = J_l(phi_d)^-1 omega_d, which the
+dX_d = J(q_d) qd_d; a joint-position target sets q_d to the live core's trajectory toward it
+(its positions, not their integral) and X_d, dX_d alike. The rotation rows' feedforward is dphi_d = J_l(phi_d)^-1 omega_d, which the
 rotation-vector task turns back into omega_d (:mod:`rakcd.core.tasks.rotation_vector`).
 """
 
@@ -39,6 +40,9 @@ LOOKAHEAD_RAD = 0.02
 
 
 
+
+#: the modes that move desired joints q_d (X_d = f(q_d))
+JOINT_MODES = (Mode.JOINT, Mode.JOINT_POSITION)
 
 #: 1/s: how fast the joints a tool pose leaves free follow a joint jog (null space, eq 7)
 JOG_PULL_GAIN = 10.0
@@ -156,7 +160,7 @@ class LiveRun(SteppedRun):
         if core.mode != self._mode and core.mode != Mode.NONE:  # a new mode starts at rest
             self._mode = core.mode
             self.q_d = self.q.copy()
-        joint = core.mode == Mode.JOINT
+        joint = core.mode in JOINT_MODES
         jmap = None if joint else (ctl.g_hat if ctl.i > 0 else None)
         pose_err = None
         if self.target is not None and core.cmd is not None and core.cmd.mode == Mode.POSE:
@@ -170,8 +174,8 @@ class LiveRun(SteppedRun):
         if out.fresh and core.cmd is not None:
             self._rx_pending = core.cmd.received_ns
         v = out.v
-        if out.mode == Mode.JOINT:
-            self.q_d = self.q_d + v * T
+        if out.mode in JOINT_MODES:
+            self.q_d = out.q if out.q is not None else self.q_d + v * T
             kin = self.robot.kinematics(self.q_d)
             x = self.posture.value(kin)
             # dX_d = J(q_d) qd_d; the controller's J-hat (at most T_J old) stands in for
@@ -190,7 +194,7 @@ class LiveRun(SteppedRun):
         else:
             vel = np.zeros(6)
         if self.pull is not None:
-            self.pull.q_d = self.q_d if out.mode == Mode.JOINT else None
+            self.pull.q_d = self.q_d if out.mode in JOINT_MODES else None
         phi = rotation_vector(self.R_d)
         self.xd[:3], self.xd[3:6] = self.p_d, phi
         self.xd_dot[:3] = vel[:3]
@@ -200,7 +204,7 @@ class LiveRun(SteppedRun):
     def _look_ahead(self, jmap: np.ndarray | None, pose_err: np.ndarray | None) -> None:
         """Manipulability now and a little along the commanded joint direction."""
         core = self.core
-        if core.cmd is None:
+        if core.cmd is None or core.mode == Mode.JOINT_POSITION:  # joint rules only
             self._w = self._w_ahead = math.nan
             return
         u = core.target(core.cmd, pose_err, self.R_d) if core.mode == core.cmd.mode else None

@@ -3,7 +3,8 @@
 ``live_start`` builds a :class:`~rakcd.ipc.messages.LivePlan` (the arm's default live posture,
 or a stored job's tasks, criterion and controller) and hands it to the loop
 (:class:`~rakcd.ipc.messages.LiveStart`); ``live_cmd`` checks a client's live target (units at
-the edge: deg/s, mm/s, mm, deg), converts it to SI and sends the loop a
+the edge: deg/s, mm/s, mm, deg; a joint-position target within the session's joint bounds less
+its margin, else refused naming the joint), converts it to SI and sends the loop a
 :class:`~rakcd.ipc.messages.LiveCmd` of plain numbers without waiting for it: the answer carries
 the live status the loop published in its last cycle. The loop never sees client JSON.
 """
@@ -74,6 +75,7 @@ class LiveCommands:
         self._cfg, self._robot, self._store = cfg, robot, store
         self._view, self._link, self._runs = view, link, runs
         self._seq = itertools.count(1)   # the live commands' sequence numbers (``seq``)
+        self._session: tuple[int, LiveLimits] | None = None   # (run serial, its limits)
 
     def cmd_live_start(self, args: dict[str, Any]) -> dict[str, Any]:
         """Start live mode from the arm's joints: a run of kind ``live`` (telemetry recorded)."""
@@ -114,6 +116,7 @@ class LiveCommands:
         except RequestError as exc:
             self._runs.discard(run, exc.message)
             raise
+        self._session = (run.serial, limits)
         log.info("live mode started (run %s)", run.run_id)
         return dict(res or {}, live_timeout_s=limits.timeout_s,
                     joints=n, rows=list(plan.row_names))
@@ -158,7 +161,8 @@ class LiveCommands:
 
     def cmd_live_cmd(self, args: dict[str, Any]) -> dict[str, Any]:
         """One live target (joints_deg_s | linear_mm_s + angular_deg_s | position_mm +
-        rotvec_deg), sent to the loop at once; answers the live status of the last cycle."""
+        rotvec_deg | joints_deg), sent to the loop at once; answers the live status of the last
+        cycle."""
         rx = time.monotonic_ns()
         f = self._link.snapshot()
         serial = int(f[F["run_serial"]]) if f is not None else 0
@@ -167,15 +171,15 @@ class LiveCommands:
         if f is None or r is None or r.kind != "live" or loop_state != State.MOVING:
             raise RequestError(ErrorCode.BAD_STATE, f"no live session: state is "
                                f"{loop_state.name}; send live_start first")
-        mode, values = self._live_values(args)
+        mode, values = self._live_values(args, serial)
         frame = args.get("frame", "base")
         if frame not in ("base", "tool"):
             raise RequestError(ErrorCode.BAD_REQUEST, f"live_cmd 'frame' must be base or tool, got "
                                f"{fmt_num(frame)}")
         if frame == "tool" and mode != Mode.TWIST:
             raise RequestError(ErrorCode.BAD_REQUEST, "live_cmd 'frame': tool is for a twist "
-                               "(linear_mm_s / angular_deg_s); joint velocities and pose targets "
-                               "take no frame")
+                               "(linear_mm_s / angular_deg_s); joint velocities, pose targets and "
+                               "joint-position targets take no frame")
         seq = next(self._seq)
         try:
             self._link.send(LiveCmd(serial=serial, mode=int(mode), values=values, rx_ns=rx,
@@ -184,8 +188,10 @@ class LiveCommands:
             raise RequestError(ErrorCode.INTERNAL, "the control loop is not running") from None
         return {"seq": seq, **live_view(f)}
 
-    def _live_values(self, args: dict[str, Any]) -> tuple[Mode, tuple[float, ...]]:
+    def _live_values(self, args: dict[str, Any], serial: int) -> tuple[Mode, tuple[float, ...]]:
         what = "live_cmd"   # one mode at most: the request's schema holds it (rakcd.daemon.requests)
+        if "joints_deg" in args:
+            return Mode.JOINT_POSITION, self._joint_target(args, serial)
         if "joints_deg_s" in args:
             n = int(self._robot.n)
             v = R.request_numbers(args, "joints_deg_s", n, -MAX_JOINT_RATE_DEG_S,
@@ -205,4 +211,26 @@ class LiveCommands:
             return Mode.POSE, tuple([x / 1000.0 for x in p] + [math.radians(x) for x in rv])
         raise RequestError(ErrorCode.BAD_REQUEST, "live_cmd needs one of 'joints_deg_s' (joint "
                            "velocities), 'linear_mm_s' / 'angular_deg_s' (a tool twist in the "
-                           "base frame) or 'position_mm' + 'rotvec_deg' (a pose target)")
+                           "base frame), 'position_mm' + 'rotvec_deg' (a pose target) or "
+                           "'joints_deg' (a joint-position target)")
+
+    def _joint_target(self, args: dict[str, Any], serial: int) -> tuple[float, ...]:
+        """A joint-position target (rad) within the session's joint bounds less live mode's
+        margin; REJECTED naming the joint and its range (deg) otherwise."""
+        n = int(self._robot.n)
+        q = R.request_numbers(args, "joints_deg", n, -MAX_JOINT_DEG, MAX_JOINT_DEG, "deg",
+                              "live_cmd")
+        if self._session is not None and self._session[0] == serial:
+            lim = self._session[1]
+        else:
+            lim = self._live_limits(self._robot, n)
+        margin = math.degrees(lim.joint_margin_rad)
+        for j, x in enumerate(q):
+            lo, hi = math.degrees(lim.q_min[j]), math.degrees(lim.q_max[j])
+            if not lo + margin <= x <= hi - margin:
+                raise RequestError(ErrorCode.REJECTED, f"rejected: live_cmd 'joints_deg'[{j}] = "
+                                   f"{x:g} deg: joint {j + 1} may be targeted within "
+                                   f"[{lo + margin:.1f}, {hi - margin:.1f}] deg (its limits "
+                                   f"[{lo:.1f}, {hi:.1f}] deg less live mode's {margin:g} deg "
+                                   f"margin)")
+        return tuple(math.radians(x) for x in q)
