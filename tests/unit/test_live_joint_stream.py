@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rakcd.core.motion.live import LiveCommand, LiveCore, LiveLimits, LiveStatus, Mode
+from rakcd.core.robots import Puma562
 
 T = 0.002
 T_NS = 2_000_000
@@ -62,8 +63,9 @@ class Trace:
         assert np.all(np.abs(v) <= lim.joint_cap + EPS), np.abs(v).max(axis=0)
         assert np.all(np.abs(a) <= np.array(lim.accel_room_l) + EPS), np.abs(a).max(axis=0)
         # between cycles: the mean acceleration and jerk of each period
-        dv = np.abs(np.diff(np.vstack([np.zeros(N), v]), axis=0)) / T
-        da = np.abs(np.diff(np.vstack([np.zeros(N), a]), axis=0)) / T
+        z = np.zeros(v.shape[1])
+        dv = np.abs(np.diff(np.vstack([z, v]), axis=0)) / T
+        da = np.abs(np.diff(np.vstack([z, a]), axis=0)) / T
         assert np.all(dv <= np.array(lim.accel_room_l) + EPS), dv.max(axis=0)
         assert np.all(da <= np.array(lim.jerk_l) + 1e-6), da.max(axis=0)
 
@@ -109,27 +111,34 @@ def test_a_target_moved_mid_motion_keeps_velocity_and_acceleration_continuous() 
     assert float(np.array(tr.qs)[:, 0].max()) < 1.5   # the old target is not reached first
 
 
-def test_a_streamed_sine_is_followed_within_the_limits_and_ends_on_the_last_target() -> None:
-    """A 100 Hz stream (every 5th cycle) of a slow sine on two joints, then silence."""
-    lim = limits(timeout_s=0.2)
-    tr = Trace(LiveCore(lim, T, N), np.zeros(N))
-    amp, period = math.radians(20.0), 3.0
-    last = None
-    for k in range(int(3.25 / 0.01) + 1):
-        t = k * 0.01
-        last = (amp * math.sin(2 * math.pi * t / period), 0.0, -amp * math.sin(2 * math.pi * t / period))
-        tr.send(last, k + 1)
+def test_a_streamed_sine_on_the_pumas_limits_is_followed_and_ends_on_the_last_target() -> None:
+    """A 100 Hz stream (every 5th cycle) of a 2 s sine of 12 and 15 deg on the PUMA's joints 1
+    and 4 for 2.5 s (ending on its peak), then silence; the lag and the acceleration's
+    reversals printed (docs/decisions/0018)."""
+    robot = Puma562()
+    lim = LiveLimits(q_min=robot.q_min, q_max=robot.q_max, qd_max=robot.qd_max,
+                     qdd_max=robot.qdd_max, timeout_s=0.2)
+    q0 = np.radians([-45.0, -20.0, -5.0, 0.0, 50.0, 0.0])
+    amp = np.radians([12.0, 0.0, 0.0, -15.0, 0.0, 0.0])
+    tr = Trace(LiveCore(lim, T, 6), q0)
+    sine = [q0 + amp * math.sin(2 * math.pi * k * T / 2.0) for k in range(1251)]
+    for k in range(0, 1251, 5):
+        tr.send(tuple(sine[k]), k + 1)
         tr.run(5)
-    tr.run(600)                               # no new target: rest on the last one
+    tr.run(500)                               # no new target: rest on the last one
     tr.assert_within_limits(lim)
     q = np.array(tr.qs)
-    # behind the moving target (0.73 rad/s at most) by about its braking distance at 5 rad/s^2,
-    # never past the sine's peak
-    assert np.abs(q[:, 0]).max() <= amp + 1e-12
-    lag = max(abs(q[k, 0] - amp * math.sin(2 * math.pi * k * T / period)) for k in range(1500))
-    assert lag < math.radians(8.0), math.degrees(lag)
-    assert tr.qs[-1].tolist() == list(last)
-    assert not np.any(q[:, 1])
+    lag = np.degrees(np.abs(q[:1251] - np.array(sine)).max(axis=0))
+    acc = np.array(tr.accs)[:1251, 0]
+    flips = int(np.sum(acc[1:] * acc[:-1] < 0))
+    print(f"[joint stream] PUMA, 2 s sine of 12 / 15 deg on joints 1 / 4 at 100 Hz: lag up to "
+          f"{lag[0]:.1f} / {lag[3]:.1f} deg; joint 1's acceleration reversed {flips} times in "
+          f"2.5 s")
+    assert lag[0] < 6.0 and lag[3] < 8.0, lag     # about the braking distance at 38 / 47 deg/s
+    # never past the sine's peaks, and on the last target (the peak) at rest
+    assert np.all(np.abs(q - q0) <= np.abs(amp) + 1e-12)
+    assert tr.qs[-1].tolist() == sine[1250].tolist()
+    assert not np.any(q[:, [1, 2, 4, 5]] - q0[[1, 2, 4, 5]])
     assert tr.sts[-1] == LiveStatus.COMMAND_TIMEOUT
 
 

@@ -124,3 +124,23 @@ def test_a_joint_jog_on_a_7_joint_arm_moves_that_joint_not_the_others() -> None:
     dq = np.degrees(run.q - theta0)
     assert 12.0 < dq[2] < 16.0, dq  # 1 s at 15 deg/s, the free joints' pull lags 0.1 s
     assert np.all(np.abs(np.delete(dq, 2)) < 1.0), dq
+
+
+def test_a_joint_position_target_on_a_7_joint_arm_is_reached_by_the_arms_joints() -> None:
+    """q_d is the live core's jerk-limited trajectory itself (its positions, not integrated);
+    the controller tracks its tool pose and the null-space pull its free joint."""
+    theta0 = np.radians([0, 30, 0, -60, 0, 90, 0])
+    run, clock = make_run("iiwa14", theta0)
+    target = theta0 + np.radians([10.0, 0.0, 0.0, -15.0, 0.0, 0.0, 5.0])
+    run.command(int(Mode.JOINT_POSITION), tuple(target), clock.ns, 1)
+    qd_path = []
+    for _ in range(1000):   # 2 s, the command refreshed (no timeout)
+        run.core.cmd.received_ns = clock.ns
+        run.step(None, 1.0)
+        qd_path.append(run.q_d.copy())
+        clock.ns += int(T * 1e9)
+    assert run.status == LiveStatus.NO_WARNING and run.core.mode == Mode.JOINT_POSITION
+    assert run.q_d.tolist() == target.tolist()
+    assert np.degrees(np.abs(run.q - target)).max() < 0.01
+    step = np.abs(np.diff(np.array(qd_path), axis=0)) / T
+    assert np.all(step <= run.core.limits.joint_cap + 1e-9)
