@@ -21,8 +21,9 @@ A program drives the arm like this::
         c.stop(); c.wait_idle()
 
 `live()` takes one of: ``joints_deg_s=[...]`` (joint velocities), ``linear_mm_s=[...]`` and/or
-``angular_deg_s=[...]`` (a tool twist in the base frame) or ``position_mm=[...]`` +
-``rotvec_deg=[...]`` (a pose target). If no new command arrives within the daemon's
+``angular_deg_s=[...]`` (a tool twist in the base frame), ``position_mm=[...]`` +
+``rotvec_deg=[...]`` (a pose target) or ``joints_deg=[...]`` (a joint-position target, followed
+jerk-limited). If no new command arrives within the daemon's
 ``live_timeout_s`` the arm decelerates to rest (status ``COMMAND_TIMEOUT``); keep sending at a
 steady rate (up to the loop's, 500 Hz) to keep it moving. ``live(..., wait=False)`` does not wait
 for the answer (answers are read as they come; the last one is in :attr:`Client.last_live`).

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from support.daemonruns import telemetry
 from support.recordchecks import accel_over_limit, read_record, sequence_faults
 from rakcd.client import Client, RequestRefused
 from rakcd.testing.testbed import Testbed
@@ -39,15 +40,6 @@ def _target(t: float) -> list[float]:
     q[0] += AMP_DEG[0] * s
     q[3] += AMP_DEG[1] * s
     return q
-
-
-def _telemetry(tb: Testbed, run_id: str) -> tuple[list[str], list[list]]:
-    rows: list[list] = []
-    while True:
-        r = tb.call("telemetry", run_id=run_id, offset=len(rows), limit=20000)
-        cols, rows = r["columns"], rows + r["rows"]
-        if len(rows) >= r["total"] or not r["rows"]:
-            return cols, rows
 
 
 @pytest.mark.smoke("live mode: a joint-position stream through the daemon")
@@ -89,7 +81,7 @@ def test_a_streamed_joint_sine_stays_within_the_servos_limits_and_ends_on_the_la
             q_end = st["joints_deg"]
             c.stop()
             assert c.wait_idle()["cause"] == "STOPPED"
-        cols, rows = _telemetry(tb, run_id)
+        cols, rows = telemetry(tb, run_id)
         tb.kill_sim()
     err = [abs(a - b) for a, b in zip(q_end, last)]
     ci = {name: i for i, name in enumerate(cols)}
