@@ -13,7 +13,6 @@ of lines), ``  # text`` lines are prose. Write only what a real run prints.
 from __future__ import annotations
 
 import argparse
-import importlib.metadata
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -47,12 +46,23 @@ Run 'rakc COMMAND --help' for a command's options and an example. Manual: docs/C
 
 
 
+class _Version(argparse.Action):
+    """``--version``: the installed package's version, read only when asked (importlib.metadata
+    scans every installed distribution: tens of ms on each start of rakc otherwise)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
+        import importlib.metadata
+
+        try:
+            version = importlib.metadata.version("rakcd")
+        except importlib.metadata.PackageNotFoundError:
+            version = "unknown"
+        parser.exit(message=f"rakc {version}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The whole `rakc` argument parser (also used to generate docs and completions)."""
-    try:
-        version = importlib.metadata.version("rakcd")
-    except importlib.metadata.PackageNotFoundError:
-        version = "unknown"
     common = argparse.ArgumentParser(add_help=False)
     g = common.add_argument_group("daemon selection")
     g.add_argument("--socket", metavar="PATH", default=argparse.SUPPRESS,
@@ -73,7 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _Parser(prog="rakc", description=_DESCRIPTION, epilog=_EXIT_CODES,
                 formatter_class=argparse.RawDescriptionHelpFormatter, parents=[common])
-    p.add_argument("--version", action="version", version=f"rakc {version}")
+    p.add_argument("--version", action=_Version, nargs=0, help="show the program's version number and exit")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
 

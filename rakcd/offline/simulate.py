@@ -171,6 +171,23 @@ def continuous_angles(job: Job, tel: dict[str, np.ndarray]) -> None:
     tel["x"] = rows.actual(tel["x"], tel["xd"])
 
 
+def _percentile(sorted_values: np.ndarray, q: float) -> float:
+    """The q-th percentile of ascending values, linear between the order statistics (numpy's
+    default; ``np.percentile`` and ``np.median`` import numpy.ma, 10 ms of rakc sim's start)."""
+    s = sorted_values
+    x = (len(s) - 1) * q / 100.0
+    i = int(math.floor(x))
+    j = min(i + 1, len(s) - 1)
+    return float(s[i] + (s[j] - s[i]) * (x - i))
+
+
+def _timing(us: np.ndarray) -> dict[str, float]:
+    """Median, p99, p99.9 and max of per-cycle times (us)."""
+    s = np.sort(np.asarray(us, dtype=float))
+    return {"median": _percentile(s, 50), "p99": _percentile(s, 99), "p999": _percentile(s, 99.9),
+            "max": float(s[-1])}
+
+
 def summarize(job: Job, tel: dict[str, np.ndarray], run: JobRun, wall: float, diverged_at: float | None) -> dict:
     """The figures ``rakc sim`` prints and writes with --json (user units: mm, deg)."""
     scale, uunits = _user_scale(job.row_units)
@@ -200,7 +217,7 @@ def summarize(job: Job, tel: dict[str, np.ndarray], run: JobRun, wall: float, di
     enorm = np.linalg.norm(tel["err_cmd"], axis=1)
     bound = {"cycles_with_guarantee_pct": float(100 * fin.mean()) if cycles else 0.0,
              "within_bound_pct": float(100 * np.mean(enorm[fin] <= b[fin])) if fin.any() else None,
-             "median_bound": float(np.percentile(b[fin], 50)) if fin.any() else None}
+             "median_bound": _percentile(np.sort(b[fin]), 50) if fin.any() else None}
     return {
         "job": job.name,
         "robot": job.robot_name,
@@ -220,8 +237,7 @@ def summarize(job: Job, tel: dict[str, np.ndarray], run: JobRun, wall: float, di
         "diverged_at_s": t_div,
         "diverged_reason": reason,
         "cycles": cycles,
-        "compute_us": {"median": float(np.percentile(cu, 50)), "p99": float(np.percentile(cu, 99)),
-                       "p999": float(np.percentile(cu, 99.9)), "max": float(np.max(cu))} if cycles else {},
+        "compute_us": _timing(cu) if cycles else {},
         "wall_s": wall,
         "real_time_factor": sim_time / wall if wall > 0 else math.inf,
         "initial_posture": [{"name": n, "unit": u, "value": float(v)} for n, u, v in zip(job.row_names, uunits, x0)],
