@@ -1,11 +1,13 @@
 """Desired posture trajectories X_d(t) and their derivatives (eqs 40-42, 45-47, sampled CSV,
-rotations along the geodesic of SO(3)).
+rotations along the geodesic of SO(3), tool paths through waypoints).
 
 Every trajectory is pure: ``value(t) -> (X_d, dX_d/dt)`` for the rows it drives, in SI units,
 given the computed initial posture X(0). Desired values are relative to X(0) unless a
 segment is marked absolute. A :class:`Rotation` turns the orientation rows (a rotation vector)
 about a fixed axis of the base or of the tool; a :class:`Cycloidal` of the position rows may be
-given in the tool's frame. A cycloidal move of the rotation-vector rows interpolates their
+given in the tool's frame. A :class:`WaypointPath` moves the tool through absolute poses along
+blended straight legs (:mod:`rakcd.core.motion.blends`) on a time law found ahead
+(:mod:`rakcd.core.motion.timelaw`). A cycloidal move of the rotation-vector rows interpolates their
 components independently, off the geodesic in general: :meth:`Trajectory.bind` measures by how
 much and records a warning above :data:`GEODESIC_WARN_RAD`.
 """
@@ -19,7 +21,9 @@ import numpy as np
 
 from rakcd.errors import RakcdError
 from rakcd.core.lie import rot, rotation_vector, rotvec_rate_times, rotvec_to_matrix
+from rakcd.core.motion.blends import BlendedPath
 from rakcd.core.motion.spline import ClampedCubicSpline
+from rakcd.core.motion.timelaw import TimeLaw
 
 TWO_PI = 2.0 * math.pi
 #: a cycloidal move of the rotation-vector rows that leaves the geodesic by more warns (rad)
@@ -161,6 +165,87 @@ class Rotation:
         return rotvec_to_matrix(phi0) @ a if self.frame == "tool" else a
 
 
+@dataclass
+class WaypointPath:
+    """The tool through absolute poses: ``paths[j]`` timed by ``laws[j]``, one after the other
+    from ``t0`` (s), each from rest to rest (a path stops where the next one starts), on the
+    position rows ``rows[:3]`` and, when ``rows`` has 6, the rotation-vector rows ``rows[3:]``:
+
+        p(t) = p(s(t)),  dp/dt = p'(s) s',   phi(t) = log R(s(t)),  dphi/dt = L(phi) W(s) s'
+
+    (L the rate matrix of the rotation vector, :func:`rakcd.core.lie.rotvec_rate_times`). Before
+    ``t0`` it holds the first pose, after its end the last; phi is kept on the branch continuous
+    with the start's, followed through the grid points of the time laws.
+    """
+
+    rows: list[int]
+    paths: list[BlendedPath]
+    laws: list[TimeLaw]
+    t0: float = 0.0
+
+    def __post_init__(self) -> None:
+        starts = np.cumsum([0.0] + [law.duration for law in self.laws])
+        self._starts = self.t0 + starts
+        self._branches: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+
+    def end_time(self) -> float:
+        return float(self._starts[-1])
+
+    @property
+    def oriented(self) -> bool:
+        """Whether it drives the orientation rows too."""
+        return len(self.rows) == 6
+
+    def _at(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(p, dp/dt, R, w) at times ``ts`` (s): position (m), velocity (m/s), orientation and
+        angular velocity (rad/s, base frame)."""
+        j = np.clip(np.searchsorted(self._starts, ts, side="right") - 1, 0, len(self.paths) - 1)
+        k = len(ts)
+        p, dp, R, w = np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3, 3)), np.empty((k, 3))
+        for n, (path, law) in enumerate(zip(self.paths, self.laws)):
+            on = j == n
+            if not on.any():
+                continue
+            s, sd, _ = law.at(ts[on] - self._starts[n])
+            at = path.at(s)
+            p[on], dp[on], R[on], w[on] = at.p, at.dp * sd[:, None], at.R, at.w * sd[:, None]
+        return p, dp, R, w
+
+    def _branch_table(self, phi0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Times (s) and rotation vectors on the branch continuous with ``phi0`` along the path,
+        at the time laws' grid points (a pure function of ``phi0``, kept)."""
+        key = np.asarray(phi0, dtype=float).tobytes()
+        if key not in self._branches:
+            times = np.concatenate([start + law.times for start, law in zip(self._starts, self.laws)])
+            _, _, R, _ = self._at(times)
+            phis = np.empty((len(times), 3))
+            ref = np.asarray(phi0, dtype=float)
+            for i in range(len(times)):
+                ref = phis[i] = nearest_branch(rotation_vector(R[i]), ref)
+            self._branches[key] = (times, phis)
+        return self._branches[key]
+
+    def end_rows(self, phi0: np.ndarray) -> np.ndarray:
+        """The rows' values (SI) at the end: the last position, and its rotation vector on the
+        branch followed from ``phi0`` (the orientation rows' value at the start)."""
+        p = self.paths[-1].positions[-1]
+        if not self.oriented:
+            return p.copy()
+        return np.concatenate([p, self._branch_table(phi0)[1][-1]])
+
+    def rows_at(self, phi0: np.ndarray, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """X_d and dX_d/dt of the rows (SI, (len(ts), len(rows))) at times ``ts`` (s)."""
+        ts = np.clip(np.asarray(ts, dtype=float), self.t0, self.end_time())
+        p, dp, R, w = self._at(ts)
+        if not self.oriented:
+            return p, dp
+        times, phis = self._branch_table(phi0)
+        ref = phis[np.clip(np.searchsorted(times, ts, side="right") - 1, 0, len(times) - 1)]
+        phi = np.array([nearest_branch(rotation_vector(R[i]), ref[i]) for i in range(len(ts))])
+        dphi = np.array([rotvec_rate_times(phi[i], w[i]) for i in range(len(ts))])
+        return np.concatenate([p, phi], axis=1), np.concatenate([dp, dphi], axis=1)
+
+
 def nearest_branch(phi: np.ndarray, ref: np.ndarray) -> np.ndarray:
     """The rotation vector of the same rotation as ``phi`` nearest to ``ref``: (theta + 2 pi n) u."""
     theta = float(np.linalg.norm(phi))
@@ -201,7 +286,7 @@ def geodesic_deviation(phi0: np.ndarray, phi1: np.ndarray, samples: int = 65) ->
     return worst
 
 
-Segment = Cycloidal | SpiralCircle | Sampled | Rotation
+Segment = Cycloidal | SpiralCircle | Sampled | Rotation | WaypointPath
 
 
 class Trajectory:
@@ -244,6 +329,8 @@ class Trajectory:
             elif isinstance(seg, Sampled):
                 last = seg.values[-1]
                 current[seg.rows] = last if seg.absolute else self.x0[seg.rows] + last
+            elif isinstance(seg, WaypointPath):
+                current[seg.rows] = seg.end_rows(current[seg.rows[3:]])
         self.segments = sorted(self.segments, key=lambda s: getattr(s, "t0", 0.0))
 
     @staticmethod
@@ -317,6 +404,8 @@ class Trajectory:
                 xd[:, seg.rows] = base + value
                 inside = (ts > seg.times[0]) & (ts < seg.times[-1])
                 xdd[:, seg.rows] = np.where(inside[:, None], slope, 0.0)
+            elif isinstance(seg, WaypointPath):
+                xd[:, seg.rows], xdd[:, seg.rows] = seg.rows_at(start[seg.rows[3:]], ts)
         return xd, xdd
 
     @staticmethod
