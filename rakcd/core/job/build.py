@@ -17,10 +17,13 @@ from rakcd.core.controller.params import ControllerParams
 from rakcd.core.posture import Posture
 from rakcd.core.robots import Robot
 from rakcd.core.tasks import TaskError
+from rakcd.core.lie import rot, rotvec_to_matrix
+from rakcd.core.motion.blends import BlendedPath
+from rakcd.core.motion.timelaw import Limits as PathLimits, TimeLawError, time_optimal
 from rakcd.core.motion.trajectory import Sampled, TrajectoryError
 from rakcd.core.job import schema as s
 from rakcd.core.job.errors import Refusal
-from rakcd.core.job.specs import (CriterionSpec, CycloidalSpec, ElbowHeightSpec, JointSpec, OrientationSpec, PositionSpec, RotateSpec, SamplesSpec, SegmentSpec, SpiralCircleSpec, TaskSpec)
+from rakcd.core.job.specs import (CriterionSpec, CycloidalSpec, ElbowHeightSpec, JointSpec, OrientationSpec, PositionSpec, RotateSpec, SamplesSpec, SegmentSpec, SpiralCircleSpec, TaskSpec, WaypointsSpec)
 
 #: a CSV of samples (text, its name for errors, the number of value columns) -> (times, values)
 SamplesReader = Callable[[str, str, int], tuple[np.ndarray, np.ndarray]]
@@ -141,6 +144,84 @@ def _rotate(seg: s.Rotate, names: list[str], path: str) -> RotateSpec:
                       duration=seg.duration_s, frame=seg.frame, t0=seg.start_s)
 
 
+def _waypoint_rotations(seg: s.Waypoints, path: str) -> np.ndarray | None:
+    """Each waypoint's orientation (rotation matrices), the one before where a waypoint gives
+    none; None when no waypoint gives one."""
+    given = [p.rotvec_deg is not None or p.axis is not None for p in seg.points]
+    if not any(given):
+        return None
+    if not given[0]:
+        k = given.index(True)
+        raise Refusal(f"{path}.points[0]", f"needs an orientation (rotvec_deg, or axis and deg): points[{k}] gives "
+                      "one, and the path's orientation starts from the first waypoint's")
+    out = []
+    for p in seg.points:
+        if p.rotvec_deg is not None:
+            out.append(rotvec_to_matrix(np.radians(p.rotvec_deg)))
+        elif p.axis is not None:
+            a = np.asarray(p.axis, dtype=float)
+            out.append(rot(math.radians(p.deg), a / np.linalg.norm(a)))
+        else:
+            out.append(out[-1])
+    return np.array(out)
+
+
+def _waypoint_pieces(seg: s.Waypoints, P: np.ndarray, R: np.ndarray, path: str) -> list[BlendedPath]:
+    """The waypoints as blended paths, split where the path stops (an inner blend of 0): each
+    blend at most half of either leg, and only between legs that move the tool's position."""
+    radii = [(p.blend_mm if p.blend_mm is not None else seg.blend_mm) / 1000.0 for p in seg.points]
+    dist = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    for k in range(1, len(P)):
+        if dist[k - 1] <= 1e-9 and np.allclose(R[k], R[k - 1], atol=1e-12):
+            raise Refusal(f"{path}.points[{k}]", f"is the same pose as points[{k - 1}]")
+    pieces, first = [], 0
+    for k in range(1, len(P)):
+        r = radii[k] if k < len(P) - 1 else 0.0
+        if r > 0.0:
+            field = f"{path}.points[{k}].blend_mm" if seg.points[k].blend_mm is not None else f"{path}.blend_mm"
+            for leg, other in ((k - 1, k - 1), (k, k + 1)):
+                if dist[leg] <= 1e-9:
+                    raise Refusal(field, f"a blend needs the legs on both sides to move the tool: the leg from "
+                                  f"points[{leg}] to points[{leg + 1}] only turns it (blend 0 there: it stops)")
+                if r > 0.5 * dist[leg] * (1.0 + 1e-9):
+                    raise Refusal(field, f"{r * 1e3:g} mm at points[{k}] is more than half the leg to "
+                                  f"points[{other}] ({dist[leg] * 1e3:g} mm): at most {dist[leg] * 500:g} mm")
+            continue
+        pieces.append(BlendedPath(P[first:k + 1], R[first:k + 1], np.array(radii[first + 1:k])))
+        first = k
+    return pieces
+
+
+def _waypoints(seg: s.Waypoints, names: list[str], units: list[str], path: str) -> WaypointsSpec:
+    R = _waypoint_rotations(seg, path)
+    position = tuple(names.index(n) for n in ("x", "y", "z") if n in names)
+    if seg.rows is not None:
+        rows = rows_of(seg.rows, names, f"{path}.rows")
+        if len(rows) not in (3, 6) or any(units[r] != "m" for r in rows[:3]) or any(units[r] != "rad" for r in rows[3:]):
+            raise Refusal(f"{path}.rows", "a waypoints segment drives the position rows x, y, z, and then the "
+                          "orientation rows rx, ry, rz")
+    else:
+        if len(position) != 3:
+            raise Refusal(path, "a waypoints segment needs a position task (rows x, y, z)")
+        rows = position + (() if R is None else _rotation_rows(names, path, "a waypoint's orientation"))
+    if R is None and len(rows) == 6:
+        raise Refusal(f"{path}.points[0]", "needs an orientation (rotvec_deg, or axis and deg): the segment drives "
+                      "the orientation rows")
+    if R is not None and len(rows) == 3:
+        raise Refusal(f"{path}.rows", "the waypoints give orientations: add the orientation rows rx, ry, rz")
+    P = np.array([p.position_mm for p in seg.points]) / 1000.0
+    R = R if R is not None else np.tile(np.eye(3), (len(P), 1, 1))
+    limits = PathLimits(speed=seg.speed_mm_s / 1000.0, accel=seg.accel_mm_s2 / 1000.0,
+                        angular_speed=math.radians(seg.angular_speed_deg_s),
+                        angular_accel=math.radians(seg.angular_accel_deg_s2))
+    pieces = _waypoint_pieces(seg, P, R, path)
+    try:
+        laws = tuple(time_optimal(piece, limits) for piece in pieces)
+    except TimeLawError as exc:
+        raise Refusal(path, str(exc)) from None
+    return WaypointsSpec(rows=rows, paths=tuple(pieces), laws=laws, t0=seg.start_s)
+
+
 def _spiral(seg: s.SpiralCircle, names: list[str], path: str) -> SpiralCircleSpec:
     prow = (rows_of(seg.position_rows, names, f"{path}.position_rows") if seg.position_rows is not None
             else tuple(names.index(n) for n in ("x", "y", "z") if n in names))
@@ -193,6 +274,8 @@ def segment_specs(segments: list, posture: Posture, files: Callable[[str], str],
             out.append(_spiral(seg, names, path))
         elif isinstance(seg, s.Rotate):
             out.append(_rotate(seg, names, path))
+        elif isinstance(seg, s.Waypoints):
+            out.append(_waypoints(seg, names, posture.row_units, path))
         else:
             out.append(_samples(seg, names, scale, path, files, base_dir, read_csv))
     return tuple(out)

@@ -29,6 +29,8 @@ MAX_SAMPLES = 200_000
 MAX_JOINT_DEG = 720.0
 #: largest |position or angle| of a trajectory sample or target (mm or deg)
 MAX_COORD = 1e5
+#: most poses of a waypoints segment
+MAX_WAYPOINTS = 1000
 #: longest job ``name:`` (characters)
 MAX_NAME_CHARS = 200
 #: longest job ``description:`` (characters)
@@ -381,8 +383,80 @@ class Samples(_Model):
         return self
 
 
-SEGMENT_KINDS = ("cycloidal", "spiral_circle", "samples", "rotate")
-SegmentItem = Annotated[_tagged(Cycloidal, SpiralCircle, Samples, Rotate),
+class Waypoint(_Model):
+    """A pose of a waypoints path: the tool's position (base frame), its orientation or none (kept
+    from the waypoint before), and the blend radius there."""
+
+    position_mm: Numbers(-MAX_COORD, MAX_COORD, "mm") = Field(..., description="the tool's position, 3 numbers (mm)")
+    rotvec_deg: Numbers(-MAX_COORD, MAX_COORD, "deg") = Field(
+        None, description="its orientation as a rotation vector (deg; the rows rx, ry, rz); or axis and deg; "
+        "neither: the orientation of the waypoint before")
+    axis: Numbers(-1e6, 1e6) = Field(None, description="its orientation as a turn about this axis (3 numbers, any "
+                                     "length but 0) from the base's axes, with deg")
+    deg: Number(-3600.0, 3600.0, "deg") = Field(None, description="the angle of that turn (deg, right-handed)")
+    blend_mm: NonNeg(MAX_COORD, "mm") = Field(
+        None, description="inner waypoints: the blend radius here (mm; default the segment's blend_mm): the "
+        "path leaves the straight legs this far from the waypoint and does not stop; 0 stops here")
+
+    @model_validator(mode="after")
+    def _pose(self) -> "Waypoint":
+        if len(self.position_mm) != 3:
+            raise fail(f"must have 3 entries, got {len(self.position_mm)}", ".position_mm")
+        if self.rotvec_deg is not None and (self.axis is not None or self.deg is not None):
+            raise fail("give one orientation: rotvec_deg, or axis and deg")
+        if (self.axis is None) != (self.deg is None):
+            raise fail("an orientation as a turn needs both axis and deg", ".axis" if self.axis is None else ".deg")
+        for key in ("rotvec_deg", "axis"):
+            if getattr(self, key) is not None and len(getattr(self, key)) != 3:
+                raise fail(f"must have 3 entries, got {len(getattr(self, key))}", f".{key}")
+        if self.axis is not None and sum(a * a for a in self.axis) < 1e-18:
+            raise fail("must not be the zero vector", ".axis")
+        return self
+
+
+def _waypoint_list(v: Any) -> Any:
+    if not isinstance(v, list) or len(v) < 2:
+        raise fail("needs at least 2 waypoints (where the path starts and where it ends)")
+    if len(v) > MAX_WAYPOINTS:
+        raise fail(f"too many waypoints ({len(v)} > {MAX_WAYPOINTS})")
+    return v
+
+
+class Waypoints(_Model):
+    """The tool through absolute poses along straight legs (the orientation along the shortest
+    rotation), blended at the inner waypoints, as fast as its speed and acceleration limits allow
+    from rest to rest (toppra: pip install 'rakcd[paths]')."""
+
+    type: Literal["waypoints"]
+    points: Annotated[list[Waypoint], Field(min_length=2, max_length=MAX_WAYPOINTS),
+                      BeforeValidator(_waypoint_list)] = Field(
+        ..., description="the poses, from where the path starts to where it ends: position_mm, and rotvec_deg or "
+        "axis + deg (or neither: kept), blend_mm")
+    blend_mm: NonNeg(MAX_COORD, "mm") = Field(
+        0.0, description="the blend radius at every inner waypoint that gives none (mm; 0: the path stops there); "
+        "at most half of either leg")
+    speed_mm_s: Positive(0.01, 5000.0, "mm/s") = Field(100.0, description="the tool's largest speed (mm/s)")
+    accel_mm_s2: Positive(0.01, 1e5, "mm/s^2") = Field(
+        500.0, description="the tool's largest acceleration, the blends' centripetal one included (mm/s^2)")
+    angular_speed_deg_s: Positive(0.01, 2000.0, "deg/s") = Field(
+        45.0, description="the tool's largest angular speed (deg/s)")
+    angular_accel_deg_s2: Positive(0.01, 1e5, "deg/s^2") = Field(
+        180.0, description="the tool's largest angular acceleration (deg/s^2)")
+    start_s: StartTime = Field(0.0, description="start time (s)")
+    rows: Rows = Field(None, description="the rows it drives: x, y, z, then rx, ry, rz (default: those, the "
+                       "orientation rows when a waypoint gives an orientation)")
+
+    @model_validator(mode="after")
+    def _ends_at_rest(self) -> "Waypoints":
+        for k in (0, len(self.points) - 1):
+            if self.points[k].blend_mm is not None:
+                raise fail("the first and the last waypoint have no blend: the path starts and ends there at rest",
+                           f".points[{k}].blend_mm")
+        return self
+
+
+SEGMENT_KINDS = ("cycloidal", "spiral_circle", "samples", "rotate", "waypoints")
+SegmentItem = Annotated[_tagged(Cycloidal, SpiralCircle, Samples, Rotate, Waypoints),
                         _typed(SEGMENT_KINDS, f"each segment needs a type: {', '.join(SEGMENT_KINDS)}", True,
                                f"each segment needs a type: {', '.join(SEGMENT_KINDS)}")]
 
@@ -393,7 +467,7 @@ def _segments(v: Any) -> Any:
     if isinstance(v, dict):
         return [v]
     if not isinstance(v, list):
-        raise fail("must be a list of segments (cycloidal, spiral_circle, samples, rotate)")
+        raise fail(f"must be a list of segments ({', '.join(SEGMENT_KINDS)})")
     return v
 
 

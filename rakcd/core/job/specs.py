@@ -14,7 +14,9 @@ import numpy as np
 
 from rakcd.core.criteria import CRITERIA, Criterion
 from rakcd.core.tasks import (ElbowHeightTask, JointTask, OrientationTask, PositionTask, RotationVectorTask, Task)
-from rakcd.core.motion.trajectory import Cycloidal, Rotation, Sampled, SpiralCircle
+from rakcd.core.motion.blends import BlendedPath
+from rakcd.core.motion.timelaw import TimeLaw
+from rakcd.core.motion.trajectory import Cycloidal, Rotation, Sampled, SpiralCircle, WaypointPath
 
 
 @dataclass(frozen=True)
@@ -194,4 +196,22 @@ class RotateSpec(_TimedSpec):
         return self.duration
 
 
-SegmentSpec = CycloidalSpec | SpiralCircleSpec | SamplesSpec | RotateSpec
+@dataclass(frozen=True, kw_only=True, eq=False)
+class WaypointsSpec(_TimedSpec):
+    """The tool through absolute poses: ``paths`` (blended legs, m and rotations, read-only)
+    timed by ``laws`` (toppra's, found when the job is read), one after the other, on the
+    position rows and, with 6 ``rows``, the rotation-vector rows."""
+
+    type: ClassVar[str] = "waypoints"
+    rows: tuple[int, ...]
+    paths: tuple[BlendedPath, ...]
+    laws: tuple[TimeLaw, ...]
+
+    def build(self) -> WaypointPath:
+        return WaypointPath(rows=list(self.rows), paths=list(self.paths), laws=list(self.laws), t0=self.t0)
+
+    def length(self) -> float:
+        return sum(law.duration for law in self.laws)
+
+
+SegmentSpec = CycloidalSpec | SpiralCircleSpec | SamplesSpec | RotateSpec | WaypointsSpec

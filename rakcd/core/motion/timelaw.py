@@ -37,7 +37,7 @@ BLEND_POINTS = 80
 #: how far each side of a grid point the path's derivatives are taken (m)
 EPS_M = 1e-9
 #: the message of a waypoints segment without toppra
-NEEDS_TOPPRA = "is timed by toppra, which is not installed: pip install 'rakcd[paths]'"
+NEEDS_TOPPRA = "a waypoints path is timed by toppra, which is not installed: pip install 'rakcd[paths]'"
 
 
 class TimeLawError(ValueError):
