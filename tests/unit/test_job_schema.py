@@ -204,6 +204,11 @@ JOB_RANGES: dict[str, tuple[float, float]] = {
     "trajectory[*].phi1_deg": (-360.0, 360.0), "trajectory[*].phi2_deg": (-360.0, 360.0),
     "trajectory[*].spiral_speed": (1e-6, 1e3), "trajectory[*].orientation_to_deg[*]": (-360.0, 360.0),
     "trajectory[*].samples[*][*]": (-1e5, 1e5),
+    "trajectory[*].points[*].position_mm[*]": (-1e5, 1e5), "trajectory[*].points[*].rotvec_deg[*]": (-1e5, 1e5),
+    "trajectory[*].points[*].deg": (-3600.0, 3600.0), "trajectory[*].points[*].blend_mm": (0.0, 1e5),
+    "trajectory[*].blend_mm": (0.0, 1e5), "trajectory[*].speed_mm_s": (0.01, 5000.0),
+    "trajectory[*].accel_mm_s2": (0.01, 1e5), "trajectory[*].angular_speed_deg_s": (0.01, 2000.0),
+    "trajectory[*].angular_accel_deg_s2": (0.01, 1e5),
 }
 
 

@@ -13,7 +13,7 @@ from typing import Any, Callable
 from pydantic import ValidationError
 
 from rakcd.errors import RakcdError
-from rakcd.core.job.schema import TAG
+from rakcd.core.job.mapping import TAG
 
 
 class JobError(RakcdError, ValueError):

@@ -16,10 +16,11 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, Tag, model_validator
+from pydantic import BeforeValidator, ConfigDict, Discriminator, Field, Tag, model_validator
 
 from rakcd.core.job.fields import (Flag, Name, NonNeg, Number, Numbers, Positive, Rows, Text, TextAtMost, Vec3, Whole,
                                   fail, one_of, range_text, whole)
+from rakcd.core.job.mapping import TAG, JobMapping, tagged, typed
 
 #: longest run (s), and the longest time a trajectory segment may name
 MAX_DURATION_S = 3600.0
@@ -35,49 +36,6 @@ MAX_WAYPOINTS = 1000
 MAX_NAME_CHARS = 200
 #: longest job ``description:`` (characters)
 MAX_DESCRIPTION_CHARS = 10_000
-#: tags of the tagged unions: a location element starting with this is not a field (errors drop it)
-TAG = "@"
-
-
-class _Model(BaseModel):
-    """A mapping of the job file: unknown keys refused naming the first (sorted) and the allowed."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    @model_validator(mode="before")
-    @classmethod
-    def _known_keys(cls, data: Any) -> Any:
-        if not isinstance(data, dict):
-            raise fail(f"must be a mapping, got {type(data).__name__}")
-        allowed = set(cls.model_fields)
-        unknown = sorted(str(k) for k in data if k not in allowed)
-        if unknown:
-            raise fail(f"unknown key (allowed: {', '.join(sorted(allowed))})", f".{unknown[0]}")
-        return data
-
-
-def _tagged(*members: type[_Model]) -> Any:
-    """A union of mappings told apart by their ``type`` key (checked before: see _typed)."""
-    def tag(v: Any) -> str:
-        return TAG + str(v.get("type") if isinstance(v, dict) else getattr(v, "type", ""))
-    union: Any = None
-    for m in members:
-        member = Annotated[m, Tag(TAG + m.model_fields["type"].annotation.__args__[0])]
-        union = member if union is None else union | member
-    return Annotated[union, Discriminator(tag)]
-
-
-def _typed(kinds: tuple[str, ...], missing: str, at_type: bool, unknown: str) -> BeforeValidator:
-    """Each entry a mapping with a known ``type`` (refused in our words before the union)."""
-    def check(v: Any) -> Any:
-        if not isinstance(v, dict) or "type" not in v:
-            raise fail(missing, ".type" if at_type else "")
-        if not isinstance(v["type"], str) or v["type"] not in kinds:
-            raise fail(unknown.format(got=repr(v["type"])), ".type")
-        return v
-    return BeforeValidator(check)
-
-
 #: the keys that take one of a few words (or numbers), each refusing others in its own words
 Representation = one_of("rotation_vector", "equivalent_axis",
                         message="unknown orientation representation {got} (known: rotation_vector, equivalent_axis)")
@@ -94,14 +52,14 @@ Direction = Annotated[one_of(1, -1, message="must be 1 or -1, got {got}"),
 
 
 # ----------------------------------------------------------------------------- robot
-class Frame(_Model):
+class Frame(JobMapping):
     """A frame: translation then roll-pitch-yaw (URDF's, R = Rz(yaw) Ry(pitch) Rx(roll))."""
 
     xyz_mm: Vec3 = Field([0.0, 0.0, 0.0], description="translation (mm)")
     rpy_deg: Vec3 = Field([0.0, 0.0, 0.0], description="roll, pitch, yaw (deg)")
 
 
-class RobotMapping(_Model):
+class RobotMapping(JobMapping):
     """A robot with a tool or base frame, or a URDF chain (docs/JOBS.md "Robots")."""
 
     urdf: Text = Field(None, description="a URDF file, relative to the job file (read with yourdfpy: "
@@ -139,7 +97,7 @@ RobotField = Annotated[
 
 
 # ----------------------------------------------------------------------------- tasks
-class PositionTask(_Model):
+class PositionTask(JobMapping):
     """Rows x, y, z (mm): the world position of a named point (eqs 52, 53)."""
 
     type: Literal["position"]
@@ -148,7 +106,7 @@ class PositionTask(_Model):
     name: Text | None = Field(None, description="prefixes the rows: NAME.x, NAME.y, NAME.z")
 
 
-class OrientationTask(_Model):
+class OrientationTask(JobMapping):
     """Rows rx, ry, rz (deg): the rotation vector theta k of the end frame."""
 
     type: Literal["orientation"]
@@ -167,7 +125,7 @@ class OrientationTask(_Model):
         return self
 
 
-class ElbowHeightTask(_Model):
+class ElbowHeightTask(JobMapping):
     """Row h (mm): world z of the elbow joint axis, h = -l2 s2 on the PUMA."""
 
     type: Literal["elbow_height"]
@@ -175,7 +133,7 @@ class ElbowHeightTask(_Model):
     name: Text | None = Field(None, description="the row's name (default h)")
 
 
-class JointTask(_Model):
+class JointTask(JobMapping):
     """Row thetaJ (deg): a joint angle, tracked or frozen (Case B)."""
 
     type: Literal["joint"]
@@ -185,8 +143,8 @@ class JointTask(_Model):
 
 
 TASK_KINDS = ("position", "orientation", "elbow_height", "joint")
-TaskItem = Annotated[_tagged(PositionTask, OrientationTask, ElbowHeightTask, JointTask),
-                     _typed(TASK_KINDS, f"each task needs a type ({', '.join(TASK_KINDS)})", False,
+TaskItem = Annotated[tagged(PositionTask, OrientationTask, ElbowHeightTask, JointTask),
+                     typed(TASK_KINDS, f"each task needs a type ({', '.join(TASK_KINDS)})", False,
                             "unknown task {got} (known: " + ", ".join(TASK_KINDS) + ")")]
 
 
@@ -201,7 +159,7 @@ CRITERION_KINDS = ("none", "joint_limits", "manipulability", "minimal_motion")
 CriterionKind = one_of(*CRITERION_KINDS, message="unknown criterion {got} (known: " + ", ".join(CRITERION_KINDS) + ")")
 
 
-class Criterion(_Model):
+class Criterion(JobMapping):
     """The null-space criterion Psi: Z = dPsi/dtheta (eqs 6-7)."""
 
     type: CriterionKind = \
@@ -226,7 +184,7 @@ def _tj(v: Any) -> Any:
     return None if v is None or v == "never" else v
 
 
-class Controller(_Model):
+class Controller(JobMapping):
     """Controller parameters (defaults: Case A's values). ControllerParams holds them in SI."""
 
     period_ms: Positive(0.5, 100.0, "ms") = Field(
@@ -283,7 +241,7 @@ Coords = Numbers(-MAX_COORD, MAX_COORD, "mm or deg")
 StartTime = NonNeg(MAX_DURATION_S, "s")
 
 
-class Cycloidal(_Model):
+class Cycloidal(JobMapping):
     """A point-to-point cycloidal move (eqs 40-42); segments on one row chain."""
 
     type: Literal["cycloidal"]
@@ -307,7 +265,7 @@ class Cycloidal(_Model):
         return self
 
 
-class Rotate(_Model):
+class Rotate(JobMapping):
     """A turn about a fixed axis of the base or of the tool, along the shortest rotation (SLERP),
     with the cycloidal profile (eq 41), of the orientation rows (a rotation-vector orientation task)."""
 
@@ -328,7 +286,7 @@ class Rotate(_Model):
         return self
 
 
-class SpiralCircle(_Model):
+class SpiralCircle(JobMapping):
     """The tilted spiral-circle of Example 2 (eqs 45-47)."""
 
     type: Literal["spiral_circle"]
@@ -359,7 +317,7 @@ def _sample_rows(v: Any) -> Any:
     return v
 
 
-class Samples(_Model):
+class Samples(JobMapping):
     """Time-stamped samples interpolated by a clamped C2 cubic spline (zero slope at both ends)."""
 
     type: Literal["samples"]
@@ -383,7 +341,7 @@ class Samples(_Model):
         return self
 
 
-class Waypoint(_Model):
+class Waypoint(JobMapping):
     """A pose of a waypoints path: the tool's position (base frame), its orientation or none (kept
     from the waypoint before), and the blend radius there."""
 
@@ -422,7 +380,7 @@ def _waypoint_list(v: Any) -> Any:
     return v
 
 
-class Waypoints(_Model):
+class Waypoints(JobMapping):
     """The tool through absolute poses along straight legs (the orientation along the shortest
     rotation), blended at the inner waypoints, as fast as its speed and acceleration limits allow
     from rest to rest (toppra: pip install 'rakcd[paths]')."""
@@ -456,8 +414,8 @@ class Waypoints(_Model):
 
 
 SEGMENT_KINDS = ("cycloidal", "spiral_circle", "samples", "rotate", "waypoints")
-SegmentItem = Annotated[_tagged(Cycloidal, SpiralCircle, Samples, Rotate, Waypoints),
-                        _typed(SEGMENT_KINDS, f"each segment needs a type: {', '.join(SEGMENT_KINDS)}", True,
+SegmentItem = Annotated[tagged(Cycloidal, SpiralCircle, Samples, Rotate, Waypoints),
+                        typed(SEGMENT_KINDS, f"each segment needs a type: {', '.join(SEGMENT_KINDS)}", True,
                                f"each segment needs a type: {', '.join(SEGMENT_KINDS)}")]
 
 
@@ -472,7 +430,7 @@ def _segments(v: Any) -> Any:
 
 
 # ----------------------------------------------------------------------------- the job
-class Limits(_Model):
+class Limits(JobMapping):
     """When a run counts as diverged (the upload check refuses such a job)."""
 
     max_error_mm: Positive(1e-6, 1e5, "mm") = Field(
@@ -480,7 +438,7 @@ class Limits(_Model):
     max_error_deg: Positive(1e-6, 360.0, "deg") = Field(5.0, description="the same for angle rows (deg)")
 
 
-class JobFile(_Model):
+class JobFile(JobMapping):
     """A job file: one run of the adaptive kinematic controller (docs/JOBS.md). Lengths mm, angles deg."""
 
     model_config = ConfigDict(title="rakcd job")

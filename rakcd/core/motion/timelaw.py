@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from rakcd.errors import RakcdError
 from rakcd.core.motion.blends import BlendedPath
 
 #: sides of the polygon that holds an acceleration vector inside its limit's circle
@@ -40,7 +41,7 @@ EPS_M = 1e-9
 NEEDS_TOPPRA = "a waypoints path is timed by toppra, which is not installed: pip install 'rakcd[paths]'"
 
 
-class TimeLawError(ValueError):
+class TimeLawError(RakcdError, ValueError):
     """The path cannot be timed: toppra is missing or found no parameterisation."""
 
 
@@ -95,10 +96,10 @@ class TimeLaw:
         i = np.clip(np.searchsorted(self._t, t, side="right") - 1, 0, len(self.s) - 2)
         tau = t - self._t[i]
         sdd = self._sdd[i]
-        s = np.minimum(self.s[i] + self.sd[i] * tau + 0.5 * sdd * tau * tau, self.s[-1])
-        sd = np.maximum(self.sd[i] + sdd * tau, 0.0)
-        inside = (t > 0.0) & (t < self.duration)
-        return s, sd, np.where(inside, sdd, 0.0)
+        end = t >= self.duration
+        s = np.where(end, self.s[-1], np.minimum(self.s[i] + self.sd[i] * tau + 0.5 * sdd * tau * tau, self.s[-1]))
+        sd = np.where(end, 0.0, np.maximum(self.sd[i] + sdd * tau, 0.0))
+        return s, sd, np.where((t > 0.0) & ~end, sdd, 0.0)
 
 
 def grid_of(path: BlendedPath) -> np.ndarray:
