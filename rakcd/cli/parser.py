@@ -274,6 +274,18 @@ def _live_commands(add: AddFn) -> None:
                     help="peak joint speed of the taught job's moves, deg/s (default 30)")
     sp.add_argument("--min-leg-s", type=float, default=0.5, metavar="S",
                     help="shortest move between two waypoints, seconds (default 0.5)")
+    sp.add_argument("--form", choices=("joints", "waypoints"), default="joints",
+                    help="joints: joint moves through the measured joints (default); waypoints: one Cartesian "
+                         "waypoints segment through the tool's poses (the paths extra: pip install 'rakcd[paths]')")
+    sp.add_argument("--blend-mm", type=float, default=20.0, metavar="MM",
+                    help="--form waypoints: blend radius at the inner waypoints, mm (default 20; at most half "
+                         "of either leg; 0 stops at each)")
+    sp.add_argument("--move-speed-mm-s", type=float, default=100.0, metavar="MM_S",
+                    help="--form waypoints: the tool's largest speed, mm/s (default 100)")
+    sp.add_argument("--move-accel-mm-s2", type=float, default=500.0, metavar="MM_S2",
+                    help="--form waypoints: the tool's largest acceleration, mm/s^2 (default 500)")
+    sp.add_argument("--move-angular-speed-deg-s", type=float, default=45.0, metavar="DEG_S",
+                    help="--form waypoints: the tool's largest angular speed, deg/s (default 45)")
     _jog_options(sp)
 
 
@@ -340,7 +352,9 @@ _JOG_EXAMPLE = """\
 _TEACH_EXAMPLE = """\
   $ rakc teach pick.yaml           # jog with q/a w/s ...; p records a waypoint; x quits
   jog joint | j2- | 10 deg/s | NO_WARNING | -45.0 -31.2 -5.0 0.0 50.0 0.0 deg | waypoint 2
-  $ rakc upload pick.yaml --start --follow"""
+  $ rakc upload pick.yaml --start --follow
+  $ rakc teach path.yaml --form waypoints --blend-mm 30 --move-speed-mm-s 150   # Cartesian, blended
+  $ rakc upload path.yaml"""
 
 _REPLAY_EXAMPLE = """\
   $ rakc replay last   # the newest job run (state dir: --state-dir, $RAKCD_STATE_DIR, -i NAME)
