@@ -3,12 +3,15 @@ through rakcd and sim-puma; the taught file uploads and runs."""
 
 from __future__ import annotations
 
+import fcntl
 import os
 import pty
 import re
 import select
+import struct
 import subprocess
 import sys
+import termios
 import time
 from pathlib import Path
 
@@ -31,10 +34,14 @@ def bench(_cli_bench: SharedBench) -> Testbed:
 
 
 class Terminal:
-    """``rakc ARGS`` with its stdin and stdout on the slave of a pty (a terminal)."""
+    """``rakc ARGS`` with its stdin and stdout on the slave of a pty (a terminal) of ``COLUMNS``
+    columns: the status line is cut to the terminal's width, and teach's note is at its end."""
+
+    COLUMNS = 200
 
     def __init__(self, socket: str, *args: str) -> None:
         self.master, slave = pty.openpty()
+        fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, self.COLUMNS, 0, 0))
         env = dict(os.environ, NO_COLOR="1")
         self.proc = subprocess.Popen([sys.executable, "-m", "rakcd.cli.main", "--socket", socket,
                                       *args], stdin=slave, stdout=slave, stderr=subprocess.PIPE,
@@ -215,3 +222,43 @@ def test_teach_on_a_pty_writes_a_job_that_uploads_and_runs(bench: Testbed, tmp_p
     assert st["state"] == "IDLE" and st["cause"] == "MOTION_DONE", st
     for a, b in zip(st["joints_deg"], taught):
         assert a == pytest.approx(b, abs=0.05)
+
+
+@pytest.mark.smoke("rakc teach --form waypoints on a pty: the tool's poses as a blended Cartesian job that uploads and runs")
+def test_teach_waypoints_on_a_pty_writes_a_cartesian_job_that_uploads_and_runs(bench: Testbed, tmp_path: Path) -> None:
+    pytest.importorskip("toppra", reason="needs the 'paths' extra: pip install 'rakcd[paths]'")
+    job = tmp_path / "path.yaml"
+    tb = bench
+    term = Terminal(tb.socket, "teach", str(job), "--form", "waypoints", "--blend-mm", "15",
+                    "--speed-deg-s", "20")
+    try:
+        term.wait_for("NO_WARNING")
+        term.hold_key(b"q", 0.8)   # joint 1 +
+        term.read(1.0)
+        term.type(b"p")
+        term.wait_for("waypoint 1", tb=tb)
+        term.hold_key(b"w", 0.8)   # joint 2 +
+        term.read(1.0)
+        term.type(b"p")
+        term.wait_for("waypoint 2", tb=tb)
+        taught = tb.status()["joints_deg"]
+        term.type(b"x")
+        code = term.close()
+    finally:
+        if term.proc.poll() is None:
+            stop_process(term.proc)
+    assert code == 0, term.out[-1000:]
+    text = job.read_text()
+    assert text.count("type: waypoints") == 1 and text.count("position_mm:") == 3, text
+    assert "blend_mm: 15" in text, text                               # the inner waypoint, blended
+    tb.call("movej", joints_deg=HOME, duration_s=2.0)                 # the path starts where teaching did
+    tb.wait_state("IDLE", timeout=20)
+    up = tb.request("upload", name="path.yaml", format="yaml", content=text)
+    assert up["ok"], up
+    started = tb.request("start", job_id=up["result"]["job_id"])
+    assert started["ok"], (started, tb.status()["fault"])
+    tb.wait_state("MOVING", "IDLE")
+    st = tb.wait_state("IDLE", "FAULT", timeout=60)
+    assert st["state"] == "IDLE" and st["cause"] == "MOTION_DONE", st
+    for a, b in zip(st["joints_deg"], taught):                        # the last pose: the taught joints
+        assert a == pytest.approx(b, abs=0.1)
