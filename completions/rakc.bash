@@ -68,7 +68,7 @@ _rakc() {
         demo)      opts="--job --keep --json" ;;
         jog)       opts="--tool --frame --speed-deg-s --speed-mm-s --latch --repeat-delay --hold" ;;
         teach)     COMPREPLY=($(compgen -f -- "$cur" 2>/dev/null)); [[ "$cur" == -* ]] || return
-                   opts="--force --move-speed-deg-s --min-leg-s --tool --frame --speed-deg-s --speed-mm-s --latch --repeat-delay --hold" ;;
+                   opts="--force --move-speed-deg-s --min-leg-s --form --blend-mm --move-speed-mm-s --move-accel-mm-s2 --move-angular-speed-deg-s --tool --frame --speed-deg-s --speed-mm-s --latch --repeat-delay --hold" ;;
         sim)       COMPREPLY=($(compgen -f -- "$cur")); return ;;
         sweep)     COMPREPLY=($(compgen -f -- "$cur" 2>/dev/null)); [[ "$cur" == -* ]] || return
                    opts="--grid --mc --samples --seed --robot --workers --dask --out --json" ;;
