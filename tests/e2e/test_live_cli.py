@@ -187,20 +187,17 @@ def test_jog_stops_within_100_ms_of_the_keys_last_repeat(bench: Testbed) -> None
     assert latch_s > 0.45, latch_s                    # the latch goes on for --hold
 
 
-def test_teach_on_a_pty_writes_a_job_that_uploads_and_runs(bench: Testbed, tmp_path: Path) -> None:
-    job = tmp_path / "taught.yaml"
-    tb = bench
-    term = Terminal(tb.socket, "teach", str(job), "--speed-deg-s", "20")
+def _teach(tb: Testbed, job: Path, keys: tuple[bytes, bytes], *options: str) -> tuple[str, list[float]]:
+    """``rakc teach JOB OPTIONS`` on a pty: each of ``keys`` held 0.8 s (a joint's jog), then p
+    records a waypoint; then quit. (the file's text, the joints at the last waypoint)."""
+    term = Terminal(tb.socket, "teach", str(job), "--speed-deg-s", "20", *options)
     try:
         term.wait_for("NO_WARNING")
-        term.hold_key(b"w", 0.8)   # joint 2 +
-        term.read(1.0)
-        term.type(b"p")
-        term.wait_for("waypoint 1", tb=tb)
-        term.hold_key(b"y", 0.8)   # joint 6 +
-        term.read(1.0)
-        term.type(b"p")
-        term.wait_for("waypoint 2", tb=tb)
+        for n, key in enumerate(keys, 1):
+            term.hold_key(key, 0.8)
+            term.read(1.0)
+            term.type(b"p")
+            term.wait_for(f"waypoint {n}", tb=tb)
         taught = tb.status()["joints_deg"]
         term.type(b"x")
         code = term.close()
@@ -208,10 +205,12 @@ def test_teach_on_a_pty_writes_a_job_that_uploads_and_runs(bench: Testbed, tmp_p
         if term.proc.poll() is None:
             stop_process(term.proc)
     assert code == 0, term.out[-1000:]
-    text = job.read_text()
-    assert text.count("type: cycloidal") == 2, text
-    # back to the start, then run the taught job: it ends at the second waypoint
-    tb.call("movej", joints_deg=[-45, -20, -5, 0, 50, 0], duration_s=2.0)
+    return job.read_text(), taught
+
+
+def _run_from_home(tb: Testbed, text: str) -> dict:
+    """Back to HOME (where the teaching started), then ``text`` uploaded and run: its final status."""
+    tb.call("movej", joints_deg=HOME, duration_s=2.0)
     tb.wait_state("IDLE", timeout=20)
     up = tb.request("upload", name="taught.yaml", format="yaml", content=text)
     assert up["ok"], up
@@ -220,6 +219,13 @@ def test_teach_on_a_pty_writes_a_job_that_uploads_and_runs(bench: Testbed, tmp_p
     tb.wait_state("MOVING", "IDLE")
     st = tb.wait_state("IDLE", "FAULT", timeout=60)
     assert st["state"] == "IDLE" and st["cause"] == "MOTION_DONE", st
+    return st
+
+
+def test_teach_on_a_pty_writes_a_job_that_uploads_and_runs(bench: Testbed, tmp_path: Path) -> None:
+    text, taught = _teach(bench, tmp_path / "taught.yaml", (b"w", b"y"))    # joint 2 +, joint 6 +
+    assert text.count("type: cycloidal") == 2, text
+    st = _run_from_home(bench, text)                                  # it ends at the second waypoint
     for a, b in zip(st["joints_deg"], taught):
         assert a == pytest.approx(b, abs=0.05)
 
@@ -227,38 +233,10 @@ def test_teach_on_a_pty_writes_a_job_that_uploads_and_runs(bench: Testbed, tmp_p
 @pytest.mark.smoke("rakc teach --form waypoints on a pty: the tool's poses as a blended Cartesian job that uploads and runs")
 def test_teach_waypoints_on_a_pty_writes_a_cartesian_job_that_uploads_and_runs(bench: Testbed, tmp_path: Path) -> None:
     pytest.importorskip("toppra", reason="needs the 'paths' extra: pip install 'rakcd[paths]'")
-    job = tmp_path / "path.yaml"
-    tb = bench
-    term = Terminal(tb.socket, "teach", str(job), "--form", "waypoints", "--blend-mm", "15",
-                    "--speed-deg-s", "20")
-    try:
-        term.wait_for("NO_WARNING")
-        term.hold_key(b"q", 0.8)   # joint 1 +
-        term.read(1.0)
-        term.type(b"p")
-        term.wait_for("waypoint 1", tb=tb)
-        term.hold_key(b"w", 0.8)   # joint 2 +
-        term.read(1.0)
-        term.type(b"p")
-        term.wait_for("waypoint 2", tb=tb)
-        taught = tb.status()["joints_deg"]
-        term.type(b"x")
-        code = term.close()
-    finally:
-        if term.proc.poll() is None:
-            stop_process(term.proc)
-    assert code == 0, term.out[-1000:]
-    text = job.read_text()
+    text, taught = _teach(bench, tmp_path / "path.yaml", (b"q", b"w"),   # joint 1 +, joint 2 +
+                          "--form", "waypoints", "--blend-mm", "15")
     assert text.count("type: waypoints") == 1 and text.count("position_mm:") == 3, text
     assert "blend_mm: 15" in text, text                               # the inner waypoint, blended
-    tb.call("movej", joints_deg=HOME, duration_s=2.0)                 # the path starts where teaching did
-    tb.wait_state("IDLE", timeout=20)
-    up = tb.request("upload", name="path.yaml", format="yaml", content=text)
-    assert up["ok"], up
-    started = tb.request("start", job_id=up["result"]["job_id"])
-    assert started["ok"], (started, tb.status()["fault"])
-    tb.wait_state("MOVING", "IDLE")
-    st = tb.wait_state("IDLE", "FAULT", timeout=60)
-    assert st["state"] == "IDLE" and st["cause"] == "MOTION_DONE", st
+    st = _run_from_home(bench, text)                                  # the path starts where teaching did
     for a, b in zip(st["joints_deg"], taught):                        # the last pose: the taught joints
         assert a == pytest.approx(b, abs=0.1)
