@@ -3,12 +3,15 @@ through rakcd and sim-puma; the taught file uploads and runs."""
 
 from __future__ import annotations
 
+import fcntl
 import os
 import pty
 import re
 import select
+import struct
 import subprocess
 import sys
+import termios
 import time
 from pathlib import Path
 
@@ -31,10 +34,14 @@ def bench(_cli_bench: SharedBench) -> Testbed:
 
 
 class Terminal:
-    """``rakc ARGS`` with its stdin and stdout on the slave of a pty (a terminal)."""
+    """``rakc ARGS`` with its stdin and stdout on the slave of a pty (a terminal) of ``COLUMNS``
+    columns: the status line is cut to the terminal's width, and teach's note is at its end."""
+
+    COLUMNS = 200
 
     def __init__(self, socket: str, *args: str) -> None:
         self.master, slave = pty.openpty()
+        fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, self.COLUMNS, 0, 0))
         env = dict(os.environ, NO_COLOR="1")
         self.proc = subprocess.Popen([sys.executable, "-m", "rakcd.cli.main", "--socket", socket,
                                       *args], stdin=slave, stdout=slave, stderr=subprocess.PIPE,
@@ -180,20 +187,17 @@ def test_jog_stops_within_100_ms_of_the_keys_last_repeat(bench: Testbed) -> None
     assert latch_s > 0.45, latch_s                    # the latch goes on for --hold
 
 
-def test_teach_on_a_pty_writes_a_job_that_uploads_and_runs(bench: Testbed, tmp_path: Path) -> None:
-    job = tmp_path / "taught.yaml"
-    tb = bench
-    term = Terminal(tb.socket, "teach", str(job), "--speed-deg-s", "20")
+def _teach(tb: Testbed, job: Path, keys: tuple[bytes, bytes], *options: str) -> tuple[str, list[float]]:
+    """``rakc teach JOB OPTIONS`` on a pty: each of ``keys`` held 0.8 s (a joint's jog), then p
+    records a waypoint; then quit. (the file's text, the joints at the last waypoint)."""
+    term = Terminal(tb.socket, "teach", str(job), "--speed-deg-s", "20", *options)
     try:
         term.wait_for("NO_WARNING")
-        term.hold_key(b"w", 0.8)   # joint 2 +
-        term.read(1.0)
-        term.type(b"p")
-        term.wait_for("waypoint 1", tb=tb)
-        term.hold_key(b"y", 0.8)   # joint 6 +
-        term.read(1.0)
-        term.type(b"p")
-        term.wait_for("waypoint 2", tb=tb)
+        for n, key in enumerate(keys, 1):
+            term.hold_key(key, 0.8)
+            term.read(1.0)
+            term.type(b"p")
+            term.wait_for(f"waypoint {n}", tb=tb)
         taught = tb.status()["joints_deg"]
         term.type(b"x")
         code = term.close()
@@ -201,10 +205,12 @@ def test_teach_on_a_pty_writes_a_job_that_uploads_and_runs(bench: Testbed, tmp_p
         if term.proc.poll() is None:
             stop_process(term.proc)
     assert code == 0, term.out[-1000:]
-    text = job.read_text()
-    assert text.count("type: cycloidal") == 2, text
-    # back to the start, then run the taught job: it ends at the second waypoint
-    tb.call("movej", joints_deg=[-45, -20, -5, 0, 50, 0], duration_s=2.0)
+    return job.read_text(), taught
+
+
+def _run_from_home(tb: Testbed, text: str) -> dict:
+    """Back to HOME (where the teaching started), then ``text`` uploaded and run: its final status."""
+    tb.call("movej", joints_deg=HOME, duration_s=2.0)
     tb.wait_state("IDLE", timeout=20)
     up = tb.request("upload", name="taught.yaml", format="yaml", content=text)
     assert up["ok"], up
@@ -213,5 +219,24 @@ def test_teach_on_a_pty_writes_a_job_that_uploads_and_runs(bench: Testbed, tmp_p
     tb.wait_state("MOVING", "IDLE")
     st = tb.wait_state("IDLE", "FAULT", timeout=60)
     assert st["state"] == "IDLE" and st["cause"] == "MOTION_DONE", st
+    return st
+
+
+def test_teach_on_a_pty_writes_a_job_that_uploads_and_runs(bench: Testbed, tmp_path: Path) -> None:
+    text, taught = _teach(bench, tmp_path / "taught.yaml", (b"w", b"y"))    # joint 2 +, joint 6 +
+    assert text.count("type: cycloidal") == 2, text
+    st = _run_from_home(bench, text)                                  # it ends at the second waypoint
     for a, b in zip(st["joints_deg"], taught):
         assert a == pytest.approx(b, abs=0.05)
+
+
+@pytest.mark.smoke("rakc teach --form waypoints on a pty: the tool's poses as a blended Cartesian job that uploads and runs")
+def test_teach_waypoints_on_a_pty_writes_a_cartesian_job_that_uploads_and_runs(bench: Testbed, tmp_path: Path) -> None:
+    pytest.importorskip("toppra", reason="needs the 'paths' extra: pip install 'rakcd[paths]'")
+    text, taught = _teach(bench, tmp_path / "path.yaml", (b"q", b"w"),   # joint 1 +, joint 2 +
+                          "--form", "waypoints", "--blend-mm", "15")
+    assert text.count("type: waypoints") == 1 and text.count("position_mm:") == 3, text
+    assert "blend_mm: 15" in text, text                               # the inner waypoint, blended
+    st = _run_from_home(bench, text)                                  # the path starts where teaching did
+    for a, b in zip(st["joints_deg"], taught):                        # the last pose: the taught joints
+        assert a == pytest.approx(b, abs=0.1)

@@ -16,10 +16,11 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, Tag, model_validator
+from pydantic import BeforeValidator, ConfigDict, Discriminator, Field, Tag, model_validator
 
 from rakcd.core.job.fields import (Flag, Name, NonNeg, Number, Numbers, Positive, Rows, Text, TextAtMost, Vec3, Whole,
                                   fail, one_of, range_text, whole)
+from rakcd.core.job.mapping import TAG, JobMapping, tagged, typed
 
 #: longest run (s), and the longest time a trajectory segment may name
 MAX_DURATION_S = 3600.0
@@ -29,53 +30,12 @@ MAX_SAMPLES = 200_000
 MAX_JOINT_DEG = 720.0
 #: largest |position or angle| of a trajectory sample or target (mm or deg)
 MAX_COORD = 1e5
+#: most poses of a waypoints segment
+MAX_WAYPOINTS = 1000
 #: longest job ``name:`` (characters)
 MAX_NAME_CHARS = 200
 #: longest job ``description:`` (characters)
 MAX_DESCRIPTION_CHARS = 10_000
-#: tags of the tagged unions: a location element starting with this is not a field (errors drop it)
-TAG = "@"
-
-
-class _Model(BaseModel):
-    """A mapping of the job file: unknown keys refused naming the first (sorted) and the allowed."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    @model_validator(mode="before")
-    @classmethod
-    def _known_keys(cls, data: Any) -> Any:
-        if not isinstance(data, dict):
-            raise fail(f"must be a mapping, got {type(data).__name__}")
-        allowed = set(cls.model_fields)
-        unknown = sorted(str(k) for k in data if k not in allowed)
-        if unknown:
-            raise fail(f"unknown key (allowed: {', '.join(sorted(allowed))})", f".{unknown[0]}")
-        return data
-
-
-def _tagged(*members: type[_Model]) -> Any:
-    """A union of mappings told apart by their ``type`` key (checked before: see _typed)."""
-    def tag(v: Any) -> str:
-        return TAG + str(v.get("type") if isinstance(v, dict) else getattr(v, "type", ""))
-    union: Any = None
-    for m in members:
-        member = Annotated[m, Tag(TAG + m.model_fields["type"].annotation.__args__[0])]
-        union = member if union is None else union | member
-    return Annotated[union, Discriminator(tag)]
-
-
-def _typed(kinds: tuple[str, ...], missing: str, at_type: bool, unknown: str) -> BeforeValidator:
-    """Each entry a mapping with a known ``type`` (refused in our words before the union)."""
-    def check(v: Any) -> Any:
-        if not isinstance(v, dict) or "type" not in v:
-            raise fail(missing, ".type" if at_type else "")
-        if not isinstance(v["type"], str) or v["type"] not in kinds:
-            raise fail(unknown.format(got=repr(v["type"])), ".type")
-        return v
-    return BeforeValidator(check)
-
-
 #: the keys that take one of a few words (or numbers), each refusing others in its own words
 Representation = one_of("rotation_vector", "equivalent_axis",
                         message="unknown orientation representation {got} (known: rotation_vector, equivalent_axis)")
@@ -92,14 +52,14 @@ Direction = Annotated[one_of(1, -1, message="must be 1 or -1, got {got}"),
 
 
 # ----------------------------------------------------------------------------- robot
-class Frame(_Model):
+class Frame(JobMapping):
     """A frame: translation then roll-pitch-yaw (URDF's, R = Rz(yaw) Ry(pitch) Rx(roll))."""
 
     xyz_mm: Vec3 = Field([0.0, 0.0, 0.0], description="translation (mm)")
     rpy_deg: Vec3 = Field([0.0, 0.0, 0.0], description="roll, pitch, yaw (deg)")
 
 
-class RobotMapping(_Model):
+class RobotMapping(JobMapping):
     """A robot with a tool or base frame, or a URDF chain (docs/JOBS.md "Robots")."""
 
     urdf: Text = Field(None, description="a URDF file, relative to the job file (read with yourdfpy: "
@@ -137,7 +97,7 @@ RobotField = Annotated[
 
 
 # ----------------------------------------------------------------------------- tasks
-class PositionTask(_Model):
+class PositionTask(JobMapping):
     """Rows x, y, z (mm): the world position of a named point (eqs 52, 53)."""
 
     type: Literal["position"]
@@ -146,7 +106,7 @@ class PositionTask(_Model):
     name: Text | None = Field(None, description="prefixes the rows: NAME.x, NAME.y, NAME.z")
 
 
-class OrientationTask(_Model):
+class OrientationTask(JobMapping):
     """Rows rx, ry, rz (deg): the rotation vector theta k of the end frame."""
 
     type: Literal["orientation"]
@@ -165,7 +125,7 @@ class OrientationTask(_Model):
         return self
 
 
-class ElbowHeightTask(_Model):
+class ElbowHeightTask(JobMapping):
     """Row h (mm): world z of the elbow joint axis, h = -l2 s2 on the PUMA."""
 
     type: Literal["elbow_height"]
@@ -173,7 +133,7 @@ class ElbowHeightTask(_Model):
     name: Text | None = Field(None, description="the row's name (default h)")
 
 
-class JointTask(_Model):
+class JointTask(JobMapping):
     """Row thetaJ (deg): a joint angle, tracked or frozen (Case B)."""
 
     type: Literal["joint"]
@@ -183,8 +143,8 @@ class JointTask(_Model):
 
 
 TASK_KINDS = ("position", "orientation", "elbow_height", "joint")
-TaskItem = Annotated[_tagged(PositionTask, OrientationTask, ElbowHeightTask, JointTask),
-                     _typed(TASK_KINDS, f"each task needs a type ({', '.join(TASK_KINDS)})", False,
+TaskItem = Annotated[tagged(PositionTask, OrientationTask, ElbowHeightTask, JointTask),
+                     typed(TASK_KINDS, f"each task needs a type ({', '.join(TASK_KINDS)})", False,
                             "unknown task {got} (known: " + ", ".join(TASK_KINDS) + ")")]
 
 
@@ -199,7 +159,7 @@ CRITERION_KINDS = ("none", "joint_limits", "manipulability", "minimal_motion")
 CriterionKind = one_of(*CRITERION_KINDS, message="unknown criterion {got} (known: " + ", ".join(CRITERION_KINDS) + ")")
 
 
-class Criterion(_Model):
+class Criterion(JobMapping):
     """The null-space criterion Psi: Z = dPsi/dtheta (eqs 6-7)."""
 
     type: CriterionKind = \
@@ -224,7 +184,7 @@ def _tj(v: Any) -> Any:
     return None if v is None or v == "never" else v
 
 
-class Controller(_Model):
+class Controller(JobMapping):
     """Controller parameters (defaults: Case A's values). ControllerParams holds them in SI."""
 
     period_ms: Positive(0.5, 100.0, "ms") = Field(
@@ -281,7 +241,7 @@ Coords = Numbers(-MAX_COORD, MAX_COORD, "mm or deg")
 StartTime = NonNeg(MAX_DURATION_S, "s")
 
 
-class Cycloidal(_Model):
+class Cycloidal(JobMapping):
     """A point-to-point cycloidal move (eqs 40-42); segments on one row chain."""
 
     type: Literal["cycloidal"]
@@ -305,7 +265,7 @@ class Cycloidal(_Model):
         return self
 
 
-class Rotate(_Model):
+class Rotate(JobMapping):
     """A turn about a fixed axis of the base or of the tool, along the shortest rotation (SLERP),
     with the cycloidal profile (eq 41), of the orientation rows (a rotation-vector orientation task)."""
 
@@ -326,7 +286,7 @@ class Rotate(_Model):
         return self
 
 
-class SpiralCircle(_Model):
+class SpiralCircle(JobMapping):
     """The tilted spiral-circle of Example 2 (eqs 45-47)."""
 
     type: Literal["spiral_circle"]
@@ -357,7 +317,7 @@ def _sample_rows(v: Any) -> Any:
     return v
 
 
-class Samples(_Model):
+class Samples(JobMapping):
     """Time-stamped samples interpolated by a clamped C2 cubic spline (zero slope at both ends)."""
 
     type: Literal["samples"]
@@ -381,9 +341,81 @@ class Samples(_Model):
         return self
 
 
-SEGMENT_KINDS = ("cycloidal", "spiral_circle", "samples", "rotate")
-SegmentItem = Annotated[_tagged(Cycloidal, SpiralCircle, Samples, Rotate),
-                        _typed(SEGMENT_KINDS, f"each segment needs a type: {', '.join(SEGMENT_KINDS)}", True,
+class Waypoint(JobMapping):
+    """A pose of a waypoints path: the tool's position (base frame), its orientation or none (kept
+    from the waypoint before), and the blend radius there."""
+
+    position_mm: Numbers(-MAX_COORD, MAX_COORD, "mm") = Field(..., description="the tool's position, 3 numbers (mm)")
+    rotvec_deg: Numbers(-MAX_COORD, MAX_COORD, "deg") = Field(
+        None, description="its orientation as a rotation vector (deg; the rows rx, ry, rz); or axis and deg; "
+        "neither: the orientation of the waypoint before")
+    axis: Numbers(-1e6, 1e6) = Field(None, description="its orientation as a turn about this axis (3 numbers, any "
+                                     "length but 0) from the base's axes, with deg")
+    deg: Number(-3600.0, 3600.0, "deg") = Field(None, description="the angle of that turn (deg, right-handed)")
+    blend_mm: NonNeg(MAX_COORD, "mm") = Field(
+        None, description="inner waypoints: the blend radius here (mm; default the segment's blend_mm): the "
+        "path leaves the straight legs this far from the waypoint and does not stop; 0 stops here")
+
+    @model_validator(mode="after")
+    def _pose(self) -> "Waypoint":
+        if len(self.position_mm) != 3:
+            raise fail(f"must have 3 entries, got {len(self.position_mm)}", ".position_mm")
+        if self.rotvec_deg is not None and (self.axis is not None or self.deg is not None):
+            raise fail("give one orientation: rotvec_deg, or axis and deg")
+        if (self.axis is None) != (self.deg is None):
+            raise fail("an orientation as a turn needs both axis and deg", ".axis" if self.axis is None else ".deg")
+        for key in ("rotvec_deg", "axis"):
+            if getattr(self, key) is not None and len(getattr(self, key)) != 3:
+                raise fail(f"must have 3 entries, got {len(getattr(self, key))}", f".{key}")
+        if self.axis is not None and sum(a * a for a in self.axis) < 1e-18:
+            raise fail("must not be the zero vector", ".axis")
+        return self
+
+
+def _waypoint_list(v: Any) -> Any:
+    if not isinstance(v, list) or len(v) < 2:
+        raise fail("needs at least 2 waypoints (where the path starts and where it ends)")
+    if len(v) > MAX_WAYPOINTS:
+        raise fail(f"too many waypoints ({len(v)} > {MAX_WAYPOINTS})")
+    return v
+
+
+class Waypoints(JobMapping):
+    """The tool through absolute poses along straight legs (the orientation along the shortest
+    rotation), blended at the inner waypoints, as fast as its speed and acceleration limits allow
+    from rest to rest (toppra: pip install 'rakcd[paths]')."""
+
+    type: Literal["waypoints"]
+    points: Annotated[list[Waypoint], Field(min_length=2, max_length=MAX_WAYPOINTS),
+                      BeforeValidator(_waypoint_list)] = Field(
+        ..., description="the poses, from where the path starts to where it ends: position_mm, and rotvec_deg or "
+        "axis + deg (or neither: kept), blend_mm")
+    blend_mm: NonNeg(MAX_COORD, "mm") = Field(
+        0.0, description="the blend radius at every inner waypoint that gives none (mm; 0: the path stops there); "
+        "at most half of either leg")
+    speed_mm_s: Positive(0.01, 5000.0, "mm/s") = Field(100.0, description="the tool's largest speed (mm/s)")
+    accel_mm_s2: Positive(0.01, 1e5, "mm/s^2") = Field(
+        500.0, description="the tool's largest acceleration, the blends' centripetal one included (mm/s^2)")
+    angular_speed_deg_s: Positive(0.01, 2000.0, "deg/s") = Field(
+        45.0, description="the tool's largest angular speed (deg/s)")
+    angular_accel_deg_s2: Positive(0.01, 1e5, "deg/s^2") = Field(
+        180.0, description="the tool's largest angular acceleration (deg/s^2)")
+    start_s: StartTime = Field(0.0, description="start time (s)")
+    rows: Rows = Field(None, description="the rows it drives: x, y, z, then rx, ry, rz (default: those, the "
+                       "orientation rows when a waypoint gives an orientation)")
+
+    @model_validator(mode="after")
+    def _ends_at_rest(self) -> "Waypoints":
+        for k in (0, len(self.points) - 1):
+            if self.points[k].blend_mm is not None:
+                raise fail("the first and the last waypoint have no blend: the path starts and ends there at rest",
+                           f".points[{k}].blend_mm")
+        return self
+
+
+SEGMENT_KINDS = ("cycloidal", "spiral_circle", "samples", "rotate", "waypoints")
+SegmentItem = Annotated[tagged(Cycloidal, SpiralCircle, Samples, Rotate, Waypoints),
+                        typed(SEGMENT_KINDS, f"each segment needs a type: {', '.join(SEGMENT_KINDS)}", True,
                                f"each segment needs a type: {', '.join(SEGMENT_KINDS)}")]
 
 
@@ -393,12 +425,12 @@ def _segments(v: Any) -> Any:
     if isinstance(v, dict):
         return [v]
     if not isinstance(v, list):
-        raise fail("must be a list of segments (cycloidal, spiral_circle, samples, rotate)")
+        raise fail(f"must be a list of segments ({', '.join(SEGMENT_KINDS)})")
     return v
 
 
 # ----------------------------------------------------------------------------- the job
-class Limits(_Model):
+class Limits(JobMapping):
     """When a run counts as diverged (the upload check refuses such a job)."""
 
     max_error_mm: Positive(1e-6, 1e5, "mm") = Field(
@@ -406,7 +438,7 @@ class Limits(_Model):
     max_error_deg: Positive(1e-6, 360.0, "deg") = Field(5.0, description="the same for angle rows (deg)")
 
 
-class JobFile(_Model):
+class JobFile(JobMapping):
     """A job file: one run of the adaptive kinematic controller (docs/JOBS.md). Lengths mm, angles deg."""
 
     model_config = ConfigDict(title="rakcd job")
