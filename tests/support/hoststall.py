@@ -96,11 +96,11 @@ def pytest_runtest_makereport(item, call):
 
 def _forget_failed_fixtures(item) -> None:
     """Before a rerun: fixtures whose set-up failed (a bench that did not come up) are set up
-    again, not answered from their cached error; so are the wider-scoped fixtures set up during
-    the failed attempt (a module's shared run that the stall faulted: the next tests of the
-    module get the new run); the item gets fresh function arguments."""
+    again, not answered from their cached error; so are the module- and class-scoped fixtures set
+    up during the failed attempt (a module's shared run that the stall faulted: the next tests of
+    the module get the new run; session fixtures stay); the item gets fresh function arguments."""
     for fixturedef, request in list(_SET_UP):
-        if fixturedef.scope != "function" and fixturedef.cached_result is not None:
+        if fixturedef.scope in ("module", "class") and fixturedef.cached_result is not None:
             fixturedef.finish(request)
     _SET_UP.clear()
     info = getattr(item, "_fixtureinfo", None)
