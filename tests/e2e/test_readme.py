@@ -276,20 +276,21 @@ def test_quick_start_runs_as_written(checkout: Path) -> None:
     assert "set-points identical bit for bit" in ran.output
 
 
-@pytest.mark.full_only("20-40 s: sim-puma and rakcd on a pty, an approach, a job at full and at half speed; "
+@pytest.mark.full_only("30-50 s: sim-puma and rakcd on a pty, an approach, a job at full and at half speed, a blended path; "
                        "make test's smoke tests run each step (test_approach_daemon, test_supervisor's "
                        "speed override, test_rotate_daemon)")
 def test_first_day_runs_as_written(checkout: Path) -> None:
     """The first-day block: upload, start with --approach, the speed override, a movej away and
-    the approach again, each command as the README writes it."""
+    the approach again, then the blended waypoints path, each command as the README writes it."""
     if not _may_use_sched_fifo():
         pytest.skip("sim-puma runs SCHED_FIFO (root or CAP_SYS_NICE); without it it may starve")
     block = _block("First day with your arm")
     ran = run_block(block, checkout, timeout=240)
     check_ran_as_written(block, ran)
     ends = re.findall(r"run \S+ ended: completed, (\d+) cycles", ran.output)
-    assert len(ends) == 2, ran.output[-3000:]
-    assert int(ends[1]) > 1.5 * int(ends[0])          # the second at half speed
+    assert len(ends) == 4, ran.output[-3000:]        # the job, the movej away, the job, the path
+    assert int(ends[2]) > 1.5 * int(ends[0])          # the second time at half speed
+    assert int(ends[3]) > 1000                        # the blended path, at full speed again
 
 
 @pytest.mark.smoke("rakc sim on the paper's Case A as the README shows it, its figures compared line by line")
