@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from rakcd.cli.common import ExitCode
+from rakcd.core import columns as cols
 from rakcd.core.controller.params import ControllerError
 from rakcd.core.job.errors import JobError
 from rakcd.core.motion.runs import RunError
@@ -226,22 +227,33 @@ def format_table(results: list) -> str:
     return "\n".join(lines + ([""] + notes if notes else []))
 
 
-def write_telemetry(res, path: Path) -> None:
-    """Every cycle, CSV (columns t_s, q1_rad.., xd_ROW_UNIT.., ...) or NPZ by suffix (SI)."""
+def telemetry_table(res) -> tuple[list[str], np.ndarray]:
+    """A run's cycles as the CSV's (header, rows): the columns of a run's telemetry
+    (:mod:`rakcd.core.columns`) that an offline run has, SI units, one row per cycle."""
     tel = res.telemetry
-    names = res.job.row_names
-    if path.suffix == ".npz":
-        np.savez_compressed(path, row_names=np.array(names), row_units=np.array(res.job.row_units), **tel)
-        return
     n = tel["q"].shape[1]
-    rows = [f"{r}_{u}" for r, u in zip(names, res.job.row_units)]
-    cols = (["t_s"] + [f"q{j + 1}_rad" for j in range(n)] + [f"qd{j + 1}_rad_s" for j in range(n)]
-            + [f"xd_{r}" for r in rows] + [f"x_{r}" for r in rows] + [f"err_cmd_{r}" for r in rows]
-            + ["k_norm", "beta", "w", "h_norm", "det_j", "bound", "compute_us"])
-    data = np.column_stack([tel["t"], tel["q"][1:], tel["qd"], tel["xd"], tel["x"], tel["err_cmd"], tel["k_norm"],
-                            tel["beta"], tel["w"], tel["h_norm"], tel["det_j"], tel["bound"], tel["compute_us"]])
-    header = "# SI units; q is the set-point after each cycle\n" + ",".join(cols)
-    np.savetxt(path, data, delimiter=",", header=header, comments="", fmt="%.9g")
+    keys = cols.row_keys(res.job.row_names, res.job.row_units)
+    cycle = np.arange(1, len(tel["t"]) + 1)
+    head = ([cols.CYCLE, cols.T] + cols.numbered(cols.Q_CMD, n) + cols.numbered(cols.QD_CMD, n)
+            + [name for kind in (cols.XD, cols.X, cols.ERR_CMD) for name in cols.posture_names(kind, keys)]
+            + list(cols.DIAGNOSTICS) + [cols.COMPUTE])
+    # t reached after the cycle, as the loop writes it: an offline run is never time-scaled
+    data = np.column_stack([cycle, cycle * res.job.params.period, tel["q"][1:], tel["qd"],
+                            tel["xd"], tel["x"], tel["err_cmd"]]
+                           + [tel[k] for k in cols.DIAGNOSTICS] + [tel[cols.COMPUTE]])
+    return head, data
+
+
+def write_telemetry(res, path: Path) -> None:
+    """Every cycle, CSV (:func:`telemetry_table`) or NPZ (the run's arrays) by suffix (SI)."""
+    if path.suffix == ".npz":
+        tel = res.telemetry
+        np.savez_compressed(path, row_names=np.array(res.job.row_names), row_units=np.array(res.job.row_units),
+                            **tel)
+        return
+    head, data = telemetry_table(res)
+    fmt = ["%d"] + ["%.9g"] * (len(head) - 1)
+    np.savetxt(path, data, delimiter=",", header=",".join(head), comments="", fmt=fmt)
 
 
 def write_out(results: list, out: Path) -> list[Path]:

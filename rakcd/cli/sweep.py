@@ -34,7 +34,8 @@ from rakcd.cli.common import ExitCode, LocalError, UsageError
 from rakcd.core.job.errors import JobError
 from rakcd.io.jobs import load_job
 from rakcd.offline.simulate import perturbed_robot, simulate
-from rakcd.offline.sweep import SweepError, columns, failed_row, job_for, parse_axis, points, result_row
+from rakcd.offline.sweep import (WORST_MM, SweepError, columns, failed_row, job_for, parse_axis, points,
+                                 result_row)
 
 
 def evaluate(job: Any, point: dict[str, float]) -> dict[str, Any]:
@@ -125,8 +126,10 @@ def _fmt(v: Any) -> Any:
     return v
 
 
-def write_out(rows: list[dict], cols: list[str], out: Path, axes: list[str]) -> list[Path]:
-    """sweep.csv, sweep.parquet (when pyarrow is installed) and summary.png in ``out``."""
+def write_out(rows: list[dict], cols: list[str], out: Path, axes: list[str],
+              monte_carlo: Iterable[str] = ()) -> list[Path]:
+    """sweep.csv, sweep.parquet (when pyarrow is installed) and summary.png in ``out``
+    (``axes`` the swept ones, ``monte_carlo`` those of them drawn: :func:`summary_plot`)."""
     out.mkdir(parents=True, exist_ok=True)
     files = [out / "sweep.csv"]
     files[0].write_text(_csv_text(rows, cols))
@@ -139,7 +142,7 @@ def write_out(rows: list[dict], cols: list[str], out: Path, axes: list[str]) -> 
         table = pa.table({c: [_parquet_value(r.get(c)) for r in rows] for c in cols})
         pq.write_table(table, out / "sweep.parquet")
         files.append(out / "sweep.parquet")
-    fig = summary_plot(rows, axes, out / "summary.png")
+    fig = summary_plot(rows, axes, out / "summary.png", monte_carlo)
     if fig is not None:
         files.append(fig)
     return files
@@ -150,61 +153,86 @@ def _parquet_value(v: Any) -> Any:
 
 
 def log_axis(values: list[Any]) -> bool:
-    """Whether an axis is drawn on a log scale: every value positive and the largest at least 20
-    times the smallest (a grid such as alpha 1e7..1e11)."""
-    xs = [float(v) for v in values if isinstance(v, (int, float)) and math.isfinite(v)]
-    return bool(xs) and min(xs) > 0 and max(xs) >= 20 * min(xs)
+    """Whether an axis is drawn on a log scale: its distinct values all positive, spanning at least
+    a factor 4, and spaced geometrically: their steps more even in log than in linear terms (a grid
+    such as alpha 1e7,1e8,..,1e11 or 1,2,5,10,20; two values: a factor 10 or more)."""
+    xs = sorted({float(v) for v in values if isinstance(v, (int, float)) and math.isfinite(v)})
+    if len(xs) < 2 or xs[0] <= 0 or xs[-1] < 4 * xs[0]:
+        return False
+    if len(xs) == 2:
+        return xs[1] >= 10 * xs[0]
+    lin = np.diff(xs)
+    log = np.diff(np.log(xs))
+    return float(np.std(log) / np.mean(log)) < float(np.std(lin) / np.mean(lin))
 
 
-def summary_plot(rows: list[dict], axes: list[str], path: Path) -> Path | None:
-    """The worst length error (mm, log scale) against each swept axis (a log axis where the grid
-    spans decades), diverged points in red; with two axes also a heatmap of it over the grid."""
+def summary_plot(rows: list[dict], axes: list[str], path: Path,
+                 monte_carlo: Iterable[str] = ()) -> Path | None:
+    """:func:`summary_figure` written to ``path`` (PNG); None without matplotlib (the plots extra)."""
     try:
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
         return None
-    axes = [a for a in axes if a != "seed"] or ["point"]
-    heat = len(axes) == 2
-    panels = len(axes) + (1 if heat else 0)
-    fig, ax = plt.subplots(1, panels, figsize=(4.2 * panels, 3.6), squeeze=False)
-    for a, name in zip(ax[0], axes):
-        xs = [r.get(name, i) if name != "point" else i for i, r in enumerate(rows)]
-        ys = [r.get("max_mm", math.nan) for r in rows]
-        ok = [not r.get("diverged") for r in rows]
-        a.scatter([x for x, k in zip(xs, ok) if k], [y for y, k in zip(ys, ok) if k], s=18, label="tracked")
-        a.scatter([x for x, k in zip(xs, ok) if not k], [min(y, 1e4) if y == y else 1e4 for y, k in zip(ys, ok) if not k],
-                  s=18, c="tab:red", marker="x", label="diverged")
-        a.set_yscale("log")
-        if name != "point" and log_axis(xs):
-            a.set_xscale("log")
-        a.set_xlabel(name + (" (0 = never)" if name == "tj_ms" else ""))
-        a.set_ylabel("max |e| of length rows (mm)")
-        a.grid(True, which="both", alpha=0.3)
-    if heat:
-        _heatmap(ax[0][-1], rows, axes)
-    ax[0][0].legend(fontsize=8)
-    fig.suptitle(f"rakc sweep: {len(rows)} points")
-    fig.tight_layout()
+    fig = summary_figure(rows, axes, monte_carlo)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
+def summary_figure(rows: list[dict], axes: list[str], monte_carlo: Iterable[str] = ()) -> Any:
+    """The worst length error (mm, log scale) against each swept axis, diverged points in red; a
+    grid axis spaced geometrically (:func:`log_axis`) on a log scale, a ``monte_carlo`` axis
+    (drawn uniformly) on a linear one. A grid of two axes also gets a heatmap of it (a cell per
+    grid point, labelled by value; the worst of a point's draws). A matplotlib Figure."""
+    import matplotlib.pyplot as plt
+
+    axes = [a for a in axes if a != "seed"] or ["point"]
+    drawn = set(monte_carlo)
+    grid_axes = [a for a in axes if a not in drawn and a != "point"]
+    heat = len(grid_axes) == 2
+    panels = len(axes) + (1 if heat else 0)
+    fig, ax = plt.subplots(1, panels, figsize=(4.2 * panels, 3.6), squeeze=False)
+    for a, name in zip(ax[0], axes):
+        xs = [r.get(name, i) if name != "point" else i for i, r in enumerate(rows)]
+        ys = [r.get(WORST_MM, math.nan) for r in rows]
+        ok = [not r.get("diverged") for r in rows]
+        a.scatter([x for x, k in zip(xs, ok) if k], [y for y, k in zip(ys, ok) if k], s=18, label="tracked")
+        a.scatter([x for x, k in zip(xs, ok) if not k], [min(y, 1e4) if y == y else 1e4 for y, k in zip(ys, ok) if not k],
+                  s=18, c="tab:red", marker="x", label="diverged")
+        a.set_yscale("log")
+        if name in grid_axes and log_axis(xs):
+            a.set_xscale("log")
+        a.set_xlabel(name + (" (0 = never)" if name == "tj_ms" else ""))
+        a.set_ylabel("max |e| of length rows (mm)")
+        a.grid(True, which="both", alpha=0.3)
+    if heat:
+        _heatmap(ax[0][-1], rows, grid_axes)
+    ax[0][0].legend(fontsize=8)
+    fig.suptitle(f"rakc sweep: {len(rows)} points")
+    fig.tight_layout()
+    return fig
+
+
 def _heatmap(a: Any, rows: list[dict], axes: list[str]) -> None:
-    """log10 of the worst length error (mm) over the grid of two axes; diverged cells marked x."""
+    """log10 of the worst length error (mm) over the grid of two axes (the worst of a cell's
+    rows; a diverged one counts as 1e4 mm); cells with a diverged row marked x."""
     xa, ya = axes
     xs = sorted({r.get(xa) for r in rows if r.get(xa) is not None})
     ys = sorted({r.get(ya) for r in rows if r.get(ya) is not None})
     grid = np.full((len(ys), len(xs)), np.nan)
+    diverged: set[tuple[int, int]] = set()
     for r in rows:
         if r.get(xa) in xs and r.get(ya) in ys:
-            v = r.get("max_mm", math.nan)
+            v = r.get(WORST_MM, math.nan)
             j, i = xs.index(r[xa]), ys.index(r[ya])
-            grid[i, j] = math.log10(min(v, 1e4)) if v == v and v > 0 else 4.0
+            cell = math.log10(min(v, 1e4)) if v == v and v > 0 else 4.0
+            grid[i, j] = cell if np.isnan(grid[i, j]) else max(grid[i, j], cell)
             if r.get("diverged"):
-                a.text(j, i, "x", ha="center", va="center", color="tab:red")
+                diverged.add((i, j))
+    for i, j in sorted(diverged):
+        a.text(j, i, "x", ha="center", va="center", color="tab:red")
     im = a.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
     a.set_xticks(range(len(xs)), [f"{v:g}" for v in xs], rotation=45, fontsize=7)
     a.set_yticks(range(len(ys)), [f"{v:g}" for v in ys], fontsize=7)
@@ -241,7 +269,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     cols = columns(rows)
     if args.out:
         try:
-            for f in write_out(rows, cols, Path(args.out), [a for a in cols if a in set(grid) | set(mc)]):
+            for f in write_out(rows, cols, Path(args.out), [a for a in cols if a in set(grid) | set(mc)], mc):
                 print(f, file=sys.stderr if args.json else sys.stdout)
         except OSError as exc:
             raise LocalError(f"cannot write {args.out}: {exc}") from None

@@ -23,6 +23,8 @@ import mmap
 import os
 
 import numpy as np
+
+from rakcd.core.columns import CYCLE, DIAGNOSTICS, ERR_CMD, LIVE, RATE, TIMING, WALL, XD, T, X
 from rakcd.ipc.histogram import Histogram
 
 #: float64 status fields before the joint vectors (names in the order of the block)
@@ -43,13 +45,13 @@ RING_ROWS = 8192
 #: row width (float64); the layout is :func:`row_layout`
 ROW_WIDTH = 128
 #: the leading columns of every ring row (then q_cmd, q_meas, the tail, the motion's columns)
-ROW_HEAD = ("run_serial", "wall_s", "cycle", "t", "rate")
-ROW_TAIL = ("compute_us", "lateness_us", "rtt_us")
+ROW_HEAD = ("run_serial", WALL, CYCLE, T, RATE)
+ROW_TAIL = TIMING
 HIST_NAMES = ("late", "comp", "cycle", "rtt", "live")  # live: live command -> its set-point
 #: the columns a live run's row adds after a job run's diagnostics
 #: the status block's live fields (status, mode, scale, seq) when no live run streams; status -1: none
 NO_LIVE_FIELDS = (-1.0, 0.0, 0.0, 0.0)
-LIVE_COLUMNS = ["live_status", "live_scale", "live_seq"]
+LIVE_COLUMNS = list(LIVE)
 
 
 def hist_bins() -> int:
@@ -60,9 +62,7 @@ def diag_names(m: int) -> list[str]:
     """The motion columns of a job run's row (m posture rows): X_d, X, the controller's error
     E = X_d - X (``err_cmd``: from the X it computed, the set-points' with commanded feedback),
     then the controller's figures (|K|, beta, w, |H|, det J, the bound)."""
-    return ([f"xd_{i + 1}" for i in range(m)] + [f"x_{i + 1}" for i in range(m)]
-            + [f"err_cmd_{i + 1}" for i in range(m)]
-            + ["k_norm", "beta", "w", "h_norm", "det_j", "bound"])
+    return [f"{kind}_{i + 1}" for kind in (XD, X, ERR_CMD) for i in range(m)] + list(DIAGNOSTICS)
 
 
 def live_diag_names(m: int) -> list[str]:

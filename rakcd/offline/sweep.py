@@ -20,23 +20,11 @@ from typing import Any
 
 import numpy as np
 
+from rakcd.core import columns as cols
 from rakcd.errors import RakcdError
 
-#: axis name -> what it sets (user units)
-AXES: dict[str, str] = {
-    "kp": "K_P diagonal (1/s)",
-    "k0": "K_0 diagonal (1/s)",
-    "alpha": "integral adaptation coefficient of eq 13",
-    "sigma": "leakage of eq 13 (1/s)",
-    "gamma": "null-space weight of eq 7",
-    "tj_ms": "T_J (ms; 0 = never, the periodic update)",
-    "event_mm_s": "event trigger threshold of length rows (mm/s; sets jacobian_update: event, T_J never)",
-    "event_deg_s": "event trigger threshold of angle rows (deg/s; sets jacobian_update: event, T_J never)",
-    "start_offset_deg": "every start joint off by this many deg, random sign (the point's seed)",
-    "perturb_mm": "plant model: every link length off by this many mm (rakcd.offline.simulate.perturbed_robot)",
-    "perturb_deg": "plant model: every joint offset off by this many deg",
-    "seed": "seed of the start offsets' and the perturbation's signs",
-}
+#: the axes a sweep may vary (user units; what each sets: :data:`rakcd.core.columns.SWEEP_AXES`)
+AXES: tuple[str, ...] = tuple(c.name for c in cols.SWEEP_AXES)
 
 
 class SweepError(RakcdError, ValueError):
@@ -121,22 +109,24 @@ def job_for(job: Any, point: dict[str, float]) -> tuple[Any, np.ndarray | None]:
     return replace(job, params=params), theta0
 
 
-#: the result columns of every row, after the point's own
-RESULT_COLUMNS = ["max_mm", "max_mm_row", "max_deg", "max_deg_row", "mean_mm", "inversions", "max_h_norm",
-                  "max_joint_speed_deg_s", "diverged", "diverged_kind", "diverged_at_s", "wall_s"]
+#: the result columns of every row, after the point's own (then one per posture row)
+RESULT_COLUMNS = [c.name for c in cols.SWEEP_RESULTS if "<row>" not in c.name]
+#: the column of the worst length error (mm), what the summary figure plots
+WORST_MM = "err_cmd_mm_max"
 
 
 def result_row(point: dict[str, float], summary: dict) -> dict[str, Any]:
-    """One table row: the point, then the run's figures (user units), one column per component."""
+    """One table row: the point, then the run's figures (user units), one column per component
+    (``err_cmd_<row>_<unit>_max``, :mod:`rakcd.core.columns`)."""
     row: dict[str, Any] = dict(point)
     comps = summary["components"]
-    for unit, key in (("mm", "max_mm"), ("deg", "max_deg")):
+    for unit, key in (("mm", WORST_MM), ("deg", "err_cmd_deg_max")):
         cs = [c for c in comps if c["unit"] == unit]
         worst = max(cs, key=lambda c: c["max_abs_error"]) if cs else None
         row[key] = worst["max_abs_error"] if worst else math.nan
         row[key + "_row"] = worst["name"] if worst else ""
     mm = [c["mean_abs_error"] for c in comps if c["unit"] == "mm"]
-    row["mean_mm"] = max(mm) if mm else math.nan
+    row["err_cmd_mm_mean"] = max(mm) if mm else math.nan
     row["inversions"] = summary.get("inversions", 0)
     row["max_h_norm"] = summary["max_h_norm"] if summary["max_h_norm"] is not None else math.nan
     speed = summary["max_joint_speed_deg_s"]
@@ -145,9 +135,10 @@ def result_row(point: dict[str, float], summary: dict) -> dict[str, Any]:
     reason = summary.get("diverged_reason") or {}
     row["diverged_kind"] = reason.get("kind", "")
     row["diverged_at_s"] = summary["diverged_at_s"] if summary["diverged"] else math.nan
-    row["wall_s"] = summary["wall_s"]
-    for c in comps:
-        row[f"{c['name']}_{c['unit']}"] = c["max_abs_error"]
+    row[cols.WALL] = summary["wall_s"]
+    keys = cols.row_keys([c["name"] for c in comps], [c["unit"] for c in comps])
+    for key, c in zip(keys, comps):
+        row[f"{cols.ERR_CMD}_{key}_max"] = c["max_abs_error"]
     return row
 
 
@@ -155,7 +146,7 @@ def failed_row(point: dict[str, float], why: str) -> dict[str, Any]:
     """The row of a point whose run could not be built (the reason in ``diverged_kind``)."""
     row: dict[str, Any] = dict(point)
     row.update({k: math.nan for k in RESULT_COLUMNS})
-    row.update(max_mm_row="", max_deg_row="", diverged=True, diverged_kind=f"error: {why}")
+    row.update(err_cmd_mm_max_row="", err_cmd_deg_max_row="", diverged=True, diverged_kind=f"error: {why}")
     return row
 
 

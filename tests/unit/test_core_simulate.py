@@ -62,7 +62,10 @@ def test_rakc_sim_through_the_console_script(tmp_path):
     assert [c["name"] for c in s["components"]] == ["x", "y", "z", "h"]
     assert s["initial_posture"][0]["value"] == pytest.approx(342.17, abs=0.01)
     lines = (d / "telemetry.csv").read_text().splitlines()
-    assert len(lines) == 1500 + 2 and lines[1].startswith("t_s,q1_rad,") and "err_cmd_x_m" in lines[1]
+    head = lines[0].split(",")                     # the run telemetry's names (rakcd.core.columns)
+    assert len(lines) == 1500 + 1 and head[:3] == ["cycle", "t", "q_cmd_1"] and "err_cmd_x_m" in head
+    last = dict(zip(head, lines[-1].split(",")))
+    assert last["cycle"] == "1500" and float(last["t"]) == pytest.approx(3.0)   # t reached, as a run's
     assert {"errors.png", "joints.png", "joint_speeds.png", "norms.png", "trace.png"} <= {f.name for f in d.iterdir()}
 
 

@@ -61,7 +61,7 @@ def test_sweep_in_this_process_writes_the_table_and_the_plot(tmp_path, capsys):
     rows = _read_csv(out / "sweep.csv")
     assert [(r["tj_ms"], r["perturb_deg"]) for r in rows] == [("100", "0"), ("100", "2"), ("0", "0"), ("0", "2")]
     nominal = rows[0]
-    assert nominal["diverged"] == "False" and float(nominal["y_mm"]) == pytest.approx(1.233, abs=0.01)
+    assert nominal["diverged"] == "False" and float(nominal["err_cmd_y_mm_max"]) == pytest.approx(1.233, abs=0.01)
     assert rows[1]["diverged"] == "True" and rows[1]["diverged_kind"]        # T_J 100 ms loses this 2 deg plant
     assert rows[3]["diverged"] == "True"                                     # (so does T_J never)
     assert nominal["inversions"] == "30" and rows[2]["inversions"] == "1"
@@ -80,7 +80,7 @@ def test_sweep_on_a_local_dask_cluster(tmp_path, capsys):
     rows = json.loads(cap.out)
     assert len(rows) == 3 and "rakc sweep: 3/3 points" in cap.err
     assert [r["seed"] for r in rows] == [4.0, 5.0, 6.0]                   # in the points' order
-    assert all(not r["diverged"] and r["max_mm"] < 5 and r["inversions"] == 30 for r in rows)
+    assert all(not r["diverged"] and r["err_cmd_mm_max"] < 5 and r["inversions"] == 30 for r in rows)
     assert columns(rows)[:2] == ["start_offset_deg", "seed"]
 
 
@@ -91,26 +91,41 @@ def test_usage_errors(capsys):
     assert main(["sweep", str(EX / "missing.yaml"), "--grid", "kp=0"]) == 1
 
 
-def test_an_axis_that_spans_decades_is_drawn_on_a_log_scale_and_two_axes_get_a_heatmap(tmp_path) -> None:
-    from rakcd.cli.sweep import log_axis, summary_plot
-    assert log_axis([1e7, 1e8, 1e9, 1e10, 1e11]) and not log_axis([0, 2, 100]) and not log_axis([1, 2, 5])
-    rows = [{"alpha": a, "tj_ms": t, "max_mm": 1.0 + t / 100 + (a < 1e8) * 5, "diverged": a < 1e8 and t > 50}
-            for a in (1e7, 1e8, 1e9) for t in (0, 20, 100)]
+def test_a_geometric_grid_axis_is_drawn_on_a_log_scale() -> None:
+    from rakcd.cli.sweep import log_axis
+    assert log_axis([1e7, 1e8, 1e9, 1e10, 1e11]) and log_axis([1, 2, 5, 10, 20, 50]) and log_axis([1, 2, 4])
+    assert log_axis([1e7, 1e11])                                          # two values a decade or more apart
+    assert not log_axis([0, 2, 100])                                      # not all positive
+    assert not log_axis([1, 1.5, 2.25]) and not log_axis([1, 2])         # geometric but narrow
+    assert not log_axis([1, 2, 3]) and not log_axis([5, 10, 15, 20])     # arithmetic
+    assert not log_axis([10, 20, 30, 40, 50, 60, 70, 80, 90, 100])        # a linear grid over a decade
+
+
+def _figure(rows: list[dict], axes: list[str], monte_carlo: tuple[str, ...] = ()):
     pytest.importorskip("matplotlib")
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    made = []
-    real = plt.Figure.savefig
+    from rakcd.cli.sweep import summary_figure
+    fig = summary_figure(rows, axes, monte_carlo)
+    panels = [(ax.get_xlabel(), ax.get_xscale(), len(ax.images)) for ax in fig.axes if ax.get_label() != "<colorbar>"]
+    plt.close(fig)
+    return panels
 
-    def keep(fig, *a, **k):
-        made.append([(ax.get_xscale(), ax.get_xlabel()) for ax in fig.axes])
-        return real(fig, *a, **k)
-    plt.Figure.savefig = keep
-    try:
-        assert summary_plot(rows, ["alpha", "tj_ms"], tmp_path / "s.png") == tmp_path / "s.png"
-    finally:
-        plt.Figure.savefig = real
-    scales = made[0]
-    assert ("log", "alpha") in scales and ("linear", "tj_ms (0 = never)") in scales
-    assert any(lbl == "alpha" and sc == "linear" for sc, lbl in scales)   # the heatmap's grid axis
+
+def test_a_two_axis_grid_gets_a_heatmap_and_its_log_axis_a_log_scale() -> None:
+    rows = [{"alpha": a, "tj_ms": t, "err_cmd_mm_max": 1.0 + t / 100 + (a < 1e8) * 5, "diverged": a < 1e8 and t > 50}
+            for a in (1e7, 1e8, 1e9, 1e10, 1e11) for t in (0, 20, 100)]
+    alpha, tj, heat = _figure(rows, ["alpha", "tj_ms"])
+    assert alpha == ("alpha", "log", 0) and tj == ("tj_ms (0 = never)", "linear", 0)
+    assert heat[0] == "alpha" and heat[2] == 1                            # the heatmap: one image over the grid
+
+
+def test_one_axis_and_monte_carlo_axes_get_no_heatmap_and_stay_linear() -> None:
+    rows = [{"alpha": a, "err_cmd_mm_max": 1.0, "diverged": False} for a in (1e7, 1e9, 1e11)]
+    assert _figure(rows, ["alpha"]) == [("alpha", "log", 0)]
+    rng = np.random.default_rng(0)
+    drawn = [{"alpha": float(rng.uniform(1e7, 1e11)), "perturb_mm": float(rng.uniform(0, 2)),
+              "err_cmd_mm_max": 1.0, "diverged": False} for _ in range(20)]
+    panels = _figure(drawn, ["alpha", "perturb_mm"], monte_carlo=("alpha", "perturb_mm"))
+    assert [(lbl, sc, im) for lbl, sc, im in panels] == [("alpha", "linear", 0), ("perturb_mm", "linear", 0)]

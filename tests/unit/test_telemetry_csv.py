@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from rakcd.ipc.shm import ROW_HEAD, ROW_TAIL
-from rakcd.daemon.service.telemetry.csvfile import (ABS_TIME, RunFile, canonical_names, columns_for, header_names, read_header, read_telemetry)
+from rakcd.core.columns import ABS_TIME
+from rakcd.daemon.service.telemetry.csvfile import (RunFile, canonical_names, columns_for, header_names, read_header, read_telemetry)
 
 NAMES, UNITS = ["x", "y", "z", "rx"], ["m", "m", "m", "rad"]
 DIAG = [f"{w}_{i}" for w in ("xd", "x", "err_cmd") for i in (1, 2, 3, 4)] + ["k_norm"]

@@ -293,8 +293,8 @@ duration_s: 3.2
         np.testing.assert_allclose(rotvec_to_matrix(a), rotvec_to_matrix(b), atol=1e-12)
     write_telemetry(res, tmp_path / "t.csv")
     lines = (tmp_path / "t.csv").read_text().splitlines()
-    head = lines[1].split(",")
-    body = np.array([[float(v) for v in r.split(",")] for r in lines[2:]])
+    head = lines[0].split(",")
+    body = np.array([[float(v) for v in r.split(",")] for r in lines[1:]])
     ang = [head.index(f"{k}_{r}_rad") for k in ("xd", "x") for r in ("rx", "ry", "rz")]
     assert np.degrees(np.abs(np.diff(body[:, ang], axis=0))).max() < 1.0
     assert "err_cmd_rx_rad" in head

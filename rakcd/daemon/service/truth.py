@@ -22,6 +22,7 @@ import math
 
 import numpy as np
 
+from rakcd.core.columns import ERR_MEAS, FOLLOW_ERR, numbered
 from rakcd.core.continuity import ContinuousRows
 from rakcd.core.posture import Posture
 from rakcd.ipc.shm import ROW_HEAD, ROW_TAIL
@@ -108,7 +109,7 @@ class RunTruth:
         self._e = slice(d0 + 2 * m, d0 + 3 * m)
         self._ref = slice(d0 + n_diag, d0 + n_diag + n)
         #: the computed columns, in the order :meth:`block` returns them (internal names)
-        self.names = [f"err_meas_{i + 1}" for i in range(m)] + [f"follow_err_{j + 1}" for j in range(n)]
+        self.names = numbered(ERR_MEAS, m) + numbered(FOLLOW_ERR, n)
         self.branches = ContinuousRows(posture)
         self.err_cmd = ErrorSummary(list(posture.row_units))
         self.err_meas = ErrorSummary(list(posture.row_units))

@@ -37,6 +37,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from rakcd.core.columns import (ABS_TIME, ERR_CMD, ERR_MEAS, FOLLOW_ERR, POSTURE_KINDS, Q_CMD, Q_MEAS,
+                                Q_REF, numbered, posture_names, row_keys)
 from rakcd.daemon.service.telemetry.foxglove import LiveRun
 from rakcd.daemon.service.telemetry.mcapfile import McapRun
 from rakcd.ipc.shm import ROW_HEAD, ROW_TAIL, ROW_WIDTH
@@ -49,8 +51,9 @@ BINARY_NAME = "telemetry.f64"
 
 def columns_for(n_joints: int, diag_names: Sequence[str],
                 computed: Sequence[str] = ()) -> tuple[list[str], np.ndarray]:
-    """CSV column names of a run and, for each, its position in a ring row extended by the
-    service's ``computed`` columns (:attr:`..truth.RunTruth.names`: position ROW_WIDTH + i).
+    """CSV column names of a run (:mod:`rakcd.core.columns`, posture rows by index) and, for
+    each, its position in a ring row extended by the service's ``computed`` columns
+    (:attr:`..truth.RunTruth.names`: position ROW_WIDTH + i).
 
     A job run (``diag_names`` given) also has ``q_ref_1..N``: the set-point that the cycle's
     FEEDBACK answered (nan when none matched), which measured mode corrects X with and
@@ -58,18 +61,17 @@ def columns_for(n_joints: int, diag_names: Sequence[str],
     ``follow_err_*`` follow ``q_ref``, the ``err_meas_*`` the controller's ``err_cmd_*``."""
     h = len(ROW_HEAD)
     n = n_joints
-    ref = [f"q_ref_{j + 1}" for j in range(n)] if diag_names else []
+    ref = numbered(Q_REF, n) if diag_names else []
     tail0 = h + 2 * n
     diag0 = tail0 + len(ROW_TAIL)
     ref0 = diag0 + len(diag_names)
     extra = {c: ROW_WIDTH + i for i, c in enumerate(computed)}
-    follow = [c for c in computed if c.startswith("follow_err_")]
-    meas = [c for c in computed if c.startswith("err_meas_")]
-    names = (["wall_s", "cycle", "t", "rate"] + [f"q_cmd_{j + 1}" for j in range(n)]
-             + [f"q_meas_{j + 1}" for j in range(n)] + ref + follow)
+    follow = [c for c in computed if c.startswith(FOLLOW_ERR + "_")]
+    meas = [c for c in computed if c.startswith(ERR_MEAS + "_")]
+    names = (list(ROW_HEAD[1:]) + numbered(Q_CMD, n) + numbered(Q_MEAS, n) + ref + follow)
     order = ([1, 2, 3, 4] + list(range(h, tail0)) + list(range(ref0, ref0 + len(ref)))
              + [extra[c] for c in follow])
-    after = max((i for i, c in enumerate(diag_names) if c.startswith("err_cmd_")), default=-1)
+    after = max((i for i, c in enumerate(diag_names) if c.startswith(ERR_CMD + "_")), default=-1)
     for i, c in enumerate(diag_names):
         names.append(c)
         order.append(diag0 + i)
@@ -81,33 +83,22 @@ def columns_for(n_joints: int, diag_names: Sequence[str],
     return names, np.asarray(order, dtype=np.intp)
 
 
-#: the absolute time column of a run file (s since the Unix epoch, UTC), after every other
-ABS_TIME = "time_unix_s"
-#: the posture columns' kinds, internal name ``<kind>_<i>``, header ``<kind>_<row>_<unit>``
-_POSTURE = ("xd", "x", "err_cmd", "err_meas")
 _POSTURE_RE = re.compile(r"(xd|x|err_cmd|err_meas)_(.+)")
-
-
-def _row_key(name: str, unit: str) -> str:
-    key = re.sub(r"[^A-Za-z0-9]", "_", name) or "row"
-    return f"{key}_{unit}" if unit else key
+_INDEXED_POSTURE_RE = re.compile(r"(xd|x|err_cmd|err_meas)_(\d+)")
 
 
 def header_names(columns: Sequence[str], row_names: Sequence[str] | None = None,
                  row_units: Sequence[str] | None = None) -> list[str]:
     """The names a run file's header carries: ``xd_<i>``, ``x_<i>``, ``err_cmd_<i>``,
     ``err_meas_<i>`` become ``xd_<row>_<unit>`` (e.g. ``xd_x_m``, ``err_meas_rx_rad``) from the
-    job's row names and SI units; the other columns keep theirs (rows without a name keep ``_<i>``)."""
-    names, units = list(row_names or []), list(row_units or [])
-    keys: list[str] = []
-    for r in range(len(names)):
-        k = _row_key(names[r], units[r] if r < len(units) else "")
-        keys.append(k if k not in keys else f"{k}_{r + 1}")
+    job's row names and SI units (:func:`rakcd.core.columns.row_keys`); the other columns keep
+    theirs (rows without a name keep ``_<i>``)."""
+    keys = row_keys(list(row_names or []), list(row_units or []))
     out = []
     for c in columns:
-        m = re.fullmatch(r"(xd|x|err_cmd|err_meas)_(\d+)", c)
+        m = _INDEXED_POSTURE_RE.fullmatch(c)
         i = int(m.group(2)) - 1 if m else -1
-        out.append(f"{m.group(1)}_{keys[i]}" if m and 0 <= i < len(keys) else c)
+        out.append(posture_names(m.group(1), [keys[i]])[0] if m and 0 <= i < len(keys) else c)
     return out
 
 
@@ -116,7 +107,7 @@ def canonical_names(header: Sequence[str]) -> list[str]:
     ``err_cmd_<i>``, ``err_meas_<i>`` (the names telemetry pages, ``rakc`` and the MCAP channels
     use): the k-th column starting ``xd_`` is ``xd_k``, and so on. Runs recorded before the
     measured error headed the controller's ``e_``: those columns read as ``err_cmd_<i>``."""
-    count = dict.fromkeys(_POSTURE, 0)
+    count = dict.fromkeys(POSTURE_KINDS, 0)
     old = not any(c.startswith("err_cmd_") for c in header)
     out = []
     for c in header:
