@@ -22,8 +22,8 @@ from typing import Sequence
 
 #: the files that carry columns of the vocabulary: key -> what the file is
 FILES: dict[str, str] = {
-    "run": "a run's telemetry: STATE_DIR/runs/<run_id>/telemetry.csv, rakc telemetry --csv",
-    "sim": "rakc sim --telemetry FILE.csv and --out DIR (DIR/<job>/telemetry.csv)",
+    "run": "a run's telemetry: STATE_DIR/runs/RUN/telemetry.csv, and rakc telemetry RUN --csv",
+    "sim": "rakc sim --telemetry FILE.csv, and --out DIR (DIR/JOB/telemetry.csv)",
     "sweep": "rakc sweep --out DIR (DIR/sweep.csv), and its table on stdout",
 }
 
@@ -103,8 +103,8 @@ _PER_CYCLE: tuple[Column, ...] = (
     Column("h_norm", "||H|| (eq 10)", "1", (RUN, SIM)),
     Column("det_j", "det J (square J only; nan otherwise)", "units of J", (RUN, SIM)),
     Column("bound", "error bound q/k of eqs 20/30", "units of E (m, rad)", (RUN, SIM)),
-    Column(COMPUTE, "the controller step's time (offline on the compiled whole run: the run's "
-           "mean)", "us", (RUN, SIM)),
+    Column(COMPUTE, "the controller step's time (rakc sim's compiled whole run: the run's mean)",
+           "us", (RUN, SIM)),
     Column("lateness_us", "this cycle's wake-up after its deadline", "us", (RUN,)),
     Column("rtt_us", "the latest SETPOINT sent to its FEEDBACK received", "us", (RUN,)),
     Column("live_status", "live runs: why the velocity is what it is (LiveStatus, docs/SOCKET.md)",
@@ -153,8 +153,8 @@ SWEEP_RESULTS: tuple[Column, ...] = (
            "could not run", "text", (SWEEP,)),
     Column("diverged_at_s", "trajectory time of the divergence (nan: tracked)", "s", (SWEEP,)),
     _WALL,
-    Column(f"{ERR_CMD}_<row>_max", "a row's largest |err_cmd| over the run; <row> in the user's "
-           "unit (x_mm, rx_deg)", "mm or deg", (SWEEP,)),
+    Column(f"{ERR_CMD}_<row>_max", "a row's largest |err_cmd| over the run, the row keyed with "
+           "the user's unit (err_cmd_x_mm_max, err_cmd_rx_deg_max)", "mm or deg", (SWEEP,)),
 )
 
 #: every column of the vocabulary, each once

@@ -66,6 +66,7 @@ from typing import Any, BinaryIO, Sequence
 
 import numpy as np
 
+from rakcd.core.columns import DIAGNOSTICS, TIMING, describe
 from rakcd.daemon.service.telemetry import frames
 
 log = logging.getLogger("rakcd.telemetry")
@@ -73,14 +74,9 @@ log = logging.getLogger("rakcd.telemetry")
 MCAP_NAME = "telemetry.mcap"
 CHUNK_BYTES = 256 * 1024  # ~1 s of a 6-joint job run at 2 ms
 PROFILE = ""              # no ROS profile: plain JSON channels
-DIAG_UNITS = {"k_norm": "||K||, 1/s (the adaptive gain, eqs 31-32)",
-              "beta": "damping factor of the pseudoinverse (eqs 37-38)",
-              "w": "manipulability sqrt(det J J^T) (eq 38)",
-              "h_norm": "||H|| (eq 10), dimensionless",
-              "det_j": "det J (square J only)",
-              "bound": "error bound q/k of eqs 20/30, units of E (m, rad)"}
-TIMING_UNITS = {"compute_us": "controller step, us", "lateness_us": "wake-up after the deadline, us",
-                "rtt_us": "SETPOINT sent to its FEEDBACK received, us"}
+#: the diagnostics' and the timing columns' descriptions in the channels' schemas
+DIAG_UNITS = {k: describe(k) for k in DIAGNOSTICS}
+TIMING_UNITS = {k: describe(k) for k in TIMING}
 LOG_SCHEMA = {  # Foxglove's foxglove.Log, so its Log panel shows the events
     "title": "foxglove.Log", "type": "object",
     "properties": {
