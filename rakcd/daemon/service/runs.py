@@ -86,7 +86,7 @@ class Runs:
                 "duration": duration, "cycles": 0,
                 "outcome": "running", "feedback_mode": cfg.feedback_mode,
                 "period_s": cfg.period_s, "robot": extra.pop("robot", self._robot_name),
-                "columns_doc": "docs/SOCKET.md#telemetry-file", **extra}
+                "columns_doc": "docs/TELEMETRY.md", **extra}
         try:
             self._store.write_run_meta(run_id, meta)
         except OSError as exc:

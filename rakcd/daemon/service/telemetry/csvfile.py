@@ -1,6 +1,7 @@
 """Per-run telemetry files, written by the service process from the loop's ring, read by seek.
 
-File format (``STATE_DIR/runs/<run_id>/telemetry.csv``): a header line of column names, then
+File format (``STATE_DIR/runs/<run_id>/telemetry.csv``; the names are the vocabulary of
+:mod:`rakcd.core.columns`, docs/TELEMETRY.md's table): a header line of column names, then
 one line per cycle, comma-separated, numbers in SI units (s, rad, m) except the columns whose
 names end in ``_us`` (microseconds). Columns: ``wall_s`` (s since the run started: 0 in the
 first row), ``cycle``, ``t`` (trajectory time reached), ``rate``, ``q_cmd_1..N`` and
