@@ -115,3 +115,40 @@ def test_a_7_joint_urdf_arm_runs_a_job_through_the_daemon_and_the_emulator(tmp_p
             c.stop()
             st = c.wait_idle()
         assert st["state"] == "IDLE" and st["cause"] == "STOPPED", st
+
+
+def test_a_urdf_job_is_recorded_with_its_robot_as_the_job_names_it(tmp_path: Path) -> None:
+    """A job naming its URDF by a relative path (``robot: {urdf: arm/ur5.urdf, ...}``), uploaded
+    with its file by the client (relative to the job file) and, a second time, read by the daemon
+    from its ``jobs_dir``: the job list, the run record (``runs`` and runs/RUN/meta.json) name the
+    robot as the job does, and ``file_sources`` says where the daemon read the file (``upload``, or
+    its real path under jobs_dir), not a path resolved against the daemon's working directory."""
+    import json
+
+    from rakcd.client import Client
+
+    jobs = tmp_path / "jobs"
+    (jobs / "arm").mkdir(parents=True)
+    (jobs / "arm" / "ur5.urdf").write_text(UR5.read_text())      # a regular file (jobs_dir follows no link)
+    text = JOB.replace("tasks:", "robot: {urdf: arm/ur5.urdf, base: base_link, tip: tool0}\ntasks:", 1)
+    (jobs / "ur5.yaml").write_text(text)
+    named = "arm/ur5.urdf:base_link:tool0"
+    with Testbed(base_dir=tmp_path, config={"robot": f"{UR5}:base_link:tool0", "jobs_dir": str(jobs)},
+                 sim_args=["--start-deg=0,-90,90,-90,-90,0"]) as tb:
+        with Client(tb.socket) as c:
+            sent = c.upload(jobs / "ur5.yaml")                       # the client sends arm/ur5.urdf
+        read = tb.request("upload", name="ur5-jobs-dir.yaml", format="yaml", content=text)   # jobs_dir's
+        assert read["ok"] and read["result"]["job_id"] != sent["job_id"], read
+        listed = {j["job_id"]: j for j in tb.call("list")["jobs"]}
+        assert listed[sent["job_id"]]["robot"] == named
+        assert listed[sent["job_id"]]["file_sources"] == {"arm/ur5.urdf": "upload"}
+        real = str((jobs / "arm" / "ur5.urdf").resolve())
+        assert listed[read["result"]["job_id"]]["file_sources"] == {"arm/ur5.urdf": real}
+        run_id = tb.call("start", job_id=read["result"]["job_id"])["run_id"]
+        st = tb.wait_state("IDLE", "FAULT", timeout=60)
+        assert st["cause"] == "MOTION_DONE", st
+        rec = next(r for r in tb.call("runs")["runs"] if r["run_id"] == run_id)
+        on_disk = json.loads((Path(tb.state_dir) / "runs" / run_id / "meta.json").read_text())
+    for r in (rec, on_disk):
+        assert r["robot"] == named and r["file_sources"] == {"arm/ur5.urdf": real}, r
+    assert Path(real).is_file()

@@ -287,8 +287,8 @@ def test_a_panda_job_from_its_urdf_runs_offline(tmp_path):
     job = load_job(tmp_path / "job.yaml")
     assert job.robot.n == 7 and job.row_names == ["x", "y", "z", "rx", "ry", "rz"]
     assert job.task_specs[0].point == "tool"
-    assert job.robot_name == f"{link.resolve()}:panda_link0:panda_link8"     # load_robot takes it back
-    back = load_robot(job.robot_name)
+    assert job.robot_name == "panda.urdf:panda_link0:panda_link8"            # as the job names it
+    back = load_robot(job.robot_name, base_dir=tmp_path)                      # relative to the job file
     np.testing.assert_array_equal(back.kinematics(job.theta0).point("tip"), load(PANDA, "panda_link0", "panda_link8").kinematics(job.theta0).point("tip"))
     res = simulate(job)
     assert not res.summary["diverged"]

@@ -224,7 +224,7 @@ def parse_document(doc: Any, lines: JobLines, text: str = "", base_dir: Path | N
         raise JobError("", f"invalid job ({type(exc).__name__}: {exc})", source) from None
 
 
-def _robot(doc: dict, base_dir: Path | None, default_robot: str | None,
+def _robot(doc: dict, default_robot: str | None,
            files: Callable[[str], str], default_files: Callable[[str], str]) -> tuple[Robot, str]:
     """``robot:`` (a name, a file or a mapping, see docs/JOBS.md "Robots") -> (model, robot_name)."""
     robot_spec = doc.get("robot", default_robot)
@@ -243,7 +243,7 @@ def _robot(doc: dict, base_dir: Path | None, default_robot: str | None,
         if field_.startswith("robot.") and " " not in field_:     # "robot.tool.xyz_mm: ..." names its field
             raise Refusal(field_, rest) from None
         raise Refusal("robot", str(exc)) from None
-    return robot, describe_robot(robot_spec, base_dir)
+    return robot, describe_robot(robot_spec)
 
 
 def _params(model: JobFile, m: int) -> ControllerParams:
@@ -260,7 +260,7 @@ def _build(model: JobFile, doc: dict, lines: JobLines, text: str, base_dir: Path
            default_robot: str | None, files: Callable[[str], str],
            default_files: Callable[[str], str]) -> Job:
     """The checks that need the robot, on the validated document, and the Job they give."""
-    robot, robot_name = _robot(doc, base_dir, default_robot, files, default_files)
+    robot, robot_name = _robot(doc, default_robot, files, default_files)
     theta0 = build.start_joints(model.start_deg, robot)
     task_specs, posture = build.task_specs(model.tasks, robot)
     params = _params(model, posture.m)

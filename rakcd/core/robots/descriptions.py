@@ -166,17 +166,15 @@ def load_robot(spec: str | dict, files: Files | None = None) -> Robot:
     return robot if base is None and tool is None else FramedRobot(robot, base=base, tool=tool)
 
 
-def describe_robot(spec: str | dict, base_dir: Path | None = None) -> str:
-    """The job's ``robot_name`` for a robot spec: a text ``load_robot`` takes back (without the mapping's
-    tool and base frame): the name, or ``/abs/FILE.urdf:BASE:TIP`` for a URDF chain."""
+def describe_robot(spec: str | dict) -> str:
+    """The job's ``robot_name`` for a robot spec, its files named as the job writes them (a shell
+    resolves them, relative to the job's file or to where the daemon read it): the name, the file
+    reference, or ``FILE.urdf:BASE:TIP`` for a URDF mapping (without its tool and base frame)."""
     if isinstance(spec, str):
         return spec
     if "name" in spec:
         return str(spec["name"])
-    path = Path(str(spec.get("urdf")))
-    if base_dir is not None and not path.is_absolute():
-        path = base_dir / path
-    return f"{path.resolve()}:{spec.get('base', '')}:{spec.get('tip', '')}"
+    return f"{spec.get('urdf')}:{spec.get('base', '')}:{spec.get('tip', '')}"
 
 
 __all__ = ["Files", "BUILTIN", "SHIPPED", "SPEC_KEYS", "load_robot", "robot_names", "robot_references",

@@ -171,8 +171,10 @@ def check_upload(name: str, fmt: str, content: str, default_robot: str, n_servo:
     ``jobs_dir`` when one is configured (:class:`.jobfiles.UploadFiles`). With ``stored`` the
     job is a stored one: ``files`` are all it may use.
 
-    Returns ``{"ok": True, "duration", "robot", "summary", "files"}`` (``files``: every
-    referenced file as read, to store with the job), or ``{"ok": False, "kind":
+    Returns ``{"ok": True, "duration", "robot", "summary", "files", "file_sources"}``
+    (``robot``: the job's robot as it names it; ``files``: every referenced file as read, to store
+    with the job; ``file_sources``: where each was read, :attr:`.jobfiles.UploadFiles.sources`,
+    empty for a stored job), or ``{"ok": False, "kind":
     "invalid"|"rejected"|"too_large", "message", "t_fail"}``.
     """
     _cpu_budget()
@@ -198,6 +200,7 @@ def _check(name: str, fmt: str, content: str, default_robot: str, n_servo: int,
     except JobError as exc:
         return {"ok": False, "kind": "invalid", "message": str(exc), "t_fail": None}
     used = dict(files or {}) if stored else reader.used
+    sources = {} if stored else reader.sources
     robot = job.robot
     n = int(robot.n)
     servo_joints = int(getattr(robot, "servo_joints", n))
@@ -222,6 +225,6 @@ def _check(name: str, fmt: str, content: str, default_robot: str, n_servo: int,
         return {"ok": False, "kind": "rejected", "message": f"{res.reason}{at}",
                 "t_fail": None if t is None else float(t), "summary": _jsonable(res.summary),
                 "start_offset": res.start_offset, "duration": float(job.duration),
-                "robot": job.robot_name, "files": used}
+                "robot": job.robot_name, "files": used, "file_sources": sources}
     return {"ok": True, "duration": float(job.duration), "robot": job.robot_name,
-            "summary": _jsonable(res.summary), "files": used}
+            "summary": _jsonable(res.summary), "files": used, "file_sources": sources}

@@ -46,14 +46,21 @@ def _under(root: str, path: str) -> bool:
     return path == root or path.startswith(root.rstrip(os.sep) + os.sep)
 
 
-def read_jobs_dir_file(jobs_dir: str, ref: str, max_bytes: int = MAX_FILE_BYTES) -> str:
-    """The text of ``ref`` under ``jobs_dir`` (see the module docstring); raises FileRefused."""
+def jobs_dir_path(jobs_dir: str, ref: str) -> str:
+    """The file ``ref`` names under ``jobs_dir``: the real path (symlinks and ``..`` resolved),
+    relative references relative to ``jobs_dir``; raises FileRefused outside it."""
     root = os.path.realpath(jobs_dir)
     if "\0" in ref or not ref:
         raise FileRefused()
     full = os.path.realpath(os.path.join(root, ref))     # absolute refs must lie under root
     if not _under(root, full) or full == root:
         raise FileRefused()
+    return full
+
+
+def read_jobs_dir_file(jobs_dir: str, ref: str, max_bytes: int = MAX_FILE_BYTES) -> str:
+    """The text of ``ref`` under ``jobs_dir`` (see the module docstring); raises FileRefused."""
+    full = jobs_dir_path(jobs_dir, ref)
     try:
         fd = os.open(full, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
                      | getattr(os, "O_NOCTTY", 0))
@@ -102,13 +109,21 @@ def check_files_arg(files: Any) -> dict[str, str]:
     return dict(files)
 
 
+#: where a referenced file sent with the upload was read from (:attr:`UploadFiles.sources`)
+FROM_UPLOAD = "upload"
+
+
 class UploadFiles:
-    """The reader of an upload's references: its own files first, then the jobs directory."""
+    """The reader of an upload's references: its own files first, then the jobs directory.
+
+    ``used``: reference -> text of every file served; ``sources``: reference -> where it was read,
+    :data:`FROM_UPLOAD` or its real path under the jobs directory."""
 
     def __init__(self, provided: dict[str, str] | None, jobs_dir: str | None) -> None:
         self.provided = dict(provided or {})
         self.jobs_dir = jobs_dir
         self.used: dict[str, str] = {}
+        self.sources: dict[str, str] = {}
 
     def __call__(self, ref: str) -> str:
         if ref in self.used:
@@ -116,12 +131,13 @@ class UploadFiles:
         if len(self.used) >= MAX_FILES:
             raise FileRefused(f"a job may refer to at most {MAX_FILES} files")
         if ref in self.provided:
-            text = self.provided[ref]
+            text, source = self.provided[ref], FROM_UPLOAD
         elif self.jobs_dir:
-            text = read_jobs_dir_file(self.jobs_dir, ref)
+            text, source = read_jobs_dir_file(self.jobs_dir, ref), jobs_dir_path(self.jobs_dir, ref)
         else:
             raise FileRefused()
         self.used[ref] = text
+        self.sources[ref] = source
         return text
 
 

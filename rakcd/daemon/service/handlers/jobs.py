@@ -87,7 +87,8 @@ class JobCommands:
             _refuse(res, "")
         try:   # the job is stored self-contained: its text and every file it referred to
             meta = self._store.save_job(name, fmt, content, {
-                "duration": res["duration"], "robot": res["robot"], "summary": res["summary"],
+                "duration": res["duration"], "robot": res["robot"],
+                "file_sources": res.get("file_sources") or {}, "summary": res["summary"],
                 "checked_from_deg": None if far else deg(theta0)}, files=res.get("files"))
         except OSError as exc:
             self._storage.failed("upload", exc.strerror or str(exc))
@@ -103,7 +104,7 @@ class JobCommands:
 
     def cmd_list(self, args: dict[str, Any]) -> dict[str, Any]:
         jobs = [{k: j.get(k) for k in ("job_id", "name", "uploaded", "duration", "robot",
-                                       "format")} for j in self._store.list_jobs()]
+                                       "file_sources", "format")} for j in self._store.list_jobs()]
         return {"jobs": jobs}
 
     def cmd_delete_job(self, args: dict[str, Any]) -> dict[str, Any]:
@@ -155,6 +156,7 @@ class JobCommands:
             try:
                 run = self._runs.begin("job", meta["name"], job_id, float(job.duration),
                                        diag_names(plan.m), {"robot": job.robot_name,
+                                                            "file_sources": meta.get("file_sources") or {},
                                                             "row_names": list(job.row_names),
                                                             "row_units": list(job.row_units),
                                                             "replay": self._replay_record(theta0)},

@@ -35,8 +35,8 @@ class RunCommands:
         self._telemetry_gone: set[str] = set()   # runs whose lost file was logged
 
     def cmd_runs(self, args: dict[str, Any]) -> dict[str, Any]:
-        keys = ("run_id", "job_id", "name", "kind", "started", "ended", "cycles", "outcome",
-                "err_cmd_mm_max", "err_meas_mm_max", "err_cmd_deg_max", "err_meas_deg_max",
+        keys = ("run_id", "job_id", "name", "kind", "robot", "file_sources", "started", "ended",
+                "cycles", "outcome", "err_cmd_mm_max", "err_meas_mm_max", "err_cmd_deg_max", "err_meas_deg_max",
                 "follow_err_deg_max", "accel_ratio_max", "duration", "rows_lost", "telemetry_error")
         out: list[dict[str, Any]] = [{k: m.get(k) for k in keys}
                                      for m in self._store.list_runs()]
