@@ -42,7 +42,9 @@ class Terminal:
     def __init__(self, socket: str, *args: str) -> None:
         self.master, slave = pty.openpty()
         fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, self.COLUMNS, 0, 0))
-        env = dict(os.environ, NO_COLOR="1")
+        # the pty's size, not the one pytest-xdist's workers export (COLUMNS=80 would win)
+        env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
+        env["NO_COLOR"] = "1"
         self.proc = subprocess.Popen([sys.executable, "-m", "rakcd.cli.main", "--socket", socket,
                                       *args], stdin=slave, stdout=slave, stderr=subprocess.PIPE,
                                      env=env, close_fds=True)
