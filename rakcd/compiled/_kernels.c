@@ -1419,6 +1419,9 @@ typedef struct {
     int have_dev, shape;
     double *prev;
     const double *inv, *lo, *hi, *brake;
+    const double *samples;                  /* (rows, 2 m): X_d then dX_d of each period, or NULL */
+    Py_ssize_t sample_rows;
+    double *xd, *xd_dot;
 } StepperObject;
 
 static void stepper_dealloc(StepperObject *self)
@@ -1428,8 +1431,9 @@ static void stepper_dealloc(StepperObject *self)
 }
 
 PyDoc_STRVAR(stepper_step_doc,
-"step(q_meas, q_ref, first, gamma_eff) -> (k_norm, limited, ratio)\n\n"
-"One cycle of the bound run on this cycle's X_d, dX_d (the bound xd, xd_dot), X from the joints\n"
+"step(q_meas, q_ref, first, gamma_eff, row) -> (k_norm, limited, ratio)\n\n"
+"One cycle of the bound run on this cycle's X_d, dX_d (the bound xd, xd_dot; row >= 0: first copied\n"
+"there from that row of the bound samples), X from the joints\n"
 "written to qx: Theta_i (q_meas None), q_meas (q_ref None), or Theta_i + D with\n"
 "D += gain (q_meas - q_ref - D) (D set to the first deviation; the runner's measured mode). Then the cycle\n"
 "(``cycle``), the bound of the step Theta_i -> Theta_i+1 (``shape_step``, when bound with shape),\n"
@@ -1441,9 +1445,23 @@ static PyObject *stepper_step(StepperObject *self, PyObject *const *args, Py_ssi
     args_t as = {.fn = "Stepper.step"};
     Py_ssize_t n = self->c.n, m = self->c.m;
     cycle_t *a = &self->a;
-    if (check_nargs(&as, nargs, 4) < 0)
+    if (check_nargs(&as, nargs, 5) < 0)
         return NULL;
     const double *qm = NULL, *qr = NULL;
+    Py_ssize_t row;
+    if (arg_int(&as, args[4], "row", &row) < 0)
+        goto fail;
+    if (row >= self->sample_rows) {
+        PyErr_Format(PyExc_ValueError, "Stepper.step: row %zd of %zd bound samples", row, self->sample_rows);
+        goto fail;
+    }
+    if (row >= 0) {
+        const double *r = self->samples + row * 2 * m;
+        for (Py_ssize_t i = 0; i < m; i++) {
+            self->xd[i] = r[i];
+            self->xd_dot[i] = r[m + i];
+        }
+    }
     Py_buffer *v;
     if (args[0] != Py_None) {
         if (!(v = arg_array(&as, args[0], "q_meas", 0, 0, 1, n, -1, -1)))
@@ -1510,10 +1528,11 @@ PyDoc_STRVAR(stepper_doc,
 "stepper(a, ca, sa, d, off, nf, Rs, os_, ttype, tframe, toff, trow, tjoint, end_frame, baseline,\n"
 "        baseline_k, k_i, kp, c1, c2, g, j_hat, ctype, cvec1, cvec2, dt, theta, theta_next, omega,\n"
 "        omega_prev, e, e_prev, x, k, z, xd, xd_dot, qx, dev, dev_gain, qd, shape, q_prev, inv_bound,\n"
-"        q_lo, q_hi, brake) -> Stepper\n\n"
+"        q_lo, q_hi, brake, samples) -> Stepper\n\n"
 "Bind one run's cycle to its arrays (``cycle``'s, the runner's X_d, dX_d, measured-mode joints\n"
 "qx, deviation dev (its first value taken as it is: the first step with q_ref starts the filter) with\n"
 "its filter gain, joint rates qd, and ``shape_step``'s when ``shape``): the\n"
+"samples (rows, 2 m): the rows ``step(..., row)`` copies X_d, dX_d from (0 rows: none). The\n"
 "arrays are read and written in place by every Stepper.step, so none of them may be replaced\n"
 "while it lives. Theta_i+1 goes to theta_next, then to theta; SI units.");
 
@@ -1526,7 +1545,7 @@ static PyObject *py_stepper(PyObject *self_, PyObject *const *args, Py_ssize_t n
     args_t *as = &s->as;
     cycle_t *a = &s->a;
     Py_buffer *v;
-    if (check_nargs(as, nargs, 47) < 0)
+    if (check_nargs(as, nargs, 48) < 0)
         goto fail;
     if (!(v = arg_array(as, args[26], "theta", 0, 1, 1, -1, -1, -1)))
         goto fail;
@@ -1574,8 +1593,10 @@ static PyObject *py_stepper(PyObject *self_, PyObject *const *args, Py_ssize_t n
     SARR(a->k, 33, "k", 1, 2, m, m);
     SARR(a->z, 34, "z", 1, 1, n, -1);
     const double *xd, *xd_dot;
-    SARR(xd, 35, "xd", 0, 1, m, -1);
-    SARR(xd_dot, 36, "xd_dot", 0, 1, m, -1);
+    SARR(xd, 35, "xd", 1, 1, m, -1);
+    SARR(xd_dot, 36, "xd_dot", 1, 1, m, -1);
+    s->xd = (double *)xd;
+    s->xd_dot = (double *)xd_dot;
     a->xd = xd;
     a->xd_dot = xd_dot;
     SARR(s->qx, 37, "qx", 1, 1, n, -1);
@@ -1590,6 +1611,10 @@ static PyObject *py_stepper(PyObject *self_, PyObject *const *args, Py_ssize_t n
     SARR(s->lo, 44, "q_lo", 0, 1, n, -1);
     SARR(s->hi, 45, "q_hi", 0, 1, n, -1);
     SARR(s->brake, 46, "brake", 0, 1, n, -1);
+    if (!(v = arg_array(as, args[47], "samples", 0, 0, 2, -1, 2 * m, -1)))
+        goto fail;
+    s->samples = v->buf;
+    s->sample_rows = dim(v, 0);
 #undef SARR
     a->theta_next = s->theta_next;
     a->omega = s->omega;

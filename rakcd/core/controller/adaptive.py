@@ -368,12 +368,13 @@ class AdaptiveController:
         self.end_cycle(k_norm, updated, self._e_bound, self._qx_bound)
 
     def bind_cycle(self, xd: np.ndarray, xd_dot: np.ndarray, dev: np.ndarray, dev_gain: float,
-                   qd: np.ndarray, shaper: Any | None) -> Any:
+                   qd: np.ndarray, shaper: Any | None, samples: np.ndarray | None = None) -> Any:
         """A run's whole cycle compiled as one call (``stepper`` of :mod:`rakcd.compiled._kernels`),
         bound to this controller's state and the run's arrays: X_d, dX_d (``xd``, ``xd_dot``, m),
         the measured-mode deviation ``dev`` (n) low-passed with ``dev_gain``, the joint rates it
         writes (``qd``, n) and ``shaper``'s acceleration bound (an
-        :class:`~rakcd.core.motion.shaping.AccelLimiter`, or None). Theta, Omega and E move to
+        :class:`~rakcd.core.motion.shaping.AccelLimiter`, or None); ``samples`` (rows, 2 m), the
+        rows of X_d, dX_d a step may copy into ``xd``, ``xd_dot`` first. Theta, Omega and E move to
         fixed arrays the kernel updates in place; :meth:`step` refuses from then on. Compiled
         path only (:attr:`compiled`); the same operations as :meth:`step` and the shaper's
         ``apply``, bit for bit."""
@@ -396,7 +397,8 @@ class AdaptiveController:
             pl.tjoint, pl.end_frame, p.baseline, p.baseline_k, self.k_i, self.kp, self.c1, self.c2,
             self.g_hat, self.j_hat, pl.ctype, pl.cvec1, pl.cvec2, p.period, self.theta, theta_next,
             self.omega, self.omega_prev, self._e_bound, self.e_prev, self._x, self._kbuf, self.z, xd, xd_dot,
-            self._qx_bound, dev, dev_gain, qd, shaper is not None, q_prev, inv, q_lo, q_hi, brake)
+            self._qx_bound, dev, dev_gain, qd, shaper is not None, q_prev, inv, q_lo, q_hi, brake,
+            np.zeros((0, 2 * m)) if samples is None else samples)
         self.bound = True
         return stepper
 

@@ -82,6 +82,7 @@ class SteppedRun:
     _cycle: Any = None          # the compiled cycle bound to this run (:meth:`_bind`)
     _bound_to: Any = None       # the controller it is bound to
     _unbound = False            # this run steps in Python
+    _samples: np.ndarray | None = None   # rows of X_d, dX_d that ``_advance(row=...)`` takes
 
     def _bound_acceleration(self, robot: Any, q0: np.ndarray) -> None:
         """Bound every set-point's acceleration by the joints' limits and keep each joint on its
@@ -110,14 +111,21 @@ class SteppedRun:
         """The trajectory time left the period grid (a ramp): evaluate off-grid from now on."""
 
     def _advance(self, q_measured: np.ndarray | None, q_reference: np.ndarray | None,
-                 rate: float) -> np.ndarray:
+                 rate: float, row: int = -1) -> np.ndarray:
         """One controller step on this cycle's X_d (measured mode from ``q_measured``,
-        ``q_reference``: :meth:`_measured`); returns Theta_i+1 and advances the time. On the
+        ``q_reference``: :meth:`_measured`); returns Theta_i+1 and advances the time. X_d, dX_d
+        are ``xd``, ``xd_dot``, or (``row`` >= 0) that row of ``_samples`` (X_d then dX_d). On the
         compiled path the whole step is one call of the cycle bound to this run (:meth:`_bind`)."""
         self._t_step = self.t
         ctl = self.controller
         if self._cycle is None and not self._unbound:
             self._bind()
+        if self._cycle is None or self._bound_to is not ctl:
+            if row >= 0:
+                m = len(self.xd)
+                self.xd[:] = self._samples[row, :m]
+                self.xd_dot[:] = self._samples[row, m:]
+            row = -1
         if self._cycle is not None and self._bound_to is ctl:
             updated = ctl.begin_cycle()
             if q_measured is not None:
@@ -125,7 +133,7 @@ class SteppedRun:
                 if q_reference is not None:
                     q_reference = np.ascontiguousarray(q_reference, dtype=float)
             k_norm, limited, ratio = self._cycle.step(q_measured, q_reference, ctl.i == 0 or not ctl.adapt,
-                                                      ctl.p.gamma * rate)
+                                                      ctl.p.gamma * rate, row)
             ctl.end_bound_cycle(k_norm, updated)
             if q_measured is not None and q_reference is not None:
                 self._dev = self._dev_bound     # the filter's state, where the kernel keeps it
@@ -167,7 +175,7 @@ class SteppedRun:
         self._dev_bound = np.zeros(len(self.q))
         self._qd_bound = np.zeros(len(self.q))
         self._cycle = ctl.bind_cycle(self.xd, self.xd_dot, self._dev_bound, self._dev_gain, self._qd_bound,
-                                     self.shaper)
+                                     self.shaper, self._samples)
         self._bound_to = ctl
 
     def write_diag(self, out: np.ndarray) -> int:

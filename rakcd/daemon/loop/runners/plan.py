@@ -44,6 +44,7 @@ class PlanRun(SteppedRun):
         self.controller = AdaptiveController(plan.posture, plan.params, plan.theta0,
                                              plan.criterion)
         self._buf = np.zeros((BLOCK + 1, 2 * m))
+        self._samples = self._buf              # the block X_d rows come from (_advance's row)
         self._block = -1
         self._rows = 0
         self.xd = np.zeros(m)
@@ -84,12 +85,12 @@ class PlanRun(SteppedRun):
             raise OSError(f"trajectory samples: read {got} of {len(view)} bytes")
         self._block, self._rows = b, want
 
-    def _row(self, k: int) -> np.ndarray:
-        """Sample row k (clamped to the last one), reading its block when needed."""
+    def _row(self, k: int) -> int:
+        """The buffer's row of sample k (clamped to the last one), reading its block when needed."""
         k = min(max(k, 0), self.plan.n_samples - 1)
         if not self._holds(k, k):
             self._load(k // BLOCK)
-        return self._buf[k - self._block * BLOCK]
+        return k - self._block * BLOCK
 
     def _sample_at(self, t: float) -> None:
         """X_d, dX_d at an off-grid time: cubic Hermite between the neighbouring samples."""
@@ -112,15 +113,11 @@ class PlanRun(SteppedRun):
     def step(self, q_measured: np.ndarray | None = None, rate: float = 1.0,
              q_reference: np.ndarray | None = None) -> np.ndarray:
         """One cycle (see :meth:`rakcd.core.motion.runs.JobRun.step`); returns Theta_i+1 (rad)."""
-        m = self.m
         if rate == 1.0 and self._on_grid:
-            r = self._row(self._k)
-            self.xd[:] = r[:m]
-            self.xd_dot[:] = r[m:]
-        else:
-            self._sample_at(self.t)
-            if rate != 1.0:
-                self.xd_dot *= rate
+            return self._advance(q_measured, q_reference, rate, self._row(self._k))
+        self._sample_at(self.t)
+        if rate != 1.0:
+            self.xd_dot *= rate
         return self._advance(q_measured, q_reference, rate)
 
     def _left_grid(self) -> None:
