@@ -163,3 +163,39 @@ def test_run_periodic_checks_its_outputs_against_the_steps(case_a) -> None:
     done, updates, status = K.run_periodic(*args)
     assert (done, updates, status) == (steps, 1, 0)
     assert np.array_equal(args[39][0], c.theta) and np.isfinite(args[39]).all()
+
+
+def _stepper_args(c, pl) -> list:
+    n, m = c.n, c.m
+    return (_chain(pl, mode=False) + [False, 0.0, c.k_i, c.kp, c.c1, c.c2, c.g_hat, c.j_hat, pl.ctype, pl.cvec1,
+                                      pl.cvec2, 0.002, c.theta.copy(), np.zeros(n), np.zeros(n), np.zeros(n),
+                                      np.zeros(m), np.zeros(m), np.zeros(m), np.zeros((m, m)), np.zeros(n),
+                                      np.zeros(m), np.zeros(m), np.zeros(n), np.zeros(n), 0.04, np.zeros(n),
+                                      True, c.theta.copy(), np.zeros(n), np.full(n, -np.inf), np.full(n, np.inf),
+                                      np.full(n, np.inf), np.zeros((4, 2 * m))])
+
+
+def test_the_bound_cycle_checks_what_it_binds_and_each_step(case_a) -> None:
+    """``stepper`` checks every array it binds (named, as the other kernels do); ``Stepper.step``
+    its measured joints and the sample row it is told to take."""
+    c, pl = case_a
+    args = _stepper_args(c, pl)
+    s = K.stepper(*args)
+    k_norm, limited, ratio = s.step(None, None, True, 0.0, 3)
+    assert np.isfinite(k_norm) and limited in (True, False) and ratio == 0.0
+    bad = list(args)
+    bad[35] = np.zeros(c.m + 1)                                   # xd of the wrong length
+    with pytest.raises(ValueError, match="'xd' must have shape"):
+        K.stepper(*bad)
+    bad = list(args)
+    bad[47] = np.zeros((4, c.m))                                  # samples without dX_d
+    with pytest.raises(ValueError, match="'samples' must have shape"):
+        K.stepper(*bad)
+    with pytest.raises(ValueError, match="row 4 of 4 bound samples"):
+        s.step(None, None, False, 0.0, 4)
+    with pytest.raises(ValueError, match="'q_meas' must have shape"):
+        s.step(np.zeros(c.n + 1), None, False, 0.0, -1)
+    with pytest.raises(ValueError, match="'q_meas' must be a C-contiguous"):
+        s.step(np.zeros((c.n, 2))[:, 0], None, False, 0.0, -1)
+    with pytest.raises(TypeError, match="takes 48 positional arguments"):
+        K.stepper(*args[:-1])
