@@ -10,6 +10,7 @@ loads the same URDF draws the transforms onto its links. Any other arm (a built-
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 
 from rakcd.core.robots import Robot
@@ -27,14 +28,18 @@ def urdf_reference(spec: str) -> tuple[str, str | None, str | None] | None:
     return path + ".urdf", base or None, tip or None
 
 
-def describe(spec: str, robot: Robot, base_dir: str | Path | None = None) -> tuple[ArmTree, str]:
-    """(tree, URDF text) of the robot ``spec`` (the daemon's ``robot`` setting) whose model is
-    ``robot``; a URDF file is read relative to ``base_dir`` (default: the working directory).
-    Raises OSError when the file cannot be read, RobotError when it cannot be parsed."""
+def describe(spec: str, robot: Robot, base_dir: str | Path | None = None,
+             files: Mapping[str, str] | None = None) -> tuple[ArmTree, str]:
+    """(tree, URDF text) of the robot ``spec`` (the daemon's ``robot`` setting, or a job's) whose
+    model is ``robot``; a URDF file is the text ``files`` holds for its reference (a job's stored
+    files), else read relative to ``base_dir`` (default: the working directory). Raises OSError
+    when the file cannot be read, RobotError when it cannot be parsed."""
     ref = urdf_reference(str(spec))
     if ref is None:
         tree = tree_of(robot)
         return tree, urdf_text(tree, robot)
+    if files is not None and ref[0] in files:
+        return tree_from_urdf(files[ref[0]], ref[1], ref[2], ref[0]), files[ref[0]]
     path = Path(ref[0])
     if base_dir is not None and not path.is_absolute():
         path = Path(base_dir) / path

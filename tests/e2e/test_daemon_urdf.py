@@ -9,6 +9,7 @@ the tool moves 88 mm, through the daemon, the servo protocol and the emulator.
 from __future__ import annotations
 
 import importlib.metadata
+import time
 from pathlib import Path
 
 import pytest
@@ -21,6 +22,7 @@ except importlib.metadata.PackageNotFoundError:
 UR5 = ERD / "ur_description/urdf/ur5_robot.urdf"
 
 from rakcd.testing.testbed import Testbed  # noqa: E402
+from support.daemonruns import wait_run_outcome  # noqa: E402
 
 JOB = """\
 name: ur5 tool-down line
@@ -149,6 +151,32 @@ def test_a_urdf_job_is_recorded_with_its_robot_as_the_job_names_it(tmp_path: Pat
         assert st["cause"] == "MOTION_DONE", st
         rec = next(r for r in tb.call("runs")["runs"] if r["run_id"] == run_id)
         on_disk = json.loads((Path(tb.state_dir) / "runs" / run_id / "meta.json").read_text())
+        # the job whose URDF came with the upload (not on the daemon's disk as written): its
+        # run's MCAP draws the arm from the stored file (the 3D frames, the description)
+        up_run = tb.call("start", job_id=sent["job_id"])["run_id"]
+        st = tb.wait_state("IDLE", "FAULT", timeout=60)
+        assert st["cause"] == "MOTION_DONE", st
+        wait_run_outcome(tb, up_run)
+        topics = _mcap_topics(Path(tb.state_dir) / "runs" / up_run / "telemetry.mcap")
     for r in (rec, on_disk):
         assert r["robot"] == named and r["file_sources"] == {"arm/ur5.urdf": real}, r
     assert Path(real).is_file()
+    assert topics.get("/tf", 0) > 500 and topics.get("/robot_description") == 1, topics
+
+
+def _mcap_topics(path: Path) -> dict[str, int]:
+    """Messages per topic of an MCAP file (after the run's writer closed it)."""
+    from mcap.reader import make_reader
+
+    deadline = time.monotonic() + 10
+    while True:
+        try:
+            with open(path, "rb") as f:
+                counts: dict[str, int] = {}
+                for _schema, channel, _msg in make_reader(f).iter_messages():
+                    counts[channel.topic] = counts.get(channel.topic, 0) + 1
+                return counts
+        except Exception:  # noqa: BLE001 - not yet closed by the service
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)

@@ -79,3 +79,33 @@ def test_a_runs_mcap_carries_the_frames(tmp_path: Path) -> None:
             if channel.topic == "/tf":
                 assert schema.name == "foxglove.FrameTransforms"
     assert counts["/tf"] == 29 and counts["/robot_description"] == 1
+
+
+def test_a_jobs_uploaded_urdf_gives_its_frames_from_the_stored_files(tmp_path: Path, monkeypatch) -> None:
+    """A run of a job whose URDF came with the upload (``arm/ur5.urdf``, relative, not on this
+    host's disk): the frames are built from the text stored with the job, with the file's own
+    link names, and equal the model's forward kinematics; without the stored files there are none."""
+    import importlib.metadata
+
+    pytest.importorskip("yourdfpy", reason="needs the 'urdf' extra: pip install 'rakcd[urdf]'")
+    try:
+        erd = importlib.metadata.distribution("example-robot-data").locate_file(
+            "cmeel.prefix/share/example-robot-data/robots")
+    except importlib.metadata.PackageNotFoundError:
+        pytest.skip("example-robot-data (test extra) is not installed")
+    text = (Path(erd) / "ur_description/urdf/ur5_robot.urdf").read_text()
+    monkeypatch.chdir(tmp_path)                    # no arm/ur5.urdf where the daemon runs
+    spec = "arm/ur5.urdf:base_link:tool0"
+    cols, _ = columns_for(6, [])
+    assert frames.for_run({"robot": spec}, cols) is None
+    fr = frames.for_run({"robot": spec}, cols, {"arm/ur5.urdf": text})
+    assert fr is not None and json.loads(fr.description())["data"] == text
+    from rakcd.core.robots.descriptions import load_robot as load_from
+    robot = load_from(spec, {"arm/ur5.urdf": text}.__getitem__)
+    q = np.array([0.3, -1.2, 1.1, -0.7, -1.4, 0.5])
+    row = np.zeros(len(cols))
+    row[[cols.index(f"q_meas_{j + 1}") for j in range(6)]] = q
+    T = _compose(json.loads(fr.message(row.tolist(), 0)), "tool0", "base_link")
+    kin = robot.kinematics(q)
+    assert np.allclose(T[:3, 3], kin.point("tip"), atol=1e-12)
+    assert np.allclose(T[:3, :3], kin.rotation, atol=1e-12)

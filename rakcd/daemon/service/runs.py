@@ -98,13 +98,24 @@ class Runs:
         f = RunFile(self._store.run_dir(run_id) / "telemetry.csv", self._n_servo, diag_names,
                     meta.get("row_names"), meta.get("row_units"), meta["started_unix_ns"],
                     truth.names if truth is not None else ())
-        f.mcap = mcapfile.for_run(f.path.with_name(mcapfile.MCAP_NAME), f.columns, meta)
+        files = self._job_files(job_id)
+        f.mcap = mcapfile.for_run(f.path.with_name(mcapfile.MCAP_NAME), f.columns, meta, files)
         live = self._live
-        f.live = live.run(f.columns, meta) if live is not None else None
+        f.live = live.run(f.columns, meta, files) if live is not None else None
         r = ActiveRun(next(self._serials), run_id, kind, name, job_id, duration, meta, f, truth)
         with self._lock:
             self._runs[r.serial] = r
         return r
+
+    def _job_files(self, job_id: str | None) -> dict[str, str] | None:
+        """The files stored with the run's job (the robot's URDF for the 3D frames), or None."""
+        if job_id is None:
+            return None
+        try:
+            stored = self._store.load_job(job_id)
+        except Exception:  # noqa: BLE001 - the frames never stop a run (the start checked the job)
+            return None
+        return stored[2] if stored is not None and stored[2] else None
 
     def discard(self, r: ActiveRun, why: str) -> None:
         """A run the loop refused to start: its record says ``not_started``."""

@@ -38,13 +38,14 @@ DESCRIPTION_EVERY_NS = 2_000_000_000
 class LiveRun:
     """One run's channels on the live server; rows in CSV column order (as the MCAP's)."""
 
-    def __init__(self, view: "LiveView", columns: Sequence[str], meta: dict[str, Any]) -> None:
+    def __init__(self, view: "LiveView", columns: Sequence[str], meta: dict[str, Any],
+                 files: dict[str, str] | None = None) -> None:
         self.view = view
         self.start_ns = mcapfile.start_ns_of(meta)
         self._wall = list(columns).index("wall_s")
         self.specs = mcapfile.channels_for(columns, meta.get("row_names"), meta.get("row_units"))
         self.channels = [view.channel(c.topic, c.schema_name, c.schema) for c in self.specs]
-        self.frames = frames.for_run(meta, columns)
+        self.frames = frames.for_run(meta, columns, files)
         self._tf = None
         if self.frames is not None:
             self._tf = view.channel(frames.TF_TOPIC, "foxglove.FrameTransforms",
@@ -117,9 +118,10 @@ class LiveView:
                                                   data=json.dumps(schema).encode()),
                           message_encoding="json", context=self.ctx)
 
-    def run(self, columns: Sequence[str], meta: dict[str, Any]) -> LiveRun | None:
+    def run(self, columns: Sequence[str], meta: dict[str, Any],
+            files: dict[str, str] | None = None) -> LiveRun | None:
         try:
-            return LiveRun(self, columns, meta)
+            return LiveRun(self, columns, meta, files)
         except Exception as exc:  # noqa: BLE001
             self.failed(exc)
             return None

@@ -10,9 +10,11 @@ Two channels beside the run's data channels (:mod:`.mcapfile`), JSON with a ``js
   for a URDF arm, a generated one otherwise: :mod:`rakcd.io.description`), the text Foxglove's
   URDF layer reads from a topic, so the 3D panel draws the links on the transforms.
 
-The run's robot is the run record's ``robot`` (a name, a DH file or ``FILE.urdf:BASE:TIP`` on
-this host). A robot that cannot be loaded here (a job's robot sent as upload files) gives no
-frame channels (logged once); the data channels are unchanged.
+The run's robot is the run record's ``robot`` (a name, a DH file or ``FILE.urdf:BASE:TIP``), its
+files read from those stored with the job (``files``: a URDF uploaded with it, or read from
+``jobs_dir`` when it was checked), else from this host's disk (the daemon's own ``robot``). A
+robot that cannot be loaded gives no frame channels (logged once); the data channels are
+unchanged.
 """
 
 from __future__ import annotations
@@ -82,25 +84,31 @@ class ArmFrames:
 
 
 @functools.lru_cache(maxsize=8)
-def _described(spec: str) -> tuple[ArmTree, str, int]:
-    """(tree, URDF, model joints) of a robot spec, once per spec (a URDF file is parsed once,
-    not at every run's start)."""
+def _described(spec: str, files: tuple[tuple[str, str], ...] = ()) -> tuple[ArmTree, str, int]:
+    """(tree, URDF, model joints) of a robot spec whose files are ``files`` ((reference, text)
+    pairs; none: this host's disk), once per spec and files (a URDF is parsed once, not at every
+    run's start)."""
+    from rakcd.core.robots.descriptions import load_robot as load_from
     from rakcd.io.description import describe
     from rakcd.io.robots import load_robot
 
-    robot = load_robot(spec)
-    tree, text = describe(spec, robot)
+    stored = dict(files)
+    robot = load_from(spec, stored.__getitem__) if stored else load_robot(spec)
+    tree, text = describe(spec, robot, files=stored or None)
     return tree, text, int(robot.n)
 
 
-def for_run(meta: dict[str, Any], columns: Sequence[str]) -> ArmFrames | None:
-    """The frames of a run (its record ``meta``, its telemetry ``columns``), or None when its
-    robot cannot be described here (logged once per robot)."""
+def for_run(meta: dict[str, Any], columns: Sequence[str],
+            files: dict[str, str] | None = None) -> ArmFrames | None:
+    """The frames of a run (its record ``meta``, its telemetry ``columns``; ``files``: the
+    files stored with its job, reference -> text), or None when its robot cannot be described
+    (logged once per robot)."""
     spec = meta.get("robot")
     if not spec:
         return None
     try:
-        return ArmFrames(*_described(str(spec))[:2], columns, _described(str(spec))[2])
+        tree, text, n = _described(str(spec), tuple(sorted((files or {}).items())))
+        return ArmFrames(tree, text, columns, n)
     except Exception as exc:  # noqa: BLE001 - the frames never stop a run's telemetry
         if str(spec) not in _failed_robots:
             _failed_robots.add(str(spec))

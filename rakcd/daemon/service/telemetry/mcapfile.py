@@ -250,7 +250,7 @@ class McapRun:
     closes it (:meth:`close`). Never raises: errors are logged once and counted."""
 
     def __init__(self, path: Path, columns: Sequence[str], meta: dict[str, Any],
-                 await_start: bool = False) -> None:
+                 await_start: bool = False, files: dict[str, str] | None = None) -> None:
         """``await_start``: hold the first rows (at most :data:`AWAIT_ROWS`) until the loop's
         MOVING event gives the run's start instant (:meth:`state_event`), else use the
         record's ``started_unix_ns``."""
@@ -274,7 +274,7 @@ class McapRun:
         # and from the service's other threads (a loop that died)
         self._held: list[np.ndarray] | None = [] if await_start else None
         self.start_source = "record"
-        self.frames = frames.for_run(self.meta, self.columns)
+        self.frames = frames.for_run(self.meta, self.columns, files)
         self._tf_ch = 0
 
     def _open(self) -> None:
@@ -412,8 +412,10 @@ class McapRun:
                 self._f = None
 
 
-def for_run(path: Path, columns: Sequence[str], meta: dict[str, Any]) -> McapRun | None:
-    """An :class:`McapRun` beside a run's CSV, or None (logged once) without the mcap package."""
+def for_run(path: Path, columns: Sequence[str], meta: dict[str, Any],
+            files: dict[str, str] | None = None) -> McapRun | None:
+    """An :class:`McapRun` beside a run's CSV (``files``: those stored with its job, for the
+    robot's frames), or None (logged once) without the mcap package."""
     global _missing_logged
     try:
         importlib.import_module("mcap.writer")
@@ -423,7 +425,7 @@ def for_run(path: Path, columns: Sequence[str], meta: dict[str, Any]) -> McapRun
             log.warning("runs are recorded as CSV only, no telemetry.mcap: the mcap package is "
                         "not installed (%s; pip install 'rakcd[mcap]')", exc)
         return None
-    return McapRun(path, columns, meta, await_start=True)
+    return McapRun(path, columns, meta, await_start=True, files=files)
 
 
 def export(path: Path, columns: Sequence[str], rows: Sequence[Sequence[Any]],
