@@ -1449,19 +1449,6 @@ static PyObject *stepper_step(StepperObject *self, PyObject *const *args, Py_ssi
         return NULL;
     const double *qm = NULL, *qr = NULL;
     Py_ssize_t row;
-    if (arg_int(&as, args[4], "row", &row) < 0)
-        goto fail;
-    if (row >= self->sample_rows) {
-        PyErr_Format(PyExc_ValueError, "Stepper.step: row %zd of %zd bound samples", row, self->sample_rows);
-        goto fail;
-    }
-    if (row >= 0) {
-        const double *r = self->samples + row * 2 * m;
-        for (Py_ssize_t i = 0; i < m; i++) {
-            self->xd[i] = r[i];
-            self->xd_dot[i] = r[m + i];
-        }
-    }
     Py_buffer *v;
     if (args[0] != Py_None) {
         if (!(v = arg_array(&as, args[0], "q_meas", 0, 0, 1, n, -1, -1)))
@@ -1473,8 +1460,24 @@ static PyObject *stepper_step(StepperObject *self, PyObject *const *args, Py_ssi
             qr = v->buf;
         }
     }
-    if (arg_bool(&as, args[2], "first", &a->first) < 0 || arg_double(&as, args[3], "gamma_eff", &a->gamma_eff) < 0)
+    int first;
+    double gamma_eff;
+    if (arg_bool(&as, args[2], "first", &first) < 0 || arg_double(&as, args[3], "gamma_eff", &gamma_eff) < 0
+        || arg_int(&as, args[4], "row", &row) < 0)
         goto fail;
+    if (row >= self->sample_rows) {
+        PyErr_Format(PyExc_ValueError, "Stepper.step: row %zd of %zd bound samples", row, self->sample_rows);
+        goto fail;
+    }
+    a->first = first;                         /* every argument checked: nothing changed before */
+    a->gamma_eff = gamma_eff;
+    if (row >= 0) {
+        const double *r = self->samples + row * 2 * m;
+        for (Py_ssize_t i = 0; i < m; i++) {
+            self->xd[i] = r[i];
+            self->xd_dot[i] = r[m + i];
+        }
+    }
     for (Py_ssize_t j = 0; j < n; j++) {   /* the joints X comes from, kept in qx */
         if (qm == NULL) {
             self->qx[j] = self->theta[j];
@@ -1627,8 +1630,7 @@ static PyObject *py_stepper(PyObject *self_, PyObject *const *args, Py_ssize_t n
     s->have_dev = 0;
     return (PyObject *)s;
 fail:
-    release_all(as);
-    Py_TYPE(s)->tp_free((PyObject *)s);
+    Py_DECREF(s);                             /* stepper_dealloc releases the buffers taken */
     return NULL;
 }
 

@@ -151,7 +151,7 @@ def test_a_job_through_180_deg_reports_both_errors_and_continuous_angles(tmp_pat
         # maximum may be the larger one; where the lag points decides)
         err_cmd = body[:, [col[f"err_cmd_{r}"] for r in rows[:3]]]
         lag_mm = np.nanmax(np.abs(got[:, :3] - err_cmd)) * 1e3
-        assert lag_mm > 1e-3, f"measured and commanded errors differ by {lag_mm:.6f} mm at most"
+        assert lag_mm > 0.01, f"measured and commanded errors differ by {lag_mm:.6f} mm at most"
 
         # the orientation passed 180 deg: |xd| went beyond it, and no angle column jumps
         ori = [col[f"{k}_{r}"] for k in ("xd", "x") for r in rows[3:]]

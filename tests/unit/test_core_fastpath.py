@@ -217,5 +217,6 @@ def test_the_bound_cycle_equals_the_compiled_step_bit_for_bit(mode):
     assert bound.shaper.limited == plain.shaper.limited > 0
     assert np.array_equal(bound._dev, plain._dev)
     assert bound.controller.inversions == plain.controller.inversions
-    with pytest.raises(Exception, match="bound to a run"):
+    from rakcd.core.controller.params import ControllerError
+    with pytest.raises(ControllerError, match="bound to a run"):
         bound.controller.step(bound.xd, bound.xd_dot)

@@ -5,7 +5,6 @@ continuity when the target moves, the timeout, the stop ramp, mode switches, joi
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 from hypothesis import given, settings
@@ -225,7 +224,7 @@ def test_another_mode_waits_until_the_stream_is_at_rest_and_back() -> None:
     while core.mode == Mode.JOINT:
         tr.run(1)
     start = tr.qs[-1]
-    assert np.allclose(start, tr.qs[-2] + tr.vs[-2] * 0, atol=1e-4) and np.all(np.abs(start - q_jog) < 0.1)
+    assert np.allclose(start, tr.qs[-2], atol=1e-4) and np.all(np.abs(start - q_jog) < 0.1)
     tr.run(1500, fresh=True)
     assert tr.qs[-1].tolist() == [0.5, 0.5, 0.5]
 
@@ -246,23 +245,3 @@ def test_any_target_sequence_stays_within_the_limits_and_the_bounds(seq) -> None
     q = np.array(tr.qs)
     m = lim.joint_margin_rad
     assert np.all(q <= 2.0 - m + 1e-12) and np.all(q >= -2.0 + m - 1e-12)
-
-
-def test_per_cycle_cost_is_printed() -> None:
-    """ruckig's cost in a cycle of the core, a new target every fifth cycle (printed, not bounded)."""
-    lim = limits(q_min=np.full(7, -3.0), q_max=np.full(7, 3.0), qd_max=np.full(7, 2.0),
-                 qdd_max=np.full(7, 10.0), timeout_s=10.0)
-    core = LiveCore(lim, T, 7)
-    q = np.zeros(7)
-    cost = []
-    for k in range(5000):
-        if k % 5 == 0:
-            x = 0.5 * math.sin(k * T)
-            core.command(LiveCommand(Mode.JOINT_POSITION, (x, -x, x, 0.0, x, -x, 0.0), k * T_NS, seq=k))
-        t0 = time.perf_counter_ns()
-        out = core.step(k * T_NS, q)
-        cost.append(time.perf_counter_ns() - t0)
-        q = out.q
-    cost.sort()
-    print(f"[joint stream] LiveCore.step, 7 joints, a new target every 5th cycle: p50 "
-          f"{cost[len(cost) // 2] / 1e3:.1f} us, p99 {cost[int(0.99 * len(cost))] / 1e3:.1f} us")

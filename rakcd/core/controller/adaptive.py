@@ -165,6 +165,7 @@ class AdaptiveController:
             raise ControllerError("use_plant must be called before the first step")
         self._plant = plant
         self._plan = None
+        self.compiled = False
         self._staged = self._can_stage()
         if self._event:
             self._observe_compiled = None

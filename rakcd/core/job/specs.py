@@ -12,6 +12,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from rakcd.core.arrays import read_only
 from rakcd.core.criteria import CRITERIA, Criterion
 from rakcd.core.tasks import (ElbowHeightTask, JointTask, OrientationTask, PositionTask, RotationVectorTask, Task)
 from rakcd.core.motion.blends import BlendedPath
@@ -89,12 +90,6 @@ class CriterionSpec:
         return CRITERIA[self.type]()
 
 
-def _frozen(values: object) -> np.ndarray:
-    a = np.array(values, dtype=float)
-    a.setflags(write=False)
-    return a
-
-
 @dataclass(frozen=True, kw_only=True)
 class _TimedSpec:
     """A segment that starts at ``t0`` (s) and lasts :meth:`length` (s)."""
@@ -166,8 +161,8 @@ class SamplesSpec:
     absolute: bool = False
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "times", _frozen(self.times))
-        object.__setattr__(self, "values", _frozen(self.values))
+        object.__setattr__(self, "times", read_only(self.times))
+        object.__setattr__(self, "values", read_only(self.values))
 
     def build(self) -> Sampled:
         return Sampled(rows=list(self.rows), times=self.times, values=self.values, absolute=self.absolute)

@@ -34,17 +34,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rakcd.core.arrays import read_only
 from rakcd.core.lie import rotation_vector
 
 #: the length (m) a leg that only turns the tool gets per rad of its turn: its parameter's scale
 #: (the time law is the same whatever the scale: it is a parameter, not a distance)
 TURN_LENGTH_M = 0.1
-
-
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 def _exp_many(phi: np.ndarray) -> np.ndarray:
@@ -98,13 +93,13 @@ class BlendedPath:
         for k, d in enumerate(delta):
             if d > 0.5 * min(length[k], length[k + 1]) * (1.0 + 1e-9):
                 raise ValueError(f"the blend at pose {k + 2} is wider than half a leg")
-        self.positions, self.rotations = _frozen(P), _frozen(R)
-        self.lengths = _frozen(length)
+        self.positions, self.rotations = read_only(P), read_only(R)
+        self.lengths = read_only(length)
         #: the parameter at each pose (m), U_0 = 0
-        self.knots = _frozen(np.concatenate([[0.0], np.cumsum(length)]))
-        self.blends = _frozen(np.concatenate([[0.0], delta, [0.0]]))   # one per pose, 0 at the ends
-        self.d = _frozen(steps / length[:, None])
-        self.W = _frozen(turns / length[:, None])
+        self.knots = read_only(np.concatenate([[0.0], np.cumsum(length)]))
+        self.blends = read_only(np.concatenate([[0.0], delta, [0.0]]))   # one per pose, 0 at the ends
+        self.d = read_only(steps / length[:, None])
+        self.W = read_only(turns / length[:, None])
 
     @property
     def length(self) -> float:

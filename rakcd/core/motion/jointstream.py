@@ -10,9 +10,11 @@ target velocity 0), the joints slowing together. Either way, every cycle's veloc
 acceleration and jerk are within the limits it was made with (live mode's:
 :class:`rakcd.core.motion.live.LiveLimits`).
 
-Since each plan ends at rest on its target, a motion never passes the newest target, nor
-(the targets being within the joints' bounds) the bounds: a stop from the current state ends no
-further along than the plan it replaces did. The ruckig objects are made once; a cycle
+Each plan ends at rest on its target, within the joints' bounds (the targets are); a plan made
+at speed may pass a new target that lies inside its braking distance and come back to it (the
+joints' motions are time-synchronized, so a joint may also go past its own target while the
+slowest one arrives), but never leaves the bounds: the loop's acceleration bound keeps each
+joint on its braking curve toward its limits as well. The ruckig objects are made once; a cycle
 allocates only the small lists that carry the state across pybind.
 """
 

@@ -88,6 +88,10 @@ class Mode(IntEnum):
     JOINT_POSITION = 4
 
 
+#: the modes whose command is in joint space (the velocity has n components, not 6)
+JOINT_MODES = (Mode.JOINT, Mode.JOINT_POSITION)
+
+
 @dataclass
 class LiveCommand:
     """One live command: ``values`` in SI (see :class:`Mode`), stamped when it was received."""
@@ -197,7 +201,7 @@ class LiveCore:
     def _switch(self, mode: Mode) -> None:
         if mode != self.mode:
             self.mode = mode
-            self.v = np.zeros(self.n if mode in (Mode.JOINT, Mode.JOINT_POSITION) else 6)
+            self.v = np.zeros(self.n if mode in JOINT_MODES else 6)
             self._stream_from_q = mode == Mode.JOINT_POSITION
 
     # ---------------------------------------------------------------- one cycle

@@ -81,6 +81,7 @@ class AccelLimiter:
         self._kernel = backend.kernels().shape_step if compiled and backend.available() else None
         self.limited = 0                      # cycles whose step was scaled down
         self.ratio = 0.0                      # the last step's demand over the bound (before limiting)
+        self._brake_c = np.empty(n)           # the braking curve's deceleration, inf off the curve
         self._curve()
 
     def _curve(self) -> None:
@@ -90,11 +91,7 @@ class AccelLimiter:
         self._brake = np.where(self._on_curve, brake, 1.0)   # (1.0: not used)
         # the same as plain floats, for apply (numpy's per-call cost dominates on 6-vectors)
         self._inv_f = self._inv.tolist()
-        brake_c = np.where(self._on_curve, self._brake, np.inf)
-        if getattr(self, "_brake_c", None) is None:
-            self._brake_c = np.ascontiguousarray(brake_c)
-        else:
-            self._brake_c[:] = brake_c        # in place: a bound compiled cycle reads it
+        self._brake_c[:] = np.where(self._on_curve, self._brake, np.inf)   # in place (kernel_arrays)
         self._curve_f = [(j, b, lo, hi) for j, (on, b, lo, hi) in enumerate(zip(
             self._on_curve.tolist(), self._brake.tolist(), self.q_min.tolist(), self.q_max.tolist())) if on]
 

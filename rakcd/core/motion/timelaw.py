@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from rakcd.core.arrays import read_only
 from rakcd.errors import RakcdError
 from rakcd.core.motion.blends import BlendedPath
 
@@ -56,12 +57,6 @@ class Limits:
     angular_accel: float
 
 
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
-
-
 @dataclass(frozen=True, eq=False)
 class TimeLaw:
     """s(t) at constant s'' between grid points: ``s`` (m, increasing), ``sd`` (s' there, m/s,
@@ -71,14 +66,14 @@ class TimeLaw:
     sd: np.ndarray
 
     def __post_init__(self) -> None:
-        s, sd = _frozen(self.s), _frozen(self.sd)
+        s, sd = read_only(self.s), read_only(self.sd)
         ds = np.diff(s)
         if len(s) < 2 or np.any(ds <= 0) or len(sd) != len(s) or np.any(sd < 0) or np.any(sd[:-1] + sd[1:] <= 0):
             raise TimeLawError("a time law needs increasing grid points and a positive speed between them")
         object.__setattr__(self, "s", s)
         object.__setattr__(self, "sd", sd)
-        object.__setattr__(self, "_sdd", _frozen((sd[1:] ** 2 - sd[:-1] ** 2) / (2.0 * ds)))
-        object.__setattr__(self, "_t", _frozen(np.concatenate([[0.0], np.cumsum(2.0 * ds / (sd[:-1] + sd[1:]))])))
+        object.__setattr__(self, "_sdd", read_only((sd[1:] ** 2 - sd[:-1] ** 2) / (2.0 * ds)))
+        object.__setattr__(self, "_t", read_only(np.concatenate([[0.0], np.cumsum(2.0 * ds / (sd[:-1] + sd[1:]))])))
 
     @property
     def times(self) -> np.ndarray:

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from rakcd.core.controller.adaptive import AdaptiveController
-from rakcd.core.motion.live import LiveCommand, LiveCore, LiveStatus, Mode
+from rakcd.core.motion.live import JOINT_MODES, LiveCommand, LiveCore, LiveStatus, Mode
 from rakcd.core.criteria.manipulability import manipulability
 from rakcd.core.lie import rotation_error, rotation_vector, rotvec_rate_times, rotvec_to_matrix
 from rakcd.core.motion.runs import SteppedRun
@@ -38,11 +38,6 @@ LOOKAHEAD_CYCLES = 10
 #: joint-space step (rad) of the look-ahead along the commanded direction
 LOOKAHEAD_RAD = 0.02
 
-
-
-
-#: the modes that move desired joints q_d (X_d = f(q_d))
-JOINT_MODES = (Mode.JOINT, Mode.JOINT_POSITION)
 
 #: 1/s: how fast the joints a tool pose leaves free follow a joint jog (null space, eq 7)
 JOG_PULL_GAIN = 10.0

@@ -193,7 +193,7 @@ class LiveCommands:
         if "joints_deg" in args:
             return Mode.JOINT_POSITION, self._joint_target(args, serial)
         if "joints_deg_s" in args:
-            n = int(self._robot.n)
+            n = len(self._limits_of(serial).q_min)
             v = R.request_numbers(args, "joints_deg_s", n, -MAX_JOINT_RATE_DEG_S,
                                   MAX_JOINT_RATE_DEG_S, "deg/s", what)
             return Mode.JOINT, tuple(math.radians(x) for x in v)
@@ -214,16 +214,19 @@ class LiveCommands:
                            "base frame), 'position_mm' + 'rotvec_deg' (a pose target) or "
                            "'joints_deg' (a joint-position target)")
 
+    def _limits_of(self, serial: int) -> LiveLimits:
+        """The live session's limits (its model's joints: a job's robot may drive fewer than the
+        daemon's), or the daemon robot's when ``serial`` is not the session this service began."""
+        if self._session is not None and self._session[0] == serial:
+            return self._session[1]
+        return self._live_limits(self._robot, int(self._robot.n))
+
     def _joint_target(self, args: dict[str, Any], serial: int) -> tuple[float, ...]:
         """A joint-position target (rad) within the session's joint bounds less live mode's
         margin; REJECTED naming the joint and its range (deg) otherwise."""
-        n = int(self._robot.n)
-        q = R.request_numbers(args, "joints_deg", n, -MAX_JOINT_DEG, MAX_JOINT_DEG, "deg",
-                              "live_cmd")
-        if self._session is not None and self._session[0] == serial:
-            lim = self._session[1]
-        else:
-            lim = self._live_limits(self._robot, n)
+        lim = self._limits_of(serial)
+        q = R.request_numbers(args, "joints_deg", len(lim.q_min), -MAX_JOINT_DEG, MAX_JOINT_DEG,
+                              "deg", "live_cmd")
         margin = math.degrees(lim.joint_margin_rad)
         for j, x in enumerate(q):
             lo, hi = math.degrees(lim.q_min[j]), math.degrees(lim.q_max[j])
