@@ -312,6 +312,17 @@ def test_unperturbed_plant_is_the_controllers_model():
     np.testing.assert_allclose(_max_err_mm(b), _max_err_mm(a), atol=1e-6)
 
 
+def test_a_plant_with_basic_diagnostics_runs_on_the_reference_path():
+    """With a plant and the compiled backend's diagnostics (basic), the controller steps on the
+    numpy reference (X from the plant), not the compiled cycle, and gives the full-diagnostics
+    run's set-points."""
+    from rakcd.offline.simulate import perturbed_robot
+    job = load_job(EX / "ex1_case_a_100ms.yaml")
+    plant = perturbed_robot(job.robot, 1.0, 0.5, seed=1)
+    basic, full = simulate(job, plant=plant, diagnostics="basic"), simulate(job, plant=plant)
+    np.testing.assert_allclose(basic.telemetry["q"], full.telemetry["q"], atol=1e-12)
+
+
 @pytest.mark.parametrize("name", ["ex1_case_a_100ms.yaml", pytest.param("ex2_spiral_circle.yaml", marks=pytest.mark.full_only(
     "Example 2's longer run; make test keeps Case A's perturbed plant"))])
 def test_perturbed_plant_differs_and_stays_bounded(name):
