@@ -144,3 +144,18 @@ def test_a_joint_position_target_on_a_7_joint_arm_is_reached_by_the_arms_joints(
     assert np.degrees(np.abs(run.q - target)).max() < 0.01
     step = np.abs(np.diff(np.array(qd_path), axis=0)) / T
     assert np.all(step <= run.core.limits.joint_cap + 1e-9)
+
+
+def test_a_twist_then_a_joint_jog_on_a_7_joint_arm_switches_once_at_rest() -> None:
+    """A joint jog sent while a twist moves a 7-joint arm: the twist decelerates to rest, then the
+    jog takes over in a cycle that uses the joint-space rules (no G-hat as its joint map: that
+    cycle had failed on a 7-joint arm), and the jogged joint moves."""
+    theta0 = np.radians([0, 30, 0, -60, 0, 90, 0])
+    run, clock = make_run("iiwa14", theta0, timeout_s=2.0)
+    drive(run, clock, 200, Mode.TWIST, (0.02, 0.0, 0.0, 0.0, 0.0, 0.0))
+    assert run.core.mode == Mode.TWIST and np.any(run.core.v)
+    q_before = run.q.copy()
+    run.command(int(Mode.JOINT), (0, 0, math.radians(10), 0, 0, 0, 0), clock.ns, 1000)  # once:
+    drive(run, clock, 400)            # the switch comes inside a cycle, when the twist is at rest
+    assert run.core.mode == Mode.JOINT
+    assert math.degrees(run.q[2] - q_before[2]) > 2.0

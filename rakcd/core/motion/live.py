@@ -206,6 +206,15 @@ class LiveCore:
 
     # ---------------------------------------------------------------- one cycle
 
+    def begin_cycle(self) -> Mode:
+        """This cycle's mode: a command of another mode that waited for the old motion to come
+        to rest takes over once it has. The caller reads :attr:`mode` after this to pick the
+        joints and the joint map it passes to :meth:`step` (which calls it too)."""
+        if self._pending is not None and not np.any(self.v):
+            self.cmd, self._pending = self._pending, None
+            self._switch(self.cmd.mode)
+        return self.mode
+
     def step(self, now_ns: int, q: np.ndarray, jmap: np.ndarray | None = None,
              w: float = math.nan, w_ahead: float = math.nan,
              pose_error: np.ndarray | None = None, rate: float = 1.0,
@@ -220,9 +229,7 @@ class LiveCore:
         ``tool_rotation``: the tool's orientation (3 x 3), for a twist in the tool's frame.
         """
         lim = self.limits
-        if self._pending is not None and not np.any(self.v):
-            self.cmd, self._pending = self._pending, None
-            self._switch(self.cmd.mode)
+        self.begin_cycle()
         cmd = self.cmd
         status = LiveStatus.NO_WARNING
         fresh = False

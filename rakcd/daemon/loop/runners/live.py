@@ -151,6 +151,7 @@ class LiveRun(SteppedRun):
              q_reference: np.ndarray | None = None) -> np.ndarray:
         """One cycle: the live velocity, X_d / dX_d from it, one controller step (rad)."""
         ctl, core, T = self.controller, self.core, self.period
+        core.begin_cycle()                      # a mode switch due this cycle, before jmap and q
         if core.mode != self._mode and core.mode != Mode.NONE:  # a new mode starts at rest
             self._mode = core.mode
             self.q_d = self.q.copy()
