@@ -98,23 +98,35 @@ def _forget_failed_fixtures(item) -> None:
     """Before a rerun: fixtures whose set-up failed (a bench that did not come up) are set up
     again, not answered from their cached error; so are the module- and class-scoped fixtures set
     up during the failed attempt (a module's shared run that the stall faulted: the next tests of
-    the module get the new run; session fixtures stay); the item gets fresh function arguments."""
+    the module get the new run; session fixtures stay). Each is finished first, its finalizers
+    run (a bench half started is stopped, not leaked; a finalizer's error is printed, the rerun
+    goes on); the item gets fresh function arguments."""
+    done = set()
     for fixturedef, request in list(_SET_UP):
-        if fixturedef.scope in ("module", "class") and fixturedef.cached_result is not None:
-            fixturedef.finish(request)
+        cached = fixturedef.cached_result
+        if cached is not None and (fixturedef.scope in ("module", "class") or cached[2] is not None):
+            _finish(fixturedef, request)
+            done.add(id(fixturedef))
     _SET_UP.clear()
     info = getattr(item, "_fixtureinfo", None)
     for defs in (info.name2fixturedefs.values() if info is not None else ()):
         for fixturedef in defs:
             cached = getattr(fixturedef, "cached_result", None)
-            if cached is not None and cached[2] is not None:
-                fixturedef.cached_result = None
-                if hasattr(fixturedef, "_finalizers"):
-                    fixturedef._finalizers.clear()
+            if cached is not None and cached[2] is not None and id(fixturedef) not in done:
+                _finish(fixturedef, item._request)
     stack = item.session._setupstate.stack
     if item in stack:
         del stack[item]
     item._initrequest()
+
+
+def _finish(fixturedef, request) -> None:
+    """Tear a fixture down (its finalizers run, its cached value goes)."""
+    try:
+        fixturedef.finish(request)
+    except (Exception, pytest.fail.Exception) as exc:  # noqa: BLE001 - reported; set up again
+        fixturedef.cached_result = None
+        print(f"\nhost-stall rerun: tearing down fixture {fixturedef.argname!r} failed: {exc!r}")
 
 
 @pytest.hookimpl(tryfirst=True)
