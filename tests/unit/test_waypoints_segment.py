@@ -225,6 +225,11 @@ def test_the_refusals_name_the_field() -> None:
     assert "trajectory[0].speed_mm_s: must be positive" in _refused(pts, "speed_mm_s: -1")
     assert "trajectory[0].points[1].rotvec_deg: must have 3 entries" in _refused(
         [pts[0], pts[1].replace("}", ", rotvec_deg: [1, 2]}")])
+    # rows that are not the tool's position and orientation, in order
+    tool_rows = "drives the tool's position rows x, y, z, and then its orientation rows rx, ry, rz"
+    assert tool_rows in _refused(pts, "rows: [y, x, z, rx, ry, rz]")
+    assert tool_rows in _refused(pts, "rows: [rx, ry, rz, x, y, z]")
+    assert _job(pts, "rows: [x, y, z, rx, ry, rz]\n    blend_mm: 30\n    speed_mm_s: 100\n    accel_mm_s2: 800")
 
 
 def test_without_toppra_a_waypoints_job_says_which_extra(monkeypatch: pytest.MonkeyPatch) -> None:

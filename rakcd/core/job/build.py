@@ -192,14 +192,16 @@ def _waypoint_pieces(seg: s.Waypoints, P: np.ndarray, R: np.ndarray, path: str) 
     return pieces
 
 
-def _waypoints(seg: s.Waypoints, names: list[str], units: list[str], path: str) -> WaypointsSpec:
+def _waypoints(seg: s.Waypoints, names: list[str], path: str) -> WaypointsSpec:
     R = _waypoint_rotations(seg, path)
     position = tuple(names.index(n) for n in ("x", "y", "z") if n in names)
     if seg.rows is not None:
         rows = rows_of(seg.rows, names, f"{path}.rows")
-        if len(rows) not in (3, 6) or any(units[r] != "m" for r in rows[:3]) or any(units[r] != "rad" for r in rows[3:]):
-            raise Refusal(f"{path}.rows", "a waypoints segment drives the position rows x, y, z, and then the "
-                          "orientation rows rx, ry, rz")
+        tool = position + (_rotation_rows(names, f"{path}.rows", "a waypoint's orientation")
+                           if len(rows) == 6 else ())
+        if len(position) != 3 or rows != tool:
+            raise Refusal(f"{path}.rows", "a waypoints segment drives the tool's position rows x, y, z, and then "
+                          "its orientation rows rx, ry, rz, in that order")
     else:
         if len(position) != 3:
             raise Refusal(path, "a waypoints segment needs a position task (rows x, y, z)")
@@ -275,7 +277,7 @@ def segment_specs(segments: list, posture: Posture, files: Callable[[str], str],
         elif isinstance(seg, s.Rotate):
             out.append(_rotate(seg, names, path))
         elif isinstance(seg, s.Waypoints):
-            out.append(_waypoints(seg, names, posture.row_units, path))
+            out.append(_waypoints(seg, names, path))
         else:
             out.append(_samples(seg, names, scale, path, files, base_dir, read_csv))
     return tuple(out)
