@@ -335,3 +335,19 @@ def test_the_loop_timing_table_is_the_generated_one() -> None:
                     "step, hot loop, numpy (`bench/bench_core.py`)",
                     "step in the daemon's loop, compiled (`make demo` \"compute\")"], rows
     assert lines[-1].startswith("Measured by `make bench` on ")
+
+
+@pytest.mark.smoke("the README's extras table against pyproject.toml")
+def test_the_readme_names_every_extra_and_the_core() -> None:
+    """Every extra of pyproject.toml has its row in the README's extras table (what it installs),
+    and the core dependencies are named where the README says what the core is."""
+    import tomllib
+
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    text = README.read_text()
+    rows = set(re.findall(r"^\| `([a-z0-9-]+)` \|", text, flags=re.M))
+    assert set(project["optional-dependencies"]) <= rows, set(project["optional-dependencies"]) - rows
+    core = text.split("That is the core (", 1)[1].split(")", 1)[0].lower()
+    for dep in project["dependencies"]:
+        name = re.split(r"[<>=\[ ]", dep, 1)[0].lower()
+        assert name in core, (name, core)
