@@ -354,26 +354,24 @@ def test_telemetry_names_the_posture_rows_and_the_log_names_the_controller_path(
 
 
 def test_an_acceleration_the_servo_cannot_follow_is_bounded_and_the_tracking_limit_decides(tb_case_a: Testbed) -> None:
-    """A 0.2 deg, 6 ms half-period square wave on joint 1 (unbounded, it asks 63,747 deg/s^2 of a
+    """A 0.2 deg, 6 ms half-period square wave on joint 1 (its X_d asks up to 20,675 deg/s^2 of a
     servo that allows 1000): the set-points are bounded within the servo's acceleration limit
     (docs/decisions/0015), so the upload check judges what the arm will be told by its tracking
-    error: accepted at the default limit (5 deg), naming the error; refused with a limit below it;
-    and run, no set-point step beyond the limit."""
+    error: accepted at the default limit (5 deg), naming the error; refused by its tracking
+    error below it; and run, no set-point step beyond the limit."""
     segs = "\n".join(f"  - {{type: cycloidal, rows: [theta1], by: [{0.2 if k % 2 == 0 else -0.2}], "
-                     f"duration_s: 0.006}}" for k in range(20))
+                     f"duration_s: 0.006, start_s: {0.006 * k:.3f}}}" for k in range(20))
     job = ("name: square wave\nrobot: puma562_extra_link\nstart_deg: [-45, -20, -5, 0, 50]\n"
            f"tasks: [{{type: joint, joint: 1}}]\ntrajectory:\n{segs}\n")
     r = tb_case_a.request("upload", name="square.yaml", format="yaml", content=job)
     assert r["ok"], r
     err_deg = math.degrees(r["result"]["summary"]["max_abs_error"][0])
-    assert 0.1 < err_deg < 0.25, r       # the arm cannot follow the wave: about its amplitude
-    # the first target within the tighter limit (else the job is stored for an approach), the
-    # wave beyond it
-    tight = job.replace("tasks:", "limits: {max_error_deg: 0.05}\ntasks:").replace(
-        "by: [0.2], duration_s: 0.006}", "by: [0.04], duration_s: 0.006}", 1)
+    assert 0.2 < err_deg < 0.5, r        # the arm cannot follow the wave: about its amplitude
+    tight = job.replace("tasks:", "limits: {max_error_deg: 0.1}\ntasks:")
     refused = tb_case_a.request("upload", name="square-tight.yaml", format="yaml", content=tight)
     assert refused["ok"] is False and refused["error"]["code"] == "REJECTED", refused
-    assert "theta1" in refused["error"]["message"] and "limit 0.05 deg" in refused["error"]["message"], refused
+    msg = refused["error"]["message"]
+    assert "tracking error of theta1" in msg and "limit 0.1 deg" in msg, refused
     run_id = tb_case_a.call("start", job_id=r["result"]["job_id"])["run_id"]
     tb_case_a.wait_state("IDLE", "FAULT", timeout=30)
     assert wait_run_outcome(tb_case_a, run_id)["outcome"] == "completed"
