@@ -167,6 +167,9 @@ def format_details(results: list) -> str:
         out.append(f"  max joint speed        {'-' if speed is None else f'{speed:.1f}'} deg/s")
         if s.get("max_accel_ratio") is not None:
             out.append(f"  max set-point accel    {s['max_accel_ratio']:.2f} x the joint's limit")
+        elif s.get("model_accel_limits") is False:   # offline unbounded; the daemon bounds it
+            out.append("  max set-point accel    - (the robot model has no acceleration limits: not "
+                       "bounded offline; the daemon bounds the stream by the servo's declared ones)")
         if s["max_h_norm"] is not None:
             out.append(f"  max ||H||              {s['max_h_norm']:.3f}")
         if s["det_j_sign_changes"] is not None:

@@ -228,6 +228,7 @@ def summarize(job: Job, tel: dict[str, np.ndarray], run: JobRun, wall: float, di
                                             [float(v) for v in np.degrees(np.max(np.abs(tel["qd"]), axis=0))])
                                            if tel["qd"].size else [],
         "max_accel_ratio": _accel_ratio(job, tel["q"], run.period),
+        "model_accel_limits": bool(np.isfinite(np.asarray(job.robot.qdd_max, float)).any()),
         "max_h_norm": float(np.max(h)) if h.size else None,
         "max_k_norm": float(np.nanmax(tel["k_norm"])) if cycles else None,
         "det_j_sign_changes": changes if det.size else None,

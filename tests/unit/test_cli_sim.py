@@ -22,3 +22,18 @@ def test_sim_passthrough() -> None:
     assert "x (mm)" in r.stdout
     r = subprocess.run([str(BIN / "rakc"), "sim", "--help"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "usage: rakc sim" in r.stdout
+
+
+def test_the_set_point_acceleration_line_says_when_the_model_has_no_limits() -> None:
+    """A robot model with acceleration limits (the PUMA): the largest set-point acceleration over
+    them; one without (the iiwa14's DH model): said, with who bounds the stream then."""
+    from rakcd.cli.sim import format_details
+    from rakcd.io.jobs import load_job
+    from rakcd.offline.simulate import simulate
+
+    puma = format_details([simulate(load_job(EXAMPLE))])
+    assert "max set-point accel    0.9" in puma and "no acceleration limits" not in puma
+    iiwa = load_job(REPO / "examples" / "iiwa14_waypoints.yaml")
+    text = format_details([simulate(iiwa)])
+    assert "max set-point accel    - (the robot model has no acceleration limits" in text
+    assert "the daemon bounds the stream by the servo's declared ones" in text
