@@ -158,6 +158,12 @@ def test_a_urdf_job_is_recorded_with_its_robot_as_the_job_names_it(tmp_path: Pat
         assert st["cause"] == "MOTION_DONE", st
         wait_run_outcome(tb, up_run)
         topics = _mcap_topics(Path(tb.state_dir) / "runs" / up_run / "telemetry.mcap")
+        # live mode on the same job: its run record says where the URDF came from too
+        live_run = tb.call("live_start", job_id=sent["job_id"])["run_id"]
+        tb.call("stop")
+        tb.wait_state("IDLE", "FAULT", timeout=30)
+        live_rec = next(r for r in tb.call("runs")["runs"] if r["run_id"] == live_run)
+    assert live_rec["robot"] == named and live_rec["file_sources"] == {"arm/ur5.urdf": "upload"}, live_rec
     for r in (rec, on_disk):
         assert r["robot"] == named and r["file_sources"] == {"arm/ur5.urdf": real}, r
     assert Path(real).is_file()

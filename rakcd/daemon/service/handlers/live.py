@@ -82,7 +82,7 @@ class LiveCommands:
         self._view.require_idle("start live mode")
         theta0 = self._link.need_ready("start live mode")
         job_id = args.get("job_id")   # a string when given (the request's schema)
-        job = self._live_job(job_id)
+        job, sources = self._live_job(job_id)
         posture = job.posture()
         kinds = [type(t).__name__ for t in posture.tasks]
         if kinds != ["PositionTask", "RotationVectorTask"]:
@@ -104,7 +104,8 @@ class LiveCommands:
         try:
             run = self._runs.begin("live", f"live ({job.name})" if job_id else "live",
                                    job_id, 0.0, live_diag_names(plan.m),
-                                   {"robot": job.robot_name, "row_names": list(plan.row_names),
+                                   {"robot": job.robot_name, "file_sources": sources,
+                                    "row_names": list(plan.row_names),
                                     "row_units": list(plan.row_units),
                                     "live_timeout_s": limits.timeout_s},
                                    posture=job.posture())
@@ -121,10 +122,12 @@ class LiveCommands:
         return dict(res or {}, live_timeout_s=limits.timeout_s,
                     joints=n, rows=list(plan.row_names))
 
-    def _live_job(self, job_id: Any) -> Job:
+    def _live_job(self, job_id: Any) -> tuple[Job, dict[str, str]]:
+        """The live session's job (the default live posture, or a stored job's) and where its
+        referenced files were read (the stored job's ``file_sources``)."""
         cfg = self._cfg
         if job_id is None:
-            return parse("live", "yaml", DEFAULT_LIVE_JOB, cfg.robot, cfg.controller)
+            return parse("live", "yaml", DEFAULT_LIVE_JOB, cfg.robot, cfg.controller), {}
         if not isinstance(job_id, str):
             raise RequestError(ErrorCode.BAD_REQUEST, "live_start 'job_id' must be a job id "
                                "(see 'list') or absent")
@@ -133,8 +136,8 @@ class LiveCommands:
             raise RequestError(ErrorCode.NOT_FOUND, f"no job {fmt_num(job_id)} (see 'list')")
         meta, content, files = found
         try:
-            return parse(meta["name"], meta.get("format", "yaml"), content, cfg.robot,
-                         cfg.controller, StoredFiles(files))
+            return (parse(meta["name"], meta.get("format", "yaml"), content, cfg.robot,
+                          cfg.controller, StoredFiles(files)), dict(meta.get("file_sources") or {}))
         except JobError as exc:
             raise RequestError(ErrorCode.INVALID_JOB, str(exc)) from None
 
