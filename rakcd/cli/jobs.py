@@ -148,6 +148,9 @@ def cmd_upload(args: argparse.Namespace) -> int:
             return ExitCode.REFUSED
         raise
     out: dict[str, Any] = {"upload": res}
+    if not args.json:
+        for w in res.get("warnings") or []:   # stored, with something to know first
+            _err(f"warning: {args.file}: {w}")
     if not (args.start or args.follow):
         if args.json:
             _print_json(res)

@@ -28,6 +28,7 @@ import numpy as np
 from rakcd.compiled.whole_run import fast_applicable, run_fast
 from rakcd.core.continuity import ContinuousRows
 from rakcd.core.job.parse import Job
+from rakcd.core.motion.approach import start_offset
 from rakcd.core.motion.runs import JobRun, RunError
 from rakcd.core.robots.base import Robot
 from rakcd.core.robots.dh import DHRobot
@@ -170,6 +171,18 @@ def continuous_angles(job: Job, tel: dict[str, np.ndarray]) -> None:
     tel["x"] = rows.actual(tel["x"], tel["xd"])
 
 
+def _warnings(job: Job, run: JobRun, theta0: np.ndarray) -> list[str]:
+    """What the run's trajectory found worth saying, and a first target beyond the tracking
+    limit from the start pose (the daemon would refuse to start the job from there)."""
+    out = list(run.trajectory.warnings) if hasattr(run, "trajectory") else []
+    off = start_offset(job.posture(), job.make_trajectory(), theta0, list(job.row_units),
+                       list(job.row_names), job.max_error_m, job.max_error_rad)
+    if off is not None:
+        out.append(f"{off.text('the start pose')}: the run starts with that error (the daemon "
+                   f"refuses such a job: a start_deg and a first target that disagree)")
+    return out
+
+
 def _percentile(sorted_values: np.ndarray, q: float) -> float:
     """The q-th percentile of ascending values, linear between the order statistics (numpy's
     default; ``np.percentile`` and ``np.median`` import numpy.ma, 10 ms of rakc sim's start)."""
@@ -242,7 +255,7 @@ def summarize(job: Job, tel: dict[str, np.ndarray], run: JobRun, wall: float, di
         "real_time_factor": sim_time / wall if wall > 0 else math.inf,
         "initial_posture": [{"name": n, "unit": u, "value": float(v)} for n, u, v in zip(job.row_names, uunits, x0)],
         "final_joints_deg": [float(v) for v in np.degrees(tel["q"][-1])],
-        "warnings": list(getattr(run, "trajectory").warnings) if hasattr(run, "trajectory") else [],
+        "warnings": _warnings(job, run, tel["q"][0]),
     }
 
 

@@ -65,6 +65,14 @@ def test_a_job_far_from_the_arm_is_approached_then_run(tmp_path: Path) -> None:
         (warning,) = [w for w in up["warnings"] if "where the arm is" in w]
         assert "from where the arm is" in warning and f"rakc start {job_id} --approach" in warning
         assert re.search(r"is \d+\.\d (mm|deg) from", warning), warning
+        # rakc upload says it too (stderr; stdout stays the job id alone)
+        path = tmp_path / "abs.yaml"
+        path.write_text(_absolute_job())
+        cli = _rakc(tb, "upload", str(path))
+        cli_id = cli.stdout.strip()
+        assert cli.returncode == 0 and re.fullmatch(r"j[0-9a-f]{11}", cli_id), cli
+        assert f"rakc: warning: {path}: " in cli.stderr and f"rakc start {cli_id} --approach" in cli.stderr, cli
+        assert "at t = " not in cli.stderr, cli.stderr      # where the arm is, not a time of the run
         r = tb.request("start", job_id=job_id)
         assert not r["ok"] and r["error"]["code"] == "REJECTED", r
         assert "where the arm is" in r["error"]["message"] and "--approach" in r["error"]["message"]

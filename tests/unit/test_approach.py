@@ -77,3 +77,22 @@ def test_the_approach_keeps_half_the_speed_and_acceleration_limits() -> None:
     assert np.all(2 * dq / t <= APPROACH_SHARE * vmax + 1e-12)
     assert np.all(2 * math.pi * dq / t ** 2 <= APPROACH_SHARE * amax + 1e-12)
     assert approach_duration(q0, q0 + 1e-4, vmax) == pytest.approx(MIN_APPROACH_S)
+
+
+def test_a_start_deg_that_disagrees_with_the_first_target_is_refused_before_any_move() -> None:
+    """``start_deg`` is where ``--approach`` takes the arm: a job whose first target is beyond its
+    tracking limit from the pose of its own start_deg could never start there, so the check
+    refuses it wherever the arm is (not the approach's "bring the arm to the start"), and
+    ``rakc sim``'s summary warns of it."""
+    from dataclasses import replace
+    from rakcd.offline.simulate import simulate
+
+    job = _job(THERE)
+    wrong = replace(job, theta0=HERE)                      # start_deg: HERE, first target: THERE
+    for arm in (HERE, THERE):
+        res = check_job(wrong, arm)
+        assert not res.ok and not res.start_offset, res
+        assert "start_deg and its first target disagree" in res.reason and "from the pose of its start_deg" in res.reason
+    assert check_job(replace(job, theta0=THERE), HERE).start_offset    # consistent: the approach's case
+    assert any("from the start pose" in w for w in simulate(wrong, diagnostics="basic").summary["warnings"])
+    assert not any("start pose" in w for w in simulate(replace(job, theta0=THERE), diagnostics="basic").summary["warnings"])

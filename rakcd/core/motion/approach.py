@@ -36,10 +36,10 @@ class StartOffset:
     limit: float      # SI, the job's tracking-error limit for the row's unit
     unit: str         # "m" or "rad"
 
-    def text(self) -> str:
-        """'rz is 11.2 deg from where the arm is (limit 5 deg)'."""
+    def text(self, where: str = "where the arm is") -> str:
+        """'its first target rz is 11.2 deg from where the arm is (limit 5 deg)'."""
         f, u = (1e3, "mm") if self.unit == "m" else (180.0 / math.pi, "deg")
-        return (f"its first target {self.row} is {self.error * f:.1f} {u} from where the arm is "
+        return (f"its first target {self.row} is {self.error * f:.1f} {u} from {where} "
                 f"(limit {self.limit * f:g} {u})")
 
 

@@ -221,7 +221,7 @@ def _check(name: str, fmt: str, content: str, default_robot: str, n_servo: int,
                     qdd_max=cut(qdd_max))
     if not res.ok:
         t = res.t_fail
-        at = f" at t = {t:.3f} s" if t is not None and "at t =" not in res.reason else ""
+        at = f" at t = {t:.3f} s" if t is not None and "at t =" not in res.reason and not res.start_offset else ""
         return {"ok": False, "kind": "rejected", "message": f"{res.reason}{at}",
                 "t_fail": None if t is None else float(t), "summary": _jsonable(res.summary),
                 "start_offset": res.start_offset, "duration": float(job.duration),
