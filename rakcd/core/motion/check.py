@@ -55,16 +55,16 @@ def check_job(job, theta0: np.ndarray | None = None, q_min: np.ndarray | None = 
         run = JobRun(job, theta0, period=period, diagnostics="off")
     except RunError as exc:
         return CheckResult(False, str(exc), 0.0)
+    posture, trajectory = job.posture(), job.make_trajectory()
+    rows = (list(job.row_units), list(job.row_names), job.max_error_m, job.max_error_rad)
     if job.theta0 is not None:   # the job's own start: --approach goes there, the job must start there
-        own = start_offset(job.posture(), job.make_trajectory(), np.asarray(job.theta0, float),
-                           list(job.row_units), list(job.row_names), job.max_error_m, job.max_error_rad)
+        own = start_offset(posture, trajectory, np.asarray(job.theta0, float), *rows)
         if own is not None:
             return CheckResult(False, f"the job's start_deg and its first target disagree: "
                                f"{own.text('the pose of its start_deg')}; give start_deg the joints of "
                                f"its first target, or leave start_deg out (the approach then goes to "
                                f"the first target)", 0.0)
-    off = start_offset(job.posture(), job.make_trajectory(), run.q, list(job.row_units),
-                       list(job.row_names), job.max_error_m, job.max_error_rad)
+    off = start_offset(posture, trajectory, run.q, *rows)
     if off is not None:   # where the arm is, not the controller: say so, and how to get there
         return CheckResult(False, f"the job cannot start from where the arm is: {off.text()}; "
                            f"bring the arm to the job's start first: rakc start JOB --approach "

@@ -75,10 +75,11 @@ class Runs:
 
     def begin(self, kind: str, name: str, job_id: str | None, duration: float,
               diag_names: list[str], extra: dict[str, Any],
-              posture: Posture | None = None) -> ActiveRun:
+              posture: Posture | None = None, files: dict[str, str] | None = None) -> ActiveRun:
         """A new run's record and files (raises OSError when the state directory cannot);
         ``posture``: the run's tasks on the robot model, for the errors from the measured joints
-        and the continuous angle rows (:mod:`.truth`; a run without posture rows has none)."""
+        and the continuous angle rows (:mod:`.truth`; a run without posture rows has none);
+        ``files``: those stored with its job (reference -> text), for the robot's 3D frames."""
         run_id = self._store.new_run_id()
         cfg = self._cfg
         meta = {"run_id": run_id, "job_id": job_id, "name": name, "kind": kind,
@@ -98,7 +99,6 @@ class Runs:
         f = RunFile(self._store.run_dir(run_id) / "telemetry.csv", self._n_servo, diag_names,
                     meta.get("row_names"), meta.get("row_units"), meta["started_unix_ns"],
                     truth.names if truth is not None else ())
-        files = self._job_files(job_id)
         f.mcap = mcapfile.for_run(f.path.with_name(mcapfile.MCAP_NAME), f.columns, meta, files)
         live = self._live
         f.live = live.run(f.columns, meta, files) if live is not None else None
@@ -106,16 +106,6 @@ class Runs:
         with self._lock:
             self._runs[r.serial] = r
         return r
-
-    def _job_files(self, job_id: str | None) -> dict[str, str] | None:
-        """The files stored with the run's job (the robot's URDF for the 3D frames), or None."""
-        if job_id is None:
-            return None
-        try:
-            stored = self._store.load_job(job_id)
-        except Exception:  # noqa: BLE001 - the frames never stop a run (the start checked the job)
-            return None
-        return stored[2] if stored is not None and stored[2] else None
 
     def discard(self, r: ActiveRun, why: str) -> None:
         """A run the loop refused to start: its record says ``not_started``."""

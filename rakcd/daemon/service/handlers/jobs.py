@@ -160,7 +160,7 @@ class JobCommands:
                                                             "row_names": list(job.row_names),
                                                             "row_units": list(job.row_units),
                                                             "replay": self._replay_record(theta0)},
-                                       posture=job.posture())
+                                       posture=job.posture(), files=files or None)
             except OSError as exc:
                 raise storage_error(exc, "start a run (its record and telemetry)") from None
             try:

@@ -82,7 +82,7 @@ class LiveCommands:
         self._view.require_idle("start live mode")
         theta0 = self._link.need_ready("start live mode")
         job_id = args.get("job_id")   # a string when given (the request's schema)
-        job, sources = self._live_job(job_id)
+        job, sources, files = self._live_job(job_id)
         posture = job.posture()
         kinds = [type(t).__name__ for t in posture.tasks]
         if kinds != ["PositionTask", "RotationVectorTask"]:
@@ -108,7 +108,7 @@ class LiveCommands:
                                     "row_names": list(plan.row_names),
                                     "row_units": list(plan.row_units),
                                     "live_timeout_s": limits.timeout_s},
-                                   posture=job.posture())
+                                   posture=job.posture(), files=files or None)
         except OSError as exc:
             raise storage_error(exc, "start a run (its record and telemetry)") from None
         try:
@@ -122,12 +122,12 @@ class LiveCommands:
         return dict(res or {}, live_timeout_s=limits.timeout_s,
                     joints=n, rows=list(plan.row_names))
 
-    def _live_job(self, job_id: Any) -> tuple[Job, dict[str, str]]:
-        """The live session's job (the default live posture, or a stored job's) and where its
-        referenced files were read (the stored job's ``file_sources``)."""
+    def _live_job(self, job_id: Any) -> tuple[Job, dict[str, str], dict[str, str]]:
+        """The live session's job (the default live posture, or a stored job's), where its
+        referenced files were read (the stored job's ``file_sources``) and their texts."""
         cfg = self._cfg
         if job_id is None:
-            return parse("live", "yaml", DEFAULT_LIVE_JOB, cfg.robot, cfg.controller), {}
+            return parse("live", "yaml", DEFAULT_LIVE_JOB, cfg.robot, cfg.controller), {}, {}
         if not isinstance(job_id, str):
             raise RequestError(ErrorCode.BAD_REQUEST, "live_start 'job_id' must be a job id "
                                "(see 'list') or absent")
@@ -137,7 +137,7 @@ class LiveCommands:
         meta, content, files = found
         try:
             return (parse(meta["name"], meta.get("format", "yaml"), content, cfg.robot,
-                          cfg.controller, StoredFiles(files)), dict(meta.get("file_sources") or {}))
+                          cfg.controller, StoredFiles(files)), dict(meta.get("file_sources") or {}), files)
         except JobError as exc:
             raise RequestError(ErrorCode.INVALID_JOB, str(exc)) from None
 
